@@ -1,0 +1,40 @@
+"""sb3-frpo: f-divergence-regularized policy optimization (fRPO) for Stable-Baselines3."""
+
+import os
+
+from sb3_frpo.common.buffers import DictMonteCarloReplayBuffer, MonteCarloReplayBuffer
+from sb3_frpo.common.divergences import (
+    KL,
+    AlphaDivergence,
+    Divergence,
+    Hellinger,
+    Neyman,
+    Pearson,
+    ReverseKL,
+    available_divergences,
+    get_divergence,
+)
+from sb3_frpo.common.lambda_controllers import ClipRatioController, FixedLambda, LambdaController
+from sb3_frpo.frpo import FRPO
+
+with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
+    __version__ = file_handler.read().strip()
+
+__all__ = [
+    "FRPO",
+    "KL",
+    "AlphaDivergence",
+    "ClipRatioController",
+    "DictMonteCarloReplayBuffer",
+    "Divergence",
+    "FixedLambda",
+    "Hellinger",
+    "LambdaController",
+    "MonteCarloReplayBuffer",
+    "Neyman",
+    "Pearson",
+    "ReverseKL",
+    "__version__",
+    "available_divergences",
+    "get_divergence",
+]

@@ -1,0 +1,1 @@
+"""Pieces shared by FRPO and OfflineFRPO: divergences, objectives, λ controllers, buffers."""

@@ -1,0 +1,285 @@
+"""
+Replay buffers that also keep the Monte-Carlo return of every transition, for the online value loss of Eq. (33).
+
+The return ``G(s_t) = Σ_{k=t}^{T} γ^(k-t) r_k`` is computed per episode and per environment when the episode ends:
+
+- a **termination** ends the sum: ``G(s_T) = r_T``;
+- a **time-limit truncation** (``info["TimeLimit.truncated"]``) bootstraps from the state it stopped in:
+  ``G(s_t) = Σ_{k=t}^{T} γ^(k-t) r_k + γ^(T-t+1)·V̂(s_{T+1})``. The reward sum is stored; the bootstrap is added
+  at sampling time with the *current* value target network, from the episode's last ``next_observation``;
+- transitions whose **episode has not ended yet** have no return: they are sampled as usual (for Eq. 34 and
+  Eq. 27) with ``returns_mask = 0``, which removes them from Eq. (33) until their episode ends;
+- when training restarts with a fresh environment reset (``learn`` after ``load``), the open episodes are closed as
+  truncations at their last stored step (:meth:`truncate_open_episodes`), since a reset is one.
+
+Each column of a ``VecEnv`` is its own sequence of episodes, so interleaved environments never mix.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import TensorDict
+from stable_baselines3.common.vec_env import VecNormalize
+
+__all__ = [
+    "DictMonteCarloReplayBuffer",
+    "DictMonteCarloReplayBufferSamples",
+    "MonteCarloReplayBuffer",
+    "MonteCarloReplayBufferSamples",
+]
+
+
+class MonteCarloReplayBufferSamples(NamedTuple):
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    #: discounted reward sum to the end of the episode, ``(B, 1)`` (0 where unknown)
+    returns: th.Tensor
+    #: ``γ^(T-t+1)`` where the episode was truncated, else 0, ``(B, 1)``
+    bootstrap_discounts: th.Tensor
+    #: the observation ``s_{T+1}`` to bootstrap from (any valid observation where the discount is 0)
+    bootstrap_observations: th.Tensor
+    #: 1 where the return is known (episode ended), ``(B, 1)``
+    returns_mask: th.Tensor
+    discounts: th.Tensor | None = None
+
+
+class DictMonteCarloReplayBufferSamples(NamedTuple):
+    observations: TensorDict
+    actions: th.Tensor
+    next_observations: TensorDict
+    dones: th.Tensor
+    rewards: th.Tensor
+    returns: th.Tensor
+    bootstrap_discounts: th.Tensor
+    bootstrap_observations: TensorDict
+    returns_mask: th.Tensor
+    discounts: th.Tensor | None = None
+
+
+def discounted_reward_sums(rewards: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Reward sums of one episode, from its last step backwards.
+
+    :param rewards: the episode's rewards in time order, shape ``(L,)``
+    :param gamma: discount
+    :return: ``(G, D)``, both ``(L,)`` in time order: ``G_t = Σ_{k=t}^{L-1} γ^(k-t) r_k`` and ``D_t = γ^(L-t)``,
+        the discount of a bootstrap value at the end.
+    """
+    length = len(rewards)
+    returns = np.empty(length, dtype=np.float64)
+    discounts = np.empty(length, dtype=np.float64)
+    g, d = 0.0, 1.0
+    for t in range(length - 1, -1, -1):
+        g = float(rewards[t]) + gamma * g
+        d = gamma * d
+        returns[t], discounts[t] = g, d
+    return returns, discounts
+
+
+def _reject_optimize_memory_usage(optimize_memory_usage: bool) -> None:
+    if optimize_memory_usage:
+        raise ValueError(
+            "optimize_memory_usage=True is not supported by the Monte-Carlo replay buffer: it overwrites the "
+            "terminal observation that a time-limit truncation bootstraps from; use optimize_memory_usage=False"
+        )
+
+
+class _MonteCarloReturns:
+    """Bookkeeping shared by the flat and the Dict buffer. Expects SB3's buffer attributes."""
+
+    buffer_size: int
+    n_envs: int
+    pos: int
+    full: bool
+    rewards: np.ndarray
+    handle_timeout_termination: bool
+
+    def _init_returns(self, gamma: float) -> None:
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+        self.gamma = float(gamma)
+        shape = (self.buffer_size, self.n_envs)
+        self.mc_returns = np.zeros(shape, dtype=np.float32)
+        # Position of the episode's last transition, -1 while the episode is still open.
+        self.episode_ends = np.full(shape, -1, dtype=np.int32 if self.buffer_size < 2**31 else np.int64)
+        self.episode_truncated = np.zeros(shape, dtype=bool)
+        # Steps stored so far of each environment's open episode (at most buffer_size are still in memory).
+        self.open_lengths = np.zeros(self.n_envs, dtype=np.int64)
+
+    def _record_step(self, written_pos: int, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        self.mc_returns[written_pos] = 0.0
+        self.episode_ends[written_pos] = -1
+        self.episode_truncated[written_pos] = False
+        self.open_lengths = np.minimum(self.open_lengths + 1, self.buffer_size)
+        for env_idx in np.flatnonzero(done):
+            truncated = self.handle_timeout_termination and bool(infos[env_idx].get("TimeLimit.truncated", False))
+            self._close_episode(int(env_idx), written_pos, truncated)
+
+    def _close_episode(self, env_idx: int, end: int, truncated: bool) -> None:
+        length = int(self.open_lengths[env_idx])
+        if length == 0:
+            return
+        positions = (end - np.arange(length - 1, -1, -1)) % self.buffer_size  # time order
+        returns, _ = discounted_reward_sums(self.rewards[positions, env_idx], self.gamma)
+        self.mc_returns[positions, env_idx] = returns
+        self.episode_ends[positions, env_idx] = end
+        self.episode_truncated[positions, env_idx] = truncated
+        self.open_lengths[env_idx] = 0
+
+    def truncate_open_episodes(self) -> None:
+        """Close every open episode as a time-limit truncation at its last stored step (a reset is one)."""
+        if not (self.full or self.pos > 0):
+            return
+        last = (self.pos - 1) % self.buffer_size
+        for env_idx in range(self.n_envs):
+            self._close_episode(env_idx, last, truncated=True)
+
+    def _return_columns(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        ends = self.episode_ends[batch_inds, env_indices].astype(np.int64)
+        known = ends >= 0
+        steps_to_end = (ends - batch_inds) % self.buffer_size + 1
+        discounts = np.where(known & self.episode_truncated[batch_inds, env_indices], self.gamma**steps_to_end, 0.0)
+        returns = self.mc_returns[batch_inds, env_indices]
+        if env is not None and env.norm_reward:
+            # VecNormalize scales rewards by 1/sqrt(var) at sampling time; the return is scaled alike (its per-reward
+            # clipping is not applied to the sum).
+            returns = returns / np.sqrt(env.ret_rms.var + env.epsilon)
+        bootstrap_inds = np.where(known, ends, batch_inds)
+        return (
+            returns.astype(np.float32).reshape(-1, 1),
+            discounts.astype(np.float32).reshape(-1, 1),
+            bootstrap_inds,
+            known.astype(np.float32).reshape(-1, 1),
+        )
+
+
+class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
+    """
+    SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` plus the Monte-Carlo return of each transition
+    (see the module docstring for terminations, truncations and open episodes).
+
+    :param buffer_size: Max number of transitions
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param device: PyTorch device
+    :param n_envs: Number of parallel environments
+    :param optimize_memory_usage: must be False (the truncation bootstrap needs the terminal observation)
+    :param handle_timeout_termination: treat time-limit truncations as non-terminal (bootstrap), as in SB3
+    :param gamma: discount of the returns
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        gamma: float = 0.99,
+    ):
+        _reject_optimize_memory_usage(optimize_memory_usage)
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
+        self._init_returns(gamma)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        written_pos = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self._record_step(written_pos, np.asarray(done), infos)
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> MonteCarloReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        returns, bootstrap_discounts, bootstrap_inds, mask = self._return_columns(batch_inds, env_indices, env)
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
+            # Only terminations are dones: time-limit truncations bootstrap (as in SB3)
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+            returns,
+            bootstrap_discounts,
+            self._normalize_obs(self.next_observations[bootstrap_inds, env_indices, :], env),
+            mask,
+        )
+        return MonteCarloReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
+
+class DictMonteCarloReplayBuffer(_MonteCarloReturns, DictReplayBuffer):
+    """
+    SB3's :class:`~stable_baselines3.common.buffers.DictReplayBuffer` (Dict observations) plus the Monte-Carlo return
+    of each transition; see :class:`MonteCarloReplayBuffer`.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        gamma: float = 0.99,
+    ):
+        _reject_optimize_memory_usage(optimize_memory_usage)
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
+        self._init_returns(gamma)
+
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        written_pos = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self._record_step(written_pos, np.asarray(done), infos)
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> DictMonteCarloReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        returns, bootstrap_discounts, bootstrap_inds, mask = self._return_columns(batch_inds, env_indices, env)
+
+        def obs_at(store: dict[str, np.ndarray], inds: np.ndarray) -> TensorDict:
+            normalized = self._normalize_obs({key: arr[inds, env_indices] for key, arr in store.items()}, env)
+            assert isinstance(normalized, dict)
+            return {key: self.to_torch(arr) for key, arr in normalized.items()}
+
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        return DictMonteCarloReplayBufferSamples(
+            observations=obs_at(self.observations, batch_inds),
+            actions=self.to_torch(self.actions[batch_inds, env_indices]),
+            next_observations=obs_at(self.next_observations, batch_inds),
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)),
+            returns=self.to_torch(returns),
+            bootstrap_discounts=self.to_torch(bootstrap_discounts),
+            bootstrap_observations=obs_at(self.next_observations, bootstrap_inds),
+            returns_mask=self.to_torch(mask),
+        )

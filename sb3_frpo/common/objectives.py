@@ -1,0 +1,222 @@
+"""
+The pure math of fRPO: advantages, clipping, regression weights, the four losses and the λ update.
+
+Every function acts on tensors, holds no state and builds no agent, so each can be tested with hand-computed
+values. Shapes: ``B`` is the mini-batch size; value-like tensors are ``(B, 1)`` or ``(B,)``, consistently within a
+call. ``FRPO.train()`` and ``OfflineFRPO.train()`` only sample, call these, step optimizers and log.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch as th
+
+from sb3_frpo.common.divergences import Divergence, domain_clip_side
+
+#: Default clip margin ε below an upper domain bound, where (f*)' diverges (REFERENCES.md: 1e-2 and 1e-3 behaved
+#: alike online, 1e-1 left too little weight on the best actions).
+DEFAULT_CLIP_MARGIN = 1e-2
+#: AWR caps exp(A/τ) at 20 (Peng et al., 2019, xbpeng/awr); the online default.
+AWR_MAX_WEIGHT = 20.0
+#: IQL caps exp(β·A) at 100 (Kostrikov et al., 2022; CORL's EXP_ADV_MAX); the offline default.
+IQL_MAX_WEIGHT = 100.0
+
+
+class Weights(NamedTuple):
+    """Output of :func:`regression_weights`."""
+
+    #: ``(f*)'(clip(y))`` capped at ``max_weight``; carries no gradient.
+    weights: th.Tensor
+    #: ``y = (A - λ)/τ`` before clipping.
+    y: th.Tensor
+    #: Fraction of the batch whose ``y`` was clipped into the domain (C in Eq. 31), a 0-dim tensor.
+    clip_ratio: th.Tensor
+    #: Fraction of the batch whose weight hit ``max_weight``, a 0-dim tensor.
+    capped_ratio: th.Tensor
+
+
+def advantage(q_target_values: th.Tensor, values: th.Tensor) -> th.Tensor:
+    """
+    Eq. (32): ``A(s, a) = min_i Q̂_i(s, a) - V(s)``.
+
+    :param q_target_values: target critics' values, shape ``(B, n_critics)``
+    :param values: ``V(s)``, shape ``(B, 1)``
+    :return: advantages, shape ``(B, 1)``
+    """
+    return q_target_values.min(dim=1, keepdim=True).values - values  # Eq. (32)
+
+
+def clip_into_domain(y: th.Tensor, domain: tuple[float, float], clip_margin: float) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Algorithm 1, line 10: clip ``y`` into ``dom f*`` and say which entries were clipped.
+
+    An upper bound ``h`` (reverse KL, Neyman, Hellinger) is open and ``(f*)'`` diverges there, so ``y`` is clipped to
+    ``h - clip_margin``. A lower bound ``l`` (Pearson, α > 1) has a finite weight (0) at the bound, so ``y`` is
+    clipped to ``l`` itself. An unbounded domain (KL) clips nothing.
+
+    :param y: ``(A - λ)/τ``, any shape
+    :param domain: ``(low, high)`` of the divergence
+    :param clip_margin: ε > 0 kept below an upper bound
+    :return: ``(clipped y, boolean mask of clipped entries)``
+    """
+    side = domain_clip_side(domain)
+    if side == "upper":
+        bound = domain[1] - clip_margin
+        clipped = y > bound
+        return th.clamp(y, max=bound), clipped
+    if side == "lower":
+        bound = domain[0]
+        clipped = y < bound
+        return th.clamp(y, min=bound), clipped
+    return y, th.zeros_like(y, dtype=th.bool)
+
+
+def regression_weights(
+    advantages: th.Tensor,
+    lambda_: th.Tensor | float,
+    temperature: float,
+    divergence: Divergence,
+    clip_margin: float = DEFAULT_CLIP_MARGIN,
+    max_weight: float | None = None,
+) -> Weights:
+    """
+    The weight of Eq. (27): ``w = (f*)'(clip(y))`` with ``y = (A - λ)/τ`` (Eq. 22 with κ = 0, Sec. 3.5).
+
+    :param advantages: ``A``, any shape (detached inside)
+    :param lambda_: λ, the scalar dual variable of the normalization constraint
+    :param temperature: τ > 0 of Eq. (19)
+    :param divergence: the f-divergence
+    :param clip_margin: ε below an upper domain bound (see :func:`clip_into_domain`)
+    :param max_weight: cap on the final weight (AWR 20, IQL 100); ``None`` for no cap
+    :return: :class:`Weights`
+    """
+    with th.no_grad():
+        y = (advantages - lambda_) / temperature  # Algorithm 1, line 9
+        y_clipped, clipped = clip_into_domain(y, divergence.domain, clip_margin)  # Algorithm 1, line 10
+        weights = divergence.conjugate_prime(y_clipped)  # Eq. (22): π*/π_k = (f*)'(y)
+        if max_weight is not None:
+            capped = weights > max_weight
+            weights = th.clamp(weights, max=max_weight)
+            capped_ratio = capped.float().mean()
+        else:
+            capped_ratio = th.zeros((), device=y.device)
+        return Weights(weights, y, clipped.float().mean(), capped_ratio)
+
+
+def weighted_log_likelihood_loss(log_prob: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """
+    Eq. (27), as a loss to minimize: ``-E[log π_θ(a|s) · w]`` with ``w`` carrying no gradient.
+
+    :param log_prob: ``log π_θ(a|s)`` of the batch actions, shape ``(B,)`` or ``(B, 1)``
+    :param weights: ``w`` of the same shape
+    """
+    return -(log_prob * weights.detach()).mean()  # Eq. (27)
+
+
+def masked_mse(prediction: th.Tensor, target: th.Tensor, mask: th.Tensor | None = None) -> th.Tensor:
+    """
+    Mean squared error over the entries where ``mask`` is 1 (all entries without a mask); 0 when none is.
+
+    :param prediction: shape ``(B, 1)``
+    :param target: shape ``(B, 1)`` (detached inside)
+    :param mask: ``(B, 1)`` of 0/1 floats, or ``None``
+    """
+    err = (prediction - target.detach()) ** 2
+    if mask is None:
+        return err.mean()
+    return (err * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def monte_carlo_value_loss(values: th.Tensor, returns: th.Tensor, mask: th.Tensor | None = None) -> th.Tensor:
+    """
+    Eq. (33): ``L_V(φ) = E_s[(V_φ(s) - G(s))²]``, the online value loss.
+
+    :param values: ``V_φ(s)``, shape ``(B, 1)``
+    :param returns: Monte-Carlo returns ``G(s)`` (bootstrapped at time-limit truncations), shape ``(B, 1)``
+    :param mask: 1 where ``G(s)`` is known (the transition's episode has ended), shape ``(B, 1)``
+    """
+    return masked_mse(values, returns, mask)  # Eq. (33)
+
+
+def q_target(rewards: th.Tensor, dones: th.Tensor, next_values: th.Tensor, gamma: float | th.Tensor) -> th.Tensor:
+    """
+    The bootstrap target of Eq. (34): ``r + γ·(1 - done)·V̂(s')``; ``done`` is 1 only for terminations
+    (a time-limit truncation bootstraps).
+
+    :param rewards: shape ``(B, 1)``
+    :param dones: shape ``(B, 1)``
+    :param next_values: ``V̂(s')`` from the value target network, shape ``(B, 1)``
+    :param gamma: discount, a float or a ``(B, 1)`` tensor
+    """
+    return rewards + (1.0 - dones) * gamma * next_values  # Eq. (34)
+
+
+def critic_loss(q_values: th.Tensor, target: th.Tensor) -> th.Tensor:
+    """
+    Eq. (34): ``L_Q = Σ_i E[(Q_ψi(s, a) - (r + γ V̂(s')))²]``.
+
+    :param q_values: the critics' values, shape ``(B, n_critics)``
+    :param target: :func:`q_target`, shape ``(B, 1)``
+    :return: the sum over critics of each critic's mean squared error
+    """
+    return ((q_values - target.detach()) ** 2).mean(dim=0).sum()  # Eq. (34)
+
+
+def expectile_loss(diff: th.Tensor, expectile: float) -> th.Tensor:
+    """
+    Eq. (35): ``L_ρ2(u) = |ρ - 1(u < 0)|·u²`` averaged, with ``u = min_i Q̂_i(s, a) - V(s)`` (IQL, Kostrikov et al.,
+    2022, Eq. 5).
+
+    :param diff: ``u``, shape ``(B, 1)``
+    :param expectile: ρ in (0, 1); 0.5 is the mean squared error / 2
+    """
+    weight = th.abs(expectile - (diff < 0).float())  # Eq. (35)
+    return (weight * diff**2).mean()
+
+
+def lambda_update(
+    lambda_: th.Tensor, clip_ratio: th.Tensor, target_clip_ratio: float, lambda_lr: float, sign: int
+) -> th.Tensor:
+    """
+    Eq. (31) with the sign rule of Sec. 3.5: ``λ ← λ + sign·β·(C - C_target)/C_target``.
+
+    ``sign`` is +1 where the domain has an upper bound, -1 where it has a lower bound (Pearson), 0 where nothing
+    clips (KL), see :func:`sb3_frpo.divergences.lambda_sign`. With either sign, a clipping ratio above target moves
+    λ so that fewer samples clip.
+
+    :param lambda_: current λ (0-dim tensor)
+    :param clip_ratio: C measured on the mini-batch (0-dim tensor)
+    :param target_clip_ratio: C_target in (0, 1)
+    :param lambda_lr: β > 0, the step size
+    :param sign: +1, -1 or 0
+    :return: the new λ
+    """
+    return lambda_ + sign * lambda_lr * (clip_ratio - target_clip_ratio) / target_clip_ratio  # Eq. (31)
+
+
+def update_running_variance(
+    running_var: th.Tensor, count: th.Tensor, batch: th.Tensor, rate: float
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Exponential moving average of the batch variance of the advantages, for advantage scaling (AWR z-scores its
+    advantages over the buffer; this is a running stand-in). The first call takes the batch variance itself.
+
+    :param running_var: current estimate (0-dim tensor)
+    :param count: number of updates so far (0-dim tensor)
+    :param batch: the batch of advantages
+    :param rate: EMA rate in (0, 1]
+    :return: ``(new running variance, new count)``
+    """
+    eff_rate = th.clamp(1.0 / (count + 1.0), min=rate)
+    batch_var = batch.detach().var(unbiased=False)
+    return running_var + eff_rate * (batch_var - running_var), count + 1.0
+
+
+def check_finite_scalar(name: str, value: float, low: float = -math.inf, high: float = math.inf) -> None:
+    """Raise a ValueError naming ``name`` unless ``low < value < high`` and finite."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if not low < value < high:
+        raise ValueError(f"{name} must lie in ({low:g}, {high:g}), got {value!r}")

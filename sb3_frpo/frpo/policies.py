@@ -1,0 +1,345 @@
+"""
+Policies for FRPO and OfflineFRPO: a Gaussian actor fitted by weighted log-likelihood (Eq. 27), twin Q critics
+with targets (Eq. 34) and a state-value network V with a target (Eqs. 33-35).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BaseModel, BasePolicy, ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    NatureCNN,
+    create_mlp,
+)
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+__all__ = ["CnnPolicy", "FRPOPolicy", "GaussianActor", "MlpPolicy", "MultiInputPolicy", "ValueNetwork"]
+
+#: IQL clips its learned log-std to [-5, 2] (ikostrikov/implicit_q_learning, policy.py).
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+_LOG_2PI = math.log(2 * math.pi)
+
+
+class GaussianActor(BasePolicy):
+    """
+    ``π_θ(a|s) = N(tanh(μ_θ(s)), diag(σ²))`` on the scaled action space ``[-1, 1]^d`` (IQL's policy). ``σ`` is
+    state-independent: learned (``log σ`` clipped to ``[log_std_min, log_std_max]``, as IQL) unless ``fixed_std``
+    is given (AWR fixes it, at 0.4). Sampled actions are clipped to ``[-1, 1]``; the deterministic action is the mean.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (a bounded Box)
+    :param net_arch: hidden layer sizes
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param activation_fn: Activation function
+    :param log_std_init: initial ``log σ`` when it is learned
+    :param fixed_std: a constant ``σ`` instead of a learned one
+    :param log_std_min: lower clip of the learned ``log σ``
+    :param log_std_max: upper clip of the learned ``log σ``
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: nn.Module,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        log_std_init: float = 0.0,
+        fixed_std: float | None = None,
+        log_std_min: float = LOG_STD_MIN,
+        log_std_max: float = LOG_STD_MAX,
+        normalize_images: bool = True,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        if fixed_std is not None and not (math.isfinite(fixed_std) and fixed_std > 0):
+            raise ValueError(f"fixed_std must be a positive number or None, got {fixed_std!r}")
+        if not log_std_min < log_std_max:
+            raise ValueError(f"log_std_min must be below log_std_max, got {log_std_min!r} and {log_std_max!r}")
+        self.net_arch = net_arch
+        self.features_dim = features_dim
+        self.activation_fn = activation_fn
+        self.log_std_init = log_std_init
+        self.fixed_std = fixed_std
+        self.log_std_min = log_std_min
+        self.log_std_max = log_std_max
+
+        action_dim = get_action_dim(self.action_space)
+        self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
+        last_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
+        self.mu = nn.Linear(last_dim, action_dim)
+        if fixed_std is None:
+            self.log_std = nn.Parameter(th.full((action_dim,), float(log_std_init)))
+        else:
+            self.register_buffer("log_std", th.full((action_dim,), math.log(fixed_std)))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                activation_fn=self.activation_fn,
+                log_std_init=self.log_std_init,
+                fixed_std=self.fixed_std,
+                log_std_min=self.log_std_min,
+                log_std_max=self.log_std_max,
+                features_extractor=self.features_extractor,
+            )
+        )
+        return data
+
+    def mean_log_std(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """
+        :param obs: observations
+        :return: ``(mean, log σ)``, shapes ``(B, d)`` and ``(d,)``
+        """
+        features = self.extract_features(obs, self.features_extractor)
+        mean = th.tanh(self.mu(self.latent_pi(features)))
+        log_std = self.log_std
+        if self.fixed_std is None:
+            log_std = log_std.clamp(self.log_std_min, self.log_std_max)
+        return mean, log_std
+
+    def log_prob(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """
+        ``log π_θ(a|s)`` of a diagonal Gaussian, summed over action dimensions.
+
+        :param obs: observations
+        :param actions: scaled actions in ``[-1, 1]``, shape ``(B, d)``
+        :return: shape ``(B, 1)``
+        """
+        mean, log_std = self.mean_log_std(obs)
+        z = (actions - mean) * th.exp(-log_std)
+        return (-0.5 * z.pow(2) - log_std - 0.5 * _LOG_2PI).sum(dim=-1, keepdim=True)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        mean, log_std = self.mean_log_std(obs)
+        if deterministic:
+            return mean
+        return th.clamp(mean + th.exp(log_std) * th.randn_like(mean), -1.0, 1.0)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self(observation, deterministic)
+
+    def get_std(self) -> th.Tensor:
+        """The current ``σ`` per action dimension."""
+        log_std = self.log_std if self.fixed_std is not None else self.log_std.clamp(self.log_std_min, self.log_std_max)
+        return th.exp(log_std)
+
+
+class ValueNetwork(BaseModel):
+    """
+    State-value network ``V_φ(s)``.
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param net_arch: hidden layer sizes
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param activation_fn: Activation function
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+    ):
+        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        self.v_net = nn.Sequential(*create_mlp(features_dim, 1, net_arch, activation_fn))
+
+    def forward(self, obs: PyTorchObs) -> th.Tensor:
+        """:return: ``V(s)``, shape ``(B, 1)``"""
+        return self.v_net(self.extract_features(obs, self.features_extractor))
+
+
+def _split_net_arch(net_arch: list[int] | dict[str, list[int]]) -> tuple[list[int], list[int], list[int]]:
+    if isinstance(net_arch, list):
+        return net_arch, net_arch, net_arch
+    if isinstance(net_arch, dict):
+        unknown = set(net_arch) - {"pi", "qf", "vf"}
+        missing = {"pi", "qf"} - set(net_arch)
+        if unknown or missing:
+            raise ValueError(
+                f"net_arch dict takes the keys 'pi', 'qf' and optionally 'vf' (defaults to 'qf'), got {sorted(net_arch)}"
+            )
+        return net_arch["pi"], net_arch["qf"], net_arch.get("vf", net_arch["qf"])
+    raise TypeError(f"net_arch must be a list of ints or a dict with keys pi/qf/vf, got {net_arch!r}")
+
+
+class FRPOPolicy(BasePolicy):
+    """
+    Policy class (actor, twin critics, value network and their targets) for FRPO and OfflineFRPO.
+
+    Each network has its own features extractor (as SAC's default), so the three losses touch disjoint parameters.
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: hidden sizes shared by all networks (a list), or a dict with keys ``pi`` (actor), ``qf``
+        (critics) and ``vf`` (value network, defaults to ``qf``)
+    :param activation_fn: Activation function
+    :param log_std_init: initial ``log σ`` of the actor when σ is learned
+    :param fixed_std: a constant exploration/policy ``σ`` (AWR uses 0.4) instead of a learned one
+    :param features_extractor_class: Features extractor to use
+    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
+    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
+    :param n_critics: Number of critic networks (the min over them is Eq. 32's ``min_i Q̂_i``)
+    """
+
+    actor: GaussianActor
+    critic: ContinuousCritic
+    critic_target: ContinuousCritic
+    value_net: ValueNetwork
+    value_target: ValueNetwork
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        log_std_init: float = 0.0,
+        fixed_std: float | None = None,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+            normalize_images=normalize_images,
+        )
+        if net_arch is None:
+            net_arch = [256, 256]
+        if not isinstance(n_critics, int) or n_critics < 1:
+            raise ValueError(f"n_critics must be a positive integer, got {n_critics!r}")
+        actor_arch, critic_arch, value_arch = _split_net_arch(net_arch)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.log_std_init = log_std_init
+        self.fixed_std = fixed_std
+        self.n_critics = n_critics
+        common = dict(
+            observation_space=self.observation_space,
+            action_space=self.action_space,
+            activation_fn=activation_fn,
+            normalize_images=normalize_images,
+        )
+        self.actor_kwargs = dict(common, net_arch=actor_arch, log_std_init=log_std_init, fixed_std=fixed_std)
+        self.critic_kwargs = dict(common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=False)
+        self.value_kwargs = dict(common, net_arch=value_arch)
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self.make_actor()
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+        self.critic = self.make_critic()
+        self.critic_target = self.make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+        self.value_net = self.make_value()
+        self.value_target = self.make_value()
+        self.value_target.load_state_dict(self.value_net.state_dict())
+        self.value_net.optimizer = self.optimizer_class(self.value_net.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+        # Target networks are never trained directly
+        self.critic_target.set_training_mode(False)
+        self.value_target.set_training_mode(False)
+        self.critic_target.requires_grad_(False)
+        self.value_target.requires_grad_(False)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                log_std_init=self.log_std_init,
+                fixed_std=self.fixed_std,
+                n_critics=self.n_critics,
+                lr_schedule=self._dummy_schedule,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+            )
+        )
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> GaussianActor:
+        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return GaussianActor(**kwargs).to(self.device)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return ContinuousCritic(**kwargs).to(self.device)
+
+    def make_value(self, features_extractor: BaseFeaturesExtractor | None = None) -> ValueNetwork:
+        kwargs = self._update_features_extractor(self.value_kwargs, features_extractor)
+        return ValueNetwork(**kwargs).to(self.device)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self.actor(observation, deterministic)
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.set_training_mode(mode)
+        self.critic.set_training_mode(mode)
+        self.value_net.set_training_mode(mode)
+        self.training = mode
+
+
+MlpPolicy = FRPOPolicy
+
+
+class CnnPolicy(FRPOPolicy):
+    """FRPOPolicy with a NatureCNN features extractor (image observations)."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+
+
+class MultiInputPolicy(FRPOPolicy):
+    """FRPOPolicy with a CombinedExtractor (Dict observations)."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)

@@ -1,0 +1,117 @@
+"""The losses and weights of Eqs. (27), (32)-(35) on hand-computed values."""
+
+import math
+
+import pytest
+import torch as th
+
+from sb3_frpo.common.objectives import (
+    advantage,
+    clip_into_domain,
+    critic_loss,
+    expectile_loss,
+    monte_carlo_value_loss,
+    q_target,
+    regression_weights,
+    update_running_variance,
+    weighted_log_likelihood_loss,
+)
+from sb3_frpo.divergences import get_divergence
+
+
+def test_advantage_is_min_q_minus_v():
+    q = th.tensor([[1.0, 2.0], [5.0, 3.0]])
+    v = th.tensor([[0.5], [1.0]])
+    assert th.equal(advantage(q, v), th.tensor([[0.5], [2.0]]))  # Eq. (32)
+
+
+def test_clip_upper_with_margin():
+    y = th.tensor([-1.0, 0.4, 0.495, 3.0])
+    clipped, mask = clip_into_domain(y, (-math.inf, 0.5), 0.01)
+    assert th.allclose(clipped, th.tensor([-1.0, 0.4, 0.49, 0.49]))
+    assert mask.tolist() == [False, False, True, True]
+
+
+def test_clip_lower_at_the_bound():
+    y = th.tensor([-3.0, -1.0, 0.0])
+    clipped, mask = clip_into_domain(y, (-1.0, math.inf), 0.01)
+    assert th.equal(clipped, th.tensor([-1.0, -1.0, 0.0]))
+    assert mask.tolist() == [True, False, False]
+
+
+def test_clip_nothing_for_kl():
+    y = th.tensor([-1e6, 0.0, 1e6])
+    clipped, mask = clip_into_domain(y, (-math.inf, math.inf), 0.01)
+    assert th.equal(clipped, y) and not mask.any()
+
+
+def test_regression_weights_neyman_by_hand():
+    div = get_divergence("neyman")
+    adv = th.tensor([0.0, 1.0, 2.0, 10.0])
+    w = regression_weights(adv, lambda_=1.0, temperature=2.0, divergence=div, clip_margin=0.01, max_weight=None)
+    # y = (A - 1)/2 = [-0.5, 0, 0.5, 4.5] -> clip at 0.49 -> (1 - 2y)^(-1/2)
+    assert th.allclose(w.y, th.tensor([-0.5, 0.0, 0.5, 4.5]))
+    expected = th.tensor([1 / math.sqrt(2.0), 1.0, 1 / math.sqrt(0.02), 1 / math.sqrt(0.02)])
+    assert th.allclose(w.weights, expected, rtol=1e-5)
+    assert float(w.clip_ratio) == pytest.approx(0.5)
+    assert float(w.capped_ratio) == 0.0
+
+
+def test_regression_weights_pearson_clips_to_zero_and_caps():
+    div = get_divergence("pearson")
+    adv = th.tensor([-5.0, 0.0, 50.0])
+    w = regression_weights(adv, lambda_=0.0, temperature=1.0, divergence=div, max_weight=20.0)
+    assert th.allclose(w.weights, th.tensor([0.0, 1.0, 20.0]))
+    assert float(w.clip_ratio) == pytest.approx(1 / 3)
+    assert float(w.capped_ratio) == pytest.approx(1 / 3)
+
+
+def test_weights_carry_no_gradient():
+    adv = th.tensor([0.3, -0.2], requires_grad=True)
+    w = regression_weights(adv, 0.0, 1.0, get_divergence("kl"))
+    assert not w.weights.requires_grad
+
+
+def test_weighted_log_likelihood_eq27():
+    log_prob = th.tensor([[-1.0], [-2.0]], requires_grad=True)
+    weights = th.tensor([[2.0], [0.5]])
+    loss = weighted_log_likelihood_loss(log_prob, weights)
+    assert loss.item() == pytest.approx(-(-1.0 * 2.0 + -2.0 * 0.5) / 2)
+    loss.backward()
+    assert th.allclose(log_prob.grad, -weights / 2)
+
+
+def test_value_loss_eq33_with_mask():
+    v = th.tensor([[1.0], [2.0], [3.0]])
+    g = th.tensor([[2.0], [2.0], [0.0]])
+    assert float(monte_carlo_value_loss(v, g)) == pytest.approx((1 + 0 + 9) / 3)
+    mask = th.tensor([[1.0], [1.0], [0.0]])
+    assert float(monte_carlo_value_loss(v, g, mask)) == pytest.approx(0.5)
+    assert float(monte_carlo_value_loss(v, g, th.zeros(3, 1))) == 0.0
+
+
+def test_q_target_and_loss_eq34():
+    r = th.tensor([[1.0], [1.0]])
+    done = th.tensor([[0.0], [1.0]])
+    v_next = th.tensor([[10.0], [10.0]])
+    target = q_target(r, done, v_next, 0.9)
+    assert th.allclose(target, th.tensor([[10.0], [1.0]]))
+    q = th.tensor([[9.0, 11.0], [1.0, 3.0]])
+    # critic 1: ((9-10)^2 + 0)/2 = 0.5; critic 2: (1 + 4)/2 = 2.5
+    assert float(critic_loss(q, target)) == pytest.approx(3.0)
+
+
+def test_expectile_loss_eq35():
+    u = th.tensor([[1.0], [-2.0]])
+    # |0.7 - 0|·1 + |0.7 - 1|·4 = 0.7 + 1.2, mean 0.95
+    assert float(expectile_loss(u, 0.7)) == pytest.approx(0.95)
+    assert float(expectile_loss(u, 0.5)) == pytest.approx(0.5 * (1 + 4) / 2)
+
+
+def test_running_variance():
+    var, count = th.tensor(1.0), th.tensor(0.0)
+    batch = th.tensor([0.0, 2.0])  # variance 1
+    var, count = update_running_variance(var, count, batch * 3, 0.1)  # first call takes the batch: 9
+    assert float(var) == pytest.approx(9.0) and float(count) == 1.0
+    var, count = update_running_variance(var, count, batch, 0.1)  # then an EMA with the larger of 1/(n+1), rate
+    assert float(var) == pytest.approx(9.0 + 0.5 * (1.0 - 9.0))
