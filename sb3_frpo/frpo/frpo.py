@@ -212,10 +212,9 @@ class FRPO(OffPolicyAlgorithm):
             seed=seed,
             use_sde=False,
             sde_support=False,
-            supported_action_spaces=None,  # checked below, with an error that says what is allowed
+            supported_action_spaces=None,  # checked in _wrap_env, with an error that says what is allowed
             support_multi_env=True,
         )
-        check_action_space(self.action_space, type(self).__name__)
         self.target_update_interval = target_update_interval
         if _init_setup_model:
             self._setup_model()
@@ -414,6 +413,12 @@ class FRPO(OffPolicyAlgorithm):
             self._record_step(actor_loss, critic_loss_, value_loss, advantages, weights)
 
     # ------------------------------------------------------------------ SB3 plumbing
+
+    @classmethod
+    def _wrap_env(cls, env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> Any:  # type: ignore[override]
+        # Runs before SB3's own assertions, on every env given to __init__, set_env and load
+        check_action_space(env.action_space, cls.__name__)
+        return super()._wrap_env(env, verbose, monitor_wrapper)
 
     def _setup_learn(
         self,

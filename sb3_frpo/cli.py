@@ -1,0 +1,127 @@
+"""
+Command line: ``sb3-frpo train`` trains FRPO on an environment with a progress bar, writes the model and tensorboard
+logs, and prints a final evaluation; ``sb3-frpo evaluate`` evaluates a saved model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+
+from sb3_frpo.common.divergences import available_divergences
+
+
+def _train(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_frpo import FRPO
+
+    run_name = args.name or f"{args.env}_{args.divergence}_seed{args.seed}"
+    run_dir = os.path.join(args.log_dir, run_name)
+    os.makedirs(run_dir, exist_ok=True)
+    hyperparams = json.loads(args.hyperparams) if args.hyperparams else {}
+    if not isinstance(hyperparams, dict):
+        raise SystemExit(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
+
+    env = make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed)
+    model = FRPO(
+        "MlpPolicy",
+        env,
+        divergence=args.divergence,
+        seed=args.seed,
+        device=args.device,
+        verbose=args.verbose,
+        tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
+        **hyperparams,
+    )
+    callbacks = []
+    if args.eval_freq > 0:
+        eval_env = Monitor(gym.make(args.env))
+        callbacks.append(
+            EvalCallback(
+                eval_env,
+                eval_freq=max(args.eval_freq // args.n_envs, 1),
+                n_eval_episodes=args.eval_episodes,
+                best_model_save_path=run_dir,
+                log_path=run_dir,
+                verbose=0,
+            )
+        )
+    print(f"Training FRPO ({args.divergence}) on {args.env} for {args.timesteps} steps; logs in {run_dir}", flush=True)
+    model.learn(args.timesteps, callback=callbacks, progress_bar=not args.no_progress_bar, tb_log_name=run_name)
+    model_path = os.path.join(run_dir, "model.zip")
+    model.save(model_path)
+
+    eval_env = Monitor(gym.make(args.env))
+    eval_env.reset(seed=args.seed + 10_000)
+    mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
+    print(f"Saved model to {model_path}")
+    print(f"Tensorboard logs in {os.path.join(args.log_dir, 'tensorboard')} (tensorboard --logdir {args.log_dir})")
+    print(
+        f"Final evaluation over {args.eval_episodes} episodes (deterministic): mean return {mean:.1f} +/- {std:.1f}; "
+        f"lambda {model.lambda_:.3f}"
+    )
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_frpo import FRPO
+
+    if not os.path.exists(args.model):
+        raise SystemExit(f"no model file at {args.model!r}")
+    model = FRPO.load(args.model, device=args.device)
+    env = Monitor(gym.make(args.env))
+    env.reset(seed=args.seed)
+    mean, std = evaluate_policy(model, env, n_eval_episodes=args.eval_episodes, deterministic=True)
+    print(f"{args.model} on {args.env}: mean return {mean:.1f} +/- {std:.1f} over {args.eval_episodes} episodes")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3-frpo", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train FRPO on a gymnasium environment")
+    train.add_argument("--env", default="Pendulum-v1", help="gymnasium environment id (default: Pendulum-v1)")
+    train.add_argument("--divergence", default="pearson", help=f"one of {available_divergences()} or alpha:<a>")
+    train.add_argument("--timesteps", type=lambda s: int(float(s)), default=20_000, help="environment steps")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--n-envs", type=int, default=1)
+    train.add_argument("--log-dir", default="runs", help="where the model, evaluations and tensorboard logs go")
+    train.add_argument("--name", default=None, help="run name (default: <env>_<divergence>_seed<seed>)")
+    train.add_argument("--eval-freq", type=int, default=5_000, help="evaluate every N steps (0: never)")
+    train.add_argument("--eval-episodes", type=int, default=10)
+    train.add_argument("--hyperparams", default=None, help='FRPO arguments as JSON, e.g. \'{"temperature": 0.5}\'')
+    train.add_argument("--device", default="auto")
+    train.add_argument("--verbose", type=int, default=0)
+    train.add_argument("--no-progress-bar", action="store_true")
+    train.set_defaults(func=_train)
+
+    evaluate = sub.add_parser("evaluate", help="evaluate a saved FRPO model")
+    evaluate.add_argument("model", help="path to a model .zip")
+    evaluate.add_argument("--env", default="Pendulum-v1")
+    evaluate.add_argument("--eval-episodes", type=int, default=10)
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument("--device", default="auto")
+    evaluate.set_defaults(func=_evaluate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

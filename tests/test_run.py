@@ -1,0 +1,185 @@
+"""Short runs of FRPO: each divergence, vectorized envs, Dict observations, VecNormalize, tensorboard, seeding."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+from sb3_frpo import FRPO, AlphaDivergence, Divergence, FixedLambda
+
+SMALL = dict(learning_starts=50, batch_size=32, buffer_size=2000, policy_kwargs=dict(net_arch=[32, 32]))
+
+
+def test_each_divergence_runs(divergence_name):
+    model = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence_name, seed=0, **SMALL)
+    model.learn(300)
+    assert model._n_updates > 0
+    assert np.isfinite(model.lambda_)
+    obs = model.get_env().reset()
+    action, _ = model.predict(obs, deterministic=True)
+    assert model.action_space.contains(action[0])
+
+
+def test_alpha_divergence_and_user_subclass():
+    class Chi2Scaled(Divergence):
+        """2·Pearson: f(x) = (x - 1)², f'(x) = 2(x - 1), (f*)'(y) = 1 + y/2, f*(y) = y + y²/4 on y > -2."""
+
+        def f(self, x):
+            return (x - 1) ** 2
+
+        def f_prime(self, x):
+            return 2 * (x - 1)
+
+        def conjugate(self, y):
+            return y + y**2 / 4
+
+        def conjugate_prime(self, y):
+            return 1 + y / 2
+
+        @property
+        def domain(self):
+            return (-2.0, float("inf"))
+
+    for div in (AlphaDivergence(1.5), Chi2Scaled()):
+        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=div, seed=0, **SMALL)
+        model.learn(200)
+        assert model.lambda_controller.sign == -1
+        assert model._n_updates > 0
+
+
+def test_lambda_moves_by_eq31_during_training():
+    model = FRPO("MlpPolicy", "Pendulum-v1", divergence="neyman", seed=0, **SMALL)
+    model.learn(300)
+    assert model.lambda_ != 0.0
+    fixed = FRPO("MlpPolicy", "Pendulum-v1", divergence="neyman", lambda_controller=FixedLambda(0.25), seed=0, **SMALL)
+    fixed.learn(300)
+    assert fixed.lambda_ == pytest.approx(0.25)
+    kl = FRPO("MlpPolicy", "Pendulum-v1", divergence="kl", lambda_init=0.5, seed=0, **SMALL)
+    kl.learn(300)
+    assert kl.lambda_ == pytest.approx(0.5)
+
+
+def test_logged_keys(tmp_path):
+    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(600, log_interval=1)
+    import csv
+
+    with open(tmp_path / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    keys = set(rows[-1])
+    for key in [
+        "train/actor_loss",
+        "train/critic_loss",
+        "train/value_loss",
+        "train/lambda",
+        "train/clip_ratio",
+        "train/weight_mean",
+        "train/weight_max",
+        "train/advantage_mean",
+    ]:
+        assert key in keys, key
+        assert np.isfinite(float(rows[-1][key]))
+    assert 0.0 <= float(rows[-1]["train/clip_ratio"]) <= 1.0
+    assert float(rows[-1]["train/weight_max"]) >= float(rows[-1]["train/weight_mean"])
+
+
+@pytest.mark.parametrize("vec_cls", ["dummy", "subproc"])
+def test_multiple_envs(vec_cls):
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv if vec_cls == "subproc" else DummyVecEnv)
+    model = FRPO("MlpPolicy", env, seed=0, **SMALL)
+    model.learn(400)
+    assert model.replay_buffer.n_envs == 2
+    # every finished episode has its returns in both columns
+    assert model.replay_buffer.episode_ends[:, 0].max() >= 0 and model.replay_buffer.episode_ends[:, 1].max() >= 0
+    env.close()
+
+
+def test_vec_normalize():
+    env = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1, seed=0), gamma=0.99)
+    model = FRPO("MlpPolicy", env, seed=0, **SMALL)
+    model.learn(300)
+    assert model._n_updates > 0
+
+
+class DictObsEnv(gym.Env):
+    """Pendulum with its observation split into a Dict."""
+
+    def __init__(self):
+        self.inner = gym.make("Pendulum-v1")
+        self.observation_space = spaces.Dict(
+            {"angle": spaces.Box(-1, 1, (2,), np.float32), "velocity": spaces.Box(-8, 8, (1,), np.float32)}
+        )
+        self.action_space = self.inner.action_space
+
+    def _split(self, obs):
+        return {"angle": obs[:2].astype(np.float32), "velocity": obs[2:].astype(np.float32)}
+
+    def reset(self, seed=None, options=None):
+        obs, info = self.inner.reset(seed=seed)
+        return self._split(obs), info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.inner.step(action)
+        return self._split(obs), r, term, trunc, info
+
+
+def test_multi_input_policy():
+    model = FRPO("MultiInputPolicy", DictObsEnv(), seed=0, **SMALL)
+    model.learn(300)
+    assert type(model.replay_buffer).__name__ == "DictMonteCarloReplayBuffer"
+    action, _ = model.predict(DictObsEnv().reset(seed=0)[0], deterministic=True)
+    assert action.shape == (1,)
+
+
+def test_tensorboard_and_progress_bar(tmp_path):
+    model = FRPO("MlpPolicy", "Pendulum-v1", tensorboard_log=str(tmp_path), seed=0, **SMALL)
+    model.learn(450, progress_bar=True, log_interval=1)
+    runs = list(tmp_path.glob("FRPO_*"))
+    assert runs and any(p.name.startswith("events.out.tfevents") for p in runs[0].iterdir())
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(runs[0]))
+    acc.Reload()
+    assert {"train/lambda", "train/clip_ratio", "train/actor_loss"} <= set(acc.Tags()["scalars"])
+
+
+def test_learn_with_float_timesteps():
+    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
+    model.learn(2e2)
+    assert model.num_timesteps == 200
+
+
+def test_same_seed_same_parameters():
+    def run():
+        model = FRPO("MlpPolicy", "Pendulum-v1", seed=3, **SMALL)
+        model.learn(200)
+        return th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone(), model.lambda_
+
+    (p1, l1), (p2, l2) = run(), run()
+    assert th.equal(p1, p2) and l1 == l2
+
+
+def test_deterministic_predict_is_the_mean():
+    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
+    obs = model.get_env().reset()
+    a1, _ = model.predict(obs, deterministic=True)
+    a2, _ = model.predict(obs, deterministic=True)
+    assert np.array_equal(a1, a2)
+    mean, _ = model.actor.mean_log_std(model.policy.obs_to_tensor(obs)[0])
+    assert np.allclose(a1, model.policy.unscale_action(mean.detach().numpy()), atol=1e-6)
+    samples = np.stack([model.predict(obs, deterministic=False)[0] for _ in range(20)])
+    assert samples.std() > 0
+
+
+def test_fixed_std_policy():
+    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **dict(SMALL, policy_kwargs=dict(net_arch=[16], fixed_std=0.4)))
+    model.learn(200)
+    assert th.allclose(model.actor.get_std(), th.tensor(0.4))
