@@ -16,6 +16,7 @@ from sb3_frpo.common.divergences import (
 )
 from sb3_frpo.common.lambda_controllers import ClipRatioController, FixedLambda, LambdaController
 from sb3_frpo.frpo import FRPO
+from sb3_frpo.offline import OfflineFRPO
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()
@@ -31,6 +32,7 @@ __all__ = [
     "Hellinger",
     "LambdaController",
     "MonteCarloReplayBuffer",
+    "OfflineFRPO",
     "Neyman",
     "Pearson",
     "ReverseKL",

@@ -316,10 +316,14 @@ class FRPO(OffPolicyAlgorithm):
             return advantages / (advantages.std(unbiased=False) + _EPS)
         return advantages
 
-    def _policy_weights(self, observations: PyTorchObs, actions: th.Tensor, values: th.Tensor) -> tuple[th.Tensor, Weights]:
+    def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""
+        with th.no_grad():
+            return th.cat(self.critic_target(observations, actions), dim=1)
+
+    def _policy_weights(self, q_targets: th.Tensor, values: th.Tensor) -> tuple[th.Tensor, Weights]:
         """Algorithm 1, lines 8-11: advantage (Eq. 32), y, clipping, weights, then the λ update (Eq. 31)."""
         with th.no_grad():
-            q_targets = th.cat(self.critic_target(observations, actions), dim=1)
             advantages = advantage(q_targets, values.detach())  # Eq. (32)
             weights = regression_weights(
                 self._scale_advantages(advantages),
@@ -396,7 +400,8 @@ class FRPO(OffPolicyAlgorithm):
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
             values = self.value_net(data.observations)
-            advantages, weights = self._policy_weights(data.observations, data.actions, values)
+            q_targets = self._target_q_values(data.observations, data.actions)
+            advantages, weights = self._policy_weights(q_targets, values)
 
             with th.no_grad():
                 # One forward of V̂ for the Q target's s' and the truncation bootstrap's s_{T+1}

@@ -1,0 +1,432 @@
+"""OfflineFRPO: fRPO as the policy-extraction step of IQL, trained on a fixed dataset (Sec. 3.5, Eq. 35, Sec. 4.2)."""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections import deque
+from typing import Any, NamedTuple, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import configure_logger, update_learning_rate
+
+from sb3_frpo.common.divergences import Divergence
+from sb3_frpo.common.lambda_controllers import LambdaController
+from sb3_frpo.common.objectives import (
+    DEFAULT_CLIP_MARGIN,
+    IQL_MAX_WEIGHT,
+    advantage,
+    check_finite_scalar,
+    expectile_loss,
+)
+from sb3_frpo.datasets.core import Dataset, DatasetError, load_dataset
+from sb3_frpo.frpo.frpo import FRPO, check_action_space
+from sb3_frpo.frpo.policies import FRPOPolicy
+
+SelfOfflineFRPO = TypeVar("SelfOfflineFRPO", bound="OfflineFRPO")
+
+#: IQL clips dataset actions to ±(1 - 1e-5) before computing log-likelihoods (ikostrikov/implicit_q_learning).
+ACTION_CLIP = 1.0 - 1e-5
+#: IQL's locomotion reward scaling: rewards · 1000 / (max episode return - min episode return).
+IQL_RETURN_RANGE = 1000.0
+REWARD_SCALINGS = ("iql", "none")
+ACTOR_LR_SCHEDULES = ("cosine", "constant")
+
+
+class OfflineSamples(NamedTuple):
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+
+
+class OfflineSampler:
+    """
+    The dataset as tensors on the model's device, sampled uniformly with torch's generator (seeded by SB3's
+    ``set_random_seed``), so a gradient step never goes through numpy or the host.
+
+    :param dataset: the transitions
+    :param action_space: the Box the actions are scaled from to [-1, 1]
+    :param device: torch device
+    :param reward_scale: factor applied to every reward
+    """
+
+    def __init__(self, dataset: Dataset, action_space: Any, device: th.device, reward_scale: float = 1.0):
+        low, high = action_space.low, action_space.high
+        scaled = 2.0 * (dataset.actions - low) / (high - low) - 1.0
+        self.size = len(dataset)
+        self.device = device
+        self.observations = th.as_tensor(dataset.observations, dtype=th.float32, device=device)
+        self.next_observations = th.as_tensor(dataset.next_observations, dtype=th.float32, device=device)
+        self.actions = th.as_tensor(np.clip(scaled, -ACTION_CLIP, ACTION_CLIP), dtype=th.float32, device=device)
+        self.rewards = th.as_tensor(dataset.rewards * reward_scale, dtype=th.float32, device=device).reshape(-1, 1)
+        # Time-limit ends are not terminals (IQL): only terminals stop the bootstrap of Eq. (34).
+        self.dones = th.as_tensor(dataset.terminals, dtype=th.float32, device=device).reshape(-1, 1)
+
+    def sample(self, batch_size: int) -> OfflineSamples:
+        idx = th.randint(0, self.size, (batch_size,), device=self.device)
+        return OfflineSamples(
+            self.observations[idx], self.actions[idx], self.next_observations[idx], self.dones[idx], self.rewards[idx]
+        )
+
+
+def iql_reward_scale(dataset: Dataset) -> float:
+    """IQL's locomotion scaling ``1000 / (max - min episode return)`` (1.0 when all episodes return the same)."""
+    returns = dataset.episode_returns()
+    spread = float(returns.max() - returns.min()) if len(returns) else 0.0
+    if spread <= 0:
+        warnings.warn("all episodes have the same return: reward_scaling='iql' leaves rewards unscaled", stacklevel=3)
+        return 1.0
+    return IQL_RETURN_RANGE / spread
+
+
+class _GradientStepProgressBar(ProgressBarCallback):
+    """SB3's progress bar, advanced by one per gradient step (there is no training env to count)."""
+
+    def _on_step(self) -> bool:
+        self.pbar.update(1)
+        return True
+
+
+class OfflineFRPO(FRPO):
+    """
+    Offline fRPO: IQL (Kostrikov et al., 2022) with fRPO's policy extraction, trained on a fixed dataset.
+
+    Each gradient step (Algorithm 1 with the offline branch):
+
+    1. ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32), ``y = (A - λ)/τ`` clipped into ``dom f*``, λ by Eq. (31);
+    2. V by the expectile loss ``E[L_ρ2(min_i Q̂_i(s, a) - V(s))]`` (Eq. 35, expectile ρ = 0.7);
+    3. the critics on ``r + γ(1 - terminal)V̂(s')`` (Eq. 34), then Polyak updates of Q̂ and V̂;
+    4. the policy by the f-weighted log-likelihood of the dataset actions (Eq. 27).
+
+    With ``divergence="kl"`` and ``temperature=1/3`` this is IQL's policy extraction ``exp(3·A)``. What IQL does that
+    the paper does not mention is an argument, IQL's choice by default:
+
+    - ``reward_scaling="iql"``: rewards · 1000 / (max - min episode return), IQL's locomotion rule (``"none"`` or a
+      number for a fixed factor);
+    - ``actor_lr_schedule="cosine"``: the actor's learning rate decays on a cosine over ``learn``'s budget
+      (``"constant"`` to keep it);
+    - ``max_weight=100``: the weight cap (IQL's ``EXP_ADV_MAX``); dataset actions are clipped to ±(1 - 1e-5);
+    - ``advantage_normalization="none"``: raw advantages, as IQL (τ = 1/15 is on the scaled-reward advantage).
+
+    ``learn(total_timesteps)`` counts gradient steps; ``num_timesteps`` is the number of gradient steps done, so
+    callbacks' frequencies (``EvalCallback(eval_freq=...)``, ``CheckpointCallback(save_freq=...)``) are in gradient
+    steps too.
+
+    :param policy: The policy model to use (MlpPolicy)
+    :param env: an env for evaluation whose spaces match the dataset, or ``None`` when the dataset carries its spaces
+    :param dataset: a D4RL-style ``.hdf5``/``.npz`` path, a local Minari dataset (id or object), a dict of arrays, an
+        SB3 ``ReplayBuffer`` or a file written by ``save_replay_buffer``, or a :class:`~sb3_frpo.datasets.Dataset`
+    :param learning_rate: learning rate of Adam for all networks (3e-4, IQL's)
+    :param batch_size: Minibatch size for each gradient update
+    :param tau: Polyak coefficient of the target networks (0.005, IQL's)
+    :param gamma: the discount factor
+    :param divergence: the f-divergence; ``"reverse_kl"`` by default (the paper's offline pick, Table 3)
+    :param temperature: τ > 0; the paper uses 1/15 offline (1/3 for KL, IQL's)
+    :param target_clip_ratio: C_target in (0, 1); the paper uses 0.15
+    :param lambda_lr: β of Eq. (31)
+    :param lambda_init: initial λ
+    :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController`; Eq. (31) by default
+    :param expectile: ρ of Eq. (35) in (0, 1); 0.7 as IQL
+    :param clip_margin: ε > 0 below an upper domain bound
+    :param max_weight: cap on the regression weight (None: no cap)
+    :param advantage_normalization: ``"none"`` (default), ``"batch_std"`` or ``"running_std"``
+    :param reward_scaling: ``"iql"``, ``"none"`` or a positive factor
+    :param actor_lr_schedule: ``"cosine"`` or ``"constant"``
+    :param target_update_interval: update the targets every this many gradient steps
+    :param stats_window_size: Window size for the rollout logging
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...)
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    def __init__(
+        self,
+        policy: str | type[FRPOPolicy],
+        env: GymEnv | str | None = None,
+        dataset: Any = None,
+        learning_rate: float | Schedule = 3e-4,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        divergence: str | float | Divergence = "reverse_kl",
+        temperature: float = 1.0 / 15.0,
+        target_clip_ratio: float = 0.15,
+        lambda_lr: float = 0.1,
+        lambda_init: float = 0.0,
+        lambda_controller: LambdaController | None = None,
+        expectile: float = 0.7,
+        clip_margin: float = DEFAULT_CLIP_MARGIN,
+        max_weight: float | None = IQL_MAX_WEIGHT,
+        advantage_normalization: str = "none",
+        reward_scaling: str | float = "iql",
+        actor_lr_schedule: str = "cosine",
+        target_update_interval: int = 1,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        self._init_frpo_hyperparameters(
+            divergence=divergence,
+            temperature=temperature,
+            target_clip_ratio=target_clip_ratio,
+            lambda_lr=lambda_lr,
+            lambda_init=lambda_init,
+            lambda_controller=lambda_controller,
+            clip_margin=clip_margin,
+            max_weight=max_weight,
+            advantage_normalization=advantage_normalization,
+        )
+        check_finite_scalar("expectile", expectile, 0.0, 1.0)
+        if isinstance(reward_scaling, str):
+            if reward_scaling not in REWARD_SCALINGS:
+                raise ValueError(
+                    f"unknown reward_scaling {reward_scaling!r}; choose one of {list(REWARD_SCALINGS)} or a positive number"
+                )
+        else:
+            check_finite_scalar("reward_scaling", reward_scaling, 0.0)
+        if actor_lr_schedule not in ACTOR_LR_SCHEDULES:
+            raise ValueError(f"unknown actor_lr_schedule {actor_lr_schedule!r}; choose one of {list(ACTOR_LR_SCHEDULES)}")
+        if not isinstance(target_update_interval, int) or target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        OffPolicyAlgorithm.__init__(
+            self,
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=0,
+            learning_starts=0,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=1,
+            gradient_steps=1,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            use_sde=False,
+            sde_support=False,
+            supported_action_spaces=None,
+            support_multi_env=True,
+        )
+        self.expectile = float(expectile)
+        self.reward_scaling = reward_scaling
+        self.actor_lr_schedule = actor_lr_schedule
+        self.target_update_interval = target_update_interval
+        self.reward_scale = 1.0
+        self._sampler: OfflineSampler | None = None
+        if dataset is not None:
+            self._read_dataset(dataset)
+        if _init_setup_model:
+            if getattr(self, "observation_space", None) is None:
+                raise ValueError("OfflineFRPO needs a dataset (or an env) to know its observation and action spaces")
+            self._setup_model()
+
+    # ------------------------------------------------------------------ data
+
+    def _read_dataset(self, source: Any) -> Dataset:
+        dataset = load_dataset(source, env=self.env)
+        if self.env is None:
+            if dataset.observation_space is None or dataset.action_space is None:
+                raise DatasetError(
+                    "the dataset carries no observation/action spaces (a dict or file without them): pass env= "
+                    "to OfflineFRPO so its spaces are used"
+                )
+            if getattr(self, "observation_space", None) is None:
+                self.observation_space = dataset.observation_space
+                self.action_space = dataset.action_space
+            else:
+                dataset.check_spaces(self.observation_space, self.action_space, source="dataset vs model")
+        check_action_space(self.action_space, type(self).__name__)
+        if self.env is None and dataset.env_id:
+            self._recover_env(dataset.env_id)
+        if isinstance(self.reward_scaling, str):
+            self.reward_scale = iql_reward_scale(dataset) if self.reward_scaling == "iql" else 1.0
+        else:
+            self.reward_scale = float(self.reward_scaling)
+        self._dataset = dataset
+        self._sampler = OfflineSampler(dataset, self.action_space, self.device, self.reward_scale)
+        return dataset
+
+    def _recover_env(self, env_id: str) -> None:
+        """Make the dataset's env (as Minari's ``recover_environment``) for evaluation and SB3's callbacks."""
+        import gymnasium as gym
+
+        try:
+            env = gym.make(env_id)
+        except Exception as e:  # noqa: BLE001  (gymnasium raises several types for a missing env)
+            warnings.warn(f"could not make the dataset's env {env_id!r} ({e}); pass env= to use callbacks", stacklevel=3)
+            return
+        if getattr(self, "n_envs", None) is None:
+            self.n_envs = 1
+        self.set_env(env)
+
+    def set_dataset(self, dataset: Any) -> None:
+        """Use ``dataset`` (any form accepted by the constructor) from now on; its spaces must match the model's."""
+        self._read_dataset(dataset)
+
+    @property
+    def dataset(self) -> Dataset | None:
+        """The loaded dataset (not saved with the model)."""
+        return getattr(self, "_dataset", None)
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
+        self.policy = self.policy.to(self.device)
+        self._convert_train_freq()
+        self._create_aliases()
+        self._setup_frpo_state()
+
+    def _update_actor_learning_rate(self) -> None:
+        lr = self.lr_schedule(self._current_progress_remaining)
+        if self.actor_lr_schedule == "cosine":
+            # IQL: optax.cosine_decay_schedule over the training budget
+            lr = lr * 0.5 * (1.0 + math.cos(math.pi * (1.0 - self._current_progress_remaining)))
+        update_learning_rate(self.actor.optimizer, lr)
+        self.logger.record("train/actor_learning_rate", lr)
+
+    # ------------------------------------------------------------------ the update
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        if self._sampler is None:
+            raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.critic.optimizer, self.value_net.optimizer])
+        self._update_actor_learning_rate()
+        for _ in range(gradient_steps):
+            data = self._sampler.sample(batch_size)
+            values = self.value_net(data.observations)
+            q_targets = self._target_q_values(data.observations, data.actions)
+            advantages, weights = self._policy_weights(q_targets, values)
+            value_loss = expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
+            self.value_net.optimizer.zero_grad()
+            value_loss.backward()
+            self.value_net.optimizer.step()
+            with th.no_grad():
+                next_values = self.value_target(data.next_observations)
+            critic_loss_ = self._update_critic(data.observations, data.actions, data.rewards, data.dones, next_values)
+            self._n_updates += 1
+            self._update_targets()
+            actor_loss = self._update_actor(data.observations, data.actions, weights.weights)
+            self._record_step(actor_loss, critic_loss_, value_loss.detach(), advantages, weights)
+
+    # ------------------------------------------------------------------ learn
+
+    def _setup_offline_learn(
+        self, total_timesteps: int, callback: MaybeCallback, reset_num_timesteps: bool, tb_log_name: str, progress_bar: bool
+    ) -> tuple[int, BaseCallback]:
+        """SB3's ``_setup_learn`` without the env reset: counters, logger, callbacks."""
+        self.start_time = time.time_ns()
+        if self.ep_info_buffer is None or reset_num_timesteps:
+            self.ep_info_buffer = deque(maxlen=self._stats_window_size)
+            self.ep_success_buffer = deque(maxlen=self._stats_window_size)
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+            self._episode_num = 0
+        else:
+            total_timesteps += self.num_timesteps
+        self._total_timesteps = total_timesteps
+        self._num_timesteps_at_start = self.num_timesteps
+        if not self._custom_logger:
+            self._logger = configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
+        callback = self._init_callback(callback, progress_bar=False)
+        if progress_bar:
+            from stable_baselines3.common.callbacks import CallbackList
+
+            bar = _GradientStepProgressBar()
+            bar.init_callback(self)
+            callback = CallbackList([callback, bar])
+            callback.init_callback(self)
+        return total_timesteps, callback
+
+    def learn(  # type: ignore[override]
+        self: SelfOfflineFRPO,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1000,
+        tb_log_name: str = "OfflineFRPO",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfOfflineFRPO:
+        """
+        Train for ``total_timesteps`` gradient steps on the dataset.
+
+        :param total_timesteps: number of gradient steps
+        :param callback: callback(s) called after every gradient step
+        :param log_interval: dump the logs every this many gradient steps
+        :param tb_log_name: the name of the run for TensorBoard logging
+        :param reset_num_timesteps: whether to reset the gradient-step counter
+        :param progress_bar: display a progress bar (tqdm and rich)
+        """
+        if self._sampler is None:
+            raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
+        total_timesteps, callback = self._setup_offline_learn(
+            int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_timesteps:
+            self.train(gradient_steps=1, batch_size=self.batch_size)
+            self.num_timesteps += 1
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            if log_interval and self.num_timesteps % log_interval == 0:
+                self.dump_logs()
+        callback.on_training_end()
+        return self
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_sampler", "_dataset"]
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls,
+        path: Any,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        dataset: Any = None,
+        **kwargs: Any,
+    ) -> OfflineFRPO:
+        """SB3's ``load``, plus ``dataset=`` to keep training (the dataset itself is never saved in the model)."""
+        model = super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
+        model._sampler = None
+        if dataset is not None:
+            model.set_dataset(dataset)
+        return model  # type: ignore[return-value]
+
+    def save_replay_buffer(self, path: Any) -> None:
+        raise NotImplementedError("OfflineFRPO has no replay buffer: its data is the dataset (see sb3_frpo.datasets)")
