@@ -1,0 +1,84 @@
+# FRPO hyperparameters in the RL Zoo's format (python -m sb3_frpo.zoo train --algo frpo --env ENV).
+# The paper's online settings everywhere: temperature (tau in the paper) 1.0, target_clip_ratio (C_target) 0.15,
+# lambda_lr (beta) 0.1, and Pearson, the divergence the paper found best online (Table 2). Everything else is FRPO's
+# constructor default (see the FRPO docstring), which follows AWR where the paper is silent.
+# Numbers are written so that PyYAML reads them as numbers (!!float for exponents).
+
+default:
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+
+# Classic control
+Pendulum-v1:
+  n_timesteps: 20000
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+
+MountainCarContinuous-v0:
+  n_timesteps: 50000
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+  learning_starts: 1000
+
+LunarLanderContinuous-v3:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+  learning_starts: 10000
+  batch_size: 256
+
+InvertedPendulum-v5:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+  learning_starts: 1000
+
+InvertedDoublePendulum-v5:
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+  learning_starts: 1000
+
+# MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries
+HalfCheetah-v5: &mujoco-defaults
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  temperature: 1.0
+  target_clip_ratio: 0.15
+  lambda_lr: 0.1
+  learning_starts: 10000
+  batch_size: 256
+  learning_rate: !!float 3e-4
+
+Hopper-v5:
+  <<: *mujoco-defaults
+
+Walker2d-v5:
+  <<: *mujoco-defaults
+
+Ant-v5:
+  <<: *mujoco-defaults
+
+Humanoid-v5:
+  <<: *mujoco-defaults
+  n_timesteps: !!float 2e6

@@ -1,0 +1,171 @@
+"""
+RL Zoo (rl_zoo3) integration, the way SBX registers its algorithms: FRPO is added to the zoo's ``ALGOS`` and its
+Optuna samplers at run time, without touching rl_zoo3's files.
+
+    python -m sb3_frpo.zoo train --algo frpo --env Hopper-v5 -f logs/ --seed 1
+    python -m sb3_frpo.zoo enjoy --algo frpo --env Hopper-v5 -f logs/
+    python -m sb3_frpo.zoo train --algo frpo --env Pendulum-v1 -optimize --n-trials 20 \\
+        --storage logs/frpo.log --study-name frpo-pendulum
+    python -m sb3_frpo.zoo plot_train --algo frpo --env Hopper-v5 -f logs/
+
+Every flag is rl_zoo3's own and goes to its ExperimentManager unchanged; when ``--algo frpo`` is given without
+``--conf-file``, the hyperparameters come from the ``frpo.yml`` shipped in this package.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+HYPERPARAMS_DIR = os.path.join(os.path.dirname(__file__), "hyperparams")
+ZOO_ALGOS = {"frpo": "frpo.yml"}
+
+#: Keys of a zoo yaml entry that the ExperimentManager consumes itself (not FRPO arguments).
+ZOO_KEYS = {
+    "n_timesteps",
+    "policy",
+    "n_envs",
+    "normalize",
+    "normalize_kwargs",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "callback",
+    "env_kwargs",
+    "eval_env_kwargs",
+    "monitor_kwargs",
+    "noise_type",
+    "noise_std",
+    "n_eval_envs",
+}
+
+
+def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler for FRPO: the divergence, the paper's τ and C_target, and the usual off-policy knobs.
+    Returned in the zoo's form (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
+    """
+    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+    params = {
+        "divergence": trial.suggest_categorical("divergence", ["pearson", "kl", "neyman", "reverse_kl", "hellinger"]),
+        "temperature": trial.suggest_float("temperature", 0.05, 5.0, log=True),
+        "target_clip_ratio": trial.suggest_float("target_clip_ratio", 0.05, 0.35),
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 2e-3, log=True),
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 6, 10),
+        "train_freq": trial.suggest_int("train_freq", 1, 8),
+        "tau": trial.suggest_float("tau", 0.001, 0.08, log=True),
+        "net_arch": trial.suggest_categorical("net_arch", ["small", "medium", "big"]),
+    }
+    trial.set_user_attr("gamma", 1 - params["one_minus_gamma"])
+    trial.set_user_attr("batch_size", 2 ** params["batch_size_pow"])
+    return convert_offpolicy_params(params)
+
+
+def convert_frpo_params(params: dict[str, Any]) -> dict[str, Any]:
+    """Turn a stored trial's parameters back into FRPO arguments (for ``--trial-id``)."""
+    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+    return convert_offpolicy_params(params)
+
+
+def register() -> None:
+    """Add FRPO to rl_zoo3's algorithms and Optuna samplers (idempotent)."""
+    import rl_zoo3
+    import rl_zoo3.hyperparams_opt as hyperparams_opt
+
+    from sb3_frpo import FRPO
+
+    # rl_zoo3.ALGOS is the dict that train, enjoy and the ExperimentManager all import: update it in place.
+    rl_zoo3.ALGOS["frpo"] = FRPO
+    hyperparams_opt.HYPERPARAMS_SAMPLER["frpo"] = sample_frpo_params
+    hyperparams_opt.HYPERPARAMS_CONVERTER["frpo"] = convert_frpo_params
+
+
+def _flag_value(argv: Sequence[str], *names: str) -> str | None:
+    for i, arg in enumerate(argv):
+        for name in names:
+            if arg == name and i + 1 < len(argv):
+                return argv[i + 1]
+            if arg.startswith(name + "="):
+                return arg.split("=", 1)[1]
+    return None
+
+
+def check_yaml_entry(conf_file: str, env_id: str, algo: str = "frpo") -> None:
+    """
+    Check that the entry for ``env_id`` (or ``default``) names only FRPO arguments and zoo keys.
+
+    :raises ValueError: naming the file, the entry and the unknown keys, with the allowed ones
+    """
+    import yaml
+
+    from sb3_frpo import FRPO
+
+    with open(conf_file) as f:
+        entries = yaml.safe_load(f)
+    if not isinstance(entries, dict):
+        raise ValueError(f"{conf_file}: expected a mapping of env ids to hyperparameters, got {type(entries).__name__}")
+    name = env_id if env_id in entries else "default"
+    entry = entries.get(name)
+    if entry is None:
+        return  # the zoo reports the missing entry itself
+    allowed = set(inspect.signature(FRPO.__init__).parameters) - {"self", "env", "_init_setup_model"}
+    unknown = sorted(set(entry) - allowed - ZOO_KEYS)
+    if unknown:
+        raise ValueError(
+            f"{conf_file} [{name}]: unknown hyperparameter(s) {unknown} for {algo}; "
+            f"FRPO takes {sorted(allowed)}, and the zoo reads {sorted(ZOO_KEYS)}"
+        )
+    for key in ("temperature", "target_clip_ratio", "lambda_lr", "learning_rate"):
+        if key in entry and isinstance(entry[key], str) and not entry[key].startswith("lin_"):
+            raise ValueError(
+                f"{conf_file} [{name}]: {key} is the string {entry[key]!r}; write a number (use !!float for 1e-3 forms)"
+            )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    scripts = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
+    if not argv or argv[0] not in scripts:
+        print(__doc__)
+        print(f"usage: python -m sb3_frpo.zoo {{{','.join(scripts)}}} [rl_zoo3 arguments]", file=sys.stderr)
+        return 2
+    script, args = argv[0], argv[1:]
+    register()
+    algo = _flag_value(args, "--algo")
+    if script == "train" and algo in ZOO_ALGOS:
+        conf = _flag_value(args, "--conf-file", "-conf", "--conf")
+        if conf is None:
+            conf = os.path.join(HYPERPARAMS_DIR, ZOO_ALGOS[algo])
+            args += ["--conf-file", conf]
+        env_id = _flag_value(args, "--env") or "CartPole-v1"
+        if conf.endswith((".yml", ".yaml")) and os.path.isfile(conf):
+            try:
+                check_yaml_entry(conf, env_id, algo)
+            except ValueError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
+
+    sys.argv = [f"rl_zoo3 {script}", *args]
+    if script == "train":
+        from rl_zoo3.train import train
+
+        train()
+    elif script == "enjoy":
+        from rl_zoo3.enjoy import enjoy
+
+        enjoy()
+    else:  # the zoo's plotting scripts (they need its plotting extras: matplotlib, seaborn, pandas)
+        import rl_zoo3.plots
+
+        getattr(rl_zoo3.plots, script)()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

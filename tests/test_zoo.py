@@ -1,0 +1,100 @@
+"""RL Zoo integration end to end with the real rl_zoo3 and Optuna: train, enjoy, -params, bad yaml, distributed tuning."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import optuna
+import pytest
+import yaml
+
+from sb3_frpo import FRPO
+from sb3_frpo.zoo import HYPERPARAMS_DIR, check_yaml_entry
+
+pytest.importorskip("rl_zoo3")
+
+
+def zoo(*args, cwd, timeout=300):
+    env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_frpo.zoo", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_yaml_ships_with_the_package_and_reads_numbers():
+    path = os.path.join(HYPERPARAMS_DIR, "frpo.yml")
+    with open(path) as f:
+        entries = yaml.safe_load(f)
+    for env_id in ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5", "Pendulum-v1", "InvertedPendulum-v5"]:
+        entry = entries[env_id]
+        assert entry["divergence"] == "pearson"
+        assert entry["temperature"] == 1.0 and entry["target_clip_ratio"] == 0.15 and entry["lambda_lr"] == 0.1
+        assert isinstance(entry["n_timesteps"], (int, float)) and not isinstance(entry["n_timesteps"], bool)
+        check_yaml_entry(path, env_id)
+    assert entries["Hopper-v5"]["n_timesteps"] == 1e6
+
+
+def test_train_params_enjoy(tmp_path):
+    result = zoo(
+        "train", "--algo", "frpo", "--env", "Pendulum-v1", "-f", "logs", "-n", "300", "--eval-freq", "150",
+        "--eval-episodes", "1", "--seed", "3", "--tensorboard-log", "tb", "--save-freq", "150",
+        "-params", "learning_starts:50", "batch_size:32", "temperature:0.5", "divergence:'neyman'",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = tmp_path / "logs" / "frpo" / "Pendulum-v1_1"
+    assert (run / "Pendulum-v1.zip").exists() and (run / "best_model.zip").exists()
+    assert (run / "rl_model_150_steps.zip").exists()
+    assert (run / "evaluations.npz").exists() and list((tmp_path / "tb" / "Pendulum-v1").glob("FRPO_*"))
+    with open(run / "Pendulum-v1" / "config.yml") as f:
+        saved = dict(yaml.load(f, Loader=yaml.UnsafeLoader))
+    assert saved["temperature"] == 0.5 and saved["divergence"] == "neyman"
+    model = FRPO.load(run / "Pendulum-v1.zip")
+    # the -params overrides reached the model
+    assert model.temperature == 0.5 and model.divergence.name == "neyman" and model.batch_size == 32
+    assert model.num_timesteps == 300
+
+    result = zoo("enjoy", "--algo", "frpo", "--env", "Pendulum-v1", "-f", "logs", "-n", "250", "--no-render", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Mean reward" in result.stdout or "Episode Reward" in result.stdout
+
+
+def test_bad_yaml_key_fails_clearly(tmp_path):
+    conf = tmp_path / "bad.yml"
+    conf.write_text("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  temprature: 0.5\n")
+    result = zoo("train", "--algo", "frpo", "--env", "Pendulum-v1", "--conf-file", str(conf), "-f", "logs", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "unknown hyperparameter(s) ['temprature'] for frpo" in result.stderr
+    conf.write_text("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  temperature: 1e-3\n")
+    result = zoo("train", "--algo", "frpo", "--env", "Pendulum-v1", "--conf-file", str(conf), "-f", "logs", cwd=tmp_path)
+    assert result.returncode == 2 and "temperature is the string '1e-3'" in result.stderr
+
+
+def test_two_workers_share_one_study(tmp_path):
+    """Distributed tuning is the zoo's own: two processes, one journal storage, one study holding both."""
+    storage = str(tmp_path / "frpo_study.log")
+    args = [
+        "train", "--algo", "frpo", "--env", "Pendulum-v1", "-optimize", "--n-trials", "1", "--storage", storage,
+        "--study-name", "frpo-pendulum", "-n", "150", "--sampler", "random", "--pruner", "none",
+        "--n-evaluations", "1", "--eval-episodes", "1", "-f", "logs", "-params", "learning_starts:50",
+    ]
+    env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
+    workers = [
+        subprocess.Popen(
+            [sys.executable, "-m", "sb3_frpo.zoo", *args, "--seed", str(seed)],
+            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        for seed in (1, 2)
+    ]
+    outputs = [w.communicate(timeout=400) for w in workers]
+    for w, (out, err) in zip(workers, outputs):
+        assert w.returncode == 0, err[-3000:]
+    study = optuna.load_study(
+        study_name="frpo-pendulum",
+        storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)),
+    )
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 2  # one per worker, in the same study
+    assert all(np.isfinite(t.value) for t in complete)
+    assert all("divergence" in t.params and "temperature" in t.params for t in complete)
