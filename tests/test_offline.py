@@ -108,8 +108,9 @@ def test_reward_scaling_and_action_clip(data):
 def test_cosine_actor_learning_rate(data):
     model = OfflineFRPO("MlpPolicy", None, dataset=data, seed=0, **SMALL)
     model.learn(100)
-    assert model.actor.optimizer.param_groups[0]["lr"] < 1e-6
-    assert model.critic.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4)
+    groups = {g["name"]: g for g in model.policy.optimizer.param_groups}
+    assert groups["actor"]["lr"] < 1e-6
+    assert groups["critic"]["lr"] == pytest.approx(3e-4) and groups["value"]["lr"] == pytest.approx(3e-4)
 
 
 def test_callbacks_count_gradient_steps(tmp_path, data):

@@ -27,7 +27,8 @@ def test_save_load_keeps_predictions_and_lambda(tmp_path, divergence):
     assert isinstance(loaded.lambda_controller, ClipRatioController)
     assert loaded.lambda_controller.target_clip_ratio == 0.15
     # optimizer state came back (Adam's step count)
-    assert len(loaded.actor.optimizer.state) > 0
+    assert len(loaded.policy.optimizer.state) > 0
+    assert [g["name"] for g in loaded.policy.optimizer.param_groups] == ["actor", "critic", "value"]
     # and training goes on
     loaded.learn(100, reset_num_timesteps=False)
 

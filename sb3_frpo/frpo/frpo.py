@@ -33,7 +33,15 @@ from sb3_frpo.common.objectives import (
     update_running_variance,
     weighted_log_likelihood_loss,
 )
-from sb3_frpo.frpo.policies import CnnPolicy, FRPOPolicy, GaussianActor, MlpPolicy, MultiInputPolicy, ValueNetwork
+from sb3_frpo.frpo.policies import (
+    CnnPolicy,
+    FRPOPolicy,
+    GaussianActor,
+    MlpPolicy,
+    MultiInputPolicy,
+    ValueNetwork,
+    critic_q_values,
+)
 
 SelfFRPO = TypeVar("SelfFRPO", bound="FRPO")
 
@@ -284,6 +292,8 @@ class FRPO(OffPolicyAlgorithm):
             self.adv_running_var = th.ones((), device=self.device)
             self.adv_update_count = th.zeros((), device=self.device)
         self._train_stats = TrainStats()
+        self._online_params = [*self.critic.parameters(), *self.value_net.parameters()]
+        self._target_params = [*self.critic_target.parameters(), *self.value_target.parameters()]
         self.batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
             self.value_net, ["running_"]
         )
@@ -319,7 +329,7 @@ class FRPO(OffPolicyAlgorithm):
     def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""
         with th.no_grad():
-            return th.cat(self.critic_target(observations, actions), dim=1)
+            return critic_q_values(self.critic_target, observations, actions)
 
     def _policy_weights(self, q_targets: th.Tensor, values: th.Tensor) -> tuple[th.Tensor, Weights]:
         """Algorithm 1, lines 8-11: advantage (Eq. 32), y, clipping, weights, then the λ update (Eq. 31)."""
@@ -336,41 +346,43 @@ class FRPO(OffPolicyAlgorithm):
             self.lambda_controller.update(weights.clip_ratio)  # Eq. (31)
         return advantages, weights
 
-    def _update_value(self, values: th.Tensor, returns: th.Tensor, mask: th.Tensor | None) -> th.Tensor:
+    def _value_loss(self, values: th.Tensor, returns: th.Tensor, mask: th.Tensor | None) -> th.Tensor:
         """Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33)."""
-        value_loss = monte_carlo_value_loss(values, returns, mask)  # Eq. (33)
-        self.value_net.optimizer.zero_grad()
-        value_loss.backward()
-        self.value_net.optimizer.step()
-        return value_loss.detach()
+        return monte_carlo_value_loss(values, returns, mask)  # Eq. (33)
 
-    def _update_critic(
+    def _critic_loss(
         self, observations: PyTorchObs, actions: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_values: th.Tensor
     ) -> th.Tensor:
         """Algorithm 1, line 13: twin critics on ``r + γ(1 - done)V̂(s')``, Eq. (34)."""
         target = q_target(rewards, dones, next_values, self.gamma)  # Eq. (34)
-        q_values = th.cat(self.critic(observations, actions), dim=1)
-        loss = critic_loss(q_values, target)  # Eq. (34)
-        self.critic.optimizer.zero_grad()
-        loss.backward()
-        self.critic.optimizer.step()
-        return loss.detach()
+        return critic_loss(critic_q_values(self.critic, observations, actions), target)  # Eq. (34)
+
+    def _actor_loss(self, observations: PyTorchObs, actions: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        """Algorithm 1, line 15: the f-weighted log-likelihood of Eq. (27)."""
+        return weighted_log_likelihood_loss(self.actor.log_prob(observations, actions), weights)  # Eq. (27)
+
+    def _optimize(self, value_loss: th.Tensor, critic_loss_: th.Tensor, actor_loss: th.Tensor) -> None:
+        """
+        Algorithm 1, lines 12, 13 and 15 in one step: the three losses touch disjoint parameters and their targets carry
+        no gradient, so one backward of their sum gives each network exactly its own loss's gradient.
+        """
+        self.policy.optimizer.zero_grad(set_to_none=True)
+        (value_loss + critic_loss_ + actor_loss).backward()
+        self.policy.optimizer.step()
 
     def _update_targets(self) -> None:
         """Algorithm 1, line 14: exponential moving average of Q̂ and V̂ (SB3's Polyak ``tau``)."""
         if self._n_updates % self.target_update_interval == 0:
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            polyak_update(self.value_net.parameters(), self.value_target.parameters(), self.tau)
+            with th.no_grad():
+                th._foreach_lerp_(self._target_params, self._online_params, self.tau)
             polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
-    def _update_actor(self, observations: PyTorchObs, actions: th.Tensor, weights: th.Tensor) -> th.Tensor:
-        """Algorithm 1, line 15: the f-weighted log-likelihood of Eq. (27)."""
-        log_prob = self.actor.log_prob(observations, actions)
-        loss = weighted_log_likelihood_loss(log_prob, weights)  # Eq. (27)
-        self.actor.optimizer.zero_grad()
-        loss.backward()
-        self.actor.optimizer.step()
-        return loss.detach()
+    def _update_learning_rates(self) -> None:
+        """SB3's learning-rate schedule on every parameter group (logged as ``train/learning_rate``)."""
+        lr = self.lr_schedule(self._current_progress_remaining)
+        self.logger.record("train/learning_rate", lr)
+        for group in self.policy.optimizer.param_groups:
+            group["lr"] = lr
 
     def _record_step(
         self,
@@ -395,27 +407,33 @@ class FRPO(OffPolicyAlgorithm):
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer, self.value_net.optimizer])
+        self._update_learning_rates()
 
         for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
-            values = self.value_net(data.observations)
-            q_targets = self._target_q_values(data.observations, data.actions)
-            advantages, weights = self._policy_weights(q_targets, values)
+            self._train_step(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))  # Algorithm 1, line 7
 
-            with th.no_grad():
-                # One forward of V̂ for the Q target's s' and the truncation bootstrap's s_{T+1}
-                next_values, bootstrap_values = self.value_target(
-                    concat_obs(data.next_observations, data.bootstrap_observations)
-                ).chunk(2)
-                returns = data.returns + data.bootstrap_discounts * bootstrap_values  # G(s) of Eq. (33)
+    def _train_step(self, data: Any) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """One gradient step (Algorithm 1, lines 8-15) on a sampled mini-batch; returns the (value, critic, actor) losses."""
+        values = self.value_net(data.observations)
+        q_targets = self._target_q_values(data.observations, data.actions)
+        advantages, weights = self._policy_weights(q_targets, values)
 
-            value_loss = self._update_value(values, returns, data.returns_mask)
-            critic_loss_ = self._update_critic(data.observations, data.actions, data.rewards, data.dones, next_values)
-            self._n_updates += 1
-            self._update_targets()
-            actor_loss = self._update_actor(data.observations, data.actions, weights.weights)
-            self._record_step(actor_loss, critic_loss_, value_loss, advantages, weights)
+        with th.no_grad():
+            # One forward of V̂ for the Q target's s' and the truncation bootstrap's s_{T+1}
+            next_values, bootstrap_values = self.value_target(
+                concat_obs(data.next_observations, data.bootstrap_observations)
+            ).chunk(2)
+            returns = data.returns + data.bootstrap_discounts * bootstrap_values  # G(s) of Eq. (33)
+
+        value_loss = self._value_loss(values, returns, data.returns_mask)
+        critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)
+        actor_loss = self._actor_loss(data.observations, data.actions, weights.weights)
+        self._optimize(value_loss, critic_loss_, actor_loss)
+        self._n_updates += 1
+        self._update_targets()
+        losses = (value_loss.detach(), critic_loss_.detach(), actor_loss.detach())
+        self._record_step(losses[2], losses[1], losses[0], advantages, weights)
+        return losses
 
     # ------------------------------------------------------------------ SB3 plumbing
 
@@ -483,10 +501,12 @@ class FRPO(OffPolicyAlgorithm):
             "batch_norm_stats",
             "batch_norm_stats_target",
             "_train_stats",
+            "_online_params",
+            "_target_params",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts = ["policy", "actor.optimizer", "critic.optimizer", "value_net.optimizer"]
+        state_dicts = ["policy", "policy.optimizer"]
         return state_dicts, ["adv_running_var", "adv_update_count"]
 
 

@@ -22,7 +22,17 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-__all__ = ["CnnPolicy", "FRPOPolicy", "GaussianActor", "MlpPolicy", "MultiInputPolicy", "ValueNetwork"]
+__all__ = [
+    "BatchedLinear",
+    "CnnPolicy",
+    "FRPOPolicy",
+    "FusedContinuousCritic",
+    "GaussianActor",
+    "MlpPolicy",
+    "MultiInputPolicy",
+    "ValueNetwork",
+    "critic_q_values",
+]
 
 #: IQL clips its learned log-std to [-5, 2] (ikostrikov/implicit_q_learning, policy.py).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -176,6 +186,99 @@ class ValueNetwork(BaseModel):
         return self.v_net(self.extract_features(obs, self.features_extractor))
 
 
+class BatchedLinear(nn.Module):
+    """
+    ``n`` independent linear layers applied to ``n`` stacked inputs in one ``baddbmm``; member ``i`` is initialized
+    exactly as ``nn.Linear(in_features, out_features)`` would be.
+
+    :param n: number of members
+    :param in_features: input size
+    :param out_features: output size
+    """
+
+    def __init__(self, n: int, in_features: int, out_features: int):
+        super().__init__()
+        self.n, self.in_features, self.out_features = n, in_features, out_features
+        weights, biases = [], []
+        for _ in range(n):
+            layer = nn.Linear(in_features, out_features)
+            weights.append(layer.weight.detach().t())
+            biases.append(layer.bias.detach().unsqueeze(0))
+        self.weight = nn.Parameter(th.stack(weights).contiguous())  # (n, in, out)
+        self.bias = nn.Parameter(th.stack(biases).contiguous())  # (n, 1, out)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``(n, B, in)``  :return: ``(n, B, out)``"""
+        return th.baddbmm(self.bias, x, self.weight)
+
+    def extra_repr(self) -> str:
+        return f"n={self.n}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+class FusedContinuousCritic(BaseModel):
+    """
+    ``n_critics`` Q networks evaluated as one batched MLP (one matrix product per layer for all critics), a drop-in
+    for SB3's :class:`~stable_baselines3.common.policies.ContinuousCritic`: ``forward`` returns a tuple of ``(B, 1)``
+    tensors, :meth:`q_values` the ``(B, n_critics)`` matrix without splitting it. Each critic is initialized as
+    ``nn.Linear`` layers would be; the arithmetic is that of ``n_critics`` separate MLPs.
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param net_arch: hidden layer sizes
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param activation_fn: Activation function
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param n_critics: Number of critic networks
+    :param share_features_extractor: must be False (kept for the ContinuousCritic signature)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+    ):
+        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        if share_features_extractor:
+            raise ValueError("FusedContinuousCritic does not share its features extractor")
+        self.share_features_extractor = False
+        self.n_critics = n_critics
+        sizes = [features_dim + get_action_dim(self.action_space), *net_arch, 1]
+        self.layers = nn.ModuleList(BatchedLinear(n_critics, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.activation = activation_fn()
+
+    def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
+        features = self.extract_features(obs, self.features_extractor)
+        x = th.cat([features, actions], dim=1)
+        h = x.unsqueeze(0).expand(self.n_critics, *x.shape)
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.layers) - 1:
+                h = self.activation(h)
+        return h.squeeze(-1).t()
+
+    def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        return tuple(self.q_values(obs, actions).split(1, dim=1))
+
+    def q1_forward(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        return self.q_values(obs, actions)[:, :1]
+
+
+def critic_q_values(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+    """``(B, n_critics)`` Q values of a fused or an SB3 critic."""
+    if isinstance(critic, FusedContinuousCritic):
+        return critic.q_values(obs, actions)
+    return th.cat(critic(obs, actions), dim=1)
+
+
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]]) -> tuple[list[int], list[int], list[int]]:
     if isinstance(net_arch, list):
         return net_arch, net_arch, net_arch
@@ -210,11 +313,17 @@ class FRPOPolicy(BasePolicy):
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
     :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
     :param n_critics: Number of critic networks (the min over them is Eq. 32's ``min_i Q̂_i``)
+    :param fused_critic: evaluate the critics as one batched MLP (:class:`FusedContinuousCritic`, faster, the same
+        arithmetic) instead of SB3's ``ContinuousCritic``
+
+    All parameters are trained by one optimizer (``policy.optimizer``) with three parameter groups, ``actor``,
+    ``critic`` and ``value`` in that order: Adam is per-parameter, so this is the arithmetic of three optimizers in a
+    single (fused, where torch supports it) step. ``optimizer_kwargs`` default to ``fused=True`` for Adam.
     """
 
     actor: GaussianActor
-    critic: ContinuousCritic
-    critic_target: ContinuousCritic
+    critic: ContinuousCritic | FusedContinuousCritic
+    critic_target: ContinuousCritic | FusedContinuousCritic
     value_net: ValueNetwork
     value_target: ValueNetwork
 
@@ -233,7 +342,10 @@ class FRPOPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
+        fused_critic: bool = True,
     ):
+        if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
+            optimizer_kwargs = {"fused": True}
         super().__init__(
             observation_space,
             action_space,
@@ -254,6 +366,7 @@ class FRPOPolicy(BasePolicy):
         self.log_std_init = log_std_init
         self.fixed_std = fixed_std
         self.n_critics = n_critics
+        self.fused_critic = fused_critic
         common = dict(
             observation_space=self.observation_space,
             action_space=self.action_space,
@@ -267,17 +380,26 @@ class FRPOPolicy(BasePolicy):
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.actor = self.make_actor()
-        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
-
         self.critic = self.make_critic()
         self.critic_target = self.make_critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
-
         self.value_net = self.make_value()
         self.value_target = self.make_value()
         self.value_target.load_state_dict(self.value_net.state_dict())
-        self.value_net.optimizer = self.optimizer_class(self.value_net.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        groups = [
+            {"params": list(self.actor.parameters()), "name": "actor"},
+            {"params": list(self.critic.parameters()), "name": "critic"},
+            {"params": list(self.value_net.parameters()), "name": "value"},
+        ]
+        try:
+            self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        except (RuntimeError, TypeError) as e:
+            if not self.optimizer_kwargs.get("fused"):
+                raise
+            # a torch build without a fused Adam for this device: the multi-tensor one has the same arithmetic
+            self.optimizer_kwargs = {**self.optimizer_kwargs, "fused": False, "foreach": True}
+            self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+            del e
 
         # Target networks are never trained directly
         self.critic_target.set_training_mode(False)
@@ -294,6 +416,7 @@ class FRPOPolicy(BasePolicy):
                 log_std_init=self.log_std_init,
                 fixed_std=self.fixed_std,
                 n_critics=self.n_critics,
+                fused_critic=self.fused_critic,
                 lr_schedule=self._dummy_schedule,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
@@ -307,9 +430,10 @@ class FRPOPolicy(BasePolicy):
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return GaussianActor(**kwargs).to(self.device)
 
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic | FusedContinuousCritic:
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        return ContinuousCritic(**kwargs).to(self.device)
+        cls = FusedContinuousCritic if self.fused_critic else ContinuousCritic
+        return cls(**kwargs).to(self.device)
 
     def make_value(self, features_extractor: BaseFeaturesExtractor | None = None) -> ValueNetwork:
         kwargs = self._update_features_extractor(self.value_kwargs, features_extractor)

@@ -13,7 +13,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import configure_logger, update_learning_rate
+from stable_baselines3.common.utils import configure_logger
 
 from sb3_frpo.common.divergences import Divergence
 from sb3_frpo.common.lambda_controllers import LambdaController
@@ -299,12 +299,13 @@ class OfflineFRPO(FRPO):
         self._create_aliases()
         self._setup_frpo_state()
 
-    def _update_actor_learning_rate(self) -> None:
+    def _update_learning_rates(self) -> None:
+        super()._update_learning_rates()
         lr = self.lr_schedule(self._current_progress_remaining)
         if self.actor_lr_schedule == "cosine":
             # IQL: optax.cosine_decay_schedule over the training budget
             lr = lr * 0.5 * (1.0 + math.cos(math.pi * (1.0 - self._current_progress_remaining)))
-        update_learning_rate(self.actor.optimizer, lr)
+        self.policy.optimizer.param_groups[0]["lr"] = lr  # the actor's group
         self.logger.record("train/actor_learning_rate", lr)
 
     # ------------------------------------------------------------------ the update
@@ -313,24 +314,21 @@ class OfflineFRPO(FRPO):
         if self._sampler is None:
             raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.critic.optimizer, self.value_net.optimizer])
-        self._update_actor_learning_rate()
+        self._update_learning_rates()
         for _ in range(gradient_steps):
             data = self._sampler.sample(batch_size)
             values = self.value_net(data.observations)
             q_targets = self._target_q_values(data.observations, data.actions)
             advantages, weights = self._policy_weights(q_targets, values)
             value_loss = expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
-            self.value_net.optimizer.zero_grad()
-            value_loss.backward()
-            self.value_net.optimizer.step()
             with th.no_grad():
                 next_values = self.value_target(data.next_observations)
-            critic_loss_ = self._update_critic(data.observations, data.actions, data.rewards, data.dones, next_values)
+            critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)
+            actor_loss = self._actor_loss(data.observations, data.actions, weights.weights)
+            self._optimize(value_loss, critic_loss_, actor_loss)
             self._n_updates += 1
             self._update_targets()
-            actor_loss = self._update_actor(data.observations, data.actions, weights.weights)
-            self._record_step(actor_loss, critic_loss_, value_loss.detach(), advantages, weights)
+            self._record_step(actor_loss.detach(), critic_loss_.detach(), value_loss.detach(), advantages, weights)
 
     # ------------------------------------------------------------------ learn
 

@@ -1,0 +1,124 @@
+"""
+The fast path computes what a plain implementation computes: fused twin critics, one optimizer, one backward and
+foreach Polyak updates against separate nn.Linear critics, three single-tensor Adams, three backward passes and SB3's
+polyak_update, on the same batch from the same weights.
+"""
+
+import copy
+
+import pytest
+import torch as th
+from stable_baselines3.common.utils import polyak_update
+from torch import nn
+
+from sb3_frpo import FRPO
+from sb3_frpo.common.objectives import (
+    advantage,
+    critic_loss,
+    lambda_update,
+    monte_carlo_value_loss,
+    q_target,
+    regression_weights,
+    update_running_variance,
+    weighted_log_likelihood_loss,
+)
+from sb3_frpo.frpo.frpo import ADVANTAGE_EMA_RATE
+from sb3_frpo.frpo.policies import FusedContinuousCritic
+
+
+def unfuse(critic: FusedContinuousCritic) -> list[nn.Sequential]:
+    """The fused critic's members as separate nn.Linear MLPs with the same weights."""
+    nets = []
+    for i in range(critic.n_critics):
+        layers = []
+        for j, layer in enumerate(critic.layers):
+            linear = nn.Linear(layer.in_features, layer.out_features)
+            with th.no_grad():
+                linear.weight.copy_(layer.weight[i].t())
+                linear.bias.copy_(layer.bias[i, 0])
+            layers.append(linear)
+            if j < len(critic.layers) - 1:
+                layers.append(nn.ReLU())
+        nets.append(nn.Sequential(*layers))
+    return nets
+
+
+class PlainReference:
+    """Algorithm 1 written out with separate networks and optimizers (the shape of SAC's train())."""
+
+    def __init__(self, model: FRPO):
+        self.model = model
+        self.actor = copy.deepcopy(model.actor)
+        self.q = unfuse(model.critic)
+        self.q_target = unfuse(model.critic_target)
+        self.v = copy.deepcopy(model.value_net)
+        self.v_target = copy.deepcopy(model.value_target)
+        lr = model.lr_schedule(1.0)
+        self.opt_actor = th.optim.Adam(self.actor.parameters(), lr=lr)
+        self.opt_q = th.optim.Adam([p for net in self.q for p in net.parameters()], lr=lr)
+        self.opt_v = th.optim.Adam(self.v.parameters(), lr=lr)
+        self.lam = model.lambda_controller.lambda_.clone()
+        self.var, self.count = model.adv_running_var.clone(), model.adv_update_count.clone()
+
+    def qs(self, nets, obs, actions):
+        x = th.cat([obs, actions], dim=1)
+        return th.cat([net(x) for net in nets], dim=1)
+
+    def step(self, data):
+        m = self.model
+        values = self.v(data.observations)
+        with th.no_grad():
+            adv = advantage(self.qs(self.q_target, data.observations, data.actions), values)
+            self.var, self.count = update_running_variance(self.var, self.count, adv, ADVANTAGE_EMA_RATE)
+            w = regression_weights(adv / th.sqrt(self.var + 1e-8), self.lam, m.temperature, m.divergence, m.clip_margin, m.max_weight)
+            self.lam = lambda_update(self.lam, w.clip_ratio, m.target_clip_ratio, m.lambda_lr, m.divergence.lambda_sign)
+            next_v = self.v_target(data.next_observations)
+            boot_v = self.v_target(data.bootstrap_observations)
+            returns = data.returns + data.bootstrap_discounts * boot_v
+        value_loss = monte_carlo_value_loss(values, returns, data.returns_mask)
+        self.opt_v.zero_grad()
+        value_loss.backward()
+        self.opt_v.step()
+
+        target = q_target(data.rewards, data.dones, next_v, m.gamma)
+        c_loss = critic_loss(self.qs(self.q, data.observations, data.actions), target)
+        self.opt_q.zero_grad()
+        c_loss.backward()
+        self.opt_q.step()
+
+        polyak_update([p for net in self.q for p in net.parameters()], [p for net in self.q_target for p in net.parameters()], m.tau)
+        polyak_update(self.v.parameters(), self.v_target.parameters(), m.tau)
+
+        a_loss = weighted_log_likelihood_loss(self.actor.log_prob(data.observations, data.actions), w.weights)
+        self.opt_actor.zero_grad()
+        a_loss.backward()
+        self.opt_actor.step()
+        return value_loss.detach(), c_loss.detach(), a_loss.detach()
+
+
+def flat(params):
+    return th.cat([p.detach().reshape(-1) for p in params])
+
+
+@pytest.mark.parametrize("divergence", ["neyman", "pearson", "kl"])
+def test_fast_update_equals_plain_reference(divergence):
+    model = FRPO(
+        "MlpPolicy", "Pendulum-v1", divergence=divergence, learning_starts=200, batch_size=64, buffer_size=1000,
+        policy_kwargs=dict(net_arch=[64, 64]), seed=0,
+    )
+    model.learn(300)  # fills the buffer and moves every network away from its initialization
+    model.policy.optimizer.state.clear()  # both sides start with fresh Adam moments
+    ref = PlainReference(model)
+    for step in range(5):
+        data = model.replay_buffer.sample(64)
+        fast_losses = model._train_step(data)
+        ref_losses = ref.step(data)
+        for fast, plain in zip(fast_losses, ref_losses):
+            assert th.allclose(fast, plain, rtol=1e-5, atol=1e-6), (step, fast, plain)
+    assert th.allclose(model.lambda_controller.lambda_, ref.lam, atol=1e-6)
+    assert th.allclose(flat(model.actor.parameters()), flat(ref.actor.parameters()), atol=1e-5)
+    assert th.allclose(flat(model.value_net.parameters()), flat(ref.v.parameters()), atol=1e-5)
+    assert th.allclose(flat(model.value_target.parameters()), flat(ref.v_target.parameters()), atol=1e-5)
+    for fused, plain in ((model.critic, ref.q), (model.critic_target, ref.q_target)):
+        for i, net in enumerate(unfuse(fused)):
+            assert th.allclose(flat(net.parameters()), flat(plain[i].parameters()), atol=1e-5)
