@@ -25,9 +25,14 @@ def add(buf, t, rewards, dones, truncs):
 
 
 def columns(buf, inds, env=0):
+    """Per-row (return, bootstrap discount, bootstrap position or -1, known) of transitions ``inds`` of one env."""
     inds = np.asarray(inds)
-    ret, disc, boot, mask = buf._return_columns(inds, np.full(len(inds), env), None)
-    return ret.ravel(), disc.ravel(), boot, mask.ravel()
+    ret, mask, rows, disc, boot = buf._return_columns(inds, np.full(len(inds), env), None)
+    full_disc = np.zeros(len(inds))
+    full_disc[rows] = disc.ravel()
+    full_boot = np.full(len(inds), -1)
+    full_boot[rows] = boot
+    return ret.ravel(), full_disc, full_boot, mask.ravel()
 
 
 def test_discounted_reward_sums():
@@ -55,6 +60,7 @@ def test_truncation_bootstraps_from_the_state_it_stopped_in():
     assert np.allclose(disc, [0.125, 0.25, 0.5])  # γ^(T-t+1)
     assert np.all(boot == 2)  # the episode's last transition, whose next_obs is s_{T+1}
     samples = buf._get_samples(np.array([0, 1, 2]))
+    assert samples.bootstrap_rows.tolist() == [0, 1, 2]
     assert th.allclose(samples.bootstrap_observations, th.full((3, 1), 102.0))
     # the sampled done of a truncation is 0 (as in SB3), so Eq. (34) bootstraps too
     assert th.all(samples.dones == 0)
@@ -86,7 +92,7 @@ def test_two_envs_interleaved():
     ret1, disc1, boot1, mask1 = columns(buf, [0, 1, 2], env=1)
     assert mask1.tolist() == [1, 1, 0]
     assert np.allclose(ret1[:2], [15.0, 10.0]) and np.allclose(disc1[:2], [0.25, 0.5])
-    assert boot1[:2].tolist() == [1, 1]
+    assert boot1.tolist() == [1, 1, -1]
 
 
 def test_circular_overwrite_and_long_episode():
@@ -136,5 +142,6 @@ def test_dict_buffer_returns():
         buf.add(obs, nxt, np.zeros((1, 1)), np.array([r], np.float32), np.array([done]), [{"TimeLimit.truncated": trunc}])
     s = buf._get_samples(np.array([0, 1]))
     assert th.allclose(s.returns, th.tensor([[2.0], [2.0]]))
+    assert s.bootstrap_rows.tolist() == [0, 1]
     assert th.allclose(s.bootstrap_discounts, th.tensor([[0.25], [0.5]]))
     assert th.allclose(s.bootstrap_observations["a"], th.full((2, 1), 101.0))

@@ -73,8 +73,9 @@ class PlainReference:
             w = regression_weights(adv / th.sqrt(self.var + 1e-8), self.lam, m.temperature, m.divergence, m.clip_margin, m.max_weight)
             self.lam = lambda_update(self.lam, w.clip_ratio, m.target_clip_ratio, m.lambda_lr, m.divergence.lambda_sign)
             next_v = self.v_target(data.next_observations)
-            boot_v = self.v_target(data.bootstrap_observations)
-            returns = data.returns + data.bootstrap_discounts * boot_v
+            returns = data.returns.clone()
+            for k, row in enumerate(data.bootstrap_rows.tolist()):
+                returns[row] += data.bootstrap_discounts[k] * self.v_target(data.bootstrap_observations[k : k + 1])[0]
         value_loss = monte_carlo_value_loss(values, returns, data.returns_mask)
         self.opt_v.zero_grad()
         value_loss.backward()

@@ -42,9 +42,11 @@ class MonteCarloReplayBufferSamples(NamedTuple):
     rewards: th.Tensor
     #: discounted reward sum to the end of the episode, ``(B, 1)`` (0 where unknown)
     returns: th.Tensor
-    #: ``γ^(T-t+1)`` where the episode was truncated, else 0, ``(B, 1)``
+    #: the K rows of the batch whose episode was truncated (their return bootstraps), ``(K,)``
+    bootstrap_rows: th.Tensor
+    #: ``γ^(T-t+1)`` of those rows, ``(K, 1)``
     bootstrap_discounts: th.Tensor
-    #: the observation ``s_{T+1}`` to bootstrap from (any valid observation where the discount is 0)
+    #: the observation ``s_{T+1}`` each of those rows bootstraps from, ``(K, *obs_shape)``
     bootstrap_observations: th.Tensor
     #: 1 where the return is known (episode ended), ``(B, 1)``
     returns_mask: th.Tensor
@@ -58,6 +60,7 @@ class DictMonteCarloReplayBufferSamples(NamedTuple):
     dones: th.Tensor
     rewards: th.Tensor
     returns: th.Tensor
+    bootstrap_rows: th.Tensor
     bootstrap_discounts: th.Tensor
     bootstrap_observations: TensorDict
     returns_mask: th.Tensor
@@ -144,22 +147,26 @@ class _MonteCarloReturns:
 
     def _return_columns(
         self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """
+        :return: ``(returns (B, 1), mask (B, 1), bootstrap rows (K,), their discounts (K, 1), their bootstrap positions
+            (K,))``; only the K truncated rows need a value of ``s_{T+1}``, so only they are looked up.
+        """
         ends = self.episode_ends[batch_inds, env_indices].astype(np.int64)
         known = ends >= 0
-        steps_to_end = (ends - batch_inds) % self.buffer_size + 1
-        discounts = np.where(known & self.episode_truncated[batch_inds, env_indices], self.gamma**steps_to_end, 0.0)
+        rows = np.flatnonzero(known & self.episode_truncated[batch_inds, env_indices])
+        steps_to_end = (ends[rows] - batch_inds[rows]) % self.buffer_size + 1
         returns = self.mc_returns[batch_inds, env_indices]
         if env is not None and env.norm_reward:
             # VecNormalize scales rewards by 1/sqrt(var) at sampling time; the return is scaled alike (its per-reward
             # clipping is not applied to the sum).
             returns = returns / np.sqrt(env.ret_rms.var + env.epsilon)
-        bootstrap_inds = np.where(known, ends, batch_inds)
         return (
             returns.astype(np.float32).reshape(-1, 1),
-            discounts.astype(np.float32).reshape(-1, 1),
-            bootstrap_inds,
             known.astype(np.float32).reshape(-1, 1),
+            rows,
+            (self.gamma**steps_to_end).astype(np.float32).reshape(-1, 1),
+            ends[rows],
         )
 
 
@@ -210,7 +217,7 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> MonteCarloReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        returns, bootstrap_discounts, bootstrap_inds, mask = self._return_columns(batch_inds, env_indices, env)
+        returns, mask, rows, discounts, bootstrap_inds = self._return_columns(batch_inds, env_indices, env)
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
@@ -219,8 +226,9 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
             (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
             returns,
-            bootstrap_discounts,
-            self._normalize_obs(self.next_observations[bootstrap_inds, env_indices, :], env),
+            rows,
+            discounts,
+            self._normalize_obs(self.next_observations[bootstrap_inds, env_indices[rows], :], env),
             mask,
         )
         return MonteCarloReplayBufferSamples(*tuple(map(self.to_torch, data)))
@@ -264,10 +272,10 @@ class DictMonteCarloReplayBuffer(_MonteCarloReturns, DictReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> DictMonteCarloReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        returns, bootstrap_discounts, bootstrap_inds, mask = self._return_columns(batch_inds, env_indices, env)
+        returns, mask, rows, discounts, bootstrap_inds = self._return_columns(batch_inds, env_indices, env)
 
-        def obs_at(store: dict[str, np.ndarray], inds: np.ndarray) -> TensorDict:
-            normalized = self._normalize_obs({key: arr[inds, env_indices] for key, arr in store.items()}, env)
+        def obs_at(store: dict[str, np.ndarray], inds: np.ndarray, envs: np.ndarray = env_indices) -> TensorDict:
+            normalized = self._normalize_obs({key: arr[inds, envs] for key, arr in store.items()}, env)
             assert isinstance(normalized, dict)
             return {key: self.to_torch(arr) for key, arr in normalized.items()}
 
@@ -279,7 +287,8 @@ class DictMonteCarloReplayBuffer(_MonteCarloReturns, DictReplayBuffer):
             dones=self.to_torch(dones.reshape(-1, 1)),
             rewards=self.to_torch(self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)),
             returns=self.to_torch(returns),
-            bootstrap_discounts=self.to_torch(bootstrap_discounts),
-            bootstrap_observations=obs_at(self.next_observations, bootstrap_inds),
+            bootstrap_rows=self.to_torch(rows),
+            bootstrap_discounts=self.to_torch(discounts),
+            bootstrap_observations=obs_at(self.next_observations, bootstrap_inds, env_indices[rows]),
             returns_mask=self.to_torch(mask),
         )

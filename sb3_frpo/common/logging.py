@@ -21,34 +21,41 @@ class TrainStats:
     """
 
     def __init__(self) -> None:
-        self._sums: dict[str, th.Tensor] = {}
-        self._maxes: dict[str, th.Tensor] = {}
+        self._keys: tuple[str, ...] = ()
+        self._sum: th.Tensor | None = None
+        self._max_keys: tuple[str, ...] = ()
+        self._max: th.Tensor | None = None
         self.count = 0
 
     def add(self, **values: th.Tensor) -> None:
-        """Accumulate one gradient step's values (their mean is logged)."""
-        for key, value in values.items():
-            value = value.detach().float()
-            self._sums[key] = self._sums[key] + value if key in self._sums else value.clone()
+        """Accumulate one gradient step's values (their mean is logged); the same keys at every step."""
+        stacked = th.stack([v.detach().float().reshape(()) for v in values.values()])
+        if self._sum is None:
+            self._keys, self._sum = tuple(values), stacked
+        else:
+            if tuple(values) != self._keys:
+                raise KeyError(f"TrainStats.add got keys {tuple(values)}, expected {self._keys}")
+            self._sum = self._sum + stacked
         self.count += 1
 
     def add_max(self, **values: th.Tensor) -> None:
         """Accumulate values whose maximum is logged."""
-        for key, value in values.items():
-            value = value.detach().float()
-            self._maxes[key] = th.maximum(self._maxes[key], value) if key in self._maxes else value.clone()
+        stacked = th.stack([v.detach().float().reshape(()) for v in values.values()])
+        if self._max is None:
+            self._max_keys, self._max = tuple(values), stacked
+        else:
+            self._max = th.maximum(self._max, stacked)
 
     def read(self) -> dict[str, float]:
         """Means and maxima since the last reset, as floats (one device-to-host copy)."""
-        if self.count == 0:
+        if self.count == 0 or self._sum is None:
             return {}
-        keys = list(self._sums) + list(self._maxes)
-        stacked = th.stack([*(s / self.count for s in self._sums.values()), *self._maxes.values()]).cpu().tolist()
-        return dict(zip(keys, stacked))
+        parts = [self._sum / self.count] + ([self._max] if self._max is not None else [])
+        values = th.cat(parts).cpu().tolist()
+        return dict(zip(self._keys + (self._max_keys if self._max is not None else ()), values))
 
     def reset(self) -> None:
-        self._sums.clear()
-        self._maxes.clear()
+        self._sum = self._max = None
         self.count = 0
 
     def record(self, logger: Logger, prefix: str = "train/", step: int | None = None) -> dict[str, float]:

@@ -419,11 +419,12 @@ class FRPO(OffPolicyAlgorithm):
         advantages, weights = self._policy_weights(q_targets, values)
 
         with th.no_grad():
-            # One forward of V̂ for the Q target's s' and the truncation bootstrap's s_{T+1}
-            next_values, bootstrap_values = self.value_target(
-                concat_obs(data.next_observations, data.bootstrap_observations)
-            ).chunk(2)
-            returns = data.returns + data.bootstrap_discounts * bootstrap_values  # G(s) of Eq. (33)
+            # One forward of V̂ for the Q target's s' (B rows) and the truncated rows' bootstrap state s_{T+1} (K rows)
+            all_values = self.value_target(concat_obs(data.next_observations, data.bootstrap_observations))
+            n = data.rewards.shape[0]
+            next_values, bootstrap_values = all_values[:n], all_values[n:]
+            # G(s) of Eq. (33): the stored reward sum, plus γ^(T-t+1)·V̂(s_{T+1}) where the episode was truncated
+            returns = data.returns.index_add(0, data.bootstrap_rows, data.bootstrap_discounts * bootstrap_values)
 
         value_loss = self._value_loss(values, returns, data.returns_mask)
         critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)

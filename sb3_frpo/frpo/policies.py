@@ -446,10 +446,15 @@ class FRPOPolicy(BasePolicy):
         return self.actor(observation, deterministic)
 
     def set_training_mode(self, mode: bool) -> None:
+        # SB3 calls this at every env step and every train(); walking the module tree costs more than a small
+        # gradient step's matrix products, so only a change of mode does it.
+        if getattr(self, "_training_mode", None) == mode:
+            return
         self.actor.set_training_mode(mode)
         self.critic.set_training_mode(mode)
         self.value_net.set_training_mode(mode)
         self.training = mode
+        self._training_mode = mode
 
 
 MlpPolicy = FRPOPolicy

@@ -1,0 +1,132 @@
+"""
+OfflineFRPO with each divergence against d3rlpy's IQL on the same locally built Hopper-v5 datasets, in one run.
+
+Datasets follow D4RL's recipes (Fu et al., 2020): a behaviour SAC agent is trained for ``--behaviour-steps``;
+``medium-replay`` is its whole replay buffer, ``medium`` is ``--dataset-steps`` transitions of that agent acting
+stochastically (``medium-expert`` needs an expert too and is left to ``benchmarks/learning.py``). Every learner gets
+the same data, the same gradient-step budget, batch 256 and 256x256 networks; d3rlpy's IQL is configured as IQL's
+paper (expectile 0.7, β = 3, weight cap 100, reward scaling 1000/return range, cosine actor schedule). Prints D4RL
+normalized scores (D4RL's hopper references) and gradient steps per second.
+
+On this 2-core machine (about 15 minutes):
+
+    python benchmarks/offline.py --behaviour-steps 20000 --dataset-steps 20000 --gradient-steps 3000
+
+The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/3 of expert):
+
+    python benchmarks/offline.py --behaviour-steps 300000 --dataset-steps 1000000 --gradient-steps 1000000 \\
+        --eval-episodes 10 --seeds 1 2 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+
+from sb3_frpo import OfflineFRPO
+from sb3_frpo.datasets import Dataset, collect, evaluate_normalized, load_dataset, medium_replay, save_hdf5
+
+DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
+
+
+def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, Dataset]:
+    paths = {kind: os.path.join(out_dir, f"{env_id}-{kind}-{behaviour_steps}-{dataset_steps}.hdf5") for kind in ("medium", "medium-replay")}
+    if all(os.path.exists(p) for p in paths.values()):
+        return {kind: load_dataset(p) for kind, p in paths.items()}
+    os.makedirs(out_dir, exist_ok=True)
+    agent = SAC("MlpPolicy", env_id, learning_starts=min(10_000, behaviour_steps // 10), buffer_size=behaviour_steps, seed=seed)
+    agent.learn(behaviour_steps)
+    datasets = {
+        "medium": collect(env_id, agent, dataset_steps, deterministic=False, seed=seed, kind="medium"),
+        "medium-replay": medium_replay(agent, env_id),
+    }
+    for kind, ds in datasets.items():
+        save_hdf5(ds, paths[kind])
+    return datasets
+
+
+def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
+    kwargs = dict(temperature=1.0 / 3.0) if divergence == "kl" else {}  # the paper: KL is IQL, τ = 1/3
+    model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=divergence, seed=seed, **kwargs)
+    start = time.perf_counter()
+    model.learn(steps)
+    rate = steps / (time.perf_counter() - start)
+    return evaluate_normalized(model, env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
+
+
+def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
+    import d3rlpy
+    import gymnasium as gym
+
+    d3rlpy.seed(seed)
+    mdp = d3rlpy.dataset.MDPDataset(
+        observations=dataset.observations,
+        actions=dataset.actions,
+        rewards=dataset.rewards,
+        terminals=dataset.terminals.astype(np.float32),
+        timeouts=dataset.timeouts.astype(np.float32),
+    )
+    cosine = d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=steps)
+    iql = d3rlpy.algos.IQLConfig(
+        batch_size=256,
+        expectile=0.7,
+        weight_temp=3.0,
+        max_weight=100.0,
+        reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0),
+        actor_optim_factory=d3rlpy.optimizers.AdamFactory(lr_scheduler_factory=cosine),
+    ).create(device="cpu:0")
+    start = time.perf_counter()
+    iql.fit(mdp, n_steps=steps, n_steps_per_epoch=steps, show_progress=False, save_interval=10**9,
+            logger_adapter=d3rlpy.logging.NoopAdapterFactory())
+    rate = steps / (time.perf_counter() - start)
+
+    class Greedy:
+        def predict(self, obs, deterministic=True):
+            return iql.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
+
+    return evaluate_normalized(Greedy(), env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--behaviour-steps", type=int, default=20_000)
+    parser.add_argument("--dataset-steps", type=int, default=20_000)
+    parser.add_argument("--gradient-steps", type=int, default=3_000)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--divergences", nargs="+", default=list(DIVERGENCES))
+    parser.add_argument("--datasets", nargs="+", default=["medium", "medium-replay"])
+    parser.add_argument("--no-d3rlpy", action="store_true")
+    parser.add_argument("--data-dir", default=os.path.join("benchmarks", "data"))
+    args = parser.parse_args()
+
+    datasets = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
+    print(
+        f"# {args.env}: behaviour SAC {args.behaviour_steps} steps; {args.gradient_steps} gradient steps per run; "
+        f"seeds {args.seeds}; torch {th.__version__}, {th.get_num_threads()} threads"
+    )
+    for kind in args.datasets:
+        ds = datasets[kind]
+        ret = ds.episode_returns()
+        from sb3_frpo.datasets import normalized_score
+
+        print(f"# {kind}: {len(ds)} transitions, {len(ret)} episodes, data normalized return {float(normalized_score(args.env, ret.mean())):.1f}")
+    print("\n| dataset | learner | normalized score (mean ± std over seeds) | gradient steps/s |")
+    print("|---|---|---|---|")
+    for kind in args.datasets:
+        learners = [(f"OfflineFRPO {d}", lambda ds, s, d=d: run_frpo(ds, d, args.gradient_steps, s, args.eval_episodes, args.env)) for d in args.divergences]
+        if not args.no_d3rlpy:
+            learners.append(("d3rlpy IQL", lambda ds, s: run_d3rlpy_iql(ds, args.gradient_steps, s, args.eval_episodes, args.env)))
+        for name, run in learners:
+            scores, rates = zip(*(run(datasets[kind], seed) for seed in args.seeds))
+            print(f"| {kind} | {name} | {np.mean(scores):.1f} ± {np.std(scores):.1f} | {np.mean(rates):.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
