@@ -1,0 +1,21 @@
+"""Evaluation and checkpoint callbacks with tensorboard logging; every train/* key is written (see docs/metrics)."""
+
+import gymnasium as gym
+from _budget import budget
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_frpo import FRPO
+
+eval_callback = EvalCallback(
+    Monitor(gym.make("Pendulum-v1")),
+    eval_freq=budget(2_000, 100),
+    n_eval_episodes=budget(5, 1),
+    best_model_save_path="./runs/best",
+    log_path="./runs/eval",
+)
+checkpoint_callback = CheckpointCallback(save_freq=budget(5_000, 200), save_path="./runs/checkpoints", save_replay_buffer=True)
+
+model = FRPO("MlpPolicy", "Pendulum-v1", tensorboard_log="./runs/tensorboard", seed=0)
+model.learn(budget(20_000, 300), callback=CallbackList([eval_callback, checkpoint_callback]), progress_bar=True, log_interval=1)
+print("tensorboard --logdir ./runs/tensorboard")

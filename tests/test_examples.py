@@ -1,0 +1,30 @@
+"""Every file in examples/ runs at a tiny budget, so the docs that include them cannot drift."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples"
+SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py") if not p.name.startswith("_"))
+
+
+def test_examples_are_found():
+    assert {"train_online.py", "custom_divergence.py", "offline_hdf5.py", "offline_minari.py"} <= set(SCRIPTS)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_example_runs(script, tmp_path):
+    env = dict(
+        os.environ,
+        SB3_FRPO_EXAMPLE_TINY="1",
+        MINARI_DATASETS_PATH=str(tmp_path / "minari"),
+        PYTHONPATH=os.pathsep.join([str(EXAMPLES), os.environ.get("PYTHONPATH", "")]),
+        OMP_NUM_THREADS="1",
+    )
+    result = subprocess.run(
+        [sys.executable, str(EXAMPLES / script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
