@@ -30,18 +30,36 @@ def _train(args: argparse.Namespace) -> int:
     if not isinstance(hyperparams, dict):
         raise SystemExit(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
 
+    from sb3_frpo.common.checkpoints import ResumableCheckpointCallback, latest_checkpoint
+
     env = make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed)
-    model = FRPO(
-        "MlpPolicy",
-        env,
-        divergence=args.divergence,
-        seed=args.seed,
-        device=args.device,
-        verbose=args.verbose,
-        tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
-        **hyperparams,
-    )
+    checkpoint_dir = os.path.join(run_dir, "checkpoint")
+    checkpoint = latest_checkpoint(checkpoint_dir) if args.resume else None
+    if args.resume and checkpoint is None:
+        print(f"--resume: no checkpoint in {checkpoint_dir}, starting from scratch", flush=True)
+    if checkpoint is not None:
+        model = FRPO.load(checkpoint["model"], env=env, device=args.device, verbose=args.verbose)
+        if checkpoint["replay_buffer"]:
+            model.load_replay_buffer(checkpoint["replay_buffer"])
+        print(
+            f"Resuming from {checkpoint_dir} at step {model.num_timesteps} (lambda {model.lambda_:.3f}, "
+            f"{model._n_updates} gradient steps)",
+            flush=True,
+        )
+    else:
+        model = FRPO(
+            "MlpPolicy",
+            env,
+            divergence=args.divergence,
+            seed=args.seed,
+            device=args.device,
+            verbose=args.verbose,
+            tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
+            **hyperparams,
+        )
     callbacks = []
+    if args.checkpoint_freq > 0:
+        callbacks.append(ResumableCheckpointCallback(max(args.checkpoint_freq // args.n_envs, 1), checkpoint_dir))
     if args.eval_freq > 0:
         eval_env = Monitor(gym.make(args.env))
         callbacks.append(
@@ -54,8 +72,15 @@ def _train(args: argparse.Namespace) -> int:
                 verbose=0,
             )
         )
-    print(f"Training FRPO ({args.divergence}) on {args.env} for {args.timesteps} steps; logs in {run_dir}", flush=True)
-    model.learn(args.timesteps, callback=callbacks, progress_bar=not args.no_progress_bar, tb_log_name=run_name)
+    remaining = max(args.timesteps - model.num_timesteps, 0)
+    print(f"Training FRPO ({model.divergence.name or model.divergence!r}) on {args.env} for {remaining} steps; logs in {run_dir}", flush=True)
+    model.learn(
+        remaining,
+        callback=callbacks,
+        progress_bar=not args.no_progress_bar,
+        tb_log_name=run_name,
+        reset_num_timesteps=checkpoint is None,
+    )
     model_path = os.path.join(run_dir, "model.zip")
     model.save(model_path)
 
@@ -106,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--device", default="auto")
     train.add_argument("--verbose", type=int, default=0)
     train.add_argument("--no-progress-bar", action="store_true")
+    train.add_argument(
+        "--checkpoint-freq", type=int, default=10_000, help="write a resumable checkpoint every N steps (0: never)"
+    )
+    train.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint, if any")
     train.set_defaults(func=_train)
 
     evaluate = sub.add_parser("evaluate", help="evaluate a saved FRPO model")

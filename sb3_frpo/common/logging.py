@@ -54,6 +54,23 @@ class TrainStats:
         values = th.cat(parts).cpu().tolist()
         return dict(zip(self._keys + (self._max_keys if self._max is not None else ()), values))
 
+    def check_finite(self, step: int) -> None:
+        """
+        Raise :class:`NonFiniteTrainingError` naming the quantities that are NaN or infinite since the last reset
+        (one device-to-host read).
+        """
+        if self._sum is None:
+            return
+        values = th.cat([self._sum] + ([self._max] if self._max is not None else []))
+        if bool(th.isfinite(values).all()):
+            return
+        keys = self._keys + (self._max_keys if self._max is not None else ())
+        bad = [k for k, v in zip(keys, values.cpu().tolist()) if not math.isfinite(v)]
+        raise NonFiniteTrainingError(
+            f"training stopped at gradient step {step}: non-finite " + ", ".join(f"train/{k}" for k in bad)
+            + "; the model was not updated further (lower the learning rate, check the rewards' scale, or set max_weight)"
+        )
+
     def reset(self) -> None:
         self._sum = self._max = None
         self.count = 0

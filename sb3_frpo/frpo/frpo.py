@@ -411,6 +411,7 @@ class FRPO(OffPolicyAlgorithm):
 
         for _ in range(gradient_steps):
             self._train_step(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))  # Algorithm 1, line 7
+        self._train_stats.check_finite(self._n_updates)
 
     def _train_step(self, data: Any) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """One gradient step (Algorithm 1, lines 8-15) on a sampled mini-batch; returns the (value, critic, actor) losses."""
@@ -458,7 +459,7 @@ class FRPO(OffPolicyAlgorithm):
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def dump_logs(self) -> None:
-        self._train_stats.record(self.logger, prefix="train/")
+        self._train_stats.record(self.logger, prefix="train/", step=self._n_updates)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/std", float(self.actor.get_std().detach().mean()))
         super().dump_logs()

@@ -35,6 +35,8 @@ ACTION_CLIP = 1.0 - 1e-5
 #: IQL's locomotion reward scaling: rewards · 1000 / (max episode return - min episode return).
 IQL_RETURN_RANGE = 1000.0
 REWARD_SCALINGS = ("iql", "none")
+#: OfflineFRPO checks its statistics for NaN/inf every this many gradient steps (one host read each time).
+NONFINITE_CHECK_INTERVAL = 100
 ACTOR_LR_SCHEDULES = ("cosine", "constant")
 
 
@@ -329,6 +331,8 @@ class OfflineFRPO(FRPO):
             self._n_updates += 1
             self._update_targets()
             self._record_step(actor_loss.detach(), critic_loss_.detach(), value_loss.detach(), advantages, weights)
+        if self._n_updates % NONFINITE_CHECK_INTERVAL == 0:
+            self._train_stats.check_finite(self._n_updates)
 
     # ------------------------------------------------------------------ learn
 

@@ -1,0 +1,32 @@
+"""Sphinx configuration of the sb3-frpo docs (MyST Markdown, as SB3 and sb3-contrib)."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(".."))
+
+with open(os.path.join(os.path.dirname(__file__), "..", "sb3_frpo", "version.txt")) as f:
+    release = f.read().strip()
+
+project = "sb3-frpo"
+author = "sb3-frpo developers"
+copyright = "2026, sb3-frpo developers"
+version = release
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.viewcode",
+    "sphinx.ext.mathjax",
+]
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
+myst_heading_anchors = 3
+source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
+exclude_patterns = ["_build"]
+autodoc_member_order = "bysource"
+autodoc_typehints = "none"
+autodoc_mock_imports = []
+html_theme = "sphinx_rtd_theme"
+html_static_path = ["_static"]
+nitpicky = False
+suppress_warnings = ["myst.header"]
