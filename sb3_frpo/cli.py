@@ -73,7 +73,7 @@ def _train(args: argparse.Namespace) -> int:
             )
         )
     remaining = max(args.timesteps - model.num_timesteps, 0)
-    print(f"Training FRPO ({model.divergence.name or model.divergence!r}) on {args.env} for {remaining} steps; logs in {run_dir}", flush=True)
+    print(f"Training FRPO ({model.divergence.name or repr(model.divergence)}) on {args.env} for {remaining} steps; logs in {run_dir}", flush=True)
     model.learn(
         remaining,
         callback=callbacks,

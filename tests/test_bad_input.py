@@ -24,7 +24,6 @@ from sb3_frpo import FRPO
         (dict(advantage_normalization="zscore"), ValueError, r"unknown advantage_normalization 'zscore'; choose one of"),
         (dict(lambda_controller=0.5), TypeError, "lambda_controller must be a sb3_frpo.LambdaController"),
         (dict(target_update_interval=0), ValueError, "target_update_interval"),
-        (dict(optimize_memory_usage=True), ValueError, "optimize_memory_usage"),
         (dict(replay_buffer_class=ReplayBuffer), TypeError, "MonteCarloReplayBuffer"),
     ],
 )

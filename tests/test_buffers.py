@@ -128,9 +128,48 @@ def test_timeouts_as_terminations_when_asked():
     assert np.allclose(disc, 0.0)
 
 
-def test_optimize_memory_usage_is_refused():
-    with pytest.raises(ValueError, match="optimize_memory_usage"):
-        make(optimize_memory_usage=True, handle_timeout_termination=False)
+@pytest.mark.parametrize("optimize", [False, True])
+def test_both_layouts_give_the_same_samples(optimize):
+    """SB3's memory-saving layout (each observation once, terminal observations aside) samples what the plain one does."""
+    plain, compact = make(size=14, n_envs=2), make(size=14, n_envs=2, optimize_memory_usage=optimize)  # 7 slots per env
+    rng = np.random.default_rng(0)
+    current = np.zeros((2, 1), np.float32)
+    for t in range(19):  # wraps around the 7 slots twice; a real env's observations follow each other
+        rewards = rng.normal(size=2).astype(np.float32)
+        dones = np.array([t % 5 == 4, t % 3 == 2])
+        truncs = [t % 10 == 9, t % 3 == 2 and t % 2 == 0]
+        next_obs = current + 1
+        infos = [{"TimeLimit.truncated": bool(tr)} for tr in truncs]
+        for buf in (plain, compact):
+            buf.add(current.copy(), next_obs.copy(), np.zeros((2, 1)), rewards, dones, infos)
+        current = np.where(dones[:, None], -100.0 - t, next_obs).astype(np.float32)  # reset after an episode end
+    # slot `pos` of the memory-saving layout holds no complete transition (as in SB3)
+    inds = np.array([i for i in range(7) if not (optimize and i == compact.pos)])
+    for env_idx in (0, 1):
+        np.random.seed(1)
+        a = plain._get_samples(inds)
+        np.random.seed(1)
+        b = compact._get_samples(inds)
+        for field in a._fields:
+            va, vb = getattr(a, field), getattr(b, field)
+            if va is not None:
+                assert th.allclose(va.float(), vb.float()), field
+
+
+def test_memory_saving_layout_costs_one_return_column_more_than_sb3s():
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    obs = spaces.Box(-1, 1, (348,), np.float32)
+    act = spaces.Box(-1, 1, (17,), np.float32)
+    ours = MonteCarloReplayBuffer(1000, obs, act, device="cpu", optimize_memory_usage=True)
+    sb3 = ReplayBuffer(1000, obs, act, device="cpu", optimize_memory_usage=True, handle_timeout_termination=False)
+
+    def nbytes(buf, names):
+        return sum(getattr(buf, n).nbytes for n in names if getattr(buf, n, None) is not None)
+
+    common = ["observations", "actions", "rewards", "dones", "timeouts"]
+    extra = ["mc_returns", "episode_ends", "episode_truncated"]
+    assert nbytes(ours, common + extra) <= nbytes(sb3, common) + 1000 * 4
 
 
 def test_dict_buffer_returns():

@@ -183,3 +183,20 @@ def test_fixed_std_policy():
     model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **dict(SMALL, policy_kwargs=dict(net_arch=[16], fixed_std=0.4)))
     model.learn(200)
     assert th.allclose(model.actor.get_std(), th.tensor(0.4))
+
+
+def test_memory_saving_buffer_trains_and_resumes(tmp_path):
+    model = FRPO("MlpPolicy", "Pendulum-v1", optimize_memory_usage=True, seed=0, **SMALL)
+    model.learn(450)
+    buf = model.replay_buffer
+    assert buf.optimize_memory_usage and buf.timeouts.size == 0
+    # Pendulum truncates at 200: the two ends are kept aside and are time-limit ends (code 2)
+    assert sorted(buf.terminal_observations) == [(199, 0), (399, 0)]
+    assert buf.dones[199, 0] == 2.0 and buf.dones[399, 0] == 2.0
+    model.save(tmp_path / "m")
+    model.save_replay_buffer(tmp_path / "b")
+    loaded = FRPO.load(tmp_path / "m", env=gym.make("Pendulum-v1"))
+    loaded.load_replay_buffer(tmp_path / "b")
+    loaded.learn(100, reset_num_timesteps=False)  # the open episode is closed as a truncation, its s_{T+1} kept
+    assert (449, 0) in loaded.replay_buffer.terminal_observations
+    assert loaded.replay_buffer.dones[449, 0] == 2.0

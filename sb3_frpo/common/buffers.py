@@ -87,11 +87,15 @@ def discounted_reward_sums(rewards: np.ndarray, gamma: float) -> tuple[np.ndarra
     return returns, discounts
 
 
+#: Codes of ``dones`` in the memory-saving mode, at an episode's last step.
+DONE_TERMINATED, DONE_TRUNCATED = 1.0, 2.0
+
+
 def _reject_optimize_memory_usage(optimize_memory_usage: bool) -> None:
     if optimize_memory_usage:
         raise ValueError(
-            "optimize_memory_usage=True is not supported by the Monte-Carlo replay buffer: it overwrites the "
-            "terminal observation that a time-limit truncation bootstraps from; use optimize_memory_usage=False"
+            "optimize_memory_usage=True is not supported by the Dict Monte-Carlo replay buffer (SB3's DictReplayBuffer "
+            "has no memory-saving mode either); use optimize_memory_usage=False"
         )
 
 
@@ -105,25 +109,30 @@ class _MonteCarloReturns:
     rewards: np.ndarray
     handle_timeout_termination: bool
 
-    def _init_returns(self, gamma: float) -> None:
+    def _init_returns(self, gamma: float, truncations_bootstrap: bool) -> None:
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
         self.gamma = float(gamma)
+        #: time-limit truncations bootstrap (SB3's handle_timeout_termination); else they count as terminations
+        self.truncations_bootstrap = truncations_bootstrap
         shape = (self.buffer_size, self.n_envs)
         self.mc_returns = np.zeros(shape, dtype=np.float32)
         # Position of the episode's last transition, -1 while the episode is still open.
         self.episode_ends = np.full(shape, -1, dtype=np.int32 if self.buffer_size < 2**31 else np.int64)
-        self.episode_truncated = np.zeros(shape, dtype=bool)
+        # Whether each transition's episode ended by a time limit. The memory-saving mode keeps this in `dones`
+        # instead (0 open, 1 terminated, 2 truncated, at the episode's last step), so it allocates nothing here.
+        self.episode_truncated = None if self.optimize_memory_usage else np.zeros(shape, dtype=bool)
         # Steps stored so far of each environment's open episode (at most buffer_size are still in memory).
         self.open_lengths = np.zeros(self.n_envs, dtype=np.int64)
 
     def _record_step(self, written_pos: int, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
         self.mc_returns[written_pos] = 0.0
         self.episode_ends[written_pos] = -1
-        self.episode_truncated[written_pos] = False
+        if self.episode_truncated is not None:
+            self.episode_truncated[written_pos] = False
         self.open_lengths = np.minimum(self.open_lengths + 1, self.buffer_size)
         for env_idx in np.flatnonzero(done):
-            truncated = self.handle_timeout_termination and bool(infos[env_idx].get("TimeLimit.truncated", False))
+            truncated = self.truncations_bootstrap and bool(infos[env_idx].get("TimeLimit.truncated", False))
             self._close_episode(int(env_idx), written_pos, truncated)
 
     def _close_episode(self, env_idx: int, end: int, truncated: bool) -> None:
@@ -134,7 +143,10 @@ class _MonteCarloReturns:
         returns, _ = discounted_reward_sums(self.rewards[positions, env_idx], self.gamma)
         self.mc_returns[positions, env_idx] = returns
         self.episode_ends[positions, env_idx] = end
-        self.episode_truncated[positions, env_idx] = truncated
+        if self.episode_truncated is not None:
+            self.episode_truncated[positions, env_idx] = truncated
+        else:
+            self.dones[end, env_idx] = DONE_TRUNCATED if truncated else DONE_TERMINATED
         self.open_lengths[env_idx] = 0
 
     def truncate_open_episodes(self) -> None:
@@ -143,6 +155,14 @@ class _MonteCarloReturns:
             return
         last = (self.pos - 1) % self.buffer_size
         for env_idx in range(self.n_envs):
+            if self.open_lengths[env_idx] == 0:
+                continue
+            if self.optimize_memory_usage:
+                # the slot after `last` is about to be overwritten by the reset observation: keep s_{T+1}
+                self.terminal_observations[(last, env_idx)] = np.array(self.observations[self.pos, env_idx])
+            else:
+                self.timeouts[last, env_idx] = 1.0
+                self.dones[last, env_idx] = 1.0
             self._close_episode(env_idx, last, truncated=True)
 
     def _return_columns(
@@ -154,7 +174,11 @@ class _MonteCarloReturns:
         """
         ends = self.episode_ends[batch_inds, env_indices].astype(np.int64)
         known = ends >= 0
-        rows = np.flatnonzero(known & self.episode_truncated[batch_inds, env_indices])
+        if self.episode_truncated is not None:
+            truncated = self.episode_truncated[batch_inds, env_indices]
+        else:
+            truncated = known & (self.dones[np.where(known, ends, 0), env_indices] == DONE_TRUNCATED)
+        rows = np.flatnonzero(known & truncated)
         steps_to_end = (ends[rows] - batch_inds[rows]) % self.buffer_size + 1
         returns = self.mc_returns[batch_inds, env_indices]
         if env is not None and env.norm_reward:
@@ -175,12 +199,18 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
     SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` plus the Monte-Carlo return of each transition
     (see the module docstring for terminations, truncations and open episodes).
 
+    With ``optimize_memory_usage=True`` it stores each observation once (as SB3's memory-saving buffer does) and keeps
+    the few terminal observations that the next episode's first observation overwrites in a side table, one per
+    episode end, so time-limit truncations still bootstrap; ``dones`` then holds 0 (not an episode end),
+    1 (terminated) or 2 (truncated) and no ``timeouts`` column is kept. Per transition this mode costs SB3's
+    memory-saving buffer minus its ``timeouts`` column plus the return and the episode-end index.
+
     :param buffer_size: Max number of transitions
     :param observation_space: Observation space
     :param action_space: Action space
     :param device: PyTorch device
     :param n_envs: Number of parallel environments
-    :param optimize_memory_usage: must be False (the truncation bootstrap needs the terminal observation)
+    :param optimize_memory_usage: store each observation once (see above)
     :param handle_timeout_termination: treat time-limit truncations as non-terminal (bootstrap), as in SB3
     :param gamma: discount of the returns
     """
@@ -196,9 +226,20 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
         handle_timeout_termination: bool = True,
         gamma: float = 0.99,
     ):
-        _reject_optimize_memory_usage(optimize_memory_usage)
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
-        self._init_returns(gamma)
+        # SB3 refuses its memory-saving mode with timeout handling; this buffer handles timeouts itself in that mode.
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device,
+            n_envs,
+            optimize_memory_usage,
+            handle_timeout_termination and not optimize_memory_usage,
+        )
+        if optimize_memory_usage:
+            self.timeouts = np.zeros((0, self.n_envs), dtype=np.float32)  # not kept in this mode
+            self.terminal_observations: dict[tuple[int, int], np.ndarray] = {}
+        self._init_returns(gamma, handle_timeout_termination)
 
     def add(
         self,
@@ -210,8 +251,40 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         written_pos = self.pos
-        super().add(obs, next_obs, action, reward, done, infos)
-        self._record_step(written_pos, np.asarray(done), infos)
+        done = np.asarray(done)
+        if not self.optimize_memory_usage:
+            super().add(obs, next_obs, action, reward, done, infos)
+        else:
+            for env_idx in range(self.n_envs):  # the transition stored here before is gone
+                self.terminal_observations.pop((written_pos, env_idx), None)
+            # dones is rewritten to 1 or 2 when the episode is closed below
+            super().add(obs, next_obs, action, reward, np.zeros_like(done, dtype=np.float32), infos)
+            for env_idx in np.flatnonzero(done):
+                self.terminal_observations[(written_pos, int(env_idx))] = np.array(next_obs[env_idx])
+        self._record_step(written_pos, done, infos)
+
+    def next_observations_at(self, inds: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
+        """``s'`` of transitions ``inds`` (of envs ``env_indices``), unnormalized."""
+        if not self.optimize_memory_usage:
+            return self.next_observations[inds, env_indices]
+        next_obs = self.observations[(inds + 1) % self.buffer_size, env_indices]
+        for k in np.flatnonzero(self.episode_ends[inds, env_indices] == inds):
+            key = (int(inds[k]), int(env_indices[k]))
+            if key in self.terminal_observations:
+                next_obs[k] = self.terminal_observations[key]
+        return next_obs
+
+    def terminations_at(self, inds: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
+        """1.0 where transition ``inds`` ended its episode in a terminal state (time-limit ends are not)."""
+        if self.optimize_memory_usage:
+            return (self.dones[inds, env_indices] == DONE_TERMINATED).astype(np.float32)
+        return self.dones[inds, env_indices] * (1 - self.timeouts[inds, env_indices])
+
+    def timeouts_at(self, inds: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
+        """1.0 where transition ``inds`` ended its episode by a time limit."""
+        if self.optimize_memory_usage:
+            return (self.dones[inds, env_indices] == DONE_TRUNCATED).astype(np.float32)
+        return self.dones[inds, env_indices] * self.timeouts[inds, env_indices]
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
@@ -221,14 +294,14 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
+            self._normalize_obs(self.next_observations_at(batch_inds, env_indices), env),
             # Only terminations are dones: time-limit truncations bootstrap (as in SB3)
-            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self.terminations_at(batch_inds, env_indices).reshape(-1, 1),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
             returns,
             rows,
             discounts,
-            self._normalize_obs(self.next_observations[bootstrap_inds, env_indices[rows], :], env),
+            self._normalize_obs(self.next_observations_at(bootstrap_inds, env_indices[rows]), env),
             mask,
         )
         return MonteCarloReplayBufferSamples(*tuple(map(self.to_torch, data)))
@@ -253,7 +326,7 @@ class DictMonteCarloReplayBuffer(_MonteCarloReturns, DictReplayBuffer):
     ):
         _reject_optimize_memory_usage(optimize_memory_usage)
         super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
-        self._init_returns(gamma)
+        self._init_returns(gamma, handle_timeout_termination)
 
     def add(  # type: ignore[override]
         self,

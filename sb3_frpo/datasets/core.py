@@ -464,7 +464,10 @@ def from_replay_buffer(buffer: Any, source: str = "replay buffer") -> Dataset:
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (*REQUIRED_KEYS, "next_observations")}
     for env_idx in range(buffer.n_envs):
         obs = buffer.observations[order, env_idx]
-        if buffer.optimize_memory_usage:
+        envs = np.full(len(order), env_idx)
+        if hasattr(buffer, "next_observations_at"):  # FRPO's Monte-Carlo buffer, in either layout
+            next_obs = buffer.next_observations_at(order, envs)
+        elif buffer.optimize_memory_usage:
             next_obs = buffer.observations[(order + 1) % buffer.buffer_size, env_idx]
         else:
             next_obs = buffer.next_observations[order, env_idx]
@@ -473,9 +476,13 @@ def from_replay_buffer(buffer: Any, source: str = "replay buffer") -> Dataset:
             actions = act_space.low + 0.5 * (scaled + 1.0) * (act_space.high - act_space.low)
         else:
             raise DatasetError(f"{source}: only Box action spaces are supported offline, got {act_space!r}")
-        dones = buffer.dones[order, env_idx].astype(bool)
-        timeouts = buffer.timeouts[order, env_idx].astype(bool) & dones
-        terminals = dones & ~timeouts
+        if hasattr(buffer, "terminations_at"):
+            terminals = buffer.terminations_at(order, envs).astype(bool)
+            timeouts = buffer.timeouts_at(order, envs).astype(bool)
+        else:
+            dones = buffer.dones[order, env_idx].astype(bool)
+            timeouts = buffer.timeouts[order, env_idx].astype(bool) & dones
+            terminals = dones & ~timeouts
         timeouts = timeouts.copy()
         if not (terminals[-1] or timeouts[-1]):
             timeouts[-1] = True  # the column ends mid-episode: a cut, its next observation is stored

@@ -109,7 +109,8 @@ class FRPO(OffPolicyAlgorithm):
     :param replay_buffer_class: a subclass of :class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer` (or of the
         Dict variant); selected automatically when ``None``
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation
-    :param optimize_memory_usage: not supported (the truncation bootstrap needs the terminal observation)
+    :param optimize_memory_usage: store each observation once (SB3's memory-saving layout; the buffer keeps the
+        terminal observations truncations bootstrap from in a side table). Not for Dict observations.
     :param divergence: the f-divergence: ``"pearson"`` (default, the paper's best online), ``"kl"``,
         ``"reverse_kl"``, ``"neyman"``, ``"hellinger"``, ``"alpha:<a>"``, or a
         :class:`~sb3_frpo.divergences.Divergence` instance
@@ -192,11 +193,6 @@ class FRPO(OffPolicyAlgorithm):
         )
         if not isinstance(target_update_interval, int) or target_update_interval < 1:
             raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
-        if optimize_memory_usage:
-            raise ValueError(
-                "optimize_memory_usage=True is not supported by FRPO: the Monte-Carlo returns of Eq. (33) bootstrap "
-                "from terminal observations, which that buffer overwrites"
-            )
         super().__init__(
             policy,
             env,
@@ -454,9 +450,17 @@ class FRPO(OffPolicyAlgorithm):
         progress_bar: bool = False,
     ) -> Any:
         # The environment is about to be reset: the buffer's open episodes end here, as truncations.
-        if self.replay_buffer is not None and (reset_num_timesteps or self._last_obs is None):
-            self.replay_buffer.truncate_open_episodes()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        buffer = self.replay_buffer
+        if buffer is None or not (reset_num_timesteps or self._last_obs is None) or not (buffer.full or buffer.pos > 0):
+            return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        buffer.truncate_open_episodes()
+        last = (buffer.pos - 1) % buffer.buffer_size
+        codes = buffer.dones[last].copy()
+        out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        # SB3 marks the last transition of a memory-saving buffer done to cut its trajectory; this buffer has cut it
+        # already, as a truncation, and keeps that.
+        buffer.dones[last] = codes
+        return out
 
     def dump_logs(self) -> None:
         self._train_stats.record(self.logger, prefix="train/", step=self._n_updates)

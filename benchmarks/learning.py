@@ -1,0 +1,204 @@
+"""
+Learning curves: FRPO with each divergence against SB3's SAC and TD3 at equal env-step budgets and seeds.
+
+Every ``--eval-freq`` steps each run is evaluated (deterministic, ``--eval-episodes`` episodes) and a row
+``(commit, algo, divergence, env, seed, step, mean_return, std_return)`` is appended to ``--csv``, so results
+accumulate over several runs. For FRPO the same evaluations also record the controller's state (``--sanity-csv``):
+λ, the clipping ratio C, the mean weight on a replay batch, and the f-divergence between the policy now and at the
+previous evaluation (a Monte-Carlo estimate on replay states). ``--plot`` draws the curves (mean and spread over
+seeds) to PNG files next to the CSV.
+
+On this 2-core machine (a few hours in the background, results appended as they come):
+
+    python benchmarks/learning.py --envs Pendulum-v1 --steps 20000 --eval-freq 2000 --seeds 0 1 2 --plot
+    python benchmarks/learning.py --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 1 --plot
+
+The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
+
+    python benchmarks/learning.py --envs Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5 Humanoid-v5 \\
+        --steps 1000000 --eval-freq 10000 --seeds 1 2 3 --learning-starts 10000 --plot
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC, TD3
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_frpo import FRPO
+from sb3_frpo.common.objectives import advantage, regression_weights
+
+FIELDS = ["commit", "algo", "divergence", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
+SANITY_FIELDS = ["commit", "divergence", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean", "policy_divergence"]
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+        return out.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def append(path: str, fields: list[str], row: dict) -> None:
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
+    """``E_s E_{a~π_old}[f(π_new(a|s)/π_old(a|s))]``, the paper's D_f(π_new || π_old) (Eq. 9), by sampling."""
+    with th.no_grad():
+        mean_old, log_std_old = old_actor.mean_log_std(obs)
+        actions = mean_old.unsqueeze(0) + th.exp(log_std_old) * th.randn((n_samples, *mean_old.shape))
+        flat_obs = obs.repeat(n_samples, 1)
+        flat_actions = actions.reshape(-1, actions.shape[-1])
+        ratio = th.exp(model.actor.log_prob(flat_obs, flat_actions) - old_actor.log_prob(flat_obs, flat_actions))
+        return float(model.divergence.f(ratio.clamp(1e-6, 1e6)).mean())
+
+
+class EvalRecorder(BaseCallback):
+    def __init__(self, args, algo: str, divergence: str, env_id: str, seed: int, commit: str):
+        super().__init__()
+        self.a, self.algo, self.divergence, self.env_id, self.seed, self.commit = args, algo, divergence, env_id, seed, commit
+        self.eval_env = Monitor(gym.make(env_id))
+        self.eval_env.reset(seed=10_000 + seed)
+        self.start = time.perf_counter()
+        self.old_actor = None
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.a.eval_freq != 0:
+            return True
+        mean, std = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
+        row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, env=self.env_id, seed=self.seed,
+                   step=self.num_timesteps, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
+                   wall_s=round(time.perf_counter() - self.start, 1))
+        append(self.a.csv, FIELDS, row)
+        print(row, flush=True)
+        if isinstance(self.model, FRPO) and self.model.replay_buffer.size() > self.model.batch_size:
+            self._sanity()
+        return True
+
+    def _sanity(self) -> None:
+        import copy
+
+        model: FRPO = self.model
+        data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
+        with th.no_grad():
+            adv = advantage(model._target_q_values(data.observations, data.actions), model.value_net(data.observations))
+            if model.advantage_normalization == "running_std":
+                adv = adv / th.sqrt(model.adv_running_var + 1e-8)
+            w = regression_weights(adv, model.lambda_controller.lambda_, model.temperature, model.divergence, model.clip_margin, model.max_weight)
+        div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
+        self.old_actor = copy.deepcopy(model.actor)
+        append(self.a.sanity_csv, SANITY_FIELDS, dict(
+            commit=self.commit, divergence=self.divergence, env=self.env_id, seed=self.seed, step=self.num_timesteps,
+            **{"lambda": round(model.lambda_, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
+            weight_mean=round(float(w.weights.mean()), 4), policy_divergence=round(div, 6),
+        ))
+
+
+def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -> None:
+    common = dict(seed=seed, learning_starts=args.learning_starts, verbose=0)
+    if algo == "frpo":
+        model = FRPO("MlpPolicy", env_id, divergence=divergence, **common)
+    else:
+        model = {"sac": SAC, "td3": TD3}[algo]("MlpPolicy", env_id, **common)
+    model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))
+
+
+def plot(csv_path: str, sanity_path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    for env_id in sorted({r["env"] for r in rows}):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        labels = sorted({(r["algo"], r["divergence"]) for r in rows if r["env"] == env_id})
+        for algo, div in labels:
+            sel = [r for r in rows if r["env"] == env_id and r["algo"] == algo and r["divergence"] == div]
+            steps = sorted({int(r["step"]) for r in sel})
+            by_step = [[float(r["mean_return"]) for r in sel if int(r["step"]) == s] for s in steps]
+            mean = np.array([np.mean(v) for v in by_step])
+            lo = np.array([np.min(v) for v in by_step])
+            hi = np.array([np.max(v) for v in by_step])
+            n = max(len(v) for v in by_step)
+            name = f"FRPO {div}" if algo == "frpo" else algo.upper()
+            ax.plot(steps, mean, label=f"{name} (n={n})")
+            ax.fill_between(steps, lo, hi, alpha=0.15)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("mean evaluation return")
+        ax.set_title(f"{env_id}: mean over seeds, band = min..max")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(os.path.join(os.path.dirname(csv_path) or ".", f"learning_{env_id}.png"), dpi=110)
+        plt.close(fig)
+    if not os.path.exists(sanity_path):
+        return
+    with open(sanity_path) as f:
+        rows = list(csv.DictReader(f))
+    for env_id in sorted({r["env"] for r in rows}):
+        fig, axes = plt.subplots(1, 4, figsize=(15, 3.4))
+        for key, ax in zip(["lambda", "clip_ratio", "weight_mean", "policy_divergence"], axes):
+            for div in sorted({r["divergence"] for r in rows if r["env"] == env_id}):
+                sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div]
+                for seed in sorted({r["seed"] for r in sel}):
+                    pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed]
+                    ax.plot(*zip(*pts), label=f"{div} s{seed}", alpha=0.8)
+            ax.set_title(key)
+            ax.set_xlabel("env steps")
+        axes[1].axhline(0.15, color="k", ls="--", lw=0.8)
+        axes[0].legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(os.path.join(os.path.dirname(sanity_path) or ".", f"sanity_{env_id}.png"), dpi=110)
+        plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=["Pendulum-v1"])
+    parser.add_argument("--algos", nargs="+", default=["frpo", "sac", "td3"])
+    parser.add_argument("--divergences", nargs="+", default=["pearson", "kl", "neyman", "reverse_kl", "hellinger"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--eval-freq", type=int, default=2_000)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--learning-starts", type=int, default=100)
+    parser.add_argument("--csv", default=os.path.join("docs", "results", "learning.csv"))
+    parser.add_argument("--sanity-csv", default=os.path.join("docs", "results", "sanity.csv"))
+    parser.add_argument("--plot", action="store_true", help="draw the PNGs after the runs")
+    parser.add_argument("--plot-only", action="store_true")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
+    if not args.plot_only:
+        commit = git_commit()
+        for env_id in args.envs:
+            for seed in args.seeds:
+                for algo in args.algos:
+                    for div in (args.divergences if algo == "frpo" else ["-"]):
+                        run(args, algo, div, env_id, seed, commit)
+    if args.plot or args.plot_only:
+        plot(args.csv, args.sanity_csv)
+
+
+if __name__ == "__main__":
+    main()
