@@ -7,6 +7,7 @@ rollout/ep_rew_mean) into one PNG, as tensorboard's scalar dashboard shows them.
 """
 
 import argparse
+import os
 
 import matplotlib
 
@@ -36,7 +37,7 @@ def main() -> None:
     if "train/clip_ratio" in tags:
         axes[1].axhline(0.15, color="k", ls="--", lw=0.8, label="C_target")
         axes[1].legend(fontsize=8)
-    fig.suptitle(f"tensorboard scalars of {args.run_dir}", fontsize=9)
+    fig.suptitle(f"tensorboard scalars of run {os.path.basename(os.path.normpath(args.run_dir))}", fontsize=9)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
 

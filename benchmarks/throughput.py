@@ -39,12 +39,84 @@ class _Timer(BaseCallback):
         return True
 
 
-def measure(algo: str, env_id: str, steps: int, learning_starts: int, batch_size: int, net: list[int], seed: int, device: str) -> float:
+def floor_update_ms(obs_dim: int, act_dim: int, batch_size: int, net: list[int], device: str, n: int = 200) -> float:
+    """
+    The floor: a minimal plain-torch loop doing one FRPO update's arithmetic on a pre-made batch (V, twin Q and their
+    targets, the Gaussian log-likelihood, one fused Adam, one backward, foreach Polyak), with no sampling, no
+    logging, no λ bookkeeping beyond the clip and no SB3 plumbing.
+    """
+    from torch import nn
+
+    def mlp(i, o):
+        sizes = [i, *net]
+        layers = [m for a, b in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(a, b), nn.ReLU())]
+        return nn.Sequential(*layers, nn.Linear(sizes[-1], o)).to(device)
+
+    actor, v, v_t = mlp(obs_dim, act_dim), mlp(obs_dim, 1), mlp(obs_dim, 1)
+    q1, q2, q1_t, q2_t = (mlp(obs_dim + act_dim, 1) for _ in range(4))
+    log_std = nn.Parameter(th.zeros(act_dim, device=device))
+    params = [*actor.parameters(), log_std, *v.parameters(), *q1.parameters(), *q2.parameters()]
+    opt = th.optim.Adam(params, lr=3e-4, fused=True)
+    online = [*v.parameters(), *q1.parameters(), *q2.parameters()]
+    target = [*v_t.parameters(), *q1_t.parameters(), *q2_t.parameters()]
+    obs, nobs = th.randn(batch_size, obs_dim, device=device), th.randn(batch_size, obs_dim, device=device)
+    act, rew = th.rand(batch_size, act_dim, device=device) * 2 - 1, th.randn(batch_size, 1, device=device)
+    ret, done = th.randn(batch_size, 1, device=device), th.zeros(batch_size, 1, device=device)
+
+    def step():
+        sa = th.cat([obs, act], 1)
+        values = v(obs)
+        with th.no_grad():
+            adv = th.min(q1_t(sa), q2_t(sa)) - values
+            w = th.clamp(adv / (adv.std() + 1e-8), min=-1.0) + 1.0  # Pearson's clip and weight
+            target_q = rew + 0.99 * (1 - done) * v_t(nobs)
+        mean = th.tanh(actor(obs))
+        logp = (-0.5 * ((act - mean) * th.exp(-log_std)) ** 2 - log_std).sum(1, keepdim=True)
+        loss = ((values - ret) ** 2).mean() + ((q1(sa) - target_q) ** 2).mean() + ((q2(sa) - target_q) ** 2).mean()
+        loss = loss - (logp * w).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        with th.no_grad():
+            th._foreach_lerp_(target, online, 0.005)
+
+    for _ in range(20):
+        step()
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(n // 3):
+            step()
+        if device.startswith("cuda"):
+            th.cuda.synchronize()
+        best = min(best, (time.perf_counter() - start) / (n // 3) * 1000)
+    return best
+
+
+def frpo_update_ms(env_id: str, batch_size: int, net: list[int], device: str, n: int = 200) -> float:
+    """FRPO's own ``train`` (sampling included) per gradient step, best of 3."""
+    model = FRPO("MlpPolicy", env_id, learning_starts=1000, batch_size=batch_size, buffer_size=2000,
+                 policy_kwargs=dict(net_arch=net), device=device, seed=0)
+    model.learn(1001)
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        model.train(n // 3, batch_size)
+        if device.startswith("cuda"):
+            th.cuda.synchronize()
+        best = min(best, (time.perf_counter() - start) / (n // 3) * 1000)
+    return best
+
+
+def measure(
+    algo: str, env_id: str, steps: int, learning_starts: int, batch_size: int, net: list[int], seed: int, device: str,
+    gradient_steps: int = 1,
+) -> float:
     common = dict(
         learning_starts=learning_starts,
         batch_size=batch_size,
         train_freq=1,
-        gradient_steps=1,
+        gradient_steps=gradient_steps,
         buffer_size=steps + learning_starts + 10,
         policy_kwargs=dict(net_arch=net),
         seed=seed,
@@ -72,19 +144,23 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=["frpo", "sac", "td3"])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    parser.add_argument("--gradient-steps", type=int, default=1)
+    parser.add_argument("--scaling", action="store_true", help="also time FRPO's update and the floor at batch 256/1024/4096")
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
 
     print(
-        f"# {args.env}, net {args.net}, batch {args.batch_size}, train_freq 1, gradient_steps 1, "
+        f"# {args.env}, net {args.net}, batch {args.batch_size}, train_freq 1, gradient_steps {args.gradient_steps}, "
         f"{args.steps} timed steps after {args.learning_starts}, {args.repeats} rounds, device {args.device}, "
         f"torch {th.__version__} ({th.get_num_threads()} threads), {platform.processor() or platform.machine()}"
     )
     results: dict[str, list[float]] = {algo: [] for algo in args.algos}
     for round_ in range(args.repeats):
         for algo in args.algos:
-            sps = measure(algo, args.env, args.steps, args.learning_starts, args.batch_size, args.net, round_, args.device)
+            sps = measure(
+                algo, args.env, args.steps, args.learning_starts, args.batch_size, args.net, round_, args.device, args.gradient_steps
+            )
             results[algo].append(sps)
             print(f"round {round_}: {algo:5s} {sps:7.1f} env steps/s", flush=True)
 
@@ -97,6 +173,18 @@ def main() -> None:
         for other in ("sac", "td3"):
             if other in med:
                 print(f"FRPO/{other.upper()} = {med['frpo'] / med[other]:.2f}")
+
+    import gymnasium as gym
+
+    probe = gym.make(args.env)
+    obs_dim, act_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
+    batches = [256, 1024, 4096] if args.scaling else [args.batch_size]
+    print("\n| batch | FRPO update (ms) | plain-torch floor (ms) | FRPO/floor |")
+    print("|---|---|---|---|")
+    for batch in batches:
+        frpo_ms = frpo_update_ms(args.env, batch, args.net, args.device)
+        floor_ms = floor_update_ms(obs_dim, act_dim, batch, args.net, args.device)
+        print(f"| {batch} | {frpo_ms:.2f} | {floor_ms:.2f} | {frpo_ms / floor_ms:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
