@@ -121,6 +121,26 @@ def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -
     model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))
 
 
+def write_summary(rows: list[dict], path: str) -> None:
+    """A Markdown table: for each env and learner, the mean return at each evaluated step (mean over seeds)."""
+    lines = []
+    for env_id in sorted({r["env"] for r in rows}):
+        learners = sorted({(r["algo"], r["divergence"]) for r in rows if r["env"] == env_id})
+        steps = sorted({int(r["step"]) for r in rows if r["env"] == env_id})
+        names = [f"FRPO {d}" if a == "frpo" else a.upper() for a, d in learners]
+        lines += [f"**{env_id}** (mean evaluation return; commits {sorted({r['commit'] for r in rows if r['env'] == env_id})})", ""]
+        lines += ["| steps | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for step in steps:
+            cells = []
+            for a, d in learners:
+                vals = [float(r["mean_return"]) for r in rows if r["env"] == env_id and r["algo"] == a and r["divergence"] == d and int(r["step"]) == step]
+                cells.append(f"{np.mean(vals):.0f} (n={len(vals)})" if vals else "")
+            lines.append(f"| {step} | " + " | ".join(cells) + " |")
+        lines.append("")
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
 def plot(csv_path: str, sanity_path: str) -> None:
     import matplotlib
 
@@ -129,6 +149,7 @@ def plot(csv_path: str, sanity_path: str) -> None:
 
     with open(csv_path) as f:
         rows = list(csv.DictReader(f))
+    write_summary(rows, os.path.join(os.path.dirname(csv_path) or ".", "learning_summary.md"))
     for env_id in sorted({r["env"] for r in rows}):
         fig, ax = plt.subplots(figsize=(7, 4.5))
         labels = sorted({(r["algo"], r["divergence"]) for r in rows if r["env"] == env_id})
