@@ -61,7 +61,6 @@ def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes:
 
 def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
     import d3rlpy
-    import gymnasium as gym
 
     d3rlpy.seed(seed)
     mdp = d3rlpy.dataset.MDPDataset(

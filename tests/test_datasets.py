@@ -1,6 +1,5 @@
 """Dataset tools: every format loads into identical transitions, conversions round-trip, bad data is named."""
 
-import os
 import pickle
 
 import gymnasium as gym

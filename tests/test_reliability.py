@@ -1,6 +1,5 @@
 """Resume after kill -9, crash-safe checkpoints, numerical safety (property tests), bad input, and a soak test."""
 
-import json
 import math
 import os
 import signal
@@ -16,7 +15,7 @@ import torch as th
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_frpo import FRPO, ClipRatioController
+from sb3_frpo import FRPO
 from sb3_frpo.common.checkpoints import atomic_write, latest_checkpoint
 from sb3_frpo.common.logging import NonFiniteTrainingError
 from sb3_frpo.common.objectives import lambda_update, regression_weights

@@ -190,9 +190,8 @@ class FRPO(OffPolicyAlgorithm):
             clip_margin=clip_margin,
             max_weight=max_weight,
             advantage_normalization=advantage_normalization,
+            target_update_interval=target_update_interval,
         )
-        if not isinstance(target_update_interval, int) or target_update_interval < 1:
-            raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
         super().__init__(
             policy,
             env,
@@ -236,8 +235,11 @@ class FRPO(OffPolicyAlgorithm):
         clip_margin: float,
         max_weight: float | None,
         advantage_normalization: str,
+        target_update_interval: int = 1,
     ) -> None:
         """Validate and store the hyperparameters FRPO and OfflineFRPO share."""
+        if isinstance(target_update_interval, bool) or not isinstance(target_update_interval, int) or target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
         self.divergence = get_divergence(divergence)
         check_finite_scalar("temperature", temperature, 0.0)
         check_finite_scalar("target_clip_ratio", target_clip_ratio, 0.0, 1.0)

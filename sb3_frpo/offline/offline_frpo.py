@@ -191,6 +191,7 @@ class OfflineFRPO(FRPO):
             clip_margin=clip_margin,
             max_weight=max_weight,
             advantage_normalization=advantage_normalization,
+            target_update_interval=target_update_interval,
         )
         check_finite_scalar("expectile", expectile, 0.0, 1.0)
         if isinstance(reward_scaling, str):
@@ -202,8 +203,6 @@ class OfflineFRPO(FRPO):
             check_finite_scalar("reward_scaling", reward_scaling, 0.0)
         if actor_lr_schedule not in ACTOR_LR_SCHEDULES:
             raise ValueError(f"unknown actor_lr_schedule {actor_lr_schedule!r}; choose one of {list(ACTOR_LR_SCHEDULES)}")
-        if not isinstance(target_update_interval, int) or target_update_interval < 1:
-            raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         OffPolicyAlgorithm.__init__(
