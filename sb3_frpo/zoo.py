@@ -1,6 +1,6 @@
 """
 RL Zoo (rl_zoo3) integration, the way SBX registers its algorithms: FRPO is added to the zoo's ``ALGOS`` and its
-Optuna samplers at run time, without touching rl_zoo3's files.
+Optuna samplers at run time, without touching rl_zoo3's files::
 
     python -m sb3_frpo.zoo train --algo frpo --env Hopper-v5 -f logs/ --seed 1
     python -m sb3_frpo.zoo enjoy --algo frpo --env Hopper-v5 -f logs/
