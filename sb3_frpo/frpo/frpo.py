@@ -50,6 +50,9 @@ ADVANTAGE_NORMALIZATIONS = ("none", "batch_std", "running_std")
 #: Rate of the running advantage variance (an exponential average over ~1/rate gradient steps, a stand-in for AWR's
 #: normalization over its 50k-sample buffer).
 ADVANTAGE_EMA_RATE = 1e-3
+#: The training statistics are checked for NaN/inf every this many gradient steps (one host read each time) and at
+#: every log dump, so no gradient step waits for the host.
+NONFINITE_CHECK_INTERVAL = 100
 _EPS = 1e-8
 
 
@@ -407,9 +410,15 @@ class FRPO(OffPolicyAlgorithm):
         self.policy.set_training_mode(True)
         self._update_learning_rates()
 
+        n_before = self._n_updates
         for _ in range(gradient_steps):
             self._train_step(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))  # Algorithm 1, line 7
-        self._train_stats.check_finite(self._n_updates)
+        self._check_finite_since(n_before)
+
+    def _check_finite_since(self, n_before: int) -> None:
+        """Raise on NaN/inf statistics when the last ``train`` call crossed a multiple of ``NONFINITE_CHECK_INTERVAL``."""
+        if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
+            self._train_stats.check_finite(self._n_updates)
 
     def _train_step(self, data: Any) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """One gradient step (Algorithm 1, lines 8-15) on a sampled mini-batch; returns the (value, critic, actor) losses."""
@@ -428,6 +437,12 @@ class FRPO(OffPolicyAlgorithm):
         value_loss = self._value_loss(values, returns, data.returns_mask)
         critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)
         actor_loss = self._actor_loss(data.observations, data.actions, weights.weights)
+        return self._apply_losses(value_loss, critic_loss_, actor_loss, advantages, weights)
+
+    def _apply_losses(
+        self, value_loss: th.Tensor, critic_loss_: th.Tensor, actor_loss: th.Tensor, advantages: th.Tensor, weights: Weights
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Algorithm 1, lines 12-15 once the losses are formed: one optimizer step, Polyak updates, statistics."""
         self._optimize(value_loss, critic_loss_, actor_loss)
         self._n_updates += 1
         self._update_targets()

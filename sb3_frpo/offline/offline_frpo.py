@@ -35,8 +35,6 @@ ACTION_CLIP = 1.0 - 1e-5
 #: IQL's locomotion reward scaling: rewards · 1000 / (max episode return - min episode return).
 IQL_RETURN_RANGE = 1000.0
 REWARD_SCALINGS = ("iql", "none")
-#: OfflineFRPO checks its statistics for NaN/inf every this many gradient steps (one host read each time).
-NONFINITE_CHECK_INTERVAL = 100
 ACTOR_LR_SCHEDULES = ("cosine", "constant")
 
 
@@ -316,6 +314,7 @@ class OfflineFRPO(FRPO):
             raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
         self.policy.set_training_mode(True)
         self._update_learning_rates()
+        n_before = self._n_updates
         for _ in range(gradient_steps):
             data = self._sampler.sample(batch_size)
             values = self.value_net(data.observations)
@@ -326,12 +325,8 @@ class OfflineFRPO(FRPO):
                 next_values = self.value_target(data.next_observations)
             critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)
             actor_loss = self._actor_loss(data.observations, data.actions, weights.weights)
-            self._optimize(value_loss, critic_loss_, actor_loss)
-            self._n_updates += 1
-            self._update_targets()
-            self._record_step(actor_loss.detach(), critic_loss_.detach(), value_loss.detach(), advantages, weights)
-        if self._n_updates % NONFINITE_CHECK_INTERVAL == 0:
-            self._train_stats.check_finite(self._n_updates)
+            self._apply_losses(value_loss, critic_loss_, actor_loss, advantages, weights)
+        self._check_finite_since(n_before)
 
     # ------------------------------------------------------------------ learn
 
