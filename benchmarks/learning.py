@@ -119,6 +119,10 @@ def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -
     else:
         model = {"sac": SAC, "td3": TD3}[algo]("MlpPolicy", env_id, **common)
     model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))
+    if args.save_dir:
+        # the trained agents double as behaviour/expert policies for the offline datasets (benchmarks/offline.py)
+        os.makedirs(args.save_dir, exist_ok=True)
+        model.save(os.path.join(args.save_dir, f"{algo}-{divergence}-{env_id}-seed{seed}-{args.steps}"))
 
 
 def write_summary(rows: list[dict], path: str) -> None:
@@ -207,6 +211,7 @@ def main() -> None:
     parser.add_argument("--plot", action="store_true", help="draw the PNGs after the runs")
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)

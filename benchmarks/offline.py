@@ -3,7 +3,9 @@ OfflineFRPO with each divergence against d3rlpy's IQL on the same locally built 
 
 Datasets follow D4RL's recipes (Fu et al., 2020): a behaviour SAC agent is trained for ``--behaviour-steps``;
 ``medium-replay`` is its whole replay buffer, ``medium`` is ``--dataset-steps`` transitions of that agent acting
-stochastically (``medium-expert`` needs an expert too and is left to ``benchmarks/learning.py``). Every learner gets
+stochastically; with ``--expert MODEL.zip`` (for instance a model saved by ``benchmarks/learning.py --save-dir``),
+``expert`` is ``--dataset-steps`` transitions of that model acting stochastically and ``medium-expert`` is medium
+followed by expert. Every learner gets
 the same data, the same gradient-step budget, batch 256 and 256x256 networks; d3rlpy's IQL is configured as IQL's
 paper (expectile 0.7, β = 3, weight cap 100, reward scaling 1000/return range, cosine actor schedule). Prints D4RL
 normalized scores (D4RL's hopper references) and gradient steps per second.
@@ -29,9 +31,41 @@ import torch as th
 from stable_baselines3 import SAC
 
 from sb3_frpo import OfflineFRPO
-from sb3_frpo.datasets import Dataset, collect, evaluate_normalized, load_dataset, medium_replay, save_hdf5
+from sb3_frpo.datasets import (
+    Dataset,
+    collect,
+    evaluate_normalized,
+    load_dataset,
+    load_policy,
+    medium_expert,
+    medium_replay,
+    save_hdf5,
+)
 
 DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
+CSV_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s"]
+
+
+def git_commit() -> str:
+    import subprocess
+
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=False).stdout.strip()
+        return sha + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def append_row(path: str, row: dict) -> None:
+    import csv
+
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
 
 
 def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, Dataset]:
@@ -48,6 +82,20 @@ def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_di
     for kind, ds in datasets.items():
         save_hdf5(ds, paths[kind])
     return datasets
+
+
+def add_expert(datasets: dict[str, Dataset], env_id: str, expert_path: str, dataset_steps: int, out_dir: str, seed: int) -> None:
+    """``expert`` from a saved model (its class read from the file name: sac-..., td3-..., else frpo) and ``medium-expert``."""
+    name = os.path.basename(expert_path).removesuffix(".zip")
+    path = os.path.join(out_dir, f"{env_id}-expert-{name}-{dataset_steps}.hdf5")
+    if os.path.exists(path):
+        expert = load_dataset(path)
+    else:
+        algo = name.split("-")[0] if name.split("-")[0] in ("sac", "td3") else "frpo"
+        expert = collect(env_id, load_policy(expert_path, algo), dataset_steps, deterministic=False, seed=seed, kind="expert")
+        save_hdf5(expert, path)
+    datasets["expert"] = expert
+    datasets["medium-expert"] = medium_expert(datasets["medium"], expert)
 
 
 def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
@@ -91,6 +139,27 @@ def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_i
     return evaluate_normalized(Greedy(), env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
 
 
+def summarize(csv_path: str) -> str:
+    """A Markdown table from ``--csv`` rows: mean ± std over seeds per (env, dataset, learner), with the commits."""
+    import csv
+
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["env"], r["dataset"], r["learner"]), []).append(r)
+    lines = ["| env | dataset | learner | normalized score (mean ± std) | seeds | gradient steps | gradient steps/s | commit |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (env, kind, learner), rs in groups.items():
+        scores = np.array([float(r["normalized_score"]) for r in rs])
+        rates = np.array([float(r["gradient_steps_per_s"]) for r in rs])
+        lines.append(
+            f"| {env} | {kind} | {learner} | {scores.mean():.1f} ± {scores.std():.1f} | {', '.join(r['seed'] for r in rs)} | "
+            f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {', '.join(sorted({r['commit'] for r in rs}))} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5")
@@ -103,9 +172,21 @@ def main() -> None:
     parser.add_argument("--datasets", nargs="+", default=["medium", "medium-replay"])
     parser.add_argument("--no-d3rlpy", action="store_true")
     parser.add_argument("--data-dir", default=os.path.join("benchmarks", "data"))
+    parser.add_argument("--expert", default=None, help="a saved SB3/FRPO model (.zip): adds expert and medium-expert")
+    parser.add_argument("--csv", default=None, help="append one row per (dataset, learner, seed) to this CSV")
+    parser.add_argument("--table-only", action="store_true", help="print the Markdown table of --csv and exit")
     args = parser.parse_args()
+    if args.table_only:
+        print(summarize(args.csv), end="")
+        return
+    commit = git_commit()
 
     datasets = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
+    if args.expert:
+        add_expert(datasets, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
+    missing = [kind for kind in args.datasets if kind not in datasets]
+    if missing:
+        parser.error(f"--datasets {missing} not available; built: {sorted(datasets)} (medium-expert needs --expert)")
     print(
         f"# {args.env}: behaviour SAC {args.behaviour_steps} steps; {args.gradient_steps} gradient steps per run; "
         f"seeds {args.seeds}; torch {th.__version__}, {th.get_num_threads()} threads"
@@ -123,7 +204,15 @@ def main() -> None:
         if not args.no_d3rlpy:
             learners.append(("d3rlpy IQL", lambda ds, s: run_d3rlpy_iql(ds, args.gradient_steps, s, args.eval_episodes, args.env)))
         for name, run in learners:
-            scores, rates = zip(*(run(datasets[kind], seed) for seed in args.seeds))
+            scores, rates = [], []
+            for seed in args.seeds:
+                score, rate = run(datasets[kind], seed)
+                scores.append(score)
+                rates.append(rate)
+                if args.csv:
+                    append_row(args.csv, dict(commit=commit, env=args.env, dataset=kind, learner=name, seed=seed,
+                                              gradient_steps=args.gradient_steps, normalized_score=round(score, 2),
+                                              gradient_steps_per_s=round(rate, 1)))
             print(f"| {kind} | {name} | {np.mean(scores):.1f} ± {np.std(scores):.1f} | {np.mean(rates):.1f} |", flush=True)
 
 

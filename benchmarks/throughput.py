@@ -7,6 +7,13 @@ gradient step. Algorithms alternate over ``--repeats`` rounds so that machine no
 median is reported.
 
     python benchmarks/throughput.py --env Hopper-v5 --steps 2000 --repeats 3
+
+``--scaling`` adds FRPO's time per gradient step against the plain-torch floor at batch 256, 1024 and 4096 and with
+``gradient_steps`` 1 and 8; ``--offline`` adds OfflineFRPO's gradient steps per second against d3rlpy's IQL on the
+same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py`` (the 1M-transition Humanoid-v5 buffer). Every
+figure in docs/performance.md comes from one run of
+
+    python benchmarks/throughput.py --env Hopper-v5 --steps 1000 --repeats 5 --scaling --offline --memory
 """
 
 from __future__ import annotations
@@ -93,19 +100,70 @@ def floor_update_ms(obs_dim: int, act_dim: int, batch_size: int, net: list[int],
     return best
 
 
-def frpo_update_ms(env_id: str, batch_size: int, net: list[int], device: str, n: int = 200) -> float:
-    """FRPO's own ``train`` (sampling included) per gradient step, best of 3."""
+def frpo_update_ms(
+    env_id: str, batch_size: int, net: list[int], device: str, n: int = 200, gradient_steps: int = 1
+) -> float:
+    """FRPO's own ``train(gradient_steps)`` (sampling included) per gradient step, best of 3."""
     model = FRPO("MlpPolicy", env_id, learning_starts=1000, batch_size=batch_size, buffer_size=2000,
                  policy_kwargs=dict(net_arch=net), device=device, seed=0)
     model.learn(1001)
+    calls = max(1, n // 3 // gradient_steps)
     best = float("inf")
     for _ in range(3):
         start = time.perf_counter()
-        model.train(n // 3, batch_size)
+        for _ in range(calls):
+            model.train(gradient_steps, batch_size)
         if device.startswith("cuda"):
             th.cuda.synchronize()
-        best = min(best, (time.perf_counter() - start) / (n // 3) * 1000)
+        best = min(best, (time.perf_counter() - start) / (calls * gradient_steps) * 1000)
     return best
+
+
+def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: str) -> dict[str, list[float]]:
+    """
+    Gradient steps per second of OfflineFRPO and d3rlpy's IQL (256x256, batch 256, IQL's settings) on one dataset:
+    benchmarks/offline.py's cached ``medium`` dataset when it exists, else 20k transitions of a random policy.
+    """
+    import glob
+
+    import d3rlpy
+    import numpy as np
+
+    from sb3_frpo import OfflineFRPO
+    from sb3_frpo.datasets import collect, load_dataset
+
+    cached = sorted(glob.glob(f"{data_dir}/{env_id}-medium-[0-9]*.hdf5"))
+    dataset = load_dataset(cached[0]) if cached else collect(env_id, "random", 20_000, seed=0)
+    print(f"# offline dataset: {cached[0] if cached else 'random policy, 20000 transitions'} ({len(dataset)} transitions)")
+    mdp = d3rlpy.dataset.MDPDataset(
+        observations=dataset.observations, actions=dataset.actions, rewards=dataset.rewards,
+        terminals=dataset.terminals.astype(np.float32), timeouts=dataset.timeouts.astype(np.float32),
+    )
+    rates: dict[str, list[float]] = {"OfflineFRPO": [], "d3rlpy IQL": []}
+    for round_ in range(repeats):
+        model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device)
+        model.learn(50)  # warm-up, not timed
+        start = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        if device.startswith("cuda"):
+            th.cuda.synchronize()
+        rates["OfflineFRPO"].append(steps / (time.perf_counter() - start))
+
+        d3rlpy.seed(round_)
+        cosine = d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=steps + 50)
+        iql = d3rlpy.algos.IQLConfig(
+            batch_size=256, expectile=0.7, weight_temp=3.0, max_weight=100.0,
+            reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0),
+            actor_optim_factory=d3rlpy.optimizers.AdamFactory(lr_scheduler_factory=cosine),
+        ).create(device="cuda:0" if device.startswith("cuda") else "cpu:0")
+        fit = dict(show_progress=False, save_interval=10**9, logger_adapter=d3rlpy.logging.NoopAdapterFactory())
+        iql.fit(mdp, n_steps=50, n_steps_per_epoch=50, **fit)  # warm-up, not timed
+        start = time.perf_counter()
+        iql.fit(mdp, n_steps=steps, n_steps_per_epoch=steps, **fit)
+        rates["d3rlpy IQL"].append(steps / (time.perf_counter() - start))
+        print(f"round {round_}: OfflineFRPO {rates['OfflineFRPO'][-1]:.1f}, d3rlpy IQL {rates['d3rlpy IQL'][-1]:.1f} "
+              "gradient steps/s", flush=True)
+    return rates
 
 
 def measure(
@@ -145,7 +203,12 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--gradient-steps", type=int, default=1)
-    parser.add_argument("--scaling", action="store_true", help="also time FRPO's update and the floor at batch 256/1024/4096")
+    parser.add_argument("--scaling", action="store_true",
+                        help="also time FRPO's update and the floor at batch 256/1024/4096 and gradient_steps 1/8")
+    parser.add_argument("--offline", action="store_true", help="also OfflineFRPO against d3rlpy IQL (gradient steps/s)")
+    parser.add_argument("--offline-steps", type=int, default=1000)
+    parser.add_argument("--data-dir", default="benchmarks/data")
+    parser.add_argument("--memory", action="store_true", help="also run benchmarks/memory.py")
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
@@ -185,6 +248,29 @@ def main() -> None:
         frpo_ms = frpo_update_ms(args.env, batch, args.net, args.device)
         floor_ms = floor_update_ms(obs_dim, act_dim, batch, args.net, args.device)
         print(f"| {batch} | {frpo_ms:.2f} | {floor_ms:.2f} | {frpo_ms / floor_ms:.2f} |", flush=True)
+    if args.scaling:
+        print("\n| gradient_steps per train call | FRPO ms per gradient step (batch 256) |")
+        print("|---|---|")
+        for gradient_steps in (1, 8):
+            ms = frpo_update_ms(args.env, 256, args.net, args.device, n=240, gradient_steps=gradient_steps)
+            print(f"| {gradient_steps} | {ms:.2f} |", flush=True)
+
+    if args.offline:
+        rates = offline_rates(args.env, args.offline_steps, args.repeats, args.device, args.data_dir)
+        med = {name: statistics.median(v) for name, v in rates.items()}
+        print("\n| learner | gradient steps/s (median) | rounds |")
+        print("|---|---|---|")
+        for name, value in med.items():
+            print(f"| {name} | {value:.1f} | {', '.join(f'{v:.1f}' for v in rates[name])} |")
+        print(f"OfflineFRPO/d3rlpy IQL = {med['OfflineFRPO'] / med['d3rlpy IQL']:.2f}")
+
+    if args.memory:
+        import os
+        import subprocess
+        import sys
+
+        print(flush=True)
+        subprocess.run([sys.executable, os.path.join(os.path.dirname(os.path.abspath(__file__)), "memory.py")], check=True)
 
 
 if __name__ == "__main__":
