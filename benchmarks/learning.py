@@ -39,7 +39,7 @@ from sb3_frpo import FRPO
 from sb3_frpo.common.objectives import advantage, regression_weights
 
 FIELDS = ["commit", "algo", "divergence", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
-SANITY_FIELDS = ["commit", "divergence", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean", "policy_divergence"]
+SANITY_FIELDS = ["commit", "divergence", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"]
 
 
 def git_commit() -> str:
@@ -53,6 +53,15 @@ def git_commit() -> str:
 
 def append(path: str, fields: list[str], row: dict) -> None:
     new = not os.path.exists(path)
+    if not new:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            old_fields, old_rows = list(reader.fieldnames or []), list(reader)
+        if old_fields != fields:  # a file written by an older version: rewrite it with the new columns (blank there)
+            with open(path, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields)
+                writer.writeheader()
+                writer.writerows({k: r.get(k, "") for k in fields} for r in old_rows)
     with open(path, "a", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         if new:
@@ -109,6 +118,7 @@ class EvalRecorder(BaseCallback):
             commit=self.commit, divergence=self.divergence, env=self.env_id, seed=self.seed, step=self.num_timesteps,
             **{"lambda": round(model.lambda_, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
             weight_mean=round(float(w.weights.mean()), 4), policy_divergence=round(div, 6),
+            policy_std=round(float(model.actor.get_std().detach().mean()), 4),
         ))
 
 
@@ -180,13 +190,14 @@ def plot(csv_path: str, sanity_path: str) -> None:
     with open(sanity_path) as f:
         rows = list(csv.DictReader(f))
     for env_id in sorted({r["env"] for r in rows}):
-        fig, axes = plt.subplots(1, 4, figsize=(15, 3.4))
-        for key, ax in zip(["lambda", "clip_ratio", "weight_mean", "policy_divergence"], axes):
+        fig, axes = plt.subplots(1, 5, figsize=(18, 3.4))
+        for key, ax in zip(["lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"], axes):
             for div in sorted({r["divergence"] for r in rows if r["env"] == env_id}):
                 sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div]
                 for seed in sorted({r["seed"] for r in sel}):
-                    pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed]
-                    ax.plot(*zip(*pts), label=f"{div} s{seed}", alpha=0.8)
+                    pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed and r.get(key)]
+                    if pts:
+                        ax.plot(*zip(*pts), label=f"{div} s{seed}", alpha=0.8)
             ax.set_title(key)
             ax.set_xlabel("env steps")
         axes[1].axhline(0.15, color="k", ls="--", lw=0.8)
