@@ -4,14 +4,19 @@ Learning curves: FRPO with each divergence against SB3's SAC and TD3 at equal en
 Every ``--eval-freq`` steps each run is evaluated (deterministic, ``--eval-episodes`` episodes) and a row
 ``(commit, algo, divergence, env, seed, step, mean_return, std_return)`` is appended to ``--csv``, so results
 accumulate over several runs. For FRPO the same evaluations also record the controller's state (``--sanity-csv``):
-λ, the clipping ratio C, the mean weight on a replay batch, and the f-divergence between the policy now and at the
-previous evaluation (a Monte-Carlo estimate on replay states). ``--plot`` draws the curves (mean and spread over
-seeds) to PNG files next to the CSV.
+λ, the clipping ratio C, the mean weight on a replay batch, the f-divergence between the policy now and at the
+previous evaluation (a Monte-Carlo estimate on replay states) and the policy's standard deviation. ``--plot`` draws
+the curves (mean and spread over seeds) to PNG files next to the CSV; ``--save-dir`` keeps the final models (the
+offline benchmark takes one as its expert).
 
-On this 2-core machine (a few hours in the background, results appended as they come):
+On this 2-core machine (one process per core at most: two processes slow each other by 1.6-1.8x here; a Hopper-v5
+run of 100k steps takes about 50 min for FRPO and 60 min for SAC when two run side by side):
 
-    python benchmarks/learning.py --envs Pendulum-v1 --steps 20000 --eval-freq 2000 --seeds 0 1 2 --plot
-    python benchmarks/learning.py --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 1 --plot
+    python benchmarks/learning.py --envs Pendulum-v1 --steps 10000 --eval-freq 2000 --seeds 0 1 --plot
+    python benchmarks/learning.py --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \
+        --divergences pearson --learning-starts 1000 --plot
+    python benchmarks/learning.py --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \
+        --divergences pearson --learning-starts 10000 --save-dir benchmarks/models --plot
 
 The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
 
