@@ -180,13 +180,16 @@ def main() -> None:
         print(summarize(args.csv), end="")
         return
     commit = git_commit()
+    needs_expert = [kind for kind in args.datasets if kind in ("expert", "medium-expert")]
+    if needs_expert and not args.expert:
+        parser.error(f"--datasets {needs_expert}: expert and medium-expert need --expert MODEL.zip")
 
     datasets = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
     if args.expert:
         add_expert(datasets, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
     missing = [kind for kind in args.datasets if kind not in datasets]
     if missing:
-        parser.error(f"--datasets {missing} not available; built: {sorted(datasets)} (medium-expert needs --expert)")
+        parser.error(f"--datasets {missing} not available; built: {sorted(datasets)} (choose among them)")
     print(
         f"# {args.env}: behaviour SAC {args.behaviour_steps} steps; {args.gradient_steps} gradient steps per run; "
         f"seeds {args.seeds}; torch {th.__version__}, {th.get_num_threads()} threads"

@@ -1,0 +1,100 @@
+"""
+The benchmark scripts run end to end (tiny budgets): the figures in docs/results come from these exact scripts.
+
+They run as a user runs them, ``python benchmarks/<script>.py ...`` in a subprocess, and the tests read what they
+wrote (CSV rows, saved models, plots). d3rlpy is not a test dependency (it pins gymnasium), so the d3rlpy parts are
+left out here (``--no-d3rlpy``).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run_script(name: str, *args: str, timeout: int = 600) -> str:
+    proc = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "benchmarks", name), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        check=False,
+    )
+    assert proc.returncode == 0, f"{name} {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc.stdout
+
+
+def read_csv(path: str) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_learning_then_offline_with_its_model_as_expert(tmp_path):
+    curves, sanity, models = tmp_path / "learning.csv", tmp_path / "sanity.csv", tmp_path / "models"
+    run_script(
+        "learning.py", "--envs", "Hopper-v5", "--algos", "frpo", "sac", "--divergences", "pearson", "--seeds", "0",
+        "--steps", "300", "--eval-freq", "150", "--eval-episodes", "1", "--learning-starts", "100",
+        "--csv", str(curves), "--sanity-csv", str(sanity), "--save-dir", str(models),
+    )
+    rows = read_csv(curves)
+    assert sorted((r["algo"], int(r["step"])) for r in rows) == [("frpo", 150), ("frpo", 300), ("sac", 150), ("sac", 300)]
+    assert all(r["env"] == "Hopper-v5" and r["commit"] for r in rows)
+    san = read_csv(sanity)
+    assert [int(r["step"]) for r in san] == [300]  # recorded once the buffer holds more than a batch (256)
+    assert 0.0 <= float(san[-1]["clip_ratio"]) <= 1.0 and float(san[-1]["policy_std"]) > 0
+    expert = models / "sac---Hopper-v5-seed0-300.zip"
+    assert expert.exists() and (models / "frpo-pearson-Hopper-v5-seed0-300.zip").exists()
+
+    out_csv = tmp_path / "offline.csv"
+    out = run_script(
+        "offline.py", "--behaviour-steps", "300", "--dataset-steps", "300", "--gradient-steps", "20",
+        "--eval-episodes", "1", "--seeds", "0", "1", "--divergences", "pearson", "--no-d3rlpy",
+        "--datasets", "medium", "medium-replay", "medium-expert", "--expert", str(expert),
+        "--data-dir", str(tmp_path / "data"), "--csv", str(out_csv),
+    )
+    assert "| medium-expert | OfflineFRPO pearson |" in out
+    rows = read_csv(out_csv)
+    assert sorted((r["dataset"], r["seed"]) for r in rows) == sorted(
+        (d, s) for d in ("medium", "medium-replay", "medium-expert") for s in ("0", "1")
+    )
+    table = run_script("offline.py", "--csv", str(out_csv), "--table-only")
+    assert "| Hopper-v5 | medium-expert | OfflineFRPO pearson |" in table and "| 0, 1 |" in table
+
+
+def test_learning_plots(tmp_path):
+    pytest.importorskip("matplotlib")
+    curves = tmp_path / "learning.csv"
+    with open(curves, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["commit", "algo", "divergence", "env", "seed", "step", "mean_return", "std_return", "wall_s"])
+        for seed, offset in ((0, 0.0), (1, 10.0)):
+            for step in (100, 200):
+                writer.writerow(["abc", "frpo", "pearson", "Pendulum-v1", seed, step, -1000 + step + offset, 1.0, 1.0])
+    run_script("learning.py", "--csv", str(curves), "--sanity-csv", str(tmp_path / "none.csv"), "--plot-only")
+    assert (tmp_path / "learning_Pendulum-v1.png").stat().st_size > 1000
+    summary = (tmp_path / "learning_summary.md").read_text()
+    assert "| 200 | -795 (n=2) |" in summary
+
+
+def test_offline_refuses_medium_expert_without_an_expert(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "benchmarks", "offline.py"), "--behaviour-steps", "200", "--dataset-steps", "100",
+         "--datasets", "medium-expert", "--no-d3rlpy", "--data-dir", str(tmp_path)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
+    )
+    assert proc.returncode == 2 and "medium-expert need --expert" in proc.stderr
+
+
+def test_throughput_prints_the_ratios():
+    out = run_script("throughput.py", "--env", "Pendulum-v1", "--steps", "30", "--learning-starts", "100", "--repeats", "1",
+                     "--algos", "frpo", "sac", "td3")
+    assert "FRPO/SAC = " in out and "FRPO/TD3 = " in out and "| 256 |" in out
