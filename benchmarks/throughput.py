@@ -13,7 +13,7 @@ median is reported.
 same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py`` (the 1M-transition Humanoid-v5 buffer). Every
 figure in docs/performance.md comes from one run of
 
-    python benchmarks/throughput.py --env Hopper-v5 --steps 1000 --repeats 5 --scaling --offline --memory
+    python benchmarks/throughput.py --env Hopper-v5 --steps 1000 --repeats 3 --scaling --offline --memory
 """
 
 from __future__ import annotations
