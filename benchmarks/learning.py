@@ -201,8 +201,8 @@ def plot(csv_path: str, sanity_path: str) -> None:
                 sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div]
                 for seed in sorted({r["seed"] for r in sel}):
                     pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed and r.get(key)]
-                    if pts:
-                        ax.plot(*zip(*pts), label=f"{div} s{seed}", alpha=0.8)
+                    xs, ys = zip(*pts) if pts else ((), ())  # plot even when empty, to keep one colour per run
+                    ax.plot(xs, ys, label=f"{div} s{seed}", alpha=0.8)
             ax.set_title(key)
             ax.set_xlabel("env steps")
         axes[1].axhline(0.15, color="k", ls="--", lw=0.8)
