@@ -177,6 +177,8 @@ def main() -> None:
     parser.add_argument("--table-only", action="store_true", help="print the Markdown table of --csv and exit")
     args = parser.parse_args()
     if args.table_only:
+        if not args.csv:
+            parser.error("--table-only needs --csv FILE (the rows to summarize)")
         print(summarize(args.csv), end="")
         return
     commit = git_commit()
