@@ -41,7 +41,6 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_frpo import FRPO
-from sb3_frpo.common.objectives import advantage, regression_weights
 
 FIELDS = ["commit", "algo", "divergence", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
 SANITY_FIELDS = ["commit", "divergence", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"]
@@ -112,11 +111,10 @@ class EvalRecorder(BaseCallback):
 
         model: FRPO = self.model
         data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
-        with th.no_grad():
-            adv = advantage(model._target_q_values(data.observations, data.actions), model.value_net(data.observations))
-            if model.advantage_normalization == "running_std":
-                adv = adv / th.sqrt(model.adv_running_var + 1e-8)
-            w = regression_weights(adv, model.lambda_controller.lambda_, model.temperature, model.divergence, model.clip_margin, model.max_weight)
+        with th.no_grad():  # the weights FRPO's state gives on a fresh batch; neither λ nor the advantage scale moves
+            _, w = model._policy_weights(
+                model._target_q_values(data.observations, data.actions), model.value_net(data.observations), update=False
+            )
         div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
         self.old_actor = copy.deepcopy(model.actor)
         append(self.a.sanity_csv, SANITY_FIELDS, dict(

@@ -123,3 +123,23 @@ def test_user_controller_subclass():
     ctrl = Halving(4.0)
     ctrl.setup(get_divergence("neyman"))
     assert float(ctrl.update(th.tensor(0.5))) == pytest.approx(2.5)
+
+
+def test_reading_the_weights_moves_no_state():
+    """``_policy_weights(update=False)`` (the benchmarks' diagnostic read) gives the weights of the current λ and
+    advantage scale and moves neither; the training path (``update=True``) moves both."""
+    from sb3_frpo import FRPO
+    from sb3_frpo.common.objectives import advantage
+
+    model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=100, buffer_size=1000, seed=0)
+    model.learn(300)
+    data = model.replay_buffer.sample(256)
+    q_targets, values = model._target_q_values(data.observations, data.actions), model.value_net(data.observations)
+    lam, var = model.lambda_controller.lambda_.clone(), model.adv_running_var.clone()
+    _, read = model._policy_weights(q_targets, values, update=False)
+    assert th.equal(model.lambda_controller.lambda_, lam) and th.equal(model.adv_running_var, var)
+    scaled = advantage(q_targets, values.detach()) / th.sqrt(var + 1e-8)
+    expected = regression_weights(scaled, lam, model.temperature, model.divergence, model.clip_margin, model.max_weight)
+    assert th.allclose(read.weights, expected.weights)
+    model._policy_weights(q_targets, values)
+    assert not th.equal(model.lambda_controller.lambda_, lam) and not th.equal(model.adv_running_var, var)

@@ -316,12 +316,16 @@ class FRPO(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ the update
 
-    def _scale_advantages(self, advantages: th.Tensor) -> th.Tensor:
-        """Advantage scaling before ``y = (A - λ)/τ`` (see ``advantage_normalization``)."""
+    def _scale_advantages(self, advantages: th.Tensor, update: bool = True) -> th.Tensor:
+        """
+        Advantage scaling before ``y = (A - λ)/τ`` (see ``advantage_normalization``); ``update=False`` uses the running
+        variance without moving it (for diagnostics on batches that are not trained on).
+        """
         if self.advantage_normalization == "running_std":
-            self.adv_running_var, self.adv_update_count = update_running_variance(
-                self.adv_running_var, self.adv_update_count, advantages, ADVANTAGE_EMA_RATE
-            )
+            if update:
+                self.adv_running_var, self.adv_update_count = update_running_variance(
+                    self.adv_running_var, self.adv_update_count, advantages, ADVANTAGE_EMA_RATE
+                )
             return advantages / th.sqrt(self.adv_running_var + _EPS)
         if self.advantage_normalization == "batch_std":
             return advantages / (advantages.std(unbiased=False) + _EPS)
@@ -332,19 +336,23 @@ class FRPO(OffPolicyAlgorithm):
         with th.no_grad():
             return critic_q_values(self.critic_target, observations, actions)
 
-    def _policy_weights(self, q_targets: th.Tensor, values: th.Tensor) -> tuple[th.Tensor, Weights]:
-        """Algorithm 1, lines 8-11: advantage (Eq. 32), y, clipping, weights, then the λ update (Eq. 31)."""
+    def _policy_weights(self, q_targets: th.Tensor, values: th.Tensor, update: bool = True) -> tuple[th.Tensor, Weights]:
+        """
+        Algorithm 1, lines 8-11: advantage (Eq. 32), y, clipping, weights, then the λ update (Eq. 31).
+        ``update=False`` reads the weights the current state gives, moving neither λ nor the advantage scale.
+        """
         with th.no_grad():
             advantages = advantage(q_targets, values.detach())  # Eq. (32)
             weights = regression_weights(
-                self._scale_advantages(advantages),
+                self._scale_advantages(advantages, update),
                 self.lambda_controller.lambda_,
                 self.temperature,
                 self.divergence,
                 self.clip_margin,
                 self.max_weight,
             )
-            self.lambda_controller.update(weights.clip_ratio)  # Eq. (31)
+            if update:
+                self.lambda_controller.update(weights.clip_ratio)  # Eq. (31)
         return advantages, weights
 
     def _value_loss(self, values: th.Tensor, returns: th.Tensor, mask: th.Tensor | None) -> th.Tensor:
