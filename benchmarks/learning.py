@@ -9,8 +9,8 @@ previous evaluation (a Monte-Carlo estimate on replay states) and the policy's s
 the curves (mean and spread over seeds) to PNG files next to the CSV; ``--save-dir`` keeps the final models (the
 offline benchmark takes one as its expert).
 
-On this 2-core machine (one process per core at most: two processes slow each other by 1.6-1.8x here; a Hopper-v5
-run of 100k steps takes about 50 min for FRPO and 60 min for SAC when two run side by side):
+On this 2-core machine (one process per core at most, one torch thread each; a Hopper-v5 run of 100k steps took
+35-51 min for FRPO and 53 min for SAC with two runs side by side, see ``wall_s`` in docs/results/learning.csv):
 
     python benchmarks/learning.py --envs Pendulum-v1 --steps 10000 --eval-freq 2000 --seeds 0 1 --plot
     python benchmarks/learning.py --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \
@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import subprocess
 import time
 
 import gymnasium as gym
@@ -40,37 +39,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from _common import append_csv, git_commit
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "divergence", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
 SANITY_FIELDS = ["commit", "divergence", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"]
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
-        return out.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def append(path: str, fields: list[str], row: dict) -> None:
-    new = not os.path.exists(path)
-    if not new:
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            old_fields, old_rows = list(reader.fieldnames or []), list(reader)
-        if old_fields != fields:  # a file written by an older version: rewrite it with the new columns (blank there)
-            with open(path, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=fields)
-                writer.writeheader()
-                writer.writerows({k: r.get(k, "") for k in fields} for r in old_rows)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
 
 
 def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
@@ -100,7 +73,7 @@ class EvalRecorder(BaseCallback):
         row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, env=self.env_id, seed=self.seed,
                    step=self.num_timesteps, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
                    wall_s=round(time.perf_counter() - self.start, 1))
-        append(self.a.csv, FIELDS, row)
+        append_csv(self.a.csv, FIELDS, row)
         print(row, flush=True)
         if isinstance(self.model, FRPO) and self.model.replay_buffer.size() > self.model.batch_size:
             self._sanity()
@@ -117,7 +90,7 @@ class EvalRecorder(BaseCallback):
             )
         div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
         self.old_actor = copy.deepcopy(model.actor)
-        append(self.a.sanity_csv, SANITY_FIELDS, dict(
+        append_csv(self.a.sanity_csv, SANITY_FIELDS, dict(
             commit=self.commit, divergence=self.divergence, env=self.env_id, seed=self.seed, step=self.num_timesteps,
             **{"lambda": round(model.lambda_, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
             weight_mean=round(float(w.weights.mean()), 4), policy_divergence=round(div, 6),

@@ -30,6 +30,7 @@ import numpy as np
 import torch as th
 from stable_baselines3 import SAC
 
+from _common import append_csv, d3rlpy_iql, d3rlpy_fit, git_commit
 from sb3_frpo import OfflineFRPO
 from sb3_frpo.datasets import (
     Dataset,
@@ -44,28 +45,6 @@ from sb3_frpo.datasets import (
 
 DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
 CSV_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s"]
-
-
-def git_commit() -> str:
-    import subprocess
-
-    try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=False).stdout.strip()
-        return sha + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def append_row(path: str, row: dict) -> None:
-    import csv
-
-    new = not os.path.exists(path)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
 
 
 def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, Dataset]:
@@ -111,25 +90,9 @@ def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_i
     import d3rlpy
 
     d3rlpy.seed(seed)
-    mdp = d3rlpy.dataset.MDPDataset(
-        observations=dataset.observations,
-        actions=dataset.actions,
-        rewards=dataset.rewards,
-        terminals=dataset.terminals.astype(np.float32),
-        timeouts=dataset.timeouts.astype(np.float32),
-    )
-    cosine = d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=steps)
-    iql = d3rlpy.algos.IQLConfig(
-        batch_size=256,
-        expectile=0.7,
-        weight_temp=3.0,
-        max_weight=100.0,
-        reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0),
-        actor_optim_factory=d3rlpy.optimizers.AdamFactory(lr_scheduler_factory=cosine),
-    ).create(device="cpu:0")
+    iql, mdp = d3rlpy_iql(dataset, steps)
     start = time.perf_counter()
-    iql.fit(mdp, n_steps=steps, n_steps_per_epoch=steps, show_progress=False, save_interval=10**9,
-            logger_adapter=d3rlpy.logging.NoopAdapterFactory())
+    d3rlpy_fit(iql, mdp, steps)
     rate = steps / (time.perf_counter() - start)
 
     class Greedy:
@@ -215,7 +178,7 @@ def main() -> None:
                 scores.append(score)
                 rates.append(rate)
                 if args.csv:
-                    append_row(args.csv, dict(commit=commit, env=args.env, dataset=kind, learner=name, seed=seed,
+                    append_csv(args.csv, CSV_FIELDS, dict(commit=commit, env=args.env, dataset=kind, learner=name, seed=seed,
                                               gradient_steps=args.gradient_steps, normalized_score=round(score, 2),
                                               gradient_steps_per_s=round(rate, 1)))
             print(f"| {kind} | {name} | {np.mean(scores):.1f} ± {np.std(scores):.1f} | {np.mean(rates):.1f} |", flush=True)

@@ -127,18 +127,14 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
     import glob
 
     import d3rlpy
-    import numpy as np
 
+    from _common import d3rlpy_fit, d3rlpy_iql
     from sb3_frpo import OfflineFRPO
     from sb3_frpo.datasets import collect, load_dataset
 
     cached = sorted(glob.glob(f"{data_dir}/{env_id}-medium-[0-9]*.hdf5"))
     dataset = load_dataset(cached[0]) if cached else collect(env_id, "random", 20_000, seed=0)
     print(f"# offline dataset: {cached[0] if cached else 'random policy, 20000 transitions'} ({len(dataset)} transitions)")
-    mdp = d3rlpy.dataset.MDPDataset(
-        observations=dataset.observations, actions=dataset.actions, rewards=dataset.rewards,
-        terminals=dataset.terminals.astype(np.float32), timeouts=dataset.timeouts.astype(np.float32),
-    )
     rates: dict[str, list[float]] = {"OfflineFRPO": [], "d3rlpy IQL": []}
     for round_ in range(repeats):
         model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device)
@@ -150,20 +146,56 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
         rates["OfflineFRPO"].append(steps / (time.perf_counter() - start))
 
         d3rlpy.seed(round_)
-        cosine = d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=steps + 50)
-        iql = d3rlpy.algos.IQLConfig(
-            batch_size=256, expectile=0.7, weight_temp=3.0, max_weight=100.0,
-            reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0),
-            actor_optim_factory=d3rlpy.optimizers.AdamFactory(lr_scheduler_factory=cosine),
-        ).create(device="cuda:0" if device.startswith("cuda") else "cpu:0")
-        fit = dict(show_progress=False, save_interval=10**9, logger_adapter=d3rlpy.logging.NoopAdapterFactory())
-        iql.fit(mdp, n_steps=50, n_steps_per_epoch=50, **fit)  # warm-up, not timed
+        iql, mdp = d3rlpy_iql(dataset, steps + 50, device)
+        d3rlpy_fit(iql, mdp, 50)  # warm-up, not timed
         start = time.perf_counter()
-        iql.fit(mdp, n_steps=steps, n_steps_per_epoch=steps, **fit)
+        d3rlpy_fit(iql, mdp, steps)
         rates["d3rlpy IQL"].append(steps / (time.perf_counter() - start))
         print(f"round {round_}: OfflineFRPO {rates['OfflineFRPO'][-1]:.1f}, d3rlpy IQL {rates['d3rlpy IQL'][-1]:.1f} "
               "gradient steps/s", flush=True)
     return rates
+
+
+def update_times(env_id: str, net: list[int], device: str, rounds: int = 5, n: int = 50) -> dict[str, list[float]]:
+    """
+    ms per gradient step of each algorithm's own ``train`` (sampling included, no env steps), batch 256, after 1000
+    random steps; rounds alternate between the learners. ``frpo (separate critics)`` is FRPO with
+    ``policy_kwargs=dict(fused_critic=False)``: two ``nn.Linear`` critics instead of the batched one.
+    """
+    learners = {
+        "frpo": (FRPO, {}),
+        "frpo (separate critics)": (FRPO, {"fused_critic": False}),
+        "sac": (SAC, {}),
+        "td3": (TD3, {}),
+    }
+    models = {}
+    for name, (cls, extra) in learners.items():
+        models[name] = cls("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
+                           policy_kwargs={"net_arch": net, **extra})
+        models[name].learn(1001)
+    times: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(rounds):
+        for name, model in models.items():
+            start = time.perf_counter()
+            model.train(n, 256)
+            if device.startswith("cuda"):
+                th.cuda.synchronize()
+            times[name].append((time.perf_counter() - start) / n * 1000)
+    return times
+
+
+def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100) -> str:
+    """torch.profiler's table (self time, top 15 ops) of ``n`` FRPO gradient steps."""
+    from torch.profiler import ProfilerActivity, profile
+
+    model = FRPO("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
+                 policy_kwargs={"net_arch": net})
+    model.learn(1001)
+    model.train(20, 256)
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.startswith("cuda") else [])
+    with profile(activities=activities) as prof:
+        model.train(n, 256)
+    return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15, max_name_column_width=45)
 
 
 def measure(
@@ -209,9 +241,23 @@ def main() -> None:
     parser.add_argument("--offline-steps", type=int, default=1000)
     parser.add_argument("--data-dir", default="benchmarks/data")
     parser.add_argument("--memory", action="store_true", help="also run benchmarks/memory.py")
+    parser.add_argument("--profile", action="store_true",
+                        help="only: ms per gradient step of FRPO (fused and separate critics), SAC and TD3 side by side, "
+                             "and torch.profiler's table of FRPO's step")
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
+    if args.profile:
+        print(f"# {args.env}, net {args.net}, batch 256, device {args.device}, torch {th.__version__} "
+              f"({th.get_num_threads()} threads)")
+        times = update_times(args.env, args.net, args.device)
+        print("\n| learner | ms per gradient step (median) | rounds |")
+        print("|---|---|---|")
+        for name, values in times.items():
+            print(f"| {name} | {statistics.median(values):.2f} | {', '.join(f'{v:.2f}' for v in values)} |")
+        print()
+        print(profile_frpo(args.env, args.net, args.device))
+        return
 
     print(
         f"# {args.env}, net {args.net}, batch {args.batch_size}, train_freq 1, gradient_steps {args.gradient_steps}, "

@@ -1,0 +1,73 @@
+"""What the benchmark scripts share: the commit stamp of their rows, the CSV appender, d3rlpy's IQL as configured."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+from typing import Any
+
+import numpy as np
+
+
+def git_commit() -> str:
+    """The short commit of the code that runs, ``+dirty`` when tracked files differ from it."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=False)
+        return out.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def append_csv(path: str, fields: list[str], row: dict) -> None:
+    """Append ``row``; a file written with other columns (an older version) is first rewritten with ``fields``."""
+    new = not os.path.exists(path)
+    if not new:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            old_fields, old_rows = list(reader.fieldnames or []), list(reader)
+        if old_fields != fields:
+            with open(path, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields)
+                writer.writeheader()
+                writer.writerows({k: r.get(k, "") for k in fields} for r in old_rows)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def d3rlpy_iql(dataset: Any, steps: int, device: str = "cpu") -> tuple[Any, Any]:
+    """
+    d3rlpy's IQL configured as IQL's paper (expectile 0.7, β = 3, weight cap 100, rewards scaled by 1000/return range,
+    cosine actor schedule over ``steps``; 256x256, batch 256) and the dataset as its ``MDPDataset``.
+    """
+    import d3rlpy
+
+    mdp = d3rlpy.dataset.MDPDataset(
+        observations=dataset.observations,
+        actions=dataset.actions,
+        rewards=dataset.rewards,
+        terminals=dataset.terminals.astype(np.float32),
+        timeouts=dataset.timeouts.astype(np.float32),
+    )
+    cosine = d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=steps)
+    iql = d3rlpy.algos.IQLConfig(
+        batch_size=256,
+        expectile=0.7,
+        weight_temp=3.0,
+        max_weight=100.0,
+        reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0),
+        actor_optim_factory=d3rlpy.optimizers.AdamFactory(lr_scheduler_factory=cosine),
+    ).create(device="cuda:0" if device.startswith("cuda") else "cpu:0")
+    return iql, mdp
+
+
+def d3rlpy_fit(iql: Any, mdp: Any, steps: int) -> None:
+    """``steps`` gradient steps, quietly (no progress bar, no logs, no model files)."""
+    import d3rlpy
+
+    iql.fit(mdp, n_steps=steps, n_steps_per_epoch=steps, show_progress=False, save_interval=10**9,
+            logger_adapter=d3rlpy.logging.NoopAdapterFactory())
