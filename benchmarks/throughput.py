@@ -1,16 +1,17 @@
 """
 Env steps per second of FRPO against SB3's SAC and TD3 with the same shapes, measured in one run.
 
-Same environment, network sizes, batch size, train_freq, gradient_steps and learning_starts for all three; each
-algorithm first fills ``--learning-starts`` steps (not timed), then ``--steps`` steps are timed, each with one
-gradient step. Algorithms alternate over ``--repeats`` rounds so that machine noise hits all of them alike; the
-median is reported.
+Same environment, network sizes, batch size, train_freq, gradient_steps and learning_starts for all learners
+(FRPO as constructed by default, FRPO with ``compile_update=True``, SAC, TD3); each first fills
+``--learning-starts`` steps and does its first gradient step (not timed: that is where ``compile_update`` compiles),
+then ``--steps`` steps are timed, each with one gradient step. Learners alternate over ``--repeats`` rounds so that
+machine noise hits all of them alike; the median is reported.
 
     python benchmarks/throughput.py --env Hopper-v5 --steps 2000 --repeats 3
 
 ``--scaling`` adds FRPO's time per gradient step against the plain-torch floor at batch 256, 1024 and 4096 and with
-``gradient_steps`` 1 and 8; ``--offline`` adds OfflineFRPO's gradient steps per second against d3rlpy's IQL on the
-same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py`` (the 1M-transition Humanoid-v5 buffer). Every
+``gradient_steps`` 1 and 8; ``--offline`` adds OfflineFRPO's gradient steps per second (with and without
+``compile_update``) against d3rlpy's IQL on the same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py`` (the 1M-transition Humanoid-v5 buffer). Every
 figure in docs/performance.md comes from one run of
 
     python benchmarks/throughput.py --env Hopper-v5 --steps 1000 --repeats 3 --scaling --offline --memory
@@ -135,15 +136,17 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
     cached = sorted(glob.glob(f"{data_dir}/{env_id}-medium-[0-9]*.hdf5"))
     dataset = load_dataset(cached[0]) if cached else collect(env_id, "random", 20_000, seed=0)
     print(f"# offline dataset: {cached[0] if cached else 'random policy, 20000 transitions'} ({len(dataset)} transitions)")
-    rates: dict[str, list[float]] = {"OfflineFRPO": [], "d3rlpy IQL": []}
+    rates: dict[str, list[float]] = {"OfflineFRPO": [], "OfflineFRPO(compile_update=True)": [], "d3rlpy IQL": []}
     for round_ in range(repeats):
-        model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device)
-        model.learn(50)  # warm-up, not timed
-        start = time.perf_counter()
-        model.learn(steps, reset_num_timesteps=False)
-        if device.startswith("cuda"):
-            th.cuda.synchronize()
-        rates["OfflineFRPO"].append(steps / (time.perf_counter() - start))
+        for name, compile_update in (("OfflineFRPO", False), ("OfflineFRPO(compile_update=True)", True)):
+            model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device,
+                                compile_update=compile_update)
+            model.learn(50)  # warm-up (and compilation), not timed
+            start = time.perf_counter()
+            model.learn(steps, reset_num_timesteps=False)
+            if device.startswith("cuda"):
+                th.cuda.synchronize()
+            rates[name].append(steps / (time.perf_counter() - start))
 
         d3rlpy.seed(round_)
         iql, mdp = d3rlpy_iql(dataset, steps + 50, device)
@@ -151,8 +154,8 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
         start = time.perf_counter()
         d3rlpy_fit(iql, mdp, steps)
         rates["d3rlpy IQL"].append(steps / (time.perf_counter() - start))
-        print(f"round {round_}: OfflineFRPO {rates['OfflineFRPO'][-1]:.1f}, d3rlpy IQL {rates['d3rlpy IQL'][-1]:.1f} "
-              "gradient steps/s", flush=True)
+        print(f"round {round_}: " + ", ".join(f"{name} {rate[-1]:.1f}" for name, rate in rates.items())
+              + " gradient steps/s", flush=True)
     return rates
 
 
@@ -160,19 +163,23 @@ def update_times(env_id: str, net: list[int], device: str, rounds: int = 5, n: i
     """
     ms per gradient step of each algorithm's own ``train`` (sampling included, no env steps), batch 256, after 1000
     random steps; rounds alternate between the learners. ``frpo (separate critics)`` is FRPO with
-    ``policy_kwargs=dict(fused_critic=False)``: two ``nn.Linear`` critics instead of the batched one.
+    ``policy_kwargs=dict(fused_critic=False)``: two ``nn.Linear`` critics instead of the batched one;
+    ``frpo (compile_update)`` is FRPO with ``compile_update=True``.
     """
     learners = {
         "frpo": (FRPO, {}),
         "frpo (separate critics)": (FRPO, {"fused_critic": False}),
+        "frpo (compile_update)": (FRPO, {"compile_update": True}),
         "sac": (SAC, {}),
         "td3": (TD3, {}),
     }
     models = {}
     for name, (cls, extra) in learners.items():
+        compile_update = extra.pop("compile_update", False)
+        kwargs = {"compile_update": True} if compile_update else {}
         models[name] = cls("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
-                           policy_kwargs={"net_arch": net, **extra})
-        models[name].learn(1001)
+                           policy_kwargs={"net_arch": net, **extra}, **kwargs)
+        models[name].learn(1001)  # the first gradient step (and compile_update's compilation) is not timed
     times: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(rounds):
         for name, model in models.items():
@@ -213,10 +220,13 @@ def measure(
         device=device,
         verbose=0,
     )
-    cls = {"frpo": FRPO, "sac": SAC, "td3": TD3}[algo]
-    model = cls("MlpPolicy", env_id, **common)
-    timer = _Timer(learning_starts)
-    model.learn(learning_starts + steps, callback=timer)
+    cls = {"frpo": FRPO, "frpo+compile": FRPO, "sac": SAC, "td3": TD3}[algo]
+    extra = {"compile_update": True} if algo == "frpo+compile" else {}
+    model = cls("MlpPolicy", env_id, **common, **extra)
+    # Not timed: the random warm-up steps and the first gradient step (where compile_update compiles).
+    model.learn(learning_starts + 1)
+    timer = _Timer(0)
+    model.learn(steps, callback=timer, reset_num_timesteps=False)
     if device.startswith("cuda"):
         th.cuda.synchronize()
     elapsed = time.perf_counter() - timer.t0
@@ -231,7 +241,8 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--net", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--algos", nargs="+", default=["frpo", "sac", "td3"])
+    parser.add_argument("--algos", nargs="+", default=["frpo", "frpo+compile", "sac", "td3"],
+                        help="frpo+compile is FRPO(compile_update=True)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--gradient-steps", type=int, default=1)
@@ -278,10 +289,10 @@ def main() -> None:
     print("|---|---|---|")
     for algo, value in med.items():
         print(f"| {algo} | {value:.1f} | {', '.join(f'{v:.1f}' for v in results[algo])} |")
-    if "frpo" in med:
+    for frpo, label in (("frpo", "FRPO"), ("frpo+compile", "FRPO(compile_update=True)")):
         for other in ("sac", "td3"):
-            if other in med:
-                print(f"FRPO/{other.upper()} = {med['frpo'] / med[other]:.2f}")
+            if frpo in med and other in med:
+                print(f"{label}/{other.upper()} = {med[frpo] / med[other]:.2f}")
 
     import gymnasium as gym
 
@@ -308,7 +319,8 @@ def main() -> None:
         print("|---|---|---|")
         for name, value in med.items():
             print(f"| {name} | {value:.1f} | {', '.join(f'{v:.1f}' for v in rates[name])} |")
-        print(f"OfflineFRPO/d3rlpy IQL = {med['OfflineFRPO'] / med['d3rlpy IQL']:.2f}")
+        for name in ("OfflineFRPO", "OfflineFRPO(compile_update=True)"):
+            print(f"{name}/d3rlpy IQL = {med[name] / med['d3rlpy IQL']:.2f}")
 
     if args.memory:
         import os

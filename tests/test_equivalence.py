@@ -101,13 +101,16 @@ def flat(params):
     return th.cat([p.detach().reshape(-1) for p in params])
 
 
-@pytest.mark.parametrize("divergence", ["neyman", "pearson", "kl"])
-def test_fast_update_equals_plain_reference(divergence):
+@pytest.mark.parametrize(
+    "divergence, compile_update", [("neyman", False), ("pearson", False), ("kl", False), ("neyman", True)]
+)
+def test_fast_update_equals_plain_reference(divergence, compile_update):
     model = FRPO(
         "MlpPolicy", "Pendulum-v1", divergence=divergence, learning_starts=200, batch_size=64, buffer_size=1000,
         policy_kwargs=dict(net_arch=[64, 64]), seed=0,
     )
     model.learn(300)  # fills the buffer and moves every network away from its initialization
+    model.compile_update = compile_update  # the gradient steps below go through torch.compile
     model.policy.optimizer.state.clear()  # both sides start with fresh Adam moments
     ref = PlainReference(model)
     for step in range(5):

@@ -135,6 +135,9 @@ class FRPO(OffPolicyAlgorithm):
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) on which the code should be run
+    :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
+        ``torch.compile`` (the same arithmetic; compiled on the first gradient step, which then takes tens of seconds;
+        see docs/performance.md for what it buys). Off by default.
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
@@ -181,6 +184,7 @@ class FRPO(OffPolicyAlgorithm):
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
+        compile_update: bool = False,
         _init_setup_model: bool = True,
     ):
         self._init_frpo_hyperparameters(
@@ -194,6 +198,7 @@ class FRPO(OffPolicyAlgorithm):
             max_weight=max_weight,
             advantage_normalization=advantage_normalization,
             target_update_interval=target_update_interval,
+            compile_update=compile_update,
         )
         super().__init__(
             policy,
@@ -239,8 +244,12 @@ class FRPO(OffPolicyAlgorithm):
         max_weight: float | None,
         advantage_normalization: str,
         target_update_interval: int = 1,
+        compile_update: bool = False,
     ) -> None:
         """Validate and store the hyperparameters FRPO and OfflineFRPO share."""
+        if not isinstance(compile_update, bool):
+            raise TypeError(f"compile_update must be True or False, got {compile_update!r}")
+        self.compile_update = compile_update
         if isinstance(target_update_interval, bool) or not isinstance(target_update_interval, int) or target_update_interval < 1:
             raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
         self.divergence = get_divergence(divergence)
@@ -293,6 +302,7 @@ class FRPO(OffPolicyAlgorithm):
             self.adv_running_var = th.ones((), device=self.device)
             self.adv_update_count = th.zeros((), device=self.device)
         self._train_stats = TrainStats()
+        self._compiled_update_functions: dict[str, Any] = {}  # compile_update: filled on first use
         self._online_params = [*self.critic.parameters(), *self.value_net.parameters()]
         self._target_params = [*self.critic_target.parameters(), *self.value_target.parameters()]
         self.batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
@@ -430,10 +440,6 @@ class FRPO(OffPolicyAlgorithm):
 
     def _train_step(self, data: Any) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """One gradient step (Algorithm 1, lines 8-15) on a sampled mini-batch; returns the (value, critic, actor) losses."""
-        values = self.value_net(data.observations)
-        q_targets = self._target_q_values(data.observations, data.actions)
-        advantages, weights = self._policy_weights(q_targets, values)
-
         with th.no_grad():
             # One forward of V̂ for the Q target's s' (B rows) and the truncated rows' bootstrap state s_{T+1} (K rows)
             all_values = self.value_target(concat_obs(data.next_observations, data.bootstrap_observations))
@@ -441,11 +447,41 @@ class FRPO(OffPolicyAlgorithm):
             next_values, bootstrap_values = all_values[:n], all_values[n:]
             # G(s) of Eq. (33): the stored reward sum, plus γ^(T-t+1)·V̂(s_{T+1}) where the episode was truncated
             returns = data.returns.index_add(0, data.bootstrap_rows, data.bootstrap_discounts * bootstrap_values)
+        losses = self._update_function("_losses")(
+            data.observations, data.actions, data.rewards, data.dones, next_values, returns, data.returns_mask
+        )
+        return self._apply_losses(*losses)
 
-        value_loss = self._value_loss(values, returns, data.returns_mask)
-        critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)
-        actor_loss = self._actor_loss(data.observations, data.actions, weights.weights)
-        return self._apply_losses(value_loss, critic_loss_, actor_loss, advantages, weights)
+    def _losses(
+        self,
+        observations: PyTorchObs,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        next_values: th.Tensor,
+        returns: th.Tensor,
+        returns_mask: th.Tensor | None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, Weights]:
+        """Algorithm 1, lines 8-13 and 15 up to the losses (the part ``compile_update`` compiles)."""
+        values = self.value_net(observations)
+        q_targets = self._target_q_values(observations, actions)
+        advantages, weights = self._policy_weights(q_targets, values)
+        value_loss = self._value_loss(values, returns, returns_mask)
+        critic_loss_ = self._critic_loss(observations, actions, rewards, dones, next_values)
+        actor_loss = self._actor_loss(observations, actions, weights.weights)
+        return value_loss, critic_loss_, actor_loss, advantages, weights
+
+    def _update_function(self, name: str) -> Any:
+        """
+        The method ``name`` of this model, through ``torch.compile`` when ``compile_update`` is set (compiled on first
+        use, once per model; the compiled function is never saved).
+        """
+        if not self.compile_update:
+            return getattr(self, name)
+        compiled = self._compiled_update_functions
+        if name not in compiled:
+            compiled[name] = th.compile(getattr(self, name))
+        return compiled[name]
 
     def _apply_losses(
         self, value_loss: th.Tensor, critic_loss_: th.Tensor, actor_loss: th.Tensor, advantages: th.Tensor, weights: Weights
@@ -534,6 +570,7 @@ class FRPO(OffPolicyAlgorithm):
             "_train_stats",
             "_online_params",
             "_target_params",
+            "_compiled_update_functions",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -20,6 +20,7 @@ from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import (
     DEFAULT_CLIP_MARGIN,
     IQL_MAX_WEIGHT,
+    Weights,
     advantage,
     check_finite_scalar,
     expectile_loss,
@@ -146,6 +147,8 @@ class OfflineFRPO(FRPO):
     :param verbose: Verbosity level
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...)
+    :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
+        ``torch.compile`` (the same arithmetic; the first gradient step compiles, tens of seconds). Off by default.
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
@@ -177,6 +180,7 @@ class OfflineFRPO(FRPO):
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
+        compile_update: bool = False,
         _init_setup_model: bool = True,
     ):
         self._init_frpo_hyperparameters(
@@ -190,6 +194,7 @@ class OfflineFRPO(FRPO):
             max_weight=max_weight,
             advantage_normalization=advantage_normalization,
             target_update_interval=target_update_interval,
+            compile_update=compile_update,
         )
         check_finite_scalar("expectile", expectile, 0.0, 1.0)
         if isinstance(reward_scaling, str):
@@ -317,16 +322,31 @@ class OfflineFRPO(FRPO):
         n_before = self._n_updates
         for _ in range(gradient_steps):
             data = self._sampler.sample(batch_size)
-            values = self.value_net(data.observations)
-            q_targets = self._target_q_values(data.observations, data.actions)
-            advantages, weights = self._policy_weights(q_targets, values)
-            value_loss = expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
-            with th.no_grad():
-                next_values = self.value_target(data.next_observations)
-            critic_loss_ = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, next_values)
-            actor_loss = self._actor_loss(data.observations, data.actions, weights.weights)
-            self._apply_losses(value_loss, critic_loss_, actor_loss, advantages, weights)
+            self._apply_losses(
+                *self._update_function("_offline_losses")(
+                    data.observations, data.actions, data.rewards, data.dones, data.next_observations
+                )
+            )
         self._check_finite_since(n_before)
+
+    def _offline_losses(
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        next_observations: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, Weights]:
+        """One offline gradient step up to the losses (the part ``compile_update`` compiles)."""
+        values = self.value_net(observations)
+        q_targets = self._target_q_values(observations, actions)
+        advantages, weights = self._policy_weights(q_targets, values)
+        value_loss = expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
+        with th.no_grad():
+            next_values = self.value_target(next_observations)
+        critic_loss_ = self._critic_loss(observations, actions, rewards, dones, next_values)
+        actor_loss = self._actor_loss(observations, actions, weights.weights)
+        return value_loss, critic_loss_, actor_loss, advantages, weights
 
     # ------------------------------------------------------------------ learn
 
