@@ -182,3 +182,34 @@ def test_action_noise_and_float_learning_rate_schedule():
     )
     model.learn(200)
     assert all(g["lr"] < 1e-3 for g in model.policy.optimizer.param_groups)
+
+
+class _ModeRecorder(th.nn.Module):
+    """A module that overrides train(), as some users' extractors do: FRPO must call it."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = []
+
+    def train(self, mode=True):
+        self.calls.append(mode)
+        return super().train(mode)
+
+
+def test_set_training_mode_reaches_every_module():
+    model = FRPO("MlpPolicy", "Pendulum-v1", **SMALL)
+    policy = model.policy
+    nets = (policy.actor, policy.critic, policy.value_net)
+    for mode in (False, True, False):
+        policy.set_training_mode(mode)
+        assert policy.training is mode
+        assert all(m.training is mode for net in nets for m in net.modules())
+    # the targets stay in eval mode, as SB3's SAC keeps them
+    assert not policy.critic_target.training and not policy.value_target.training
+
+    model = FRPO("MlpPolicy", "Pendulum-v1", **SMALL)
+    recorder = _ModeRecorder()
+    model.policy.actor.add_module("recorder", recorder)
+    model.policy.set_training_mode(True)
+    model.policy.set_training_mode(False)
+    assert recorder.calls[-2:] == [True, False] and not recorder.training

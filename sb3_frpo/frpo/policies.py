@@ -447,12 +447,24 @@ class FRPOPolicy(BasePolicy):
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3 calls this at every env step and every train(); walking the module tree costs more than a small
-        # gradient step's matrix products, so only a change of mode does it.
+        # gradient step's elementwise ops, so only a change of mode does anything, and then, where no module overrides
+        # nn.Module.train, the flags are written straight into the modules found once (what train(mode) does).
         if getattr(self, "_training_mode", None) == mode:
             return
-        self.actor.set_training_mode(mode)
-        self.critic.set_training_mode(mode)
-        self.value_net.set_training_mode(mode)
+        modules = self.__dict__.get("_mode_modules")
+        if modules is None:
+            modules = [m for net in (self.actor, self.critic, self.value_net) for m in net.modules()]
+            if all(type(m).train is nn.Module.train for m in modules):
+                self.__dict__["_mode_modules"] = modules
+            else:
+                modules = None
+        if modules is None:
+            self.actor.set_training_mode(mode)
+            self.critic.set_training_mode(mode)
+            self.value_net.set_training_mode(mode)
+        else:
+            for module in modules:
+                module.__dict__["training"] = mode
         self.training = mode
         self._training_mode = mode
 
