@@ -191,12 +191,12 @@ def update_times(env_id: str, net: list[int], device: str, rounds: int = 5, n: i
     return times
 
 
-def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100) -> str:
+def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile_update: bool = False) -> str:
     """torch.profiler's table (self time, top 15 ops) of ``n`` FRPO gradient steps."""
     from torch.profiler import ProfilerActivity, profile
 
     model = FRPO("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
-                 policy_kwargs={"net_arch": net})
+                 policy_kwargs={"net_arch": net}, compile_update=compile_update)
     model.learn(1001)
     model.train(20, 256)
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.startswith("cuda") else [])
@@ -253,8 +253,8 @@ def main() -> None:
     parser.add_argument("--data-dir", default="benchmarks/data")
     parser.add_argument("--memory", action="store_true", help="also run benchmarks/memory.py")
     parser.add_argument("--profile", action="store_true",
-                        help="only: ms per gradient step of FRPO (fused and separate critics), SAC and TD3 side by side, "
-                             "and torch.profiler's table of FRPO's step")
+                        help="only: ms per gradient step of FRPO (fused and separate critics, compile_update), SAC and "
+                             "TD3 side by side, and torch.profiler's tables of FRPO's step, eager and compiled")
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
@@ -266,8 +266,9 @@ def main() -> None:
         print("|---|---|---|")
         for name, values in times.items():
             print(f"| {name} | {statistics.median(values):.2f} | {', '.join(f'{v:.2f}' for v in values)} |")
-        print()
-        print(profile_frpo(args.env, args.net, args.device))
+        for compile_update in (False, True):
+            print(f"\ntorch.profiler, FRPO(compile_update={compile_update}), 100 gradient steps:")
+            print(profile_frpo(args.env, args.net, args.device, compile_update=compile_update))
         return
 
     print(
