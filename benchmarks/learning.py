@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import time
 
@@ -101,7 +102,7 @@ class EvalRecorder(BaseCallback):
 def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -> None:
     common = dict(seed=seed, learning_starts=args.learning_starts, verbose=0)
     if algo == "frpo":
-        model = FRPO("MlpPolicy", env_id, divergence=divergence, **common)
+        model = FRPO("MlpPolicy", env_id, divergence=divergence, **common, **json.loads(args.frpo_kwargs))
     else:
         model = {"sac": SAC, "td3": TD3}[algo]("MlpPolicy", env_id, **common)
     model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))
@@ -199,6 +200,9 @@ def main() -> None:
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
+    parser.add_argument("--frpo-kwargs", default="{}",
+                        help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "
+                             "e.g. '{\"buffer_size\": 2000}'")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
