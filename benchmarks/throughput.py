@@ -11,10 +11,10 @@ machine noise hits all of them alike; the median is reported.
 
 ``--scaling`` adds FRPO's time per gradient step against the plain-torch floor at batch 256, 1024 and 4096 and with
 ``gradient_steps`` 1 and 8; ``--offline`` adds OfflineFRPO's gradient steps per second (with and without
-``compile_update``) against d3rlpy's IQL on the same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py`` (the 1M-transition Humanoid-v5 buffer). Every
-figure in docs/performance.md comes from one run of
+``compile_update``) against d3rlpy's IQL on the same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py``
+(the 1M-transition Humanoid-v5 buffer). Every figure of docs/performance.md's main table comes from one run of
 
-    python benchmarks/throughput.py --env Hopper-v5 --steps 1000 --repeats 3 --scaling --offline --memory
+    python benchmarks/throughput.py --env Hopper-v5 --steps 500 --repeats 7 --offline-steps 500 --scaling --offline --memory
 """
 
 from __future__ import annotations
@@ -166,19 +166,17 @@ def update_times(env_id: str, net: list[int], device: str, rounds: int = 5, n: i
     ``policy_kwargs=dict(fused_critic=False)``: two ``nn.Linear`` critics instead of the batched one;
     ``frpo (compile_update)`` is FRPO with ``compile_update=True``.
     """
-    learners = {
-        "frpo": (FRPO, {}),
-        "frpo (separate critics)": (FRPO, {"fused_critic": False}),
-        "frpo (compile_update)": (FRPO, {"compile_update": True}),
-        "sac": (SAC, {}),
-        "td3": (TD3, {}),
+    learners = {  # name: (class, extra policy_kwargs, extra constructor kwargs)
+        "frpo": (FRPO, {}, {}),
+        "frpo (separate critics)": (FRPO, {"fused_critic": False}, {}),
+        "frpo (compile_update)": (FRPO, {}, {"compile_update": True}),
+        "sac": (SAC, {}, {}),
+        "td3": (TD3, {}, {}),
     }
     models = {}
-    for name, (cls, extra) in learners.items():
-        compile_update = extra.pop("compile_update", False)
-        kwargs = {"compile_update": True} if compile_update else {}
+    for name, (cls, extra_policy, extra) in learners.items():
         models[name] = cls("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
-                           policy_kwargs={"net_arch": net, **extra}, **kwargs)
+                           policy_kwargs={"net_arch": net, **extra_policy}, **extra)
         models[name].learn(1001)  # the first gradient step (and compile_update's compilation) is not timed
     times: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(rounds):
