@@ -32,12 +32,12 @@ def test_offline_compiled_steps_equal_eager_steps(tmp_path):
     # Built and trained after the eager model: the seed resets torch's generator, so both see the same batches.
     compiled = OfflineFRPO("MlpPolicy", None, dataset=data, divergence="neyman", seed=0, compile_update=True, **SMALL)
     compiled.learn(30)
-    assert compiled._compiled_update_functions  # the compiled path ran
+    assert compiled._compiled_losses is not None  # the compiled path ran
     assert th.allclose(flat(compiled), flat(eager), atol=1e-5)
     assert compiled.lambda_ == pytest.approx(eager.lambda_, abs=1e-5)
 
     compiled.save(tmp_path / "compiled")
     loaded = OfflineFRPO.load(tmp_path / "compiled", dataset=data)
-    assert loaded.compile_update is True and loaded._compiled_update_functions == {}
+    assert loaded.compile_update is True and loaded._compiled_losses is None
     obs = data.observations[:5]
     assert np.allclose(loaded.predict(obs, deterministic=True)[0], compiled.predict(obs, deterministic=True)[0])

@@ -302,7 +302,7 @@ class FRPO(OffPolicyAlgorithm):
             self.adv_running_var = th.ones((), device=self.device)
             self.adv_update_count = th.zeros((), device=self.device)
         self._train_stats = TrainStats()
-        self._compiled_update_functions: dict[str, Any] = {}  # compile_update: filled on first use
+        self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
         self._online_params = [*self.critic.parameters(), *self.value_net.parameters()]
         self._target_params = [*self.critic_target.parameters(), *self.value_target.parameters()]
         self.batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
@@ -365,7 +365,9 @@ class FRPO(OffPolicyAlgorithm):
                 self.lambda_controller.update(weights.clip_ratio)  # Eq. (31)
         return advantages, weights
 
-    def _value_loss(self, values: th.Tensor, returns: th.Tensor, mask: th.Tensor | None) -> th.Tensor:
+    def _value_loss(
+        self, values: th.Tensor, q_targets: th.Tensor, returns: th.Tensor | None, mask: th.Tensor | None
+    ) -> th.Tensor:
         """Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33)."""
         return monte_carlo_value_loss(values, returns, mask)  # Eq. (33)
 
@@ -447,7 +449,7 @@ class FRPO(OffPolicyAlgorithm):
             next_values, bootstrap_values = all_values[:n], all_values[n:]
             # G(s) of Eq. (33): the stored reward sum, plus γ^(T-t+1)·V̂(s_{T+1}) where the episode was truncated
             returns = data.returns.index_add(0, data.bootstrap_rows, data.bootstrap_discounts * bootstrap_values)
-        losses = self._update_function("_losses")(
+        losses = self._loss_function()(
             data.observations, data.actions, data.rewards, data.dones, next_values, returns, data.returns_mask
         )
         return self._apply_losses(*losses)
@@ -459,29 +461,28 @@ class FRPO(OffPolicyAlgorithm):
         rewards: th.Tensor,
         dones: th.Tensor,
         next_values: th.Tensor,
-        returns: th.Tensor,
-        returns_mask: th.Tensor | None,
+        returns: th.Tensor | None = None,
+        returns_mask: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, Weights]:
-        """Algorithm 1, lines 8-13 and 15 up to the losses (the part ``compile_update`` compiles)."""
+        """
+        Algorithm 1, lines 8-13 and 15 up to the losses (the part ``compile_update`` compiles), online and offline
+        alike: only the value loss differs (:meth:`_value_loss`; offline needs no ``returns``).
+        """
         values = self.value_net(observations)
         q_targets = self._target_q_values(observations, actions)
         advantages, weights = self._policy_weights(q_targets, values)
-        value_loss = self._value_loss(values, returns, returns_mask)
+        value_loss = self._value_loss(values, q_targets, returns, returns_mask)
         critic_loss_ = self._critic_loss(observations, actions, rewards, dones, next_values)
         actor_loss = self._actor_loss(observations, actions, weights.weights)
         return value_loss, critic_loss_, actor_loss, advantages, weights
 
-    def _update_function(self, name: str) -> Any:
-        """
-        The method ``name`` of this model, through ``torch.compile`` when ``compile_update`` is set (compiled on first
-        use, once per model; the compiled function is never saved).
-        """
+    def _loss_function(self) -> Any:
+        """:meth:`_losses`, through ``torch.compile`` when ``compile_update`` is set (compiled once per model, never saved)."""
         if not self.compile_update:
-            return getattr(self, name)
-        compiled = self._compiled_update_functions
-        if name not in compiled:
-            compiled[name] = th.compile(getattr(self, name))
-        return compiled[name]
+            return self._losses
+        if self._compiled_losses is None:
+            self._compiled_losses = th.compile(self._losses)
+        return self._compiled_losses
 
     def _apply_losses(
         self, value_loss: th.Tensor, critic_loss_: th.Tensor, actor_loss: th.Tensor, advantages: th.Tensor, weights: Weights
@@ -570,7 +571,7 @@ class FRPO(OffPolicyAlgorithm):
             "_train_stats",
             "_online_params",
             "_target_params",
-            "_compiled_update_functions",
+            "_compiled_losses",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -451,20 +451,16 @@ class FRPOPolicy(BasePolicy):
         # nn.Module.train, the flags are written straight into the modules found once (what train(mode) does).
         if getattr(self, "_training_mode", None) == mode:
             return
-        modules = self.__dict__.get("_mode_modules")
-        if modules is None:
-            modules = [m for net in (self.actor, self.critic, self.value_net) for m in net.modules()]
-            if all(type(m).train is nn.Module.train for m in modules):
-                self.__dict__["_mode_modules"] = modules
-            else:
-                modules = None
-        if modules is None:
+        if "_mode_modules" not in self.__dict__:  # [] when some module overrides train(): walk the tree then
+            found = [m for net in (self.actor, self.critic, self.value_net) for m in net.modules()]
+            self.__dict__["_mode_modules"] = found if all(type(m).train is nn.Module.train for m in found) else []
+        if self.__dict__["_mode_modules"]:
+            for module in self.__dict__["_mode_modules"]:
+                module.__dict__["training"] = mode
+        else:
             self.actor.set_training_mode(mode)
             self.critic.set_training_mode(mode)
             self.value_net.set_training_mode(mode)
-        else:
-            for module in modules:
-                module.__dict__["training"] = mode
         self.training = mode
         self._training_mode = mode
 

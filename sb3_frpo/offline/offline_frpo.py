@@ -20,7 +20,6 @@ from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import (
     DEFAULT_CLIP_MARGIN,
     IQL_MAX_WEIGHT,
-    Weights,
     advantage,
     check_finite_scalar,
     expectile_loss,
@@ -322,31 +321,18 @@ class OfflineFRPO(FRPO):
         n_before = self._n_updates
         for _ in range(gradient_steps):
             data = self._sampler.sample(batch_size)
+            with th.no_grad():
+                next_values = self.value_target(data.next_observations)
             self._apply_losses(
-                *self._update_function("_offline_losses")(
-                    data.observations, data.actions, data.rewards, data.dones, data.next_observations
-                )
+                *self._loss_function()(data.observations, data.actions, data.rewards, data.dones, next_values)
             )
         self._check_finite_since(n_before)
 
-    def _offline_losses(
-        self,
-        observations: th.Tensor,
-        actions: th.Tensor,
-        rewards: th.Tensor,
-        dones: th.Tensor,
-        next_observations: th.Tensor,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, Weights]:
-        """One offline gradient step up to the losses (the part ``compile_update`` compiles)."""
-        values = self.value_net(observations)
-        q_targets = self._target_q_values(observations, actions)
-        advantages, weights = self._policy_weights(q_targets, values)
-        value_loss = expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
-        with th.no_grad():
-            next_values = self.value_target(next_observations)
-        critic_loss_ = self._critic_loss(observations, actions, rewards, dones, next_values)
-        actor_loss = self._actor_loss(observations, actions, weights.weights)
-        return value_loss, critic_loss_, actor_loss, advantages, weights
+    def _value_loss(
+        self, values: th.Tensor, q_targets: th.Tensor, returns: th.Tensor | None, mask: th.Tensor | None
+    ) -> th.Tensor:
+        """Algorithm 1, line 12 (offline): V by the expectile loss on ``min_i Q̂_i(s, a) - V(s)``, Eq. (35)."""
+        return expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
 
     # ------------------------------------------------------------------ learn
 
