@@ -20,6 +20,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from sb3_frpo.common.utils import optional_import
+
 HYPERPARAMS_DIR = os.path.join(os.path.dirname(__file__), "hyperparams")
 ZOO_ALGOS = {"frpo": "frpo.yml"}
 
@@ -48,7 +50,7 @@ def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args:
     Optuna sampler for FRPO: the divergence, the paper's τ and C_target, and the usual off-policy knobs.
     Returned in the zoo's form (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
     """
-    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+    convert_offpolicy_params = optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params
 
     params = {
         "divergence": trial.suggest_categorical("divergence", ["pearson", "kl", "neyman", "reverse_kl", "hellinger"]),
@@ -68,17 +70,15 @@ def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args:
 
 def convert_frpo_params(params: dict[str, Any]) -> dict[str, Any]:
     """Turn a stored trial's parameters back into FRPO arguments (for ``--trial-id``)."""
-    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
-
-    return convert_offpolicy_params(params)
+    return optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params(params)
 
 
 def register() -> None:
     """Add FRPO to rl_zoo3's algorithms and Optuna samplers (idempotent)."""
-    import rl_zoo3
-    import rl_zoo3.hyperparams_opt as hyperparams_opt
-
     from sb3_frpo import FRPO
+
+    rl_zoo3 = optional_import("rl_zoo3", "zoo")
+    hyperparams_opt = optional_import("rl_zoo3.hyperparams_opt", "zoo")
 
     # rl_zoo3.ALGOS is the dict that train, enjoy and the ExperimentManager all import: update it in place.
     rl_zoo3.ALGOS["frpo"] = FRPO
@@ -102,12 +102,10 @@ def check_yaml_entry(conf_file: str, env_id: str, algo: str = "frpo") -> None:
 
     :raises ValueError: naming the file, the entry and the unknown keys, with the allowed ones
     """
-    import yaml
-
     from sb3_frpo import FRPO
 
     with open(conf_file) as f:
-        entries = yaml.safe_load(f)
+        entries = optional_import("yaml", "zoo").safe_load(f)
     if not isinstance(entries, dict):
         raise ValueError(f"{conf_file}: expected a mapping of env ids to hyperparameters, got {type(entries).__name__}")
     name = env_id if env_id in entries else "default"
@@ -153,17 +151,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     sys.argv = [f"rl_zoo3 {script}", *args]
     if script == "train":
-        from rl_zoo3.train import train
-
-        train()
+        optional_import("rl_zoo3.train", "zoo").train()
     elif script == "enjoy":
-        from rl_zoo3.enjoy import enjoy
-
-        enjoy()
+        optional_import("rl_zoo3.enjoy", "zoo").enjoy()
     else:  # the zoo's plotting scripts (they need its plotting extras: matplotlib, seaborn, pandas)
-        import rl_zoo3.plots
-
-        getattr(rl_zoo3.plots, script)()
+        getattr(optional_import("rl_zoo3.plots", "zoo"), script)()
     return 0
 
 

@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_frpo.common.utils import optional_import
+
 __all__ = [
     "REQUIRED_KEYS",
     "Dataset",
@@ -359,8 +361,8 @@ def save_minari(dataset: Dataset, dataset_id: str, algorithm_name: str | None = 
     :param kwargs: passed to ``minari.create_dataset_from_buffers`` (author, description, ref scores, ...)
     :return: the ``MinariDataset``
     """
-    import minari
-    from minari.data_collector.episode_buffer import EpisodeBuffer
+    minari = optional_import("minari", "minari")
+    EpisodeBuffer = optional_import("minari.data_collector.episode_buffer", "minari").EpisodeBuffer
 
     obs_space, act_space = dataset.infer_spaces()
     episodes = []
@@ -398,7 +400,7 @@ def save_minari(dataset: Dataset, dataset_id: str, algorithm_name: str | None = 
 
 def from_minari(minari_dataset: Any) -> Dataset:
     """Flatten a ``MinariDataset`` (or its id) into transitions; terminations and truncations keep their meaning."""
-    import minari
+    minari = optional_import("minari", "minari")
 
     if isinstance(minari_dataset, str):
         try:
