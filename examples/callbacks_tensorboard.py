@@ -1,11 +1,17 @@
 """Evaluation and checkpoint callbacks with tensorboard logging; every train/* key is written (see docs/metrics)."""
 
+import os
+
 import gymnasium as gym
-from _budget import budget
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_frpo import FRPO
+
+
+def budget(full: int, tiny: int) -> int:
+    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
+    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
 eval_callback = EvalCallback(
     Monitor(gym.make("Pendulum-v1")),

@@ -1,12 +1,17 @@
 """Write your own f-divergence: subclass Divergence and give f, f', f*, (f*)' and the domain of y."""
 
 import math
+import os
 
 import torch as th
-from _budget import budget
 
 from sb3_frpo import FRPO, AlphaDivergence, FixedLambda
 from sb3_frpo.divergences import Divergence
+
+
+def budget(full: int, tiny: int) -> int:
+    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
+    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
 
 class ScaledPearson(Divergence):

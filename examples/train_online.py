@@ -1,10 +1,16 @@
 """Train FRPO online, save it, load it back and evaluate it (the SB3 workflow, unchanged)."""
 
+import os
+
 import gymnasium as gym
-from _budget import budget
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_frpo import FRPO
+
+
+def budget(full: int, tiny: int) -> int:
+    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
+    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
 env = gym.make("Pendulum-v1")
 model = FRPO("MlpPolicy", env, divergence="pearson", verbose=1, seed=0)

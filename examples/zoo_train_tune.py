@@ -7,10 +7,15 @@ The same as the shell commands
         --storage logs/frpo_pendulum.log --study-name frpo-pendulum      # run it in several terminals
 """
 
+import os
 import subprocess
 import sys
 
-from _budget import budget
+
+def budget(full: int, tiny: int) -> int:
+    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
+    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
+
 
 steps = str(budget(20_000, 200))
 run = [sys.executable, "-m", "sb3_frpo.zoo"]

@@ -3,7 +3,9 @@
 import os
 
 from sb3_frpo.common.buffers import DictMonteCarloReplayBuffer, MonteCarloReplayBuffer
-from sb3_frpo.common.divergences import (
+from sb3_frpo.common.lambda_controllers import ClipRatioController, FixedLambda, LambdaController
+from sb3_frpo.common.train_stats import NonFiniteTrainingError
+from sb3_frpo.divergences import (
     KL,
     AlphaDivergence,
     Divergence,
@@ -14,7 +16,6 @@ from sb3_frpo.common.divergences import (
     available_divergences,
     get_divergence,
 )
-from sb3_frpo.common.lambda_controllers import ClipRatioController, FixedLambda, LambdaController
 from sb3_frpo.frpo import FRPO
 from sb3_frpo.offline import OfflineFRPO
 
@@ -32,6 +33,7 @@ __all__ = [
     "Hellinger",
     "LambdaController",
     "MonteCarloReplayBuffer",
+    "NonFiniteTrainingError",
     "OfflineFRPO",
     "Neyman",
     "Pearson",

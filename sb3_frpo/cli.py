@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from sb3_frpo.common.divergences import available_divergences
+from sb3_frpo.divergences import available_divergences
 
 
 def _train(args: argparse.Namespace) -> int:

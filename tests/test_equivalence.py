@@ -6,6 +6,7 @@ polyak_update, on the same batch from the same weights.
 
 import copy
 
+import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.utils import polyak_update
@@ -22,7 +23,7 @@ from sb3_frpo.common.objectives import (
     update_running_variance,
     weighted_log_likelihood_loss,
 )
-from sb3_frpo.frpo.frpo import ADVANTAGE_EMA_RATE
+from sb3_frpo.common.frpo_base import ADVANTAGE_EMA_RATE
 from sb3_frpo.frpo.policies import FusedContinuousCritic
 
 
@@ -97,6 +98,18 @@ class PlainReference:
         return value_loss.detach(), c_loss.detach(), a_loss.detach()
 
 
+def train_step(model: FRPO, batch_size: int):
+    """One gradient step of ``model.train`` on the batch the buffer samples next: that batch and the step's
+    (value, critic, actor) losses."""
+    state = np.random.get_state()
+    data = model.replay_buffer.sample(batch_size)
+    np.random.set_state(state)  # train() samples the same batch
+    model._train_stats.reset()
+    model.train(1, batch_size)
+    stats = model._train_stats.read()
+    return data, tuple(th.tensor(stats[key]) for key in ("value_loss", "critic_loss", "actor_loss"))
+
+
 def flat(params):
     return th.cat([p.detach().reshape(-1) for p in params])
 
@@ -114,8 +127,7 @@ def test_fast_update_equals_plain_reference(divergence, compile_update):
     model.policy.optimizer.state.clear()  # both sides start with fresh Adam moments
     ref = PlainReference(model)
     for step in range(5):
-        data = model.replay_buffer.sample(64)
-        fast_losses = model._train_step(data)
+        data, fast_losses = train_step(model, 64)
         ref_losses = ref.step(data)
         for fast, plain in zip(fast_losses, ref_losses):
             assert th.allclose(fast, plain, rtol=1e-5, atol=1e-6), (step, fast, plain)

@@ -1,14 +1,18 @@
-"""Every file in examples/ runs at a tiny budget, so the docs that include them cannot drift."""
+"""
+Every file in examples/ runs at a tiny budget, so the docs that include them cannot drift. Each runs from a copy
+outside the repository, as a user who copies it from the docs runs it.
+"""
 
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 
 import pytest
 
 EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples"
-SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py") if not p.name.startswith("_"))
+SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py"))
 
 
 def test_examples_are_found():
@@ -17,14 +21,8 @@ def test_examples_are_found():
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_example_runs(script, tmp_path):
-    env = dict(
-        os.environ,
-        SB3_FRPO_EXAMPLE_TINY="1",
-        MINARI_DATASETS_PATH=str(tmp_path / "minari"),
-        PYTHONPATH=os.pathsep.join([str(EXAMPLES), os.environ.get("PYTHONPATH", "")]),
-        OMP_NUM_THREADS="1",
-    )
-    result = subprocess.run(
-        [sys.executable, str(EXAMPLES / script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
-    )
+    env = dict(os.environ, SB3_FRPO_EXAMPLE_TINY="1", MINARI_DATASETS_PATH=str(tmp_path / "minari"), OMP_NUM_THREADS="1")
+    env.pop("PYTHONPATH", None)
+    copy = shutil.copy(EXAMPLES / script, tmp_path / script)  # alone: nothing else of examples/ next to it
+    result = subprocess.run([sys.executable, copy], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]

@@ -207,6 +207,12 @@ def test_set_training_mode_reaches_every_module():
     # the targets stay in eval mode, as SB3's SAC keeps them
     assert not policy.critic_target.training and not policy.value_target.training
 
+    # a module replaced after construction follows the mode too (nothing is cached)
+    model.policy.actor.mu = th.nn.Linear(model.policy.actor.mu.in_features, model.policy.actor.mu.out_features)
+    for mode in (True, False):
+        policy.set_training_mode(mode)
+        assert model.policy.actor.mu.training is mode
+
     model = FRPO("MlpPolicy", "Pendulum-v1", **SMALL)
     recorder = _ModeRecorder()
     model.policy.actor.add_module("recorder", recorder)

@@ -31,6 +31,8 @@ __all__ = [
     "DictMonteCarloReplayBufferSamples",
     "MonteCarloReplayBuffer",
     "MonteCarloReplayBufferSamples",
+    "MonteCarloReturnsMixin",
+    "discounted_reward_sums",
 ]
 
 
@@ -99,8 +101,11 @@ def _reject_optimize_memory_usage(optimize_memory_usage: bool) -> None:
         )
 
 
-class _MonteCarloReturns:
-    """Bookkeeping shared by the flat and the Dict buffer. Expects SB3's buffer attributes."""
+class MonteCarloReturnsMixin:
+    """
+    The Monte-Carlo return bookkeeping shared by the flat and the Dict buffer (mixed into SB3's buffers, whose
+    attributes it expects); ``isinstance(buffer, MonteCarloReturnsMixin)`` tells whether a buffer stores returns.
+    """
 
     buffer_size: int
     n_envs: int
@@ -194,7 +199,7 @@ class _MonteCarloReturns:
         )
 
 
-class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
+class MonteCarloReplayBuffer(MonteCarloReturnsMixin, ReplayBuffer):
     """
     SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` plus the Monte-Carlo return of each transition
     (see the module docstring for terminations, truncations and open episodes).
@@ -307,7 +312,7 @@ class MonteCarloReplayBuffer(_MonteCarloReturns, ReplayBuffer):
         return MonteCarloReplayBufferSamples(*tuple(map(self.to_torch, data)))
 
 
-class DictMonteCarloReplayBuffer(_MonteCarloReturns, DictReplayBuffer):
+class DictMonteCarloReplayBuffer(MonteCarloReturnsMixin, DictReplayBuffer):
     """
     SB3's :class:`~stable_baselines3.common.buffers.DictReplayBuffer` (Dict observations) plus the Monte-Carlo return
     of each transition; see :class:`MonteCarloReplayBuffer`.

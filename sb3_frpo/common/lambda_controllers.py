@@ -1,10 +1,14 @@
 """
-λ controllers: the objects FRPO calls at every gradient step with the mini-batch's clipping ratio C
-(Algorithm 1, line 11).
+λ controllers: the single owner of the scalar λ of Algorithm 1 (the dual variable of the normalization constraint,
+Sec. 3.5), called at every gradient step with the mini-batch's clipping ratio C (line 11).
 
 The default, :class:`ClipRatioController`, moves λ by Eq. (31) so that C approaches C_target, with the sign rule of
 Sec. 3.5. :class:`FixedLambda` keeps λ constant. A user's controller subclasses :class:`LambdaController`.
-Controllers live on the model, so their state is pickled with it by ``save`` and restored by ``load``.
+
+A controller holds λ (a 0-dim tensor on the model's device), its own hyperparameters, and the sign of the update,
+computed once from the divergence by :meth:`~LambdaController.setup`. The model reads everything from it (no copies)
+and saves it once, through its :meth:`~LambdaController.state_dict` (SB3's ``_get_torch_save_params`` path, as the
+policy is saved); the model pickles only the controller's class.
 """
 
 from __future__ import annotations
@@ -14,8 +18,9 @@ from typing import Any
 
 import torch as th
 
-from sb3_frpo.common.divergences import Divergence, lambda_sign
-from sb3_frpo.common.objectives import check_finite_scalar, lambda_update
+from sb3_frpo.common.objectives import lambda_update
+from sb3_frpo.common.utils import check_finite_scalar
+from sb3_frpo.divergences import Divergence, lambda_sign
 
 __all__ = ["ClipRatioController", "FixedLambda", "LambdaController"]
 
@@ -24,7 +29,7 @@ class LambdaController(ABC):
     """
     Base class of a λ controller.
 
-    FRPO calls :meth:`setup` once when the model is built (and again after ``load``), reads :attr:`lambda_` to form
+    The model calls :meth:`setup` once when it is built (and again after ``load``), reads :attr:`lambda_` to form
     ``y = (A - λ)/τ``, then calls :meth:`update` with the batch's clipping ratio at every gradient step. λ is a 0-dim
     tensor on the model's device, so the update never synchronizes with the host.
 
@@ -39,7 +44,7 @@ class LambdaController(ABC):
 
     def setup(self, divergence: Divergence, device: th.device | str = "cpu") -> None:
         """
-        Bind to the divergence (its clipping side sets the sign of Sec. 3.5) and move λ to ``device``.
+        Bind to the divergence (the side its domain clips on sets the sign of Sec. 3.5, once) and move λ to ``device``.
 
         :param divergence: the model's divergence
         :param device: the model's device
@@ -57,19 +62,35 @@ class LambdaController(ABC):
         """
 
     def state_dict(self) -> dict[str, Any]:
-        """State to save (a copy)."""
-        return {"lambda_": self.lambda_.detach().cpu().clone(), "sign": self.sign}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict`."""
-        self.lambda_ = state["lambda_"].to(self.lambda_.device)
-        self.sign = state["sign"]
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Pickle λ on the CPU, so a model saved on a GPU loads anywhere.
-        state = self.__dict__.copy()
-        state["lambda_"] = self.lambda_.detach().cpu()
+        """
+        The controller's whole state, as the model saves it: λ (on the CPU) and every other attribute, which must be
+        a number, a string, a bool or None (a controller with other state overrides this and :meth:`load_state_dict`).
+        """
+        state: dict[str, Any] = {}
+        for key, value in self.__dict__.items():
+            if isinstance(value, th.Tensor):
+                state[key] = value.detach().cpu().clone()
+            elif value is None or isinstance(value, (bool, int, float, str)):
+                state[key] = value
+            else:
+                raise TypeError(
+                    f"{type(self).__name__}.{key} is a {type(value).__name__}; the default state_dict saves tensors, "
+                    "numbers and strings only: override state_dict and load_state_dict"
+                )
         return state
+
+    def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
+        """
+        Restore :meth:`state_dict` (λ moves to the device λ is on now).
+
+        :param state: a :meth:`state_dict`
+        :param strict: raise when ``state`` lacks λ
+        """
+        if strict and "lambda_" not in state:
+            raise KeyError(f"{type(self).__name__}.load_state_dict: the state has no 'lambda_' (keys: {sorted(state)})")
+        device = self.lambda_.device if isinstance(getattr(self, "lambda_", None), th.Tensor) else "cpu"
+        for key, value in state.items():
+            setattr(self, key, value.to(device) if isinstance(value, th.Tensor) else value)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(lambda_={float(self.lambda_):.4g})"
@@ -94,7 +115,7 @@ class ClipRatioController(LambdaController):
         self.lambda_lr = float(lambda_lr)
 
     def update(self, clip_ratio: th.Tensor) -> th.Tensor:
-        self.lambda_ = lambda_update(self.lambda_, clip_ratio, self.target_clip_ratio, self.lambda_lr, self.sign)
+        self.lambda_ = lambda_update(self.lambda_, clip_ratio, self.target_clip_ratio, self.lambda_lr, self.sign)  # Eq. (31)
         return self.lambda_
 
     def __repr__(self) -> str:

@@ -8,15 +8,14 @@ call. ``FRPO.train()`` and ``OfflineFRPO.train()`` only sample, call these, step
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import torch as th
 
-from sb3_frpo.common.divergences import Divergence, domain_clip_side
+from sb3_frpo.divergences import Divergence, domain_clip_side
 
-#: Default clip margin ε below an upper domain bound, where (f*)' diverges (REFERENCES.md: 1e-2 and 1e-3 behaved
-#: alike online, 1e-1 left too little weight on the best actions).
+#: Default clip margin ε below an upper domain bound, where (f*)' diverges (a prototype of Algorithm 1 written before
+#: this package, Pendulum-v1: 1e-2 and 1e-3 behaved alike online, 1e-1 left too little weight on the best actions).
 DEFAULT_CLIP_MARGIN = 1e-2
 #: AWR caps exp(A/τ) at 20 (Peng et al., 2019, xbpeng/awr); the online default.
 AWR_MAX_WEIGHT = 20.0
@@ -48,29 +47,47 @@ def advantage(q_target_values: th.Tensor, values: th.Tensor) -> th.Tensor:
     return q_target_values.min(dim=1, keepdim=True).values - values  # Eq. (32)
 
 
-def clip_into_domain(y: th.Tensor, domain: tuple[float, float], clip_margin: float) -> tuple[th.Tensor, th.Tensor]:
+def clip_bounds(domain: tuple[float, float], clip_margin: float) -> tuple[float | None, float | None]:
     """
-    Algorithm 1, line 10: clip ``y`` into ``dom f*`` and say which entries were clipped.
+    Where Algorithm 1, line 10 clips ``y``: ``(lower, upper)``, ``None`` on a side that does not clip.
 
     An upper bound ``h`` (reverse KL, Neyman, Hellinger) is open and ``(f*)'`` diverges there, so ``y`` is clipped to
     ``h - clip_margin``. A lower bound ``l`` (Pearson, α > 1) has a finite weight (0) at the bound, so ``y`` is
-    clipped to ``l`` itself. An unbounded domain (KL) clips nothing.
+    clipped to ``l`` itself. An unbounded domain (KL) clips nothing. The algorithms compute this once per model.
+
+    :param domain: ``(low, high)`` of the divergence
+    :param clip_margin: ε > 0 kept below an upper bound
+    """
+    side = domain_clip_side(domain)
+    return (domain[0] if side == "lower" else None, domain[1] - clip_margin if side == "upper" else None)
+
+
+def clip_to_bounds(y: th.Tensor, bounds: tuple[float | None, float | None]) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Algorithm 1, line 10: clip ``y`` to :func:`clip_bounds` and say which entries were clipped.
+
+    :param y: ``(A - λ)/τ``, any shape
+    :param bounds: ``(lower, upper)`` from :func:`clip_bounds`
+    :return: ``(clipped y, boolean mask of clipped entries)``
+    """
+    lower, upper = bounds
+    if upper is not None:
+        return th.clamp(y, max=upper), y > upper
+    if lower is not None:
+        return th.clamp(y, min=lower), y < lower
+    return y, th.zeros_like(y, dtype=th.bool)
+
+
+def clip_into_domain(y: th.Tensor, domain: tuple[float, float], clip_margin: float) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Algorithm 1, line 10: clip ``y`` into ``dom f*`` (see :func:`clip_bounds`) and say which entries were clipped.
 
     :param y: ``(A - λ)/τ``, any shape
     :param domain: ``(low, high)`` of the divergence
     :param clip_margin: ε > 0 kept below an upper bound
     :return: ``(clipped y, boolean mask of clipped entries)``
     """
-    side = domain_clip_side(domain)
-    if side == "upper":
-        bound = domain[1] - clip_margin
-        clipped = y > bound
-        return th.clamp(y, max=bound), clipped
-    if side == "lower":
-        bound = domain[0]
-        clipped = y < bound
-        return th.clamp(y, min=bound), clipped
-    return y, th.zeros_like(y, dtype=th.bool)
+    return clip_to_bounds(y, clip_bounds(domain, clip_margin))
 
 
 def regression_weights(
@@ -80,6 +97,7 @@ def regression_weights(
     divergence: Divergence,
     clip_margin: float = DEFAULT_CLIP_MARGIN,
     max_weight: float | None = None,
+    bounds: tuple[float | None, float | None] | None = None,
 ) -> Weights:
     """
     The weight of Eq. (27): ``w = (f*)'(clip(y))`` with ``y = (A - λ)/τ`` (Eq. 22 with κ = 0, Sec. 3.5).
@@ -90,11 +108,14 @@ def regression_weights(
     :param divergence: the f-divergence
     :param clip_margin: ε below an upper domain bound (see :func:`clip_into_domain`)
     :param max_weight: cap on the final weight (AWR 20, IQL 100); ``None`` for no cap
+    :param bounds: :func:`clip_bounds` of ``divergence.domain`` and ``clip_margin``, when the caller computed them once
     :return: :class:`Weights`
     """
+    if bounds is None:
+        bounds = clip_bounds(divergence.domain, clip_margin)
     with th.no_grad():
         y = (advantages - lambda_) / temperature  # Algorithm 1, line 9
-        y_clipped, clipped = clip_into_domain(y, divergence.domain, clip_margin)  # Algorithm 1, line 10
+        y_clipped, clipped = clip_to_bounds(y, bounds)  # Algorithm 1, line 10
         weights = divergence.conjugate_prime(y_clipped)  # Eq. (22): π*/π_k = (f*)'(y)
         if max_weight is not None:
             capped = weights > max_weight
@@ -212,11 +233,3 @@ def update_running_variance(
     eff_rate = th.clamp(1.0 / (count + 1.0), min=rate)
     batch_var = batch.detach().var(unbiased=False)
     return running_var + eff_rate * (batch_var - running_var), count + 1.0
-
-
-def check_finite_scalar(name: str, value: float, low: float = -math.inf, high: float = math.inf) -> None:
-    """Raise a ValueError naming ``name`` unless ``low < value < high`` and finite."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if not low < value < high:
-        raise ValueError(f"{name} must lie in ({low:g}, {high:g}), got {value!r}")

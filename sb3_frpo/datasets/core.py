@@ -101,7 +101,6 @@ class Dataset:
     env_id: str | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
-    # ---------------------------------------------------------------- construction
 
     @classmethod
     def from_arrays(
@@ -218,7 +217,6 @@ class Dataset:
         dataset.check_spaces(observation_space, action_space, source=source)
         return dataset
 
-    # ---------------------------------------------------------------- queries
 
     def __len__(self) -> int:
         return len(self.observations)
@@ -312,7 +310,6 @@ class Dataset:
         )
 
 
-# ---------------------------------------------------------------------------------------------- file formats
 
 
 def save_hdf5(dataset: Dataset, path: str | os.PathLike) -> str:
@@ -509,7 +506,7 @@ def to_replay_buffer(dataset: Dataset, buffer_class: type | None = None, device:
     """
     from stable_baselines3.common.buffers import ReplayBuffer
 
-    from sb3_frpo.common.buffers import _MonteCarloReturns
+    from sb3_frpo.common.buffers import MonteCarloReturnsMixin
 
     buffer_class = buffer_class or ReplayBuffer
     obs_space, act_space = dataset.infer_spaces()
@@ -523,7 +520,7 @@ def to_replay_buffer(dataset: Dataset, buffer_class: type | None = None, device:
     buffer.timeouts[:n, 0] = dataset.timeouts
     buffer.pos = 0
     buffer.full = True
-    if isinstance(buffer, _MonteCarloReturns):
+    if isinstance(buffer, MonteCarloReturnsMixin):
         for sl in dataset.episode_slices():
             buffer.open_lengths[0] = sl.stop - sl.start
             buffer._close_episode(0, sl.stop - 1, truncated=bool(not dataset.terminals[sl.stop - 1]))

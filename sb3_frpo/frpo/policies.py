@@ -393,13 +393,12 @@ class FRPOPolicy(BasePolicy):
         ]
         try:
             self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
-        except (RuntimeError, TypeError) as e:
+        except (RuntimeError, TypeError):
             if not self.optimizer_kwargs.get("fused"):
                 raise
             # a torch build without a fused Adam for this device: the multi-tensor one has the same arithmetic
             self.optimizer_kwargs = {**self.optimizer_kwargs, "fused": False, "foreach": True}
             self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
-            del e
 
         # Target networks are never trained directly
         self.critic_target.set_training_mode(False)
@@ -446,23 +445,12 @@ class FRPOPolicy(BasePolicy):
         return self.actor(observation, deterministic)
 
     def set_training_mode(self, mode: bool) -> None:
-        # SB3 calls this at every env step and every train(); walking the module tree costs more than a small
-        # gradient step's elementwise ops, so only a change of mode does anything, and then, where no module overrides
-        # nn.Module.train, the flags are written straight into the modules found once (what train(mode) does).
-        if getattr(self, "_training_mode", None) == mode:
-            return
-        if "_mode_modules" not in self.__dict__:  # [] when some module overrides train(): walk the tree then
-            found = [m for net in (self.actor, self.critic, self.value_net) for m in net.modules()]
-            self.__dict__["_mode_modules"] = found if all(type(m).train is nn.Module.train for m in found) else []
-        if self.__dict__["_mode_modules"]:
-            for module in self.__dict__["_mode_modules"]:
-                module.__dict__["training"] = mode
-        else:
-            self.actor.set_training_mode(mode)
-            self.critic.set_training_mode(mode)
-            self.value_net.set_training_mode(mode)
+        # SB3's BasePolicy.set_training_mode walks self.modules(), which includes the target networks: those stay in
+        # evaluation mode, as SAC's do.
+        self.actor.set_training_mode(mode)
+        self.critic.set_training_mode(mode)
+        self.value_net.set_training_mode(mode)
         self.training = mode
-        self._training_mode = mode
 
 
 MlpPolicy = FRPOPolicy

@@ -10,22 +10,16 @@ from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import configure_logger
 
-from sb3_frpo.common.divergences import Divergence
+from sb3_frpo.common.frpo_base import FRPOBase, Targets, base_arguments
 from sb3_frpo.common.lambda_controllers import LambdaController
-from sb3_frpo.common.objectives import (
-    DEFAULT_CLIP_MARGIN,
-    IQL_MAX_WEIGHT,
-    advantage,
-    check_finite_scalar,
-    expectile_loss,
-)
+from sb3_frpo.common.objectives import DEFAULT_CLIP_MARGIN, IQL_MAX_WEIGHT, advantage, expectile_loss
+from sb3_frpo.common.utils import check_action_space, check_finite_scalar
 from sb3_frpo.datasets.core import Dataset, DatasetError, load_dataset
-from sb3_frpo.frpo.frpo import FRPO, check_action_space
+from sb3_frpo.divergences import Divergence
 from sb3_frpo.frpo.policies import FRPOPolicy
 
 SelfOfflineFRPO = TypeVar("SelfOfflineFRPO", bound="OfflineFRPO")
@@ -49,7 +43,8 @@ class OfflineSamples(NamedTuple):
 class OfflineSampler:
     """
     The dataset as tensors on the model's device, sampled uniformly with torch's generator (seeded by SB3's
-    ``set_random_seed``), so a gradient step never goes through numpy or the host.
+    ``set_random_seed``), so a gradient step never goes through numpy or the host. It takes the replay buffer's place
+    (``OfflineFRPO.replay_buffer``), with the same ``sample`` call.
 
     :param dataset: the transitions
     :param action_space: the Box the actions are scaled from to [-1, 1]
@@ -69,11 +64,19 @@ class OfflineSampler:
         # Time-limit ends are not terminals (IQL): only terminals stop the bootstrap of Eq. (34).
         self.dones = th.as_tensor(dataset.terminals, dtype=th.float32, device=device).reshape(-1, 1)
 
-    def sample(self, batch_size: int) -> OfflineSamples:
+    def sample(self, batch_size: int, env: Any = None) -> OfflineSamples:
+        """``batch_size`` uniformly drawn transitions (``env``, SB3's VecNormalize argument, is not used)."""
         idx = th.randint(0, self.size, (batch_size,), device=self.device)
         return OfflineSamples(
             self.observations[idx], self.actions[idx], self.next_observations[idx], self.dones[idx], self.rewards[idx]
         )
+
+
+class MissingDataset:
+    """The replay buffer's place before a dataset is given: sampling says how to give one."""
+
+    def sample(self, batch_size: int, env: Any = None) -> OfflineSamples:
+        raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
 
 
 def iql_reward_scale(dataset: Dataset) -> float:
@@ -94,7 +97,7 @@ class _GradientStepProgressBar(ProgressBarCallback):
         return True
 
 
-class OfflineFRPO(FRPO):
+class OfflineFRPO(FRPOBase):
     """
     Offline fRPO: IQL (Kostrikov et al., 2022) with fRPO's policy extraction, trained on a fixed dataset.
 
@@ -182,19 +185,6 @@ class OfflineFRPO(FRPO):
         compile_update: bool = False,
         _init_setup_model: bool = True,
     ):
-        self._init_frpo_hyperparameters(
-            divergence=divergence,
-            temperature=temperature,
-            target_clip_ratio=target_clip_ratio,
-            lambda_lr=lambda_lr,
-            lambda_init=lambda_init,
-            lambda_controller=lambda_controller,
-            clip_margin=clip_margin,
-            max_weight=max_weight,
-            advantage_normalization=advantage_normalization,
-            target_update_interval=target_update_interval,
-            compile_update=compile_update,
-        )
         check_finite_scalar("expectile", expectile, 0.0, 1.0)
         if isinstance(reward_scaling, str):
             if reward_scaling not in REWARD_SCALINGS:
@@ -207,35 +197,14 @@ class OfflineFRPO(FRPO):
             raise ValueError(f"unknown actor_lr_schedule {actor_lr_schedule!r}; choose one of {list(ACTOR_LR_SCHEDULES)}")
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
-        OffPolicyAlgorithm.__init__(
-            self,
-            policy,
-            env,
-            learning_rate=learning_rate,
-            buffer_size=0,
-            learning_starts=0,
-            batch_size=batch_size,
-            tau=tau,
-            gamma=gamma,
-            train_freq=1,
-            gradient_steps=1,
-            policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            device=device,
-            seed=seed,
-            use_sde=False,
-            sde_support=False,
-            supported_action_spaces=None,
-            support_multi_env=True,
-        )
         self.expectile = float(expectile)
         self.reward_scaling = reward_scaling
         self.actor_lr_schedule = actor_lr_schedule
-        self.target_update_interval = target_update_interval
         self.reward_scale = 1.0
-        self._sampler: OfflineSampler | None = None
+        # The dataset takes the replay buffer's place and no env is stepped; the dataset may carry the spaces, so it is
+        # read before the model is set up.
+        arguments = dict(buffer_size=0, learning_starts=0, train_freq=1, gradient_steps=1, _init_setup_model=False)
+        super().__init__(**base_arguments(locals(), **arguments))
         if dataset is not None:
             self._read_dataset(dataset)
         if _init_setup_model:
@@ -243,7 +212,6 @@ class OfflineFRPO(FRPO):
                 raise ValueError("OfflineFRPO needs a dataset (or an env) to know its observation and action spaces")
             self._setup_model()
 
-    # ------------------------------------------------------------------ data
 
     def _read_dataset(self, source: Any) -> Dataset:
         dataset = load_dataset(source, env=self.env)
@@ -258,7 +226,7 @@ class OfflineFRPO(FRPO):
                 self.action_space = dataset.action_space
             else:
                 dataset.check_spaces(self.observation_space, self.action_space, source="dataset vs model")
-        check_action_space(self.action_space, type(self).__name__)
+        check_action_space(self.action_space, type(self).__name__, self.supported_action_spaces)
         if self.env is None and dataset.env_id:
             self._recover_env(dataset.env_id)
         if isinstance(self.reward_scaling, str):
@@ -266,7 +234,7 @@ class OfflineFRPO(FRPO):
         else:
             self.reward_scale = float(self.reward_scaling)
         self._dataset = dataset
-        self._sampler = OfflineSampler(dataset, self.action_space, self.device, self.reward_scale)
+        self.replay_buffer = OfflineSampler(dataset, self.action_space, self.device, self.reward_scale)  # type: ignore[assignment]
         return dataset
 
     def _recover_env(self, env_id: str) -> None:
@@ -291,55 +259,45 @@ class OfflineFRPO(FRPO):
         """The loaded dataset (not saved with the model)."""
         return getattr(self, "_dataset", None)
 
-    # ------------------------------------------------------------------ setup
+    @property
+    def _sampler(self) -> OfflineSampler | None:
+        """The dataset's sampler (in the replay buffer's place), None before a dataset is given."""
+        return self.replay_buffer if isinstance(self.replay_buffer, OfflineSampler) else None
 
     def _setup_model(self) -> None:
-        self._setup_lr_schedule()
-        self.set_random_seed(self.seed)
-        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
-        self.policy = self.policy.to(self.device)
-        self._convert_train_freq()
-        self._create_aliases()
-        self._setup_frpo_state()
+        # OffPolicyAlgorithm._setup_model builds a replay buffer only where none is set: the dataset is in its place.
+        if self.replay_buffer is None:
+            self.replay_buffer = MissingDataset()  # type: ignore[assignment]
+        super()._setup_model()
 
-    def _update_learning_rates(self) -> None:
-        super()._update_learning_rates()
-        lr = self.lr_schedule(self._current_progress_remaining)
-        if self.actor_lr_schedule == "cosine":
-            # IQL: optax.cosine_decay_schedule over the training budget
-            lr = lr * 0.5 * (1.0 + math.cos(math.pi * (1.0 - self._current_progress_remaining)))
-        self.policy.optimizer.param_groups[0]["lr"] = lr  # the actor's group
-        self.logger.record("train/actor_learning_rate", lr)
-
-    # ------------------------------------------------------------------ the update
-
-    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
-        if self._sampler is None:
-            raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
-        self.policy.set_training_mode(True)
-        self._update_learning_rates()
-        n_before = self._n_updates
-        for _ in range(gradient_steps):
-            data = self._sampler.sample(batch_size)
-            with th.no_grad():
-                next_values = self.value_target(data.next_observations)
-            self._apply_losses(
-                *self._loss_function()(data.observations, data.actions, data.rewards, data.dones, next_values)
-            )
-        self._check_finite_since(n_before)
-
-    def _value_loss(
-        self, values: th.Tensor, q_targets: th.Tensor, returns: th.Tensor | None, mask: th.Tensor | None
-    ) -> th.Tensor:
+    def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
         """Algorithm 1, line 12 (offline): V by the expectile loss on ``min_i Q̂_i(s, a) - V(s)``, Eq. (35)."""
         return expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
 
-    # ------------------------------------------------------------------ learn
 
-    def _setup_offline_learn(
-        self, total_timesteps: int, callback: MaybeCallback, reset_num_timesteps: bool, tb_log_name: str, progress_bar: bool
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        # Mirrors BaseAlgorithm._update_learning_rate (every group at the schedule's lr, logged as train/learning_rate),
+        # then sets the actor's group on IQL's cosine decay over the training budget (optax.cosine_decay_schedule).
+        super()._update_learning_rate(optimizers)
+        lr = self.lr_schedule(self._current_progress_remaining)
+        if self.actor_lr_schedule == "cosine":
+            lr = lr * 0.5 * (1.0 + math.cos(math.pi * (1.0 - self._current_progress_remaining)))
+        for group in self.policy.optimizer.param_groups:
+            if group.get("name") == "actor":
+                group["lr"] = lr
+        self.logger.record("train/actor_learning_rate", lr)
+
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
-        """SB3's ``_setup_learn`` without the env reset: counters, logger, callbacks."""
+        # Mirrors BaseAlgorithm._setup_learn without the env reset (there may be no env, and none is stepped): the
+        # counters, the logger and the callbacks, with a progress bar that counts gradient steps.
         self.start_time = time.time_ns()
         if self.ep_info_buffer is None or reset_num_timesteps:
             self.ep_info_buffer = deque(maxlen=self._stats_window_size)
@@ -355,8 +313,6 @@ class OfflineFRPO(FRPO):
             self._logger = configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
         callback = self._init_callback(callback, progress_bar=False)
         if progress_bar:
-            from stable_baselines3.common.callbacks import CallbackList
-
             bar = _GradientStepProgressBar()
             bar.init_callback(self)
             callback = CallbackList([callback, bar])
@@ -384,7 +340,7 @@ class OfflineFRPO(FRPO):
         """
         if self._sampler is None:
             raise RuntimeError("OfflineFRPO has no dataset: pass dataset= to the constructor, to load(), or set_dataset()")
-        total_timesteps, callback = self._setup_offline_learn(
+        total_timesteps, callback = self._setup_learn(
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
@@ -401,7 +357,7 @@ class OfflineFRPO(FRPO):
         return self
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_sampler", "_dataset"]
+        return [*super()._excluded_save_params(), "_dataset"]
 
     @classmethod
     def load(  # type: ignore[override]
@@ -425,10 +381,15 @@ class OfflineFRPO(FRPO):
             force_reset=force_reset,
             **kwargs,
         )
-        model._sampler = None
         if dataset is not None:
             model.set_dataset(dataset)
         return model  # type: ignore[return-value]
 
     def save_replay_buffer(self, path: Any) -> None:
         raise NotImplementedError("OfflineFRPO has no replay buffer: its data is the dataset (see sb3_frpo.datasets)")
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        raise NotImplementedError(
+            "OfflineFRPO has no replay buffer: give it data with dataset= or set_dataset() (a buffer file written by "
+            "save_replay_buffer is accepted there)"
+        )

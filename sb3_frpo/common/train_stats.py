@@ -28,23 +28,26 @@ class TrainStats:
         self.count = 0
 
     def add(self, **values: th.Tensor) -> None:
-        """Accumulate one gradient step's values (their mean is logged); the same keys at every step."""
-        stacked = th.stack([v.detach().float().reshape(()) for v in values.values()])
+        """
+        Accumulate one gradient step's values, the same keys at every step: the mean is logged, except for keys
+        ending in ``_max``, whose maximum is logged.
+        """
+        means = {k: v for k, v in values.items() if not k.endswith("_max")}
+        maxima = {k: v for k, v in values.items() if k.endswith("_max")}
+        stacked = th.stack([v.detach().float().reshape(()) for v in means.values()])
         if self._sum is None:
-            self._keys, self._sum = tuple(values), stacked
+            self._keys, self._sum = tuple(means), stacked
         else:
-            if tuple(values) != self._keys:
-                raise KeyError(f"TrainStats.add got keys {tuple(values)}, expected {self._keys}")
+            if tuple(means) != self._keys:
+                raise KeyError(f"TrainStats.add got keys {tuple(means)}, expected {self._keys}")
             self._sum = self._sum + stacked
+        if maxima:
+            stacked_max = th.stack([v.detach().float().reshape(()) for v in maxima.values()])
+            if self._max is None:
+                self._max_keys, self._max = tuple(maxima), stacked_max
+            else:
+                self._max = th.maximum(self._max, stacked_max)
         self.count += 1
-
-    def add_max(self, **values: th.Tensor) -> None:
-        """Accumulate values whose maximum is logged."""
-        stacked = th.stack([v.detach().float().reshape(()) for v in values.values()])
-        if self._max is None:
-            self._max_keys, self._max = tuple(values), stacked
-        else:
-            self._max = th.maximum(self._max, stacked)
 
     def read(self) -> dict[str, float]:
         """Means and maxima since the last reset, as floats (one device-to-host copy)."""

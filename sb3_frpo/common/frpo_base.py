@@ -1,0 +1,362 @@
+"""
+What FRPO and OfflineFRPO share: the policy step (Eqs. 22, 27, 31, 32), the critics and their targets (Eq. 34), λ,
+the training statistics, the checks, saving. The two algorithms are siblings on this base, the way SB3's DDPG and TD3
+share one ``train``: each adds only where V's target comes from and where the data comes from.
+
+One gradient step (:meth:`FRPOBase.train`) reads top to bottom:
+
+1. sample a batch (``self.replay_buffer``: a replay buffer online, the dataset offline);
+2. :meth:`FRPOBase._targets`: the no-grad regression targets (V̂(s') of Eq. 34; online also the Monte-Carlo return
+   of Eq. 33);
+3. :meth:`FRPOBase._losses`: every loss of the step (the one method ``compile_update`` compiles); its only variant
+   point is :meth:`FRPOBase._value_loss` (Eq. 33 online, Eq. 35 offline);
+4. one optimizer step on the sum of the losses, the Polyak update of the targets, the statistics.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, ClassVar, NamedTuple
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
+from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
+
+from sb3_frpo.common.lambda_controllers import ClipRatioController, LambdaController
+from sb3_frpo.common.objectives import (
+    Weights,
+    advantage,
+    clip_bounds,
+    critic_loss,
+    q_target,
+    regression_weights,
+    update_running_variance,
+    weighted_log_likelihood_loss,
+)
+from sb3_frpo.common.train_stats import TrainStats
+from sb3_frpo.common.utils import check_action_space, check_finite_scalar
+from sb3_frpo.divergences import Divergence, get_divergence
+from sb3_frpo.frpo.policies import (
+    CnnPolicy,
+    FRPOPolicy,
+    GaussianActor,
+    MlpPolicy,
+    MultiInputPolicy,
+    ValueNetwork,
+    critic_q_values,
+)
+
+__all__ = ["ADVANTAGE_EMA_RATE", "ADVANTAGE_NORMALIZATIONS", "FRPOBase", "Targets", "base_arguments"]
+
+#: How advantages are put on the scale where τ = 1 means what it means in AWR.
+ADVANTAGE_NORMALIZATIONS = ("none", "batch_std", "running_std")
+#: Rate of the running advantage variance (an exponential average over ~1/rate gradient steps, a stand-in for AWR's
+#: normalization over its 50k-sample buffer).
+ADVANTAGE_EMA_RATE = 1e-3
+#: The training statistics are checked for NaN/inf every this many gradient steps (one host read each time) and at
+#: every log dump, so no gradient step waits for the host.
+NONFINITE_CHECK_INTERVAL = 100
+_EPS = 1e-8
+
+
+class Targets(NamedTuple):
+    """The no-grad regression targets of one batch (:meth:`FRPOBase._targets`)."""
+
+    #: the bootstrap value of s' in the critics' target ``r + γ(1 - done)·next_value`` (Eq. 34), ``(B, 1)``
+    next_values: th.Tensor
+    #: V's regression target where it has one (the Monte-Carlo return of Eq. 33), ``(B, 1)``, else None
+    value_targets: th.Tensor | None = None
+    #: 1 where ``value_targets`` is known, ``(B, 1)``, else None
+    value_mask: th.Tensor | None = None
+
+
+def base_arguments(arguments: dict[str, Any], **overrides: Any) -> dict[str, Any]:
+    """
+    The arguments of :class:`FRPOBase` (and through it of SB3's ``OffPolicyAlgorithm``) picked by name from a
+    subclass constructor's ``locals()``, with ``overrides`` replacing or adding values. FRPO and OfflineFRPO keep
+    full SB3-style signatures and forward them with ``super().__init__(**base_arguments(locals(), ...))``.
+
+    :param arguments: the subclass constructor's ``locals()``
+    :param overrides: arguments whose value the subclass sets itself
+    """
+    accepted = {*inspect.signature(FRPOBase.__init__).parameters, *inspect.signature(OffPolicyAlgorithm.__init__).parameters}
+    accepted -= {"self", "off_policy_kwargs", "use_sde", "sde_support", "supported_action_spaces", "support_multi_env"}
+    return {**{name: value for name, value in arguments.items() if name in accepted}, **overrides}
+
+
+class FRPOBase(OffPolicyAlgorithm):
+    """
+    The base of :class:`~sb3_frpo.FRPO` and :class:`~sb3_frpo.OfflineFRPO`; not used directly. The arguments are
+    documented on the two algorithms.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    #: passed to SB3 as ``supported_action_spaces``; :meth:`_wrap_env` turns a mismatch into a clear error
+    supported_action_spaces: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Box,)
+    policy: FRPOPolicy
+    actor: GaussianActor
+    value_net: ValueNetwork
+    value_target: ValueNetwork
+
+    def __init__(
+        self,
+        policy: str | type[FRPOPolicy],
+        env: GymEnv | str | None,
+        *,
+        divergence: str | float | Divergence,
+        temperature: float,
+        target_clip_ratio: float,
+        lambda_lr: float,
+        lambda_init: float,
+        lambda_controller: LambdaController | None,
+        clip_margin: float,
+        max_weight: float | None,
+        advantage_normalization: str,
+        target_update_interval: int,
+        compile_update: bool,
+        _init_setup_model: bool,
+        **off_policy_kwargs: Any,
+    ):
+        if not isinstance(compile_update, bool):
+            raise TypeError(f"compile_update must be True or False, got {compile_update!r}")
+        if type(target_update_interval) is not int or target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
+        self.divergence = get_divergence(divergence)
+        check_finite_scalar("temperature", temperature, 0.0)
+        check_finite_scalar("clip_margin", clip_margin, 0.0)
+        if max_weight is not None:
+            check_finite_scalar("max_weight", max_weight, 0.0)
+        if advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
+            raise ValueError(
+                f"unknown advantage_normalization {advantage_normalization!r}; choose one of {list(ADVANTAGE_NORMALIZATIONS)}"
+            )
+        if lambda_controller is None:
+            lambda_controller = ClipRatioController(target_clip_ratio, lambda_lr, lambda_init)  # validates them
+        elif not isinstance(lambda_controller, LambdaController):
+            raise TypeError(
+                f"lambda_controller must be a sb3_frpo.LambdaController (e.g. ClipRatioController, FixedLambda), "
+                f"got {type(lambda_controller).__name__}"
+            )
+        self.lambda_controller = lambda_controller
+        # Saved with the model (as SB3 saves policy_class): load rebuilds the controller and restores its state_dict
+        self.lambda_controller_class = type(lambda_controller)
+        self.temperature = float(temperature)
+        self.clip_margin = float(clip_margin)
+        self.max_weight = None if max_weight is None else float(max_weight)
+        self.advantage_normalization = advantage_normalization
+        self.compile_update = compile_update
+        super().__init__(
+            policy,
+            env,
+            use_sde=False,
+            sde_support=False,
+            supported_action_spaces=self.supported_action_spaces,
+            support_multi_env=True,
+            **off_policy_kwargs,
+        )
+        self.target_update_interval = target_update_interval
+        if _init_setup_model:
+            self._setup_model()
+
+
+    def _setup_model(self) -> None:
+        check_action_space(self.action_space, type(self).__name__, self.supported_action_spaces)
+        super()._setup_model()
+        self.actor = self.policy.actor
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+        self.value_net = self.policy.value_net
+        self.value_target = self.policy.value_target
+        # Which side of dom f* clips (Algorithm 1, line 10) and λ's sign (Sec. 3.5) are fixed by the divergence: once.
+        self._clip_bounds = clip_bounds(self.divergence.domain, self.clip_margin)
+        if type(self.lambda_controller) is not self.lambda_controller_class:
+            # load: the saved controller's class, whose state (λ, hyperparameters) set_parameters restores next
+            self.lambda_controller = self.lambda_controller_class.__new__(self.lambda_controller_class)
+            LambdaController.__init__(self.lambda_controller)
+        self.lambda_controller.setup(self.divergence, self.device)
+        if getattr(self, "adv_running_var", None) is None:
+            self.adv_running_var = th.ones((), device=self.device)
+            self.adv_update_count = th.zeros((), device=self.device)
+        self._train_stats = TrainStats()
+        self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
+        self._online_params = [*self.critic.parameters(), *self.value_net.parameters()]
+        self._target_params = [*self.critic_target.parameters(), *self.value_target.parameters()]
+        self.batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
+            self.value_net, ["running_"]
+        )
+        self.batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"]) + get_parameters_by_name(
+            self.value_target, ["running_"]
+        )
+
+
+    @property
+    def lambda_(self) -> float:
+        """The current λ (reads the device)."""
+        return float(self.lambda_controller.lambda_)
+
+    @property
+    def target_clip_ratio(self) -> float | None:
+        """C_target of the controller (None for a controller without one)."""
+        return getattr(self.lambda_controller, "target_clip_ratio", None)
+
+    @property
+    def lambda_lr(self) -> float | None:
+        """β of Eq. (31) of the controller (None for a controller without one)."""
+        return getattr(self.lambda_controller, "lambda_lr", None)
+
+    @property
+    def lambda_init(self) -> float:
+        """The controller's initial λ."""
+        return self.lambda_controller.lambda_init
+
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        if self.compile_update and self._compiled_losses is None:
+            self._compiled_losses = th.compile(self._losses)
+        losses = self._compiled_losses if self.compile_update else self._losses
+
+        n_before = self._n_updates
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
+            targets = self._targets(data)
+            loss, stats = losses(data.observations, data.actions, data.rewards, data.dones, targets)  # lines 8-13, 15
+            # Lines 12, 13 and 15 in one step: the losses touch disjoint parameters and their targets carry no
+            # gradient, so one backward of their sum gives each network exactly its own loss's gradient.
+            self.policy.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.policy.optimizer.step()
+            self._n_updates += 1
+            if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
+                with th.no_grad():
+                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            self._train_stats.add(**stats)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
+            self._train_stats.check_finite(self._n_updates)
+
+    def _targets(self, data: Any) -> Targets:
+        """The no-grad regression targets of a batch: ``V̂(s')`` for the critics (Eq. 34)."""
+        with th.no_grad():
+            return Targets(self.value_target(data.next_observations))
+
+    def _losses(
+        self, observations: PyTorchObs, actions: th.Tensor, rewards: th.Tensor, dones: th.Tensor, targets: Targets
+    ) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """
+        Algorithm 1, lines 8-13 and 15 up to the losses (the part ``compile_update`` compiles).
+
+        :return: the sum of the value, critic and actor losses, and the step's statistics (0-dim tensors; keys
+            ending in ``_max`` are logged as maxima)
+        """
+        values = self.value_net(observations)
+        q_targets = self._target_q_values(observations, actions)
+        advantages, weights = self._policy_weights(q_targets, values)  # lines 8-11: Eqs. (32), (22), (31)
+        value_loss = self._value_loss(values, q_targets, targets)  # line 12: Eq. (33) online, Eq. (35) offline
+        q_values = critic_q_values(self.critic, observations, actions)
+        critic_loss_value = critic_loss(q_values, q_target(rewards, dones, targets.next_values, self.gamma))  # Eq. (34)
+        actor_loss = weighted_log_likelihood_loss(self.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
+        stats = {
+            "actor_loss": actor_loss.detach(),
+            "critic_loss": critic_loss_value.detach(),
+            "value_loss": value_loss.detach(),
+            "lambda": self.lambda_controller.lambda_,
+            "clip_ratio": weights.clip_ratio,
+            "weight_mean": weights.weights.mean(),
+            "weight_capped_ratio": weights.capped_ratio,
+            "advantage_mean": advantages.mean(),
+            "advantage_std": advantages.std(unbiased=False),
+            "weight_max": weights.weights.max(),
+        }
+        return value_loss + critic_loss_value + actor_loss, stats
+
+    def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
+        """V's loss (Algorithm 1, line 12); each algorithm defines its own (Eq. 33 online, Eq. 35 offline)."""
+        raise NotImplementedError
+
+
+    def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""
+        with th.no_grad():
+            return critic_q_values(self.critic_target, observations, actions)
+
+    def _scale_advantages(self, advantages: th.Tensor, update: bool = True) -> th.Tensor:
+        """
+        Advantage scaling before ``y = (A - λ)/τ`` (see ``advantage_normalization``); ``update=False`` uses the running
+        variance without moving it (for diagnostics on batches that are not trained on).
+        """
+        if self.advantage_normalization == "running_std":
+            if update:
+                self.adv_running_var, self.adv_update_count = update_running_variance(
+                    self.adv_running_var, self.adv_update_count, advantages, ADVANTAGE_EMA_RATE
+                )
+            return advantages / th.sqrt(self.adv_running_var + _EPS)
+        if self.advantage_normalization == "batch_std":
+            return advantages / (advantages.std(unbiased=False) + _EPS)
+        return advantages
+
+    def _policy_weights(self, q_targets: th.Tensor, values: th.Tensor, update: bool = True) -> tuple[th.Tensor, Weights]:
+        """
+        Algorithm 1, lines 8-11: advantage (Eq. 32), y, clipping, weights, then the λ update (Eq. 31).
+        ``update=False`` reads the weights the current state gives, moving neither λ nor the advantage scale.
+        """
+        with th.no_grad():
+            advantages = advantage(q_targets, values.detach())  # Eq. (32)
+            weights = regression_weights(
+                self._scale_advantages(advantages, update),
+                self.lambda_controller.lambda_,
+                self.temperature,
+                self.divergence,
+                self.clip_margin,
+                self.max_weight,
+                bounds=self._clip_bounds,
+            )
+            if update:
+                self.lambda_controller.update(weights.clip_ratio)  # Eq. (31)
+        return advantages, weights
+
+
+    @classmethod
+    def _wrap_env(cls, env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> Any:  # type: ignore[override]
+        # Mirrors BaseAlgorithm._wrap_env, which SB3 calls on every env given to __init__, set_env and load: the
+        # declared supported_action_spaces (and bounded boxes) are checked here first, with an error that says what
+        # is allowed, instead of SB3's assertion after it.
+        check_action_space(env.action_space, cls.__name__, cls.supported_action_spaces)
+        return super()._wrap_env(env, verbose, monitor_wrapper)
+
+    def dump_logs(self) -> None:
+        self._train_stats.record(self.logger, prefix="train/", step=self._n_updates)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/std", float(self.actor.get_std().detach().mean()))
+        super().dump_logs()
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "actor",
+            "critic",
+            "critic_target",
+            "value_net",
+            "value_target",
+            "batch_norm_stats",
+            "batch_norm_stats_target",
+            "_train_stats",
+            "_online_params",
+            "_target_params",
+            "_compiled_losses",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
+        state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
+        return state_dicts, ["adv_running_var", "adv_update_count"]
