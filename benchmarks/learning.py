@@ -43,8 +43,9 @@ from stable_baselines3.common.monitor import Monitor
 from _common import append_csv, git_commit
 from sb3_frpo import FRPO
 
-FIELDS = ["commit", "algo", "divergence", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
-SANITY_FIELDS = ["commit", "divergence", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"]
+FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
+SANITY_FIELDS = ["commit", "divergence", "variant", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean",
+                 "policy_divergence", "policy_std", "weight_ess", "temperature"]
 
 
 def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
@@ -71,7 +72,7 @@ class EvalRecorder(BaseCallback):
         if self.num_timesteps % self.a.eval_freq != 0:
             return True
         mean, std = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
-        row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, env=self.env_id, seed=self.seed,
+        row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, variant=self.a.variant, env=self.env_id, seed=self.seed,
                    step=self.num_timesteps, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
                    wall_s=round(time.perf_counter() - self.start, 1))
         append_csv(self.a.csv, FIELDS, row)
@@ -85,17 +86,25 @@ class EvalRecorder(BaseCallback):
 
         model: FRPO = self.model
         data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
-        with th.no_grad():  # the weights FRPO's state gives on a fresh batch; neither λ nor the advantage scale moves
-            _, w = model._policy_weights(
-                model._target_q_values(data.observations, data.actions), model.value_net(data.observations), update=False
-            )
+        extra = dict(weight_ess="", temperature="")
+        with th.no_grad():  # the weights FRPO's state gives on a fresh batch; neither λ, τ nor the advantage scale moves
+            if model.policy_actions == "policy":
+                mean, log_std = model.actor.mean_log_std(data.observations)
+                _, _, w = model._policy_samples(data.observations, mean, log_std, update=False)
+                lam, weight_mean = float(w.lambdas.mean()), float(w.weights.mean())
+                extra = dict(weight_ess=round(float(w.ess), 4), temperature=round(float(th.exp(model.log_temperature)), 4))
+            else:
+                _, w = model._policy_weights(
+                    model._target_q_values(data.observations, data.actions), model.value_net(data.observations), update=False
+                )
+                lam, weight_mean = model.lambda_, float(w.weights.mean())
         div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
         self.old_actor = copy.deepcopy(model.actor)
         append_csv(self.a.sanity_csv, SANITY_FIELDS, dict(
-            commit=self.commit, divergence=self.divergence, env=self.env_id, seed=self.seed, step=self.num_timesteps,
-            **{"lambda": round(model.lambda_, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
-            weight_mean=round(float(w.weights.mean()), 4), policy_divergence=round(div, 6),
-            policy_std=round(float(model.actor.get_std().detach().mean()), 4),
+            commit=self.commit, divergence=self.divergence, variant=self.a.variant, env=self.env_id, seed=self.seed,
+            step=self.num_timesteps, **{"lambda": round(lam, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
+            weight_mean=round(weight_mean, 4), policy_divergence=round(div, 6),
+            policy_std=round(float(model.actor.get_std().detach().mean()), 4), **extra,
         ))
 
 
@@ -112,19 +121,31 @@ def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -
         model.save(os.path.join(args.save_dir, f"{algo}-{divergence}-{env_id}-seed{seed}-{args.steps}"))
 
 
+def learner(row: dict) -> tuple[str, str, str]:
+    """(algo, divergence, variant) of a CSV row (rows written before the variant column are the replay mode)."""
+    return row["algo"], row["divergence"], row.get("variant") or ""
+
+
+def learner_name(key: tuple[str, str, str]) -> str:
+    algo, divergence, variant = key
+    if algo != "frpo":
+        return algo.upper()
+    return f"FRPO {divergence}" + (f" [{variant}]" if variant else "")
+
+
 def write_summary(rows: list[dict], path: str) -> None:
     """A Markdown table: for each env and learner, the mean return at each evaluated step (mean over seeds)."""
     lines = []
     for env_id in sorted({r["env"] for r in rows}):
-        learners = sorted({(r["algo"], r["divergence"]) for r in rows if r["env"] == env_id})
+        learners = sorted({learner(r) for r in rows if r["env"] == env_id})
         steps = sorted({int(r["step"]) for r in rows if r["env"] == env_id})
-        names = [f"FRPO {d}" if a == "frpo" else a.upper() for a, d in learners]
+        names = [learner_name(key) for key in learners]
         lines += [f"**{env_id}** (mean evaluation return; commits {sorted({r['commit'] for r in rows if r['env'] == env_id})})", ""]
         lines += ["| steps | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
         for step in steps:
             cells = []
-            for a, d in learners:
-                vals = [float(r["mean_return"]) for r in rows if r["env"] == env_id and r["algo"] == a and r["divergence"] == d and int(r["step"]) == step]
+            for key in learners:
+                vals = [float(r["mean_return"]) for r in rows if r["env"] == env_id and learner(r) == key and int(r["step"]) == step]
                 cells.append(f"{np.mean(vals):.0f} (n={len(vals)})" if vals else "")
             lines.append(f"| {step} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -143,17 +164,16 @@ def plot(csv_path: str, sanity_path: str) -> None:
     write_summary(rows, os.path.join(os.path.dirname(csv_path) or ".", "learning_summary.md"))
     for env_id in sorted({r["env"] for r in rows}):
         fig, ax = plt.subplots(figsize=(7, 4.5))
-        labels = sorted({(r["algo"], r["divergence"]) for r in rows if r["env"] == env_id})
-        for algo, div in labels:
-            sel = [r for r in rows if r["env"] == env_id and r["algo"] == algo and r["divergence"] == div]
+        labels = sorted({learner(r) for r in rows if r["env"] == env_id})
+        for key in labels:
+            sel = [r for r in rows if r["env"] == env_id and learner(r) == key]
             steps = sorted({int(r["step"]) for r in sel})
             by_step = [[float(r["mean_return"]) for r in sel if int(r["step"]) == s] for s in steps]
             mean = np.array([np.mean(v) for v in by_step])
             lo = np.array([np.min(v) for v in by_step])
             hi = np.array([np.max(v) for v in by_step])
             n = max(len(v) for v in by_step)
-            name = f"FRPO {div}" if algo == "frpo" else algo.upper()
-            ax.plot(steps, mean, label=f"{name} (n={n})")
+            ax.plot(steps, mean, label=f"{learner_name(key)} (n={n})")
             ax.fill_between(steps, lo, hi, alpha=0.15)
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean evaluation return")
@@ -169,12 +189,12 @@ def plot(csv_path: str, sanity_path: str) -> None:
     for env_id in sorted({r["env"] for r in rows}):
         fig, axes = plt.subplots(1, 5, figsize=(18, 3.4))
         for key, ax in zip(["lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"], axes):
-            for div in sorted({r["divergence"] for r in rows if r["env"] == env_id}):
-                sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div]
+            for div, variant in sorted({(r["divergence"], r.get("variant") or "") for r in rows if r["env"] == env_id}):
+                sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div and (r.get("variant") or "") == variant]
                 for seed in sorted({r["seed"] for r in sel}):
                     pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed and r.get(key)]
                     xs, ys = zip(*pts) if pts else ((), ())  # plot even when empty, to keep one colour per run
-                    ax.plot(xs, ys, label=f"{div} s{seed}", alpha=0.8)
+                    ax.plot(xs, ys, label=f"{div}{' [' + variant + ']' if variant else ''} s{seed}", alpha=0.8)
             ax.set_title(key)
             ax.set_xlabel("env steps")
         axes[1].axhline(0.15, color="k", ls="--", lw=0.8)
@@ -200,6 +220,7 @@ def main() -> None:
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
+    parser.add_argument("--variant", default="", help="label of the FRPO variant in the CSVs (e.g. 'policy')")
     parser.add_argument("--frpo-kwargs", default="{}",
                         help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "
                              "e.g. '{\"buffer_size\": 2000}'")

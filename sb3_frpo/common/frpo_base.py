@@ -18,6 +18,7 @@ from __future__ import annotations
 import inspect
 from typing import Any, ClassVar, NamedTuple
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -27,10 +28,12 @@ from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 
 from sb3_frpo.common.lambda_controllers import ClipRatioController, LambdaController
 from sb3_frpo.common.objectives import (
+    PerStateWeights,
     Weights,
     advantage,
     clip_bounds,
     critic_loss,
+    per_state_weights,
     q_target,
     regression_weights,
     update_running_variance,
@@ -47,12 +50,26 @@ from sb3_frpo.frpo.policies import (
     MultiInputPolicy,
     ValueNetwork,
     critic_q_values,
+    critic_q_values_n,
+    gaussian_log_prob,
 )
 
 __all__ = ["ADVANTAGE_EMA_RATE", "ADVANTAGE_NORMALIZATIONS", "FRPOBase", "Targets", "base_arguments"]
 
 #: How advantages are put on the scale where τ = 1 means what it means in AWR.
 ADVANTAGE_NORMALIZATIONS = ("none", "batch_std", "running_std")
+#: Where the policy step's actions come from: the replay buffer (Algorithm 1) or the current policy (ours).
+POLICY_ACTIONS = ("replay", "policy")
+#: Step of the dual update of log τ in the constrained form of Eq. (19) (``target_divergence``): log τ moves by this
+#: times the relative excess ``D_f / ε - 1`` per gradient step (τ doubles in ~70 steps when D_f = 2ε).
+TEMPERATURE_DUAL_LR = 1e-2
+#: log τ stays in [log 1e-3, log 1e3] under the dual update.
+LOG_TEMPERATURE_BOUNDS = (-6.907755278982137, 6.907755278982137)
+#: ``std_trust_region``: rate of the exponential average of log σ that the fit's σ is held near (the lagged π_old of
+#: MPO's M-step; MPO copies its target policy every ~100 steps, this average lags by ~1/rate = 200 steps) ...
+STD_REFERENCE_RATE = 5e-3
+#: ... and the step of the dual update of the penalty's log multiplier (as for τ: log α moves by this times KL/ε - 1).
+STD_TRUST_DUAL_LR = 1e-2
 #: Rate of the running advantage variance (an exponential average over ~1/rate gradient steps, a stand-in for AWR's
 #: normalization over its 50k-sample buffer).
 ADVANTAGE_EMA_RATE = 1e-3
@@ -122,6 +139,10 @@ class FRPOBase(OffPolicyAlgorithm):
         target_update_interval: int,
         compile_update: bool,
         _init_setup_model: bool,
+        policy_actions: str = "replay",
+        n_policy_samples: int = 8,
+        target_divergence: float | None = None,
+        std_trust_region: float | None = None,
         **off_policy_kwargs: Any,
     ):
         if not isinstance(compile_update, bool):
@@ -152,6 +173,21 @@ class FRPOBase(OffPolicyAlgorithm):
         self.max_weight = None if max_weight is None else float(max_weight)
         self.advantage_normalization = advantage_normalization
         self.compile_update = compile_update
+        if policy_actions not in POLICY_ACTIONS:
+            raise ValueError(f"unknown policy_actions {policy_actions!r}; choose one of {list(POLICY_ACTIONS)}")
+        if type(n_policy_samples) is not int or n_policy_samples < 2:
+            raise ValueError(f"n_policy_samples must be an integer of at least 2, got {n_policy_samples!r}")
+        for name, value in (("target_divergence", target_divergence), ("std_trust_region", std_trust_region)):
+            if value is not None:
+                check_finite_scalar(name, value, 0.0)
+                if policy_actions != "policy":
+                    raise ValueError(f"{name} controls the per-state policy step: it needs policy_actions='policy'")
+        if policy_actions == "policy" and max_weight is not None and max_weight < 1.0:
+            raise ValueError(f"max_weight must be at least 1 with policy_actions='policy' (the weights average 1), got {max_weight!r}")
+        self.policy_actions = policy_actions
+        self.n_policy_samples = n_policy_samples
+        self.target_divergence = target_divergence
+        self.std_trust_region = std_trust_region
         super().__init__(
             policy,
             env,
@@ -184,17 +220,19 @@ class FRPOBase(OffPolicyAlgorithm):
         if getattr(self, "adv_running_var", None) is None:
             self.adv_running_var = th.ones((), device=self.device)
             self.adv_update_count = th.zeros((), device=self.device)
+        if getattr(self, "log_temperature", None) is None:  # τ's dual variable (target_divergence)
+            self.log_temperature = th.tensor(float(np.log(self.temperature)), device=self.device)
+        if getattr(self, "log_std_reference", None) is None:  # std_trust_region: the lagged log σ and log α
+            self.log_std_reference = self.actor.get_std().detach().log().clone()
+            self.log_std_multiplier = th.zeros((), device=self.device)
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
-        self._online_params = [*self.critic.parameters(), *self.value_net.parameters()]
-        self._target_params = [*self.critic_target.parameters(), *self.value_target.parameters()]
-        self.batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
-            self.value_net, ["running_"]
-        )
-        self.batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"]) + get_parameters_by_name(
-            self.value_target, ["running_"]
-        )
-
+        online = [net for net in (self.critic, self.value_net) if net is not None]
+        targets = [net for net in (self.critic_target, self.value_target) if net is not None]
+        self._online_params = [p for net in online for p in net.parameters()]
+        self._target_params = [p for net in targets for p in net.parameters()]
+        self.batch_norm_stats = [p for net in online for p in get_parameters_by_name(net, ["running_"])]
+        self.batch_norm_stats_target = [p for net in targets for p in get_parameters_by_name(net, ["running_"])]
 
     @property
     def lambda_(self) -> float:
@@ -246,8 +284,16 @@ class FRPOBase(OffPolicyAlgorithm):
             self._train_stats.check_finite(self._n_updates)
 
     def _targets(self, data: Any) -> Targets:
-        """The no-grad regression targets of a batch: ``V̂(s')`` for the critics (Eq. 34)."""
+        """
+        The no-grad regression targets of a batch: the critics' bootstrap value of s', ``V̂(s')`` (Eq. 34), or with
+        ``policy_actions="policy"`` the value of the current policy there, ``min_i Q̂_i(s', a')``, ``a' ~ π_θ(·|s')``
+        (ours: the critics evaluate π_θ, not the replay data's mixture of policies).
+        """
         with th.no_grad():
+            if self.policy_actions == "policy":
+                next_actions = self.actor(data.next_observations)  # one sample, clipped to [-1, 1] as the env sees it
+                q_next = critic_q_values(self.critic_target, data.next_observations, next_actions)
+                return Targets(q_next.min(dim=1, keepdim=True).values)
             return Targets(self.value_target(data.next_observations))
 
     def _losses(
@@ -259,12 +305,16 @@ class FRPOBase(OffPolicyAlgorithm):
         :return: the sum of the value, critic and actor losses, and the step's statistics (0-dim tensors; keys
             ending in ``_max`` are logged as maxima)
         """
+        q_values = critic_q_values(self.critic, observations, actions)
+        critic_loss_value = critic_loss(q_values, q_target(rewards, dones, targets.next_values, self.gamma))  # Eq. (34)
+        if self.policy_actions == "policy":
+            actor_loss, stats = self._policy_samples_step(observations)
+            return critic_loss_value + actor_loss, {"critic_loss": critic_loss_value.detach(), **stats}
+
         values = self.value_net(observations)
         q_targets = self._target_q_values(observations, actions)
         advantages, weights = self._policy_weights(q_targets, values)  # lines 8-11: Eqs. (32), (22), (31)
         value_loss = self._value_loss(values, q_targets, targets)  # line 12: Eq. (33) online, Eq. (35) offline
-        q_values = critic_q_values(self.critic, observations, actions)
-        critic_loss_value = critic_loss(q_values, q_target(rewards, dones, targets.next_values, self.gamma))  # Eq. (34)
         actor_loss = weighted_log_likelihood_loss(self.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
         stats = {
             "actor_loss": actor_loss.detach(),
@@ -279,6 +329,77 @@ class FRPOBase(OffPolicyAlgorithm):
             "weight_max": weights.weights.max(),
         }
         return value_loss + critic_loss_value + actor_loss, stats
+
+    def _policy_samples_step(self, observations: PyTorchObs) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """
+        ``policy_actions="policy"`` (ours, docs/objective.md): Eq. (22) at ``n_policy_samples`` actions a_i of the
+        current policy π_k per replayed state, with λ(s) solved exactly per state (no Sec. 3.5 relaxation), fitted by
+        Eq. (27) on π_k's own samples: ``-E_s (1/N) Σ_i w_i log π_θ(a_i|s)``.
+        """
+        mean, log_std = self.actor.mean_log_std(observations)  # θ = θ_k at this step: π_θ and π_k coincide here
+        sampled, advantages, weights = self._policy_samples(observations, mean, log_std)
+        log_prob = gaussian_log_prob(mean.unsqueeze(1), log_std, sampled).squeeze(-1)  # (B, N)
+        actor_loss = -(weights.weights * log_prob).mean()  # Eq. (27) with π_k's samples
+        if self.std_trust_region is not None:
+            actor_loss = actor_loss + self._std_trust_region_penalty(log_std)
+        stats = {
+            "actor_loss": actor_loss.detach(),
+            "lambda": weights.lambdas.mean(),
+            "clip_ratio": weights.clip_ratio,
+            "weight_capped_ratio": weights.capped_ratio,
+            "policy_divergence": weights.divergence,
+            "weight_ess": weights.ess,
+            "temperature": th.exp(self.log_temperature),
+            "advantage_std": advantages.std(unbiased=False),
+            "weight_max": weights.weights.max(),
+        }
+        return actor_loss, stats
+
+    def _policy_samples(
+        self, observations: PyTorchObs, mean: th.Tensor, log_std: th.Tensor, update: bool = True
+    ) -> tuple[th.Tensor, th.Tensor, PerStateWeights]:
+        """
+        ``n_policy_samples`` actions of π_k per state (unclipped, ``(B, N, d)``), their advantages within the state
+        (``(B, N)``) and their per-state weights; no gradient. ``update=False`` moves neither τ nor the scale.
+        """
+        with th.no_grad():
+            sampled = self.actor.sample(mean.detach(), log_std.detach(), self.n_policy_samples)  # a_i ~ π_k(·|s)
+            q = critic_q_values_n(self.critic_target, observations, sampled.clamp(-1.0, 1.0)).min(dim=-1).values
+            advantages = q - q.mean(dim=-1, keepdim=True)  # within the state: A(s, a_i) ≈ Q̂(s, a_i) - V^{π_k}(s)
+            return sampled, advantages, self._per_state_weights(advantages, update)
+
+    def _std_trust_region_penalty(self, log_std: th.Tensor) -> th.Tensor:
+        """
+        ``std_trust_region`` (ours, after MPO's decoupled covariance bound): ``α·KL(N(0, σ_ref²) ‖ N(0, σ_θ²))`` summed
+        over action dimensions, with σ_ref an exponential average of σ and α a dual variable that keeps the KL near
+        ``std_trust_region``; both move once per gradient step.
+        """
+        ref = self.log_std_reference
+        kl = (log_std - ref + 0.5 * th.exp(2 * (ref - log_std)) - 0.5).sum()
+        with th.no_grad():
+            excess = kl.detach() / self.std_trust_region - 1.0
+            self.log_std_multiplier = th.clamp(self.log_std_multiplier + STD_TRUST_DUAL_LR * excess, -10.0, 10.0)
+            self.log_std_reference = ref + STD_REFERENCE_RATE * (log_std.detach() - ref)
+        return th.exp(self.log_std_multiplier) * kl
+
+    def _per_state_weights(self, advantages: th.Tensor, update: bool = True) -> PerStateWeights:
+        """
+        The weights of the per-state step on ``(B, N)`` advantages, with the advantage scaling of
+        ``advantage_normalization``; with ``target_divergence`` set, τ then takes one dual step toward
+        ``D_f(π*‖π_k) = ε`` (Eq. 19 in its constrained form, ours). ``update=False`` moves neither τ nor the scale.
+        """
+        temperature = th.exp(self.log_temperature)
+        weights = per_state_weights(
+            self._scale_advantages(advantages, update),
+            self.divergence,
+            temperature,
+            self.clip_margin,
+            max_weight=self.max_weight,
+        )
+        if update and self.target_divergence is not None:
+            excess = weights.divergence / self.target_divergence - 1.0  # dual step on log τ: τ grows when D_f > ε
+            self.log_temperature = th.clamp(self.log_temperature + TEMPERATURE_DUAL_LR * excess, *LOG_TEMPERATURE_BOUNDS)
+        return weights
 
     def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
         """V's loss (Algorithm 1, line 12); each algorithm defines its own (Eq. 33 online, Eq. 35 offline)."""
@@ -359,4 +480,4 @@ class FRPOBase(OffPolicyAlgorithm):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
         state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
-        return state_dicts, ["adv_running_var", "adv_update_count"]
+        return state_dicts, ["adv_running_var", "adv_update_count", "log_temperature", "log_std_reference", "log_std_multiplier"]

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import torch as th
 
-from sb3_frpo.divergences import Divergence, domain_clip_side
+from sb3_frpo.divergences import AlphaDivergence, Divergence, domain_clip_side
 
 #: Default clip margin ε below an upper domain bound, where (f*)' diverges (a prototype of Algorithm 1 written before
 #: this package, Pendulum-v1: 1e-2 and 1e-3 behaved alike online, 1e-1 left too little weight on the best actions).
@@ -233,3 +233,110 @@ def update_running_variance(
     eff_rate = th.clamp(1.0 / (count + 1.0), min=rate)
     batch_var = batch.detach().var(unbiased=False)
     return running_var + eff_rate * (batch_var - running_var), count + 1.0
+
+
+#: Bisection steps of :func:`per_state_weights`: the bracket [min A, max A] shrinks by 2^-24, so λ(s) is found to
+#: ~6e-8 of the advantage range (float32's resolution); the final renormalization then makes the constraint hold to
+#: rounding.
+PER_STATE_ITERATIONS = 24
+
+
+class PerStateWeights(NamedTuple):
+    """Output of :func:`per_state_weights`; every statistic is a 0-dim tensor averaged over states."""
+
+    #: ``w(s, a_i) = π*(a_i|s)/π_k(a_i|s)``, shape ``(B, N)``, non-negative, ``Σ_i p_i w_i = 1`` per state; no gradient
+    weights: th.Tensor
+    #: ``λ(s)``, shape ``(B, 1)``
+    lambdas: th.Tensor
+    #: π_k-weighted share of the samples whose ``y`` was clipped into the domain
+    clip_ratio: th.Tensor
+    #: π_k-weighted share of the samples whose weight hit ``max_weight``
+    capped_ratio: th.Tensor
+    #: ``D_f(π*‖π_k) = Σ_i p_i f(w_i)``, the divergence the step's target keeps from π_k
+    divergence: th.Tensor
+    #: effective sample size over N, ``1 / (N Σ_i (p_i w_i)²)``, in (0, 1]
+    ess: th.Tensor
+
+
+def per_state_weights(
+    advantages: th.Tensor,
+    divergence: Divergence,
+    temperature: float | th.Tensor,
+    clip_margin: float = DEFAULT_CLIP_MARGIN,
+    probs: th.Tensor | None = None,
+    max_weight: float | None = None,
+    n_iterations: int = PER_STATE_ITERATIONS,
+) -> PerStateWeights:
+    """
+    Eq. (22) without the paper's scalar-λ relaxation (Sec. 3.5), over N actions per state (ours; docs/objective.md):
+    ``w_i = (f*)'(clip((A_i - λ(s))/τ))``, capped at ``max_weight``, with ``λ(s)`` solved per state so that the
+    normalization constraint holds exactly, ``Σ_i p_i w_i = 1`` (``p_i = π_k(a_i|s)``, or ``1/N`` for N samples drawn
+    from π_k).
+
+    λ(s) has a closed form for KL, ``λ(s) = τ log Σ_i p_i e^(A_i/τ)`` (used when the cap cannot bind, so that
+    ``w = N·softmax(A/τ)`` for samples), and for Pearson after sorting (the sparsemax threshold); for the others the sum
+    is monotone in λ and is solved by a batched bisection on ``[min_i A_i, max_i A_i] - τ·f'(1)`` (``n_iterations``
+    halvings, in the advantages' dtype), after which each state's weights are divided by their ``Σ_i p_i w_i`` so the constraint holds
+    to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the bound itself below) is
+    the same as in :func:`regression_weights`. No step synchronizes with the host.
+
+    :param advantages: ``A(s, a_i)``, shape ``(B, N)`` (detached inside; any per-state shift cancels in λ(s))
+    :param divergence: the f-divergence
+    :param temperature: τ > 0 (a float or a 0-dim tensor)
+    :param clip_margin: ε below an upper domain bound
+    :param probs: ``π_k(a_i|s)``, shape ``(B, N)``, rows summing to 1; ``None`` for N samples from π_k (uniform)
+    :param max_weight: cap on the weight; ``None`` for no cap (it must be ≥ 1 for the constraint to be reachable)
+    :param n_iterations: bisection steps
+    :return: :class:`PerStateWeights`
+    """
+    if max_weight is not None and max_weight < 1.0:
+        raise ValueError(f"max_weight must be at least 1 for the per-state normalization to hold, got {max_weight!r}")
+    with th.no_grad():
+        adv = advantages.detach()
+        n = adv.shape[-1]
+        p = th.full_like(adv, 1.0 / n) if probs is None else probs.detach().to(adv.dtype)
+        tau = temperature.detach().to(adv.dtype) if isinstance(temperature, th.Tensor) else float(temperature)
+        bounds = clip_bounds(divergence.domain, clip_margin)
+        # (f*)'(y) = 1 at y = f'(1) (0 for every divergence normalized with f'(1) = 0): at λ = max A - τ·f'(1) every
+        # weight is ≤ 1, at λ = min A - τ·f'(1) every weight is ≥ 1, so the root lies between.
+        y_one = float(divergence.f_prime(th.ones((), dtype=th.float64)))
+        u = adv / tau
+
+
+        def weights_at(lam: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+            """The weights at ``λ(s) = τ·lam`` (lam in units of τ)."""
+            y, clipped = clip_to_bounds(u - lam, bounds)  # Algorithm 1, line 10
+            w = divergence.conjugate_prime(y)  # Eq. (22)
+            capped = th.zeros_like(clipped) if max_weight is None else w > max_weight
+            return (w if max_weight is None else th.clamp(w, max=max_weight)), clipped, capped
+
+        def constraint(w: th.Tensor) -> th.Tensor:
+            return w.mean(dim=-1, keepdim=True) if probs is None else (p * w).sum(dim=-1, keepdim=True)
+
+        cap_can_bind = max_weight is not None and (probs is not None or n > max_weight)
+        if isinstance(divergence, AlphaDivergence) and divergence.alpha == 1.0 and not cap_can_bind:
+            lam = th.logsumexp(u + th.log(p), dim=-1, keepdim=True)  # KL's closed form: λ(s)/τ = log Σ_i p_i e^(A_i/τ)
+        else:
+            lo = u.min(dim=-1, keepdim=True).values - y_one
+            hi = u.max(dim=-1, keepdim=True).values - y_one
+            low_clip, high_clip = bounds
+            for _ in range(n_iterations):  # the weights alone (no masks), as weights_at computes them
+                mid = 0.5 * (lo + hi)
+                y = u - mid if low_clip is None and high_clip is None else th.clamp(u - mid, min=low_clip, max=high_clip)
+                w = divergence.conjugate_prime(y)
+                if max_weight is not None:
+                    w = th.clamp(w, max=max_weight)
+                above = constraint(w) > 1.0  # the sum falls as λ grows
+                lo, hi = th.where(above, mid, lo), th.where(above, hi, mid)
+            lam = 0.5 * (lo + hi)
+        w, clipped, capped = weights_at(lam)
+        w = w / constraint(w).clamp(min=1e-30)  # Σ_i p_i w_i = 1 to rounding
+        pw = p * w
+        return PerStateWeights(
+            weights=w,
+            lambdas=lam * tau,
+            clip_ratio=(p * clipped).sum(dim=-1).mean(),
+            capped_ratio=(p * capped).sum(dim=-1).mean(),
+            divergence=(p * divergence.f(w.clamp(min=1e-12))).sum(dim=-1).mean(),
+            ess=(1.0 / (n * (pw * pw).sum(dim=-1))).mean(),
+        )

@@ -135,11 +135,20 @@ class FRPO(FRPOBase):
         seed: int | None = None,
         device: th.device | str = "auto",
         compile_update: bool = False,
+        policy_actions: str = "replay",
+        n_policy_samples: int = 8,
+        target_divergence: float | None = None,
+        std_trust_region: float | None = None,
         _init_setup_model: bool = True,
     ):
         super().__init__(**base_arguments(locals()))
 
     def _setup_model(self) -> None:
+        if self.policy_actions == "policy":
+            # No V and no Monte-Carlo returns in this mode: any SB3 replay buffer works (HerReplayBuffer too).
+            self.policy_kwargs = {"value_network": False, **self.policy_kwargs}  # a copy: the user's dict is left alone
+            super()._setup_model()
+            return
         # V regresses on Monte-Carlo returns (Eq. 33): the replay buffer must store them.
         if self.replay_buffer_class is None:
             self.replay_buffer_class = (
@@ -157,8 +166,10 @@ class FRPO(FRPOBase):
         """
         ``V̂(s')`` for the critics (Eq. 34) and the Monte-Carlo return ``G(s)`` for V (Eq. 33): the stored reward sum,
         plus ``γ^(T-t+1)·V̂(s_{T+1})`` where the episode was truncated, with one forward of V̂ for the B rows of s' and
-        the K truncated rows' s_{T+1}.
+        the K truncated rows' s_{T+1}. With ``policy_actions="policy"``: the base's (no V).
         """
+        if self.policy_actions == "policy":
+            return super()._targets(data)
         with th.no_grad():
             all_values = self.value_target(concat_obs(data.next_observations, data.bootstrap_observations))
             n = data.rewards.shape[0]

@@ -24,6 +24,8 @@ from torch import nn
 
 __all__ = [
     "BatchedLinear",
+    "critic_q_values_n",
+    "gaussian_log_prob",
     "CnnPolicy",
     "FRPOPolicy",
     "FusedContinuousCritic",
@@ -37,6 +39,19 @@ __all__ = [
 #: IQL clips its learned log-std to [-5, 2] (ikostrikov/implicit_q_learning, policy.py).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 _LOG_2PI = math.log(2 * math.pi)
+
+
+def gaussian_log_prob(mean: th.Tensor, log_std: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    """
+    ``log N(a; mean, diag σ²)`` summed over the last (action) axis.
+
+    :param mean: shape ``(..., d)``, broadcast against ``actions``
+    :param log_std: shape ``(d,)``
+    :param actions: shape ``(..., d)``
+    :return: shape ``(...)`` with the action axis kept as size 1 (``keepdim``)
+    """
+    z = (actions - mean) * th.exp(-log_std)
+    return (-0.5 * z.pow(2) - log_std - 0.5 * _LOG_2PI).sum(dim=-1, keepdim=True)
 
 
 class GaussianActor(BasePolicy):
@@ -137,8 +152,20 @@ class GaussianActor(BasePolicy):
         :return: shape ``(B, 1)``
         """
         mean, log_std = self.mean_log_std(obs)
-        z = (actions - mean) * th.exp(-log_std)
-        return (-0.5 * z.pow(2) - log_std - 0.5 * _LOG_2PI).sum(dim=-1, keepdim=True)
+        return gaussian_log_prob(mean, log_std, actions)
+
+    def sample(self, mean: th.Tensor, log_std: th.Tensor, n: int) -> th.Tensor:
+        """
+        ``n`` actions per state from ``N(mean, diag σ²)``, *not* clipped to ``[-1, 1]`` (the caller clips where the
+        env, or a critic, sees them).
+
+        :param mean: shape ``(B, d)``
+        :param log_std: shape ``(d,)``
+        :param n: actions per state
+        :return: shape ``(B, n, d)``
+        """
+        noise = th.randn((mean.shape[0], n, mean.shape[1]), device=mean.device, dtype=mean.dtype)
+        return mean.unsqueeze(1) + th.exp(log_std) * noise
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         mean, log_std = self.mean_log_std(obs)
@@ -256,8 +283,10 @@ class FusedContinuousCritic(BaseModel):
 
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
-        features = self.extract_features(obs, self.features_extractor)
-        x = th.cat([features, actions], dim=1)
+        return self.q_values_of_input(th.cat([self.extract_features(obs, self.features_extractor), actions], dim=1))
+
+    def q_values_of_input(self, x: th.Tensor) -> th.Tensor:
+        """:param x: features and actions, concatenated, ``(B, F + d)``  :return: ``(B, n_critics)``"""
         h = x.unsqueeze(0).expand(self.n_critics, *x.shape)
         for i, layer in enumerate(self.layers):
             h = layer(h)
@@ -277,6 +306,25 @@ def critic_q_values(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) -> t
     if isinstance(critic, FusedContinuousCritic):
         return critic.q_values(obs, actions)
     return th.cat(critic(obs, actions), dim=1)
+
+
+def critic_q_values_n(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+    """
+    Q values of ``N`` actions per observation, each observation's features extracted once.
+
+    :param critic: a fused or an SB3 critic
+    :param obs: ``B`` observations
+    :param actions: shape ``(B, N, d)``
+    :return: shape ``(B, N, n_critics)``
+    """
+    b, n = actions.shape[:2]
+    features = critic.extract_features(obs, critic.features_extractor)
+    x = th.cat([features.repeat_interleave(n, dim=0), actions.reshape(b * n, -1)], dim=1)
+    if isinstance(critic, FusedContinuousCritic):
+        q = critic.q_values_of_input(x)
+    else:
+        q = th.cat([q_net(x) for q_net in critic.q_networks], dim=1)
+    return q.reshape(b, n, -1)
 
 
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]]) -> tuple[list[int], list[int], list[int]]:
@@ -315,17 +363,20 @@ class FRPOPolicy(BasePolicy):
     :param n_critics: Number of critic networks (the min over them is Eq. 32's ``min_i Q̂_i``)
     :param fused_critic: evaluate the critics as one batched MLP (:class:`FusedContinuousCritic`, faster, the same
         arithmetic) instead of SB3's ``ContinuousCritic``
+    :param min_std: a floor on the learned ``σ`` (``None``: IQL's clip of ``log σ`` at -5)
+    :param value_network: build V and its target (``False`` where the algorithm needs no V: FRPO with
+        ``policy_actions="policy"``; then ``value_net`` and ``value_target`` are None)
 
     All parameters are trained by one optimizer (``policy.optimizer``) with three parameter groups, ``actor``,
-    ``critic`` and ``value`` in that order: Adam is per-parameter, so this is the arithmetic of three optimizers in a
+    ``critic`` and ``value`` (when V is built) in that order: Adam is per-parameter, so this is the arithmetic of three optimizers in a
     single (fused, where torch supports it) step. ``optimizer_kwargs`` default to ``fused=True`` for Adam.
     """
 
     actor: GaussianActor
     critic: ContinuousCritic | FusedContinuousCritic
     critic_target: ContinuousCritic | FusedContinuousCritic
-    value_net: ValueNetwork
-    value_target: ValueNetwork
+    value_net: ValueNetwork | None
+    value_target: ValueNetwork | None
 
     def __init__(
         self,
@@ -343,6 +394,8 @@ class FRPOPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         fused_critic: bool = True,
+        min_std: float | None = None,
+        value_network: bool = True,
     ):
         if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
             optimizer_kwargs = {"fused": True}
@@ -367,6 +420,10 @@ class FRPOPolicy(BasePolicy):
         self.fixed_std = fixed_std
         self.n_critics = n_critics
         self.fused_critic = fused_critic
+        if min_std is not None and not (math.isfinite(min_std) and 0 < min_std < math.exp(LOG_STD_MAX)):
+            raise ValueError(f"min_std must be a positive number below exp({LOG_STD_MAX:g}) or None, got {min_std!r}")
+        self.min_std = min_std
+        self.value_network = value_network
         common = dict(
             observation_space=self.observation_space,
             action_space=self.action_space,
@@ -374,6 +431,8 @@ class FRPOPolicy(BasePolicy):
             normalize_images=normalize_images,
         )
         self.actor_kwargs = dict(common, net_arch=actor_arch, log_std_init=log_std_init, fixed_std=fixed_std)
+        if min_std is not None:
+            self.actor_kwargs["log_std_min"] = math.log(min_std)
         self.critic_kwargs = dict(common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=False)
         self.value_kwargs = dict(common, net_arch=value_arch)
         self._build(lr_schedule)
@@ -383,14 +442,15 @@ class FRPOPolicy(BasePolicy):
         self.critic = self.make_critic()
         self.critic_target = self.make_critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.value_net = self.make_value()
-        self.value_target = self.make_value()
-        self.value_target.load_state_dict(self.value_net.state_dict())
+        self.value_net = self.make_value() if self.value_network else None
+        self.value_target = self.make_value() if self.value_network else None
         groups = [
             {"params": list(self.actor.parameters()), "name": "actor"},
             {"params": list(self.critic.parameters()), "name": "critic"},
-            {"params": list(self.value_net.parameters()), "name": "value"},
         ]
+        if self.value_net is not None and self.value_target is not None:
+            self.value_target.load_state_dict(self.value_net.state_dict())
+            groups.append({"params": list(self.value_net.parameters()), "name": "value"})
         try:
             self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
         except (RuntimeError, TypeError):
@@ -401,10 +461,10 @@ class FRPOPolicy(BasePolicy):
             self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
         # Target networks are never trained directly
-        self.critic_target.set_training_mode(False)
-        self.value_target.set_training_mode(False)
-        self.critic_target.requires_grad_(False)
-        self.value_target.requires_grad_(False)
+        for target in (self.critic_target, self.value_target):
+            if target is not None:
+                target.set_training_mode(False)
+                target.requires_grad_(False)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -416,6 +476,8 @@ class FRPOPolicy(BasePolicy):
                 fixed_std=self.fixed_std,
                 n_critics=self.n_critics,
                 fused_critic=self.fused_critic,
+                min_std=self.min_std,
+                value_network=self.value_network,
                 lr_schedule=self._dummy_schedule,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
@@ -449,7 +511,8 @@ class FRPOPolicy(BasePolicy):
         # evaluation mode, as SAC's do.
         self.actor.set_training_mode(mode)
         self.critic.set_training_mode(mode)
-        self.value_net.set_training_mode(mode)
+        if self.value_net is not None:
+            self.value_net.set_training_mode(mode)
         self.training = mode
 
 
