@@ -89,8 +89,7 @@ class EvalRecorder(BaseCallback):
         extra = dict(weight_ess="", temperature="")
         with th.no_grad():  # the weights FRPO's state gives on a fresh batch; neither λ, τ nor the advantage scale moves
             if model.policy_actions == "policy":
-                mean, log_std = model.actor.mean_log_std(data.observations)
-                _, _, w = model._policy_samples(data.observations, mean, log_std, update=False)
+                _, _, _, w = model._policy_candidates(data.observations, update=False)
                 lam, weight_mean = float(w.lambdas.mean()), float(w.weights.mean())
                 extra = dict(weight_ess=round(float(w.ess), 4), temperature=round(float(th.exp(model.log_temperature)), 4))
             else:
@@ -104,7 +103,8 @@ class EvalRecorder(BaseCallback):
             commit=self.commit, divergence=self.divergence, variant=self.a.variant, env=self.env_id, seed=self.seed,
             step=self.num_timesteps, **{"lambda": round(lam, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
             weight_mean=round(weight_mean, 4), policy_divergence=round(div, 6),
-            policy_std=round(float(model.actor.get_std().detach().mean()), 4), **extra,
+            policy_std=round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else "",
+            **extra,
         ))
 
 

@@ -48,9 +48,14 @@ def test_divergence_missing_a_member():
         FRPO("MlpPolicy", "Pendulum-v1", divergence=NoConjugate())
 
 
-def test_discrete_action_space():
-    with pytest.raises(TypeError, match=r"FRPO supports only continuous actions \(gymnasium.spaces.Box\), got Discrete\(2\)"):
-        FRPO("MlpPolicy", "CartPole-v1")
+def test_unsupported_action_space():
+    # Discrete actions are supported since the categorical policy (issue 15); MultiDiscrete ones are not
+    from stable_baselines3.common.envs import IdentityEnvMultiDiscrete
+
+    with pytest.raises(
+        TypeError, match=r"FRPO supports only gymnasium.spaces.Box and gymnasium.spaces.Discrete action spaces, got MultiDiscrete"
+    ):
+        FRPO("MlpPolicy", IdentityEnvMultiDiscrete(dim=2))
 
 
 class UnboundedActions(gym.Env):

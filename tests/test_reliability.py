@@ -198,8 +198,10 @@ def test_bad_files_and_calls(tmp_path):
         model.load_replay_buffer(tmp_path / "notabuffer.pkl")
     with pytest.raises((TypeError, ValueError)):
         model.learn("many")
-    with pytest.raises(TypeError, match="supports only continuous actions"):
-        model.set_env(gym.make("CartPole-v1"))
+    from stable_baselines3.common.envs import IdentityEnvMultiBinary
+
+    with pytest.raises(TypeError, match="supports only gymnasium.spaces.Box and gymnasium.spaces.Discrete"):
+        model.set_env(IdentityEnvMultiBinary(dim=2))
 
 
 @pytest.mark.slow

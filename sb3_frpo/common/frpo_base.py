@@ -43,6 +43,7 @@ from sb3_frpo.common.train_stats import TrainStats
 from sb3_frpo.common.utils import check_action_space, check_finite_scalar
 from sb3_frpo.divergences import Divergence, get_divergence
 from sb3_frpo.frpo.policies import (
+    CategoricalActor,
     CnnPolicy,
     FRPOPolicy,
     GaussianActor,
@@ -116,7 +117,7 @@ class FRPOBase(OffPolicyAlgorithm):
         "MultiInputPolicy": MultiInputPolicy,
     }
     #: passed to SB3 as ``supported_action_spaces``; :meth:`_wrap_env` turns a mismatch into a clear error
-    supported_action_spaces: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Box,)
+    supported_action_spaces: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Box, spaces.Discrete)
     policy: FRPOPolicy
     actor: GaussianActor
     value_net: ValueNetwork
@@ -204,6 +205,8 @@ class FRPOBase(OffPolicyAlgorithm):
 
     def _setup_model(self) -> None:
         check_action_space(self.action_space, type(self).__name__, self.supported_action_spaces)
+        if isinstance(self.action_space, spaces.Discrete) and self.std_trust_region is not None:
+            raise ValueError("std_trust_region holds the Gaussian policy's σ: it does not apply to Discrete actions")
         super()._setup_model()
         self.actor = self.policy.actor
         self.critic = self.policy.critic
@@ -223,7 +226,8 @@ class FRPOBase(OffPolicyAlgorithm):
         if getattr(self, "log_temperature", None) is None:  # τ's dual variable (target_divergence)
             self.log_temperature = th.tensor(float(np.log(self.temperature)), device=self.device)
         if getattr(self, "log_std_reference", None) is None:  # std_trust_region: the lagged log σ and log α
-            self.log_std_reference = self.actor.get_std().detach().log().clone()
+            reference = self.actor.get_std().detach().log() if isinstance(self.actor, GaussianActor) else th.zeros(1)
+            self.log_std_reference = reference.clone().to(self.device)
             self.log_std_multiplier = th.zeros((), device=self.device)
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
@@ -290,6 +294,11 @@ class FRPOBase(OffPolicyAlgorithm):
         (ours: the critics evaluate π_θ, not the replay data's mixture of policies).
         """
         with th.no_grad():
+            if self.policy_actions == "policy" and isinstance(self.actor, CategoricalActor):
+                # over all actions: Σ_a' π_θ(a'|s') min_i Q̂_i(s', a')
+                probs = th.softmax(self.actor.logits(data.next_observations), dim=-1)
+                q_next = self.critic_target.q_all(data.next_observations).min(dim=1).values
+                return Targets((probs * q_next).sum(dim=-1, keepdim=True))
             if self.policy_actions == "policy":
                 next_actions = self.actor(data.next_observations)  # one sample, clipped to [-1, 1] as the env sees it
                 q_next = critic_q_values(self.critic_target, data.next_observations, next_actions)
@@ -332,16 +341,16 @@ class FRPOBase(OffPolicyAlgorithm):
 
     def _policy_samples_step(self, observations: PyTorchObs) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         """
-        ``policy_actions="policy"`` (ours, docs/objective.md): Eq. (22) at ``n_policy_samples`` actions a_i of the
-        current policy π_k per replayed state, with λ(s) solved exactly per state (no Sec. 3.5 relaxation), fitted by
-        Eq. (27) on π_k's own samples: ``-E_s (1/N) Σ_i w_i log π_θ(a_i|s)``.
+        ``policy_actions="policy"`` (ours, docs/objective.md): Eq. (22) at actions a_i of the current policy π_k —
+        ``n_policy_samples`` samples for Box actions, every action for Discrete ones — with λ(s) solved exactly per
+        state (no Sec. 3.5 relaxation), fitted by Eq. (27) on those actions: ``-E_s Σ_i p_i w_i log π_θ(a_i|s)``
+        with ``p_i = 1/N`` for samples and ``p_i = π_k(a_i|s)`` over all actions (the fit of π* by cross-entropy).
         """
-        mean, log_std = self.actor.mean_log_std(observations)  # θ = θ_k at this step: π_θ and π_k coincide here
-        sampled, advantages, weights = self._policy_samples(observations, mean, log_std)
-        log_prob = gaussian_log_prob(mean.unsqueeze(1), log_std, sampled).squeeze(-1)  # (B, N)
-        actor_loss = -(weights.weights * log_prob).mean()  # Eq. (27) with π_k's samples
+        log_prob, probs, advantages, weights = self._policy_candidates(observations)
+        p = 1.0 / log_prob.shape[-1] if probs is None else probs
+        actor_loss = -(p * weights.weights * log_prob).sum(dim=-1).mean()  # Eq. (27) with π_k's own actions
         if self.std_trust_region is not None:
-            actor_loss = actor_loss + self._std_trust_region_penalty(log_std)
+            actor_loss = actor_loss + self._std_trust_region_penalty(th.log(self.actor.get_std()))
         stats = {
             "actor_loss": actor_loss.detach(),
             "lambda": weights.lambdas.mean(),
@@ -355,18 +364,29 @@ class FRPOBase(OffPolicyAlgorithm):
         }
         return actor_loss, stats
 
-    def _policy_samples(
-        self, observations: PyTorchObs, mean: th.Tensor, log_std: th.Tensor, update: bool = True
-    ) -> tuple[th.Tensor, th.Tensor, PerStateWeights]:
+    def _policy_candidates(
+        self, observations: PyTorchObs, update: bool = True
+    ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor, PerStateWeights]:
         """
-        ``n_policy_samples`` actions of π_k per state (unclipped, ``(B, N, d)``), their advantages within the state
-        (``(B, N)``) and their per-state weights; no gradient. ``update=False`` moves neither τ nor the scale.
+        The actions of the per-state step and their weights: ``(log π_θ(a_i|s) (B, N) with gradient, π_k(a_i|s)
+        (B, N) or None for samples, the advantages within the state (B, N), the per-state weights)``.
+        ``update=False`` moves neither τ nor the advantage scale.
         """
+        if isinstance(self.actor, CategoricalActor):  # every action, with its probability under π_k
+            log_prob = th.log_softmax(self.actor.logits(observations), dim=-1)  # θ = θ_k at this step
+            with th.no_grad():
+                probs = th.exp(log_prob.detach())
+                q = self.critic_target.q_all(observations).min(dim=1).values  # min_i Q̂_i(s, a), (B, n_actions)
+                advantages = q - (probs * q).sum(dim=-1, keepdim=True)  # A = Q̂ - V^{π_k}
+                return log_prob, probs, advantages, self._per_state_weights(advantages, probs, update)
+        mean, log_std = self.actor.mean_log_std(observations)  # θ = θ_k at this step: π_θ and π_k coincide here
         with th.no_grad():
             sampled = self.actor.sample(mean.detach(), log_std.detach(), self.n_policy_samples)  # a_i ~ π_k(·|s)
             q = critic_q_values_n(self.critic_target, observations, sampled.clamp(-1.0, 1.0)).min(dim=-1).values
             advantages = q - q.mean(dim=-1, keepdim=True)  # within the state: A(s, a_i) ≈ Q̂(s, a_i) - V^{π_k}(s)
-            return sampled, advantages, self._per_state_weights(advantages, update)
+            weights = self._per_state_weights(advantages, None, update)
+        log_prob = gaussian_log_prob(mean.unsqueeze(1), log_std, sampled).squeeze(-1)  # (B, N), unclipped samples
+        return log_prob, None, advantages, weights
 
     def _std_trust_region_penalty(self, log_std: th.Tensor) -> th.Tensor:
         """
@@ -382,7 +402,7 @@ class FRPOBase(OffPolicyAlgorithm):
             self.log_std_reference = ref + STD_REFERENCE_RATE * (log_std.detach() - ref)
         return th.exp(self.log_std_multiplier) * kl
 
-    def _per_state_weights(self, advantages: th.Tensor, update: bool = True) -> PerStateWeights:
+    def _per_state_weights(self, advantages: th.Tensor, probs: th.Tensor | None = None, update: bool = True) -> PerStateWeights:
         """
         The weights of the per-state step on ``(B, N)`` advantages, with the advantage scaling of
         ``advantage_normalization``; with ``target_divergence`` set, τ then takes one dual step toward
@@ -394,6 +414,7 @@ class FRPOBase(OffPolicyAlgorithm):
             self.divergence,
             temperature,
             self.clip_margin,
+            probs=probs,
             max_weight=self.max_weight,
         )
         if update and self.target_divergence is not None:
@@ -458,7 +479,8 @@ class FRPOBase(OffPolicyAlgorithm):
     def dump_logs(self) -> None:
         self._train_stats.record(self.logger, prefix="train/", step=self._n_updates)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/std", float(self.actor.get_std().detach().mean()))
+        if isinstance(self.actor, GaussianActor):
+            self.logger.record("train/std", float(self.actor.get_std().detach().mean()))
         super().dump_logs()
 
     def _excluded_save_params(self) -> list[str]:

@@ -58,6 +58,8 @@ def check_action_space(action_space: spaces.Space | None, algo: str, supported: 
             )
         names = " and ".join(f"gymnasium.spaces.{cls.__name__}" for cls in supported)
         raise TypeError(f"{algo} supports only {names} action spaces, got {action_space!r}")
+    if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
+        raise ValueError(f"{algo} needs a Discrete action space that starts at 0, got {action_space!r}")
     if isinstance(action_space, spaces.Box) and not (
         np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))
     ):

@@ -62,11 +62,13 @@ def collect(
     if n_steps <= 0:
         raise ValueError(f"n_steps must be positive, got {n_steps}")
     env = gym.make(env_id)
-    if not isinstance(env.action_space, gym.spaces.Box):
-        raise ValueError(f"collect supports Box action spaces, {env_id} has {env.action_space!r}")
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    if not (discrete or isinstance(env.action_space, gym.spaces.Box)):
+        raise ValueError(f"collect supports Box and Discrete action spaces, {env_id} has {env.action_space!r}")
+    if discrete and noise_std > 0:
+        raise ValueError(f"noise_std perturbs continuous actions; {env_id} has {env.action_space!r} (use noise_std=0)")
     rng = np.random.default_rng(seed)
     env.action_space.seed(seed)
-    low, high = env.action_space.low, env.action_space.high
 
     act: Callable[[np.ndarray], np.ndarray]
     if isinstance(policy, str):
@@ -84,7 +86,7 @@ def collect(
     data = {
         "observations": np.empty((n_steps, *obs_dim), np.float32),
         "next_observations": np.empty((n_steps, *obs_dim), np.float32),
-        "actions": np.empty((n_steps, *env.action_space.shape), np.float32),
+        "actions": np.empty((n_steps, *(env.action_space.shape or (1,))), np.float32),
         "rewards": np.empty(n_steps, np.float32),
         "terminals": np.zeros(n_steps, bool),
         "timeouts": np.zeros(n_steps, bool),
@@ -92,10 +94,14 @@ def collect(
     obs, _ = env.reset(seed=seed)
     returns, episode_return = [], 0.0
     for t in range(n_steps):
-        action = np.asarray(act(obs), dtype=np.float32).reshape(env.action_space.shape)
-        if noise_std > 0:
-            action = action + rng.normal(0.0, noise_std, size=action.shape) * (high - low) / 2
-        action = np.clip(action, low, high).astype(np.float32)
+        if discrete:
+            action = int(np.asarray(act(obs)).reshape(()))
+        else:
+            low, high = env.action_space.low, env.action_space.high
+            action = np.asarray(act(obs), dtype=np.float32).reshape(env.action_space.shape)
+            if noise_std > 0:
+                action = action + rng.normal(0.0, noise_std, size=action.shape) * (high - low) / 2
+            action = np.clip(action, low, high).astype(np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         data["observations"][t] = obs
         data["next_observations"][t] = next_obs
@@ -125,7 +131,7 @@ def collect(
     return Dataset.from_arrays(
         data,
         observation_space=env.observation_space if isinstance(env.observation_space, gym.spaces.Box) else None,
-        action_space=env.action_space,
+        action_space=env.action_space if isinstance(env.action_space, (gym.spaces.Box, gym.spaces.Discrete)) else None,
         env_id=env_id,
         metadata=metadata,
         source=f"collect({env_id})",

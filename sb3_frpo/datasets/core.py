@@ -51,15 +51,17 @@ class DatasetError(ValueError):
     """A dataset that cannot be used as it is; the message names the key and the row."""
 
 
-def _box_to_json(space: spaces.Box | None) -> str | None:
+def _space_to_json(space: spaces.Box | spaces.Discrete | None) -> str | None:
     if space is None:
         return None
+    if isinstance(space, spaces.Discrete):
+        return json.dumps({"type": "Discrete", "n": int(space.n), "start": int(space.start)})
     return json.dumps(
         {"shape": list(space.shape), "low": space.low.tolist(), "high": space.high.tolist(), "dtype": str(space.dtype)}
     )
 
 
-def _box_from_json(text: str | bytes | None) -> spaces.Box | None:
+def _space_from_json(text: str | bytes | None) -> spaces.Box | spaces.Discrete | None:
     if text is None:
         return None
     if isinstance(text, bytes):
@@ -67,6 +69,8 @@ def _box_from_json(text: str | bytes | None) -> spaces.Box | None:
     if text in ("", "null", "None"):
         return None
     d = json.loads(text)
+    if d.get("type") == "Discrete":
+        return spaces.Discrete(d["n"], start=d.get("start", 0))
     return spaces.Box(
         low=np.asarray(d["low"], dtype=d["dtype"]).reshape(d["shape"]),
         high=np.asarray(d["high"], dtype=d["dtype"]).reshape(d["shape"]),
@@ -97,7 +101,7 @@ class Dataset:
     timeouts: np.ndarray
     next_observations: np.ndarray
     observation_space: spaces.Box | None = None
-    action_space: spaces.Box | None = None
+    action_space: spaces.Box | spaces.Discrete | None = None
     env_id: str | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
@@ -246,7 +250,7 @@ class Dataset:
         """Undiscounted return of each episode."""
         return np.array([float(self.rewards[s].sum()) for s in self.episode_slices()])
 
-    def infer_spaces(self) -> tuple[spaces.Box, spaces.Box]:
+    def infer_spaces(self) -> tuple[spaces.Box, spaces.Box | spaces.Discrete]:
         """The stored spaces, or Boxes spanning the data where none is stored."""
         obs_space = self.observation_space or spaces.Box(-np.inf, np.inf, self.observations.shape[1:], np.float32)
         act_space = self.action_space
@@ -271,9 +275,26 @@ class Dataset:
                     f"{source}: observations have shape {self.observations.shape[1:]} but the env's observation space "
                     f"is {observation_space!r}"
                 )
-        if action_space is not None:
+        if isinstance(action_space, spaces.Discrete):
+            if self.actions.shape[1:] != (1,):
+                raise DatasetError(
+                    f"{source}: actions have shape {self.actions.shape[1:]} but a Discrete action space takes one index "
+                    f"per row, {action_space!r}"
+                )
+            index = self.actions[:, 0]
+            start, n = int(action_space.start), int(action_space.n)
+            invalid = (index != np.round(index)) | (index < start) | (index >= start + n)
+            if invalid.any():
+                row = int(np.flatnonzero(invalid)[0])
+                raise DatasetError(
+                    f"{source}: key 'actions' row {row} = {float(self.actions[row, 0]):g} is not an action of {action_space!r} "
+                    f"(integers {start}..{start + n - 1}; {int(invalid.sum())} rows are not)"
+                )
+        elif action_space is not None:
             if not isinstance(action_space, spaces.Box):
-                raise DatasetError(f"{source}: only Box action spaces are supported offline, got {action_space!r}")
+                raise DatasetError(
+                    f"{source}: only Box and Discrete action spaces are supported offline, got {action_space!r}"
+                )
             if self.actions.shape[1:] != action_space.shape:
                 raise DatasetError(
                     f"{source}: actions have shape {self.actions.shape[1:]} but the env's action space is {action_space!r}"
@@ -322,8 +343,8 @@ def save_hdf5(dataset: Dataset, path: str | os.PathLike) -> str:
         for key, arr in dataset.as_dict().items():
             f.create_dataset(key, data=arr, compression="gzip", compression_opts=1)
         f.attrs["env_id"] = dataset.env_id or ""
-        f.attrs["observation_space"] = _box_to_json(dataset.observation_space) or ""
-        f.attrs["action_space"] = _box_to_json(dataset.action_space) or ""
+        f.attrs["observation_space"] = _space_to_json(dataset.observation_space) or ""
+        f.attrs["action_space"] = _space_to_json(dataset.action_space) or ""
         f.attrs["metadata"] = json.dumps(dataset.metadata, default=str)
     os.replace(tmp, path)  # a crash while writing leaves any earlier file intact
     return path
@@ -337,8 +358,8 @@ def save_npz(dataset: Dataset, path: str | os.PathLike) -> str:
     meta = json.dumps(
         {
             "env_id": dataset.env_id,
-            "observation_space": _box_to_json(dataset.observation_space),
-            "action_space": _box_to_json(dataset.action_space),
+            "observation_space": _space_to_json(dataset.observation_space),
+            "action_space": _space_to_json(dataset.action_space),
             "metadata": dataset.metadata,
         },
         default=str,
@@ -362,6 +383,7 @@ def save_minari(dataset: Dataset, dataset_id: str, algorithm_name: str | None = 
     EpisodeBuffer = optional_import("minari.data_collector.episode_buffer", "minari").EpisodeBuffer
 
     obs_space, act_space = dataset.infer_spaces()
+    discrete = isinstance(act_space, spaces.Discrete)
     episodes = []
     for i, sl in enumerate(dataset.episode_slices()):
         obs = np.concatenate([dataset.observations[sl], dataset.next_observations[sl][-1:]])
@@ -374,7 +396,7 @@ def save_minari(dataset: Dataset, dataset_id: str, algorithm_name: str | None = 
             EpisodeBuffer(
                 id=i,
                 observations=obs,
-                actions=dataset.actions[sl],
+                actions=dataset.actions[sl, 0].astype(np.int64) if discrete else dataset.actions[sl],
                 rewards=dataset.rewards[sl].astype(np.float64).tolist(),
                 terminations=terms.tolist(),
                 truncations=truncs.tolist(),
@@ -429,7 +451,7 @@ def from_minari(minari_dataset: Any) -> Dataset:
     arrays = {k: np.concatenate(v) for k, v in keys.items()}
     env_spec = minari_dataset.spec.env_spec
     obs_space = minari_dataset.observation_space if isinstance(minari_dataset.observation_space, spaces.Box) else None
-    act_space = minari_dataset.action_space if isinstance(minari_dataset.action_space, spaces.Box) else None
+    act_space = minari_dataset.action_space if isinstance(minari_dataset.action_space, (spaces.Box, spaces.Discrete)) else None
     return Dataset.from_arrays(
         arrays,
         observation_space=obs_space,
@@ -470,11 +492,13 @@ def from_replay_buffer(buffer: Any, source: str = "replay buffer") -> Dataset:
             next_obs = buffer.observations[(order + 1) % buffer.buffer_size, env_idx]
         else:
             next_obs = buffer.next_observations[order, env_idx]
-        scaled = buffer.actions[order, env_idx].astype(np.float32)
+        stored = buffer.actions[order, env_idx].astype(np.float32)
         if isinstance(act_space, spaces.Box):
-            actions = act_space.low + 0.5 * (scaled + 1.0) * (act_space.high - act_space.low)
+            actions = act_space.low + 0.5 * (stored + 1.0) * (act_space.high - act_space.low)
+        elif isinstance(act_space, spaces.Discrete):
+            actions = stored.reshape(-1, 1)  # SB3 stores the index itself
         else:
-            raise DatasetError(f"{source}: only Box action spaces are supported offline, got {act_space!r}")
+            raise DatasetError(f"{source}: only Box and Discrete action spaces are supported offline, got {act_space!r}")
         if hasattr(buffer, "terminations_at"):
             terminals = buffer.terminations_at(order, envs).astype(bool)
             timeouts = buffer.timeouts_at(order, envs).astype(bool)
@@ -498,7 +522,8 @@ def from_replay_buffer(buffer: Any, source: str = "replay buffer") -> Dataset:
 
 def to_replay_buffer(dataset: Dataset, buffer_class: type | None = None, device: str = "cpu", **kwargs: Any) -> Any:
     """
-    An SB3 replay buffer holding the dataset (actions scaled to [-1, 1] as SB3 stores them), with one env column.
+    An SB3 replay buffer holding the dataset (Box actions scaled to [-1, 1] as SB3 stores them, Discrete ones as their
+    index), with one env column.
     With a :class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer` class, the Monte-Carlo returns are computed too.
 
     :param buffer_class: ``ReplayBuffer`` (default) or a subclass
@@ -514,7 +539,10 @@ def to_replay_buffer(dataset: Dataset, buffer_class: type | None = None, device:
     buffer = buffer_class(n, obs_space, act_space, device=device, n_envs=1, **kwargs)
     buffer.observations[:n, 0] = dataset.observations
     buffer.next_observations[:n, 0] = dataset.next_observations
-    buffer.actions[:n, 0] = 2.0 * (dataset.actions - act_space.low) / (act_space.high - act_space.low) - 1.0
+    if isinstance(act_space, spaces.Box):
+        buffer.actions[:n, 0] = 2.0 * (dataset.actions - act_space.low) / (act_space.high - act_space.low) - 1.0
+    else:
+        buffer.actions[:n, 0] = dataset.actions.reshape(n, -1)
     buffer.rewards[:n, 0] = dataset.rewards
     buffer.dones[:n, 0] = dataset.terminals | dataset.timeouts
     buffer.timeouts[:n, 0] = dataset.timeouts
@@ -540,8 +568,8 @@ def _load_hdf5(path: str) -> Dataset:
     meta = attrs.get("metadata")
     return Dataset.from_arrays(
         data,
-        observation_space=_box_from_json(attrs.get("observation_space")),
-        action_space=_box_from_json(attrs.get("action_space")),
+        observation_space=_space_from_json(attrs.get("observation_space")),
+        action_space=_space_from_json(attrs.get("action_space")),
         env_id=(attrs.get("env_id") or None) if not isinstance(attrs.get("env_id"), bytes) else attrs["env_id"].decode() or None,
         metadata=json.loads(meta) if meta else {},
         source=path,
@@ -557,8 +585,8 @@ def _load_npz(path: str) -> Dataset:
     meta = json.loads(str(data.pop("_meta"))) if "_meta" in data else {}
     return Dataset.from_arrays(
         data,
-        observation_space=_box_from_json(meta.get("observation_space")),
-        action_space=_box_from_json(meta.get("action_space")),
+        observation_space=_space_from_json(meta.get("observation_space")),
+        action_space=_space_from_json(meta.get("action_space")),
         env_id=meta.get("env_id"),
         metadata=meta.get("metadata") or {},
         source=path,

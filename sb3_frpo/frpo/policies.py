@@ -1,6 +1,7 @@
 """
-Policies for FRPO and OfflineFRPO: a Gaussian actor fitted by weighted log-likelihood (Eq. 27), twin Q critics
-with targets (Eq. 34) and a state-value network V with a target (Eqs. 33-35).
+Policies for FRPO and OfflineFRPO: an actor fitted by weighted log-likelihood (Eq. 27) — Gaussian for Box actions,
+categorical for Discrete ones —, twin Q critics with targets (Eq. 34) and a state-value network V with a target
+(Eqs. 33-35).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from torch import nn
 
 __all__ = [
     "BatchedLinear",
+    "CategoricalActor",
+    "FusedDiscreteCritic",
     "critic_q_values_n",
     "gaussian_log_prob",
     "CnnPolicy",
@@ -182,6 +185,71 @@ class GaussianActor(BasePolicy):
         return th.exp(log_std)
 
 
+class CategoricalActor(BasePolicy):
+    """
+    ``π_θ(a|s) = softmax(logits_θ(s))`` over a Discrete action space; the deterministic action is the most probable one.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (Discrete)
+    :param net_arch: hidden layer sizes
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param activation_fn: Activation function
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        net_arch: list[int],
+        features_extractor: nn.Module,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+    ):
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
+        self.net_arch = net_arch
+        self.features_dim = features_dim
+        self.activation_fn = activation_fn
+        self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
+        self.action_logits = nn.Linear(net_arch[-1] if len(net_arch) > 0 else features_dim, int(action_space.n))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                activation_fn=self.activation_fn,
+                features_extractor=self.features_extractor,
+            )
+        )
+        return data
+
+    def logits(self, obs: PyTorchObs) -> th.Tensor:
+        """:return: the logits of every action, shape ``(B, n_actions)``"""
+        return self.action_logits(self.latent_pi(self.extract_features(obs, self.features_extractor)))
+
+    def log_prob(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """
+        :param actions: action indices, shape ``(B, 1)`` (any dtype holding integers)
+        :return: ``log π_θ(a|s)``, shape ``(B, 1)``
+        """
+        return th.log_softmax(self.logits(obs), dim=-1).gather(1, actions.long().reshape(-1, 1))
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        logits = self.logits(obs)
+        if deterministic:
+            return logits.argmax(dim=-1)
+        return th.distributions.Categorical(logits=logits).sample()
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self(observation, deterministic)
+
+
 class ValueNetwork(BaseModel):
     """
     State-value network ``V_φ(s)``.
@@ -301,9 +369,67 @@ class FusedContinuousCritic(BaseModel):
         return self.q_values(obs, actions)[:, :1]
 
 
+class FusedDiscreteCritic(BaseModel):
+    """
+    ``n_critics`` Q networks over a Discrete action space, each with one output per action (``Q(s, ·)``), evaluated
+    as one batched MLP; each member is initialized as ``nn.Linear`` layers would be.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (Discrete)
+    :param net_arch: hidden layer sizes
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param activation_fn: Activation function
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param n_critics: Number of critic networks
+    :param share_features_extractor: must be False (kept for the critics' common signature)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+    ):
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
+        if share_features_extractor:
+            raise ValueError("FusedDiscreteCritic does not share its features extractor")
+        self.share_features_extractor = False
+        self.n_critics = n_critics
+        sizes = [features_dim, *net_arch, int(action_space.n)]
+        self.layers = nn.ModuleList(BatchedLinear(n_critics, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.activation = activation_fn()
+
+    def q_all(self, obs: PyTorchObs) -> th.Tensor:
+        """:return: every critic's ``Q(s, a)`` for every action, shape ``(B, n_critics, n_actions)``"""
+        x = self.extract_features(obs, self.features_extractor)
+        h = x.unsqueeze(0).expand(self.n_critics, *x.shape)
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.layers) - 1:
+                h = self.activation(h)
+        return h.transpose(0, 1)
+
+    def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """:param actions: indices ``(B, 1)``  :return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
+        q = self.q_all(obs)
+        return q.gather(2, actions.long().reshape(-1, 1, 1).expand(-1, self.n_critics, 1)).squeeze(-1)
+
+    def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        return tuple(self.q_values(obs, actions).split(1, dim=1))
+
+
 def critic_q_values(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
-    """``(B, n_critics)`` Q values of a fused or an SB3 critic."""
-    if isinstance(critic, FusedContinuousCritic):
+    """``(B, n_critics)`` Q values of a fused (continuous or discrete) or an SB3 critic."""
+    if isinstance(critic, (FusedContinuousCritic, FusedDiscreteCritic)):
         return critic.q_values(obs, actions)
     return th.cat(critic(obs, actions), dim=1)
 
@@ -372,9 +498,9 @@ class FRPOPolicy(BasePolicy):
     single (fused, where torch supports it) step. ``optimizer_kwargs`` default to ``fused=True`` for Adam.
     """
 
-    actor: GaussianActor
-    critic: ContinuousCritic | FusedContinuousCritic
-    critic_target: ContinuousCritic | FusedContinuousCritic
+    actor: GaussianActor | CategoricalActor
+    critic: ContinuousCritic | FusedContinuousCritic | FusedDiscreteCritic
+    critic_target: ContinuousCritic | FusedContinuousCritic | FusedDiscreteCritic
     value_net: ValueNetwork | None
     value_target: ValueNetwork | None
 
@@ -406,7 +532,7 @@ class FRPOPolicy(BasePolicy):
             features_extractor_kwargs,
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
-            squash_output=True,
+            squash_output=isinstance(action_space, spaces.Box),
             normalize_images=normalize_images,
         )
         if net_arch is None:
@@ -430,8 +556,19 @@ class FRPOPolicy(BasePolicy):
             activation_fn=activation_fn,
             normalize_images=normalize_images,
         )
-        self.actor_kwargs = dict(common, net_arch=actor_arch, log_std_init=log_std_init, fixed_std=fixed_std)
-        if min_std is not None:
+        self.discrete = isinstance(self.action_space, spaces.Discrete)
+        if self.discrete:
+            if min_std is not None or fixed_std is not None:
+                raise ValueError("min_std and fixed_std set the Gaussian policy's σ: they do not apply to Discrete actions")
+            if not fused_critic:
+                raise ValueError(
+                    "fused_critic=False selects SB3's ContinuousCritic, which is for Box actions; Discrete critics are "
+                    "always batched (FusedDiscreteCritic)"
+                )
+            self.actor_kwargs = dict(common, net_arch=actor_arch)
+        else:
+            self.actor_kwargs = dict(common, net_arch=actor_arch, log_std_init=log_std_init, fixed_std=fixed_std)
+        if min_std is not None and not self.discrete:
             self.actor_kwargs["log_std_min"] = math.log(min_std)
         self.critic_kwargs = dict(common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=False)
         self.value_kwargs = dict(common, net_arch=value_arch)
@@ -487,12 +624,16 @@ class FRPOPolicy(BasePolicy):
         )
         return data
 
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> GaussianActor:
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> GaussianActor | CategoricalActor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return GaussianActor(**kwargs).to(self.device)
+        return (CategoricalActor if self.discrete else GaussianActor)(**kwargs).to(self.device)
 
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic | FusedContinuousCritic:
+    def make_critic(
+        self, features_extractor: BaseFeaturesExtractor | None = None
+    ) -> ContinuousCritic | FusedContinuousCritic | FusedDiscreteCritic:
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        if self.discrete:
+            return FusedDiscreteCritic(**kwargs).to(self.device)
         cls = FusedContinuousCritic if self.fused_critic else ContinuousCritic
         return cls(**kwargs).to(self.device)
 

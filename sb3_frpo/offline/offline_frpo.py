@@ -10,6 +10,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import configure_logger
@@ -47,19 +48,22 @@ class OfflineSampler:
     (``OfflineFRPO.replay_buffer``), with the same ``sample`` call.
 
     :param dataset: the transitions
-    :param action_space: the Box the actions are scaled from to [-1, 1]
+    :param action_space: the Box the actions are scaled from to [-1, 1], or a Discrete space (indices are kept)
     :param device: torch device
     :param reward_scale: factor applied to every reward
     """
 
     def __init__(self, dataset: Dataset, action_space: Any, device: th.device, reward_scale: float = 1.0):
-        low, high = action_space.low, action_space.high
-        scaled = 2.0 * (dataset.actions - low) / (high - low) - 1.0
         self.size = len(dataset)
         self.device = device
         self.observations = th.as_tensor(dataset.observations, dtype=th.float32, device=device)
         self.next_observations = th.as_tensor(dataset.next_observations, dtype=th.float32, device=device)
-        self.actions = th.as_tensor(np.clip(scaled, -ACTION_CLIP, ACTION_CLIP), dtype=th.float32, device=device)
+        if isinstance(action_space, spaces.Discrete):
+            self.actions = th.as_tensor(dataset.actions.reshape(-1, 1), dtype=th.long, device=device)  # the indices
+        else:
+            low, high = action_space.low, action_space.high
+            scaled = 2.0 * (dataset.actions - low) / (high - low) - 1.0
+            self.actions = th.as_tensor(np.clip(scaled, -ACTION_CLIP, ACTION_CLIP), dtype=th.float32, device=device)
         self.rewards = th.as_tensor(dataset.rewards * reward_scale, dtype=th.float32, device=device).reshape(-1, 1)
         # Time-limit ends are not terminals (IQL): only terminals stop the bootstrap of Eq. (34).
         self.dones = th.as_tensor(dataset.terminals, dtype=th.float32, device=device).reshape(-1, 1)
