@@ -17,6 +17,10 @@ On this 2-core machine (one process per core at most, one torch thread each; a H
         --divergences pearson --learning-starts 1000 --plot
     python benchmarks/learning.py --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \
         --divergences pearson --learning-starts 10000 --save-dir benchmarks/models --plot
+    python benchmarks/learning.py --envs CartPole-v1 Acrobot-v1 --steps 50000 --eval-freq 5000 --seeds 0 1 \
+        --algos frpo dqn qrdqn --divergences pearson --variant policy --frpo-kwargs '{"policy_actions": "policy"}'
+
+DQN and QR-DQN take the RL Zoo's tuned hyperparameters for the env (``--learning-starts`` is not passed to them).
 
 The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
 
@@ -51,6 +55,10 @@ SANITY_FIELDS = ["commit", "divergence", "variant", "env", "seed", "step", "lamb
 def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
     """``E_s E_{a~π_old}[f(π_new(a|s)/π_old(a|s))]``, the paper's D_f(π_new || π_old) (Eq. 9), by sampling."""
     with th.no_grad():
+        if not hasattr(old_actor, "mean_log_std"):  # categorical: the exact sum over actions
+            p_old = th.softmax(old_actor.logits(obs), dim=-1)
+            ratio = th.softmax(model.actor.logits(obs), dim=-1) / p_old.clamp(min=1e-12)
+            return float((p_old * model.divergence.f(ratio.clamp(1e-6, 1e6))).sum(-1).mean())
         mean_old, log_std_old = old_actor.mean_log_std(obs)
         actions = mean_old.unsqueeze(0) + th.exp(log_std_old) * th.randn((n_samples, *mean_old.shape))
         flat_obs = obs.repeat(n_samples, 1)
@@ -72,7 +80,8 @@ class EvalRecorder(BaseCallback):
         if self.num_timesteps % self.a.eval_freq != 0:
             return True
         mean, std = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
-        row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, variant=self.a.variant, env=self.env_id, seed=self.seed,
+        variant = self.a.variant if self.algo == "frpo" else ""
+        row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, variant=variant, env=self.env_id, seed=self.seed,
                    step=self.num_timesteps, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
                    wall_s=round(time.perf_counter() - self.start, 1))
         append_csv(self.a.csv, FIELDS, row)
@@ -108,10 +117,42 @@ class EvalRecorder(BaseCallback):
         ))
 
 
+#: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
+ZOO_BASELINES = ("dqn", "qrdqn")
+#: Zoo entry keys that are not constructor arguments.
+ZOO_ONLY_KEYS = {"n_timesteps", "policy", "n_envs", "env_wrapper", "frame_stack", "normalize", "callback"}
+
+
+def zoo_hyperparameters(algo: str, env_id: str) -> dict:
+    """The RL Zoo's hyperparameters of ``algo`` for ``env_id`` (its ``atari`` entry for ALE games), as constructor
+    arguments (``policy_kwargs`` evaluated, ``lin_`` schedules made linear as the zoo does)."""
+    import rl_zoo3
+    import yaml
+    from rl_zoo3.utils import linear_schedule
+
+    with open(os.path.join(os.path.dirname(rl_zoo3.__file__), "hyperparams", f"{algo}.yml")) as f:
+        entries = yaml.safe_load(f)
+    entry = entries.get(env_id) or (entries["atari"] if "NoFrameskip" in env_id or env_id.startswith("ALE/") else None)
+    if entry is None:
+        raise SystemExit(f"the RL Zoo has no {algo} hyperparameters for {env_id}")
+    kwargs = {k: v for k, v in entry.items() if k not in ZOO_ONLY_KEYS}
+    if isinstance(kwargs.get("policy_kwargs"), str):
+        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])  # noqa: S307  (the zoo's own format)
+    for key, value in kwargs.items():
+        if isinstance(value, str) and value.startswith("lin_"):
+            kwargs[key] = linear_schedule(float(value[4:]))
+    return kwargs
+
+
 def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -> None:
     common = dict(seed=seed, learning_starts=args.learning_starts, verbose=0)
     if algo == "frpo":
         model = FRPO("MlpPolicy", env_id, divergence=divergence, **common, **json.loads(args.frpo_kwargs))
+    elif algo in ZOO_BASELINES:
+        from sb3_contrib import QRDQN
+        from stable_baselines3 import DQN
+
+        model = {"dqn": DQN, "qrdqn": QRDQN}[algo]("MlpPolicy", env_id, seed=seed, verbose=0, **zoo_hyperparameters(algo, env_id))
     else:
         model = {"sac": SAC, "td3": TD3}[algo]("MlpPolicy", env_id, **common)
     model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))

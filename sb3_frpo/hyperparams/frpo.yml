@@ -12,6 +12,20 @@ default:
   target_clip_ratio: 0.15
   lambda_lr: 0.1
 
+# Discrete actions (categorical policy): every action weighted with its exact per-state normalization
+# (policy_actions: policy); everything else FRPO's defaults, as in the CartPole/Acrobot runs of docs/results.md.
+CartPole-v1:
+  n_timesteps: !!float 5e4
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  policy_actions: 'policy'
+
+Acrobot-v1:
+  n_timesteps: !!float 5e4
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  policy_actions: 'policy'
+
 # Classic control
 Pendulum-v1:
   n_timesteps: 20000
