@@ -8,8 +8,12 @@ Optuna samplers at run time, without touching rl_zoo3's files::
         --storage logs/frpo.log --study-name frpo-pendulum
     python -m sb3_frpo.zoo plot_train --algo frpo --env Hopper-v5 -f logs/
 
-Every flag is rl_zoo3's own and goes to its ExperimentManager unchanged; when ``--algo frpo`` is given without
-``--conf-file``, the hyperparameters come from the ``frpo.yml`` shipped in this package.
+Every flag is rl_zoo3's own and goes to its ExperimentManager unchanged, except two of this wrapper's: with a
+database ``--storage`` (``postgresql://...``, ``mysql://...``, ``sqlite:///...``) every worker sends Optuna a
+heartbeat every ``--optuna-heartbeat`` seconds (default 60), and a trial whose worker died (no heartbeat for
+``--optuna-grace`` seconds, default twice the interval) is marked FAILED by the next worker and run again once
+(Optuna's ``RetryFailedTrialCallback``); rl_zoo3 itself would leave it RUNNING forever. When ``--algo frpo`` is given
+without ``--conf-file``, the hyperparameters come from the ``frpo.yml`` shipped in this package.
 """
 
 from __future__ import annotations
@@ -86,6 +90,52 @@ def register() -> None:
     hyperparams_opt.HYPERPARAMS_CONVERTER["frpo"] = convert_frpo_params
 
 
+#: Default seconds between a tuning worker's heartbeats to a database storage (Optuna's RDBStorage).
+OPTUNA_HEARTBEAT_INTERVAL = 60
+
+
+def _pop_flag(argv: list[str], name: str) -> str | None:
+    """Remove ``name VALUE`` (or ``name=VALUE``) from ``argv``; return the value (None if absent)."""
+    for i, arg in enumerate(argv):
+        if arg == name and i + 1 < len(argv):
+            value = argv[i + 1]
+            del argv[i : i + 2]
+            return value
+        if arg.startswith(name + "="):
+            del argv[i]
+            return arg.split("=", 1)[1]
+    return None
+
+
+def use_heartbeat_storage(interval: float, grace_period: float, max_retry: int = 1) -> None:
+    """
+    Make rl_zoo3's ``optuna.create_study`` open a database URL as an ``RDBStorage`` with a heartbeat, so a trial of a
+    dead worker ends FAILED (and is retried ``max_retry`` times) instead of staying RUNNING. Journal files and storage
+    objects are passed through.
+
+    :param interval: seconds between heartbeats
+    :param grace_period: seconds without a heartbeat after which a running trial counts as failed
+    :param max_retry: how many times a failed trial is enqueued again
+    """
+    optuna = optional_import("optuna", "zoo")
+    if getattr(optuna.create_study, "_sb3_frpo_heartbeat", False):
+        return
+    original = optuna.create_study
+
+    def create_study(*args: Any, storage: Any = None, **kwargs: Any) -> Any:
+        if isinstance(storage, str) and "://" in storage:
+            storage = optuna.storages.RDBStorage(
+                storage,
+                heartbeat_interval=interval,
+                grace_period=grace_period,
+                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=max_retry),
+            )
+        return original(*args, storage=storage, **kwargs)
+
+    create_study._sb3_frpo_heartbeat = True  # type: ignore[attr-defined]
+    optuna.create_study = create_study
+
+
 def _flag_value(argv: Sequence[str], *names: str) -> str | None:
     for i, arg in enumerate(argv):
         for name in names:
@@ -134,6 +184,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"usage: python -m sb3_frpo.zoo {{{','.join(scripts)}}} [rl_zoo3 arguments]", file=sys.stderr)
         return 2
     script, args = argv[0], argv[1:]
+    heartbeat = _pop_flag(args, "--optuna-heartbeat")
+    grace = _pop_flag(args, "--optuna-grace")
+    storage = _flag_value(args, "--storage")
+    if script == "train" and storage is not None and "://" in storage:
+        try:
+            interval = float(heartbeat) if heartbeat is not None else OPTUNA_HEARTBEAT_INTERVAL
+            grace_period = float(grace) if grace is not None else 2 * interval
+        except ValueError:
+            print(f"error: --optuna-heartbeat and --optuna-grace take seconds, got {heartbeat!r} and {grace!r}", file=sys.stderr)
+            return 2
+        if not (interval > 0 and grace_period > interval):
+            print(f"error: need --optuna-heartbeat > 0 and --optuna-grace > it, got {interval:g} and {grace_period:g}", file=sys.stderr)
+            return 2
+        use_heartbeat_storage(interval, grace_period)
+    elif heartbeat is not None or grace is not None:
+        print("error: --optuna-heartbeat/--optuna-grace apply to a database --storage (postgresql://...)", file=sys.stderr)
+        return 2
     register()
     algo = _flag_value(args, "--algo")
     if script == "train" and algo in ZOO_ALGOS:

@@ -26,7 +26,7 @@ KNOWN_IMPORT_NAMES = {
     "stable_baselines3": {"stable_baselines3"},
     "sb3_contrib": {"sb3_contrib"},
     "sbx_rl": {"sbx"},
-    "psycopg2_binary": {"psycopg2"},
+    "psycopg": {"psycopg"},
     "gymnasium_robotics": {"gymnasium_robotics"},
     "ale_py": {"ale_py"},
 }

@@ -261,6 +261,8 @@ class ValueNetwork(BaseModel):
     :param features_dim: Number of features
     :param activation_fn: Activation function
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param share_features_extractor: the features extractor is the actor's: V's loss does not train it (as SAC's
+        critic with a shared extractor)
     """
 
     def __init__(
@@ -272,13 +274,19 @@ class ValueNetwork(BaseModel):
         features_dim: int,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
+        share_features_extractor: bool = False,
     ):
-        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
+        self.share_features_extractor = share_features_extractor
         self.v_net = nn.Sequential(*create_mlp(features_dim, 1, net_arch, activation_fn))
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
         """:return: ``V(s)``, shape ``(B, 1)``"""
-        return self.v_net(self.extract_features(obs, self.features_extractor))
+        with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        return self.v_net(features)
 
 
 class BatchedLinear(nn.Module):
@@ -325,7 +333,8 @@ class FusedContinuousCritic(BaseModel):
     :param activation_fn: Activation function
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     :param n_critics: Number of critic networks
-    :param share_features_extractor: must be False (kept for the ContinuousCritic signature)
+    :param share_features_extractor: the features extractor is the actor's: the critic loss does not train it (as
+        SB3's ContinuousCritic)
     """
 
     def __init__(
@@ -340,10 +349,10 @@ class FusedContinuousCritic(BaseModel):
         n_critics: int = 2,
         share_features_extractor: bool = False,
     ):
-        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
-        if share_features_extractor:
-            raise ValueError("FusedContinuousCritic does not share its features extractor")
-        self.share_features_extractor = False
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
+        self.share_features_extractor = share_features_extractor
         self.n_critics = n_critics
         sizes = [features_dim + get_action_dim(self.action_space), *net_arch, 1]
         self.layers = nn.ModuleList(BatchedLinear(n_critics, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
@@ -351,7 +360,9 @@ class FusedContinuousCritic(BaseModel):
 
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
-        return self.q_values_of_input(th.cat([self.extract_features(obs, self.features_extractor), actions], dim=1))
+        with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        return self.q_values_of_input(th.cat([features, actions], dim=1))
 
     def q_values_of_input(self, x: th.Tensor) -> th.Tensor:
         """:param x: features and actions, concatenated, ``(B, F + d)``  :return: ``(B, n_critics)``"""
@@ -382,7 +393,7 @@ class FusedDiscreteCritic(BaseModel):
     :param activation_fn: Activation function
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     :param n_critics: Number of critic networks
-    :param share_features_extractor: must be False (kept for the critics' common signature)
+    :param share_features_extractor: the features extractor is the actor's: the critic loss does not train it
     """
 
     def __init__(
@@ -400,9 +411,7 @@ class FusedDiscreteCritic(BaseModel):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
-        if share_features_extractor:
-            raise ValueError("FusedDiscreteCritic does not share its features extractor")
-        self.share_features_extractor = False
+        self.share_features_extractor = share_features_extractor
         self.n_critics = n_critics
         sizes = [features_dim, *net_arch, int(action_space.n)]
         self.layers = nn.ModuleList(BatchedLinear(n_critics, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
@@ -410,7 +419,8 @@ class FusedDiscreteCritic(BaseModel):
 
     def q_all(self, obs: PyTorchObs) -> th.Tensor:
         """:return: every critic's ``Q(s, a)`` for every action, shape ``(B, n_critics, n_actions)``"""
-        x = self.extract_features(obs, self.features_extractor)
+        with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
+            x = self.extract_features(obs, self.features_extractor)
         h = x.unsqueeze(0).expand(self.n_critics, *x.shape)
         for i, layer in enumerate(self.layers):
             h = layer(h)
@@ -471,7 +481,8 @@ class FRPOPolicy(BasePolicy):
     """
     Policy class (actor, twin critics, value network and their targets) for FRPO and OfflineFRPO.
 
-    Each network has its own features extractor (as SAC's default), so the three losses touch disjoint parameters.
+    Each network has its own features extractor (as SAC's default) unless ``share_features_extractor=True``; either way
+    the three losses touch disjoint parameters (a shared extractor gets gradient from the actor's loss only).
 
     :param observation_space: Observation space
     :param action_space: Action space
@@ -489,6 +500,9 @@ class FRPOPolicy(BasePolicy):
     :param n_critics: Number of critic networks (the min over them is Eq. 32's ``min_i Q̂_i``)
     :param fused_critic: evaluate the critics as one batched MLP (:class:`FusedContinuousCritic`, faster, the same
         arithmetic) instead of SB3's ``ContinuousCritic``
+    :param share_features_extractor: the critics and V use the actor's features extractor (SAC's option; it halves
+        the image encoders' cost with ``CnnPolicy``): it is trained by the actor's loss only, the critic and value
+        parameter groups leave it out, and the target networks keep their own copy
     :param min_std: a floor on the learned ``σ`` (``None``: IQL's clip of ``log σ`` at -5)
     :param value_network: build V and its target (``False`` where the algorithm needs no V: FRPO with
         ``policy_actions="policy"``; then ``value_net`` and ``value_target`` are None)
@@ -520,6 +534,7 @@ class FRPOPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         fused_critic: bool = True,
+        share_features_extractor: bool = False,
         min_std: float | None = None,
         value_network: bool = True,
     ):
@@ -570,24 +585,30 @@ class FRPOPolicy(BasePolicy):
             self.actor_kwargs = dict(common, net_arch=actor_arch, log_std_init=log_std_init, fixed_std=fixed_std)
         if min_std is not None and not self.discrete:
             self.actor_kwargs["log_std_min"] = math.log(min_std)
-        self.critic_kwargs = dict(common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=False)
-        self.value_kwargs = dict(common, net_arch=value_arch)
+        self.share_features_extractor = share_features_extractor
+        self.critic_kwargs = dict(common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=share_features_extractor)
+        self.value_kwargs = dict(common, net_arch=value_arch, share_features_extractor=share_features_extractor)
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.actor = self.make_actor()
-        self.critic = self.make_critic()
-        self.critic_target = self.make_critic()
+        shared = self.actor.features_extractor if self.share_features_extractor else None
+        self.critic = self.make_critic(features_extractor=shared)
+        self.critic_target = self.make_critic(features_extractor=None)  # the targets keep their own extractor
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.value_net = self.make_value() if self.value_network else None
-        self.value_target = self.make_value() if self.value_network else None
+        self.value_net = self.make_value(features_extractor=shared) if self.value_network else None
+        self.value_target = self.make_value(features_extractor=None) if self.value_network else None
+
+        def own(net: nn.Module) -> list[nn.Parameter]:  # a shared extractor is the actor's to train (as SAC)
+            return [p for name, p in net.named_parameters() if not (shared is not None and "features_extractor" in name)]
+
         groups = [
             {"params": list(self.actor.parameters()), "name": "actor"},
-            {"params": list(self.critic.parameters()), "name": "critic"},
+            {"params": own(self.critic), "name": "critic"},
         ]
         if self.value_net is not None and self.value_target is not None:
             self.value_target.load_state_dict(self.value_net.state_dict())
-            groups.append({"params": list(self.value_net.parameters()), "name": "value"})
+            groups.append({"params": own(self.value_net), "name": "value"})
         try:
             self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
         except (RuntimeError, TypeError):
@@ -613,6 +634,7 @@ class FRPOPolicy(BasePolicy):
                 fixed_std=self.fixed_std,
                 n_critics=self.n_critics,
                 fused_critic=self.fused_critic,
+                share_features_extractor=self.share_features_extractor,
                 min_std=self.min_std,
                 value_network=self.value_network,
                 lr_schedule=self._dummy_schedule,
