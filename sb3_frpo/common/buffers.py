@@ -23,12 +23,14 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 
 __all__ = [
     "DictMonteCarloReplayBuffer",
     "DictMonteCarloReplayBufferSamples",
+    "HerMonteCarloReplayBuffer",
     "MonteCarloReplayBuffer",
     "MonteCarloReplayBufferSamples",
     "MonteCarloReturnsMixin",
@@ -370,3 +372,119 @@ class DictMonteCarloReplayBuffer(MonteCarloReturnsMixin, DictReplayBuffer):
             bootstrap_observations=obs_at(self.next_observations, bootstrap_inds, env_indices[rows]),
             returns_mask=self.to_torch(mask),
         )
+
+
+class HerMonteCarloReplayBuffer(HerReplayBuffer):
+    """
+    SB3's :class:`~stable_baselines3.HerReplayBuffer` whose samples also carry the Monte-Carlo return of Eq. (33)
+    *for the goal they are trained on*: a relabelled transition's return is recomputed over the rest of its stored
+    episode with the env's ``compute_reward`` for the new goal (a real one's uses the stored rewards).
+
+    For a batch whose sampled transitions lie ``m_i`` steps before their episode's end, one vectorized
+    ``compute_reward`` call evaluates the ``Σ_i m_i ≤ B·T`` relabelled rewards (T the episode length: 256 × 50 =
+    12 800 rows for FetchReach), so the cost grows with the episode length, not with the buffer. An episode that ended
+    by a time limit bootstraps from ``V̂(s_{T+1})`` with ``s_{T+1}``'s desired goal set to the sample's goal. Only
+    finished episodes are sampled (as SB3's HER does), so every return is known. FRPO selects this buffer when it is
+    given ``replay_buffer_class=HerReplayBuffer`` with ``policy_actions="replay"``.
+
+    :param gamma: discount of the returns; the other arguments are HerReplayBuffer's
+    """
+
+    def __init__(self, *args: Any, gamma: float = 0.99, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+        self.gamma = float(gamma)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictMonteCarloReplayBufferSamples:  # type: ignore[override]
+        is_valid = self.ep_length > 0
+        if not np.any(is_valid):
+            raise RuntimeError(
+                "Unable to sample before the end of the first episode: choose learning_starts above the env's "
+                "episode length"
+            )
+        flat = np.random.choice(np.flatnonzero(is_valid), size=batch_size, replace=True)
+        batch_inds, env_inds = np.unravel_index(flat, is_valid.shape)
+        obs = {key: arr[batch_inds, env_inds] for key, arr in self.observations.items()}
+        next_obs = {key: arr[batch_inds, env_inds] for key, arr in self.next_observations.items()}
+        goals = obs["desired_goal"].copy()
+        # The first her_ratio of the batch is relabelled with goals of the same episode (SB3's strategies)
+        n_virtual = int(self.her_ratio * batch_size)
+        if n_virtual:
+            goals[:n_virtual] = self._sample_goals(batch_inds[:n_virtual], env_inds[:n_virtual])
+        obs["desired_goal"] = goals
+        next_obs["desired_goal"] = goals
+        relabelled = np.arange(batch_size) < n_virtual
+        rewards, returns, rows, discounts, bootstrap = self._goal_returns(batch_inds, env_inds, goals, relabelled)
+
+        def to_torch_obs(d: dict[str, np.ndarray]) -> TensorDict:
+            normalized = self._normalize_obs(d, env)
+            assert isinstance(normalized, dict)
+            return {key: self.to_torch(arr) for key, arr in normalized.items()}
+
+        if env is not None and env.norm_reward:  # as MonteCarloReplayBuffer: the return is scaled like the rewards
+            returns = returns / np.sqrt(env.ret_rms.var + env.epsilon)
+        dones = self.dones[batch_inds, env_inds] * (1 - self.timeouts[batch_inds, env_inds])
+        return DictMonteCarloReplayBufferSamples(
+            observations=to_torch_obs(obs),
+            actions=self.to_torch(self.actions[batch_inds, env_inds]),
+            next_observations=to_torch_obs(next_obs),
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(self._normalize_reward(rewards.reshape(-1, 1), env)),
+            returns=self.to_torch(returns.astype(np.float32).reshape(-1, 1)),
+            bootstrap_rows=self.to_torch(rows),
+            bootstrap_discounts=self.to_torch(discounts.astype(np.float32).reshape(-1, 1)),
+            bootstrap_observations=to_torch_obs(bootstrap),
+            returns_mask=self.to_torch(np.ones((batch_size, 1), dtype=np.float32)),
+        )
+
+    def goal_returns(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, goals: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        The rewards and the Monte-Carlo returns (reward sums to the episode's end, before any bootstrap) of the
+        stored transitions ``(batch_inds, env_inds)`` when their episode pursues ``goals``, every reward from
+        ``compute_reward``.
+
+        :return: ``(rewards (B,), returns (B,))``
+        """
+        rewards, returns, *_ = self._goal_returns(batch_inds, env_inds, goals, np.ones(len(batch_inds), dtype=bool))
+        return rewards, returns
+
+    def _goal_returns(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, goals: np.ndarray, relabelled: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """
+        :return: ``(rewards (B,), returns (B,), bootstrap rows (K,), their γ^(T-t+1) (K,), their s_{T+1} (K rows))``
+        """
+        batch = len(batch_inds)
+        ep_start = self.ep_start[batch_inds, env_inds]
+        ep_length = self.ep_length[batch_inds, env_inds]
+        steps_left = ep_length - (batch_inds - ep_start) % self.buffer_size  # m_i ≥ 1, this step included
+        row = np.repeat(np.arange(batch), steps_left)  # one entry per (sample, remaining step)
+        offset = np.arange(len(row)) - np.repeat(np.cumsum(steps_left) - steps_left, steps_left)
+        pos = (batch_inds[row] + offset) % self.buffer_size
+        env_of = env_inds[row]
+        step_rewards = self.rewards[pos, env_of].astype(np.float64)
+        recompute = relabelled[row]
+        if recompute.any():
+            infos = (
+                list(self.infos[pos[recompute], env_of[recompute]]) if self.copy_info_dict else [{}] * int(recompute.sum())
+            )
+            assert self.env is not None, "HerMonteCarloReplayBuffer needs the VecEnv to compute rewards for new goals"
+            new = self.env.env_method(
+                "compute_reward",
+                self.next_observations["achieved_goal"][pos[recompute], env_of[recompute]],
+                goals[row[recompute]],
+                infos,
+                indices=[0],
+            )[0]
+            step_rewards[recompute] = np.asarray(new, dtype=np.float64).reshape(-1)
+        returns = np.bincount(row, weights=step_rewards * self.gamma**offset, minlength=batch)
+        rewards = step_rewards[offset == 0]
+        last = (ep_start + ep_length - 1) % self.buffer_size
+        truncated = self.timeouts[last, env_inds].astype(bool) & self.dones[last, env_inds].astype(bool)
+        rows = np.flatnonzero(truncated)
+        bootstrap = {key: arr[last[rows], env_inds[rows]].copy() for key, arr in self.next_observations.items()}
+        bootstrap["desired_goal"] = goals[rows]
+        return rewards.astype(np.float32), returns, rows, self.gamma ** steps_left[rows].astype(np.float64), bootstrap

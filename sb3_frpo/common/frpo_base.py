@@ -167,8 +167,8 @@ class FRPOBase(OffPolicyAlgorithm):
                 f"got {type(lambda_controller).__name__}"
             )
         self.lambda_controller = lambda_controller
-        # Saved with the model (as SB3 saves policy_class): load rebuilds the controller and restores its state_dict
-        self.lambda_controller_class = type(lambda_controller)
+        # What rebuilds the controller on load (as SB3 saves policy_class and policy_kwargs); its state_dict follows
+        self.lambda_controller_spec = (type(lambda_controller), lambda_controller.get_constructor_parameters())
         self.temperature = float(temperature)
         self.clip_margin = float(clip_margin)
         self.max_weight = None if max_weight is None else float(max_weight)
@@ -215,10 +215,11 @@ class FRPOBase(OffPolicyAlgorithm):
         self.value_target = self.policy.value_target
         # Which side of dom f* clips (Algorithm 1, line 10) and λ's sign (Sec. 3.5) are fixed by the divergence: once.
         self._clip_bounds = clip_bounds(self.divergence.domain, self.clip_margin)
-        if type(self.lambda_controller) is not self.lambda_controller_class:
-            # load: the saved controller's class, whose state (λ, hyperparameters) set_parameters restores next
-            self.lambda_controller = self.lambda_controller_class.__new__(self.lambda_controller_class)
-            LambdaController.__init__(self.lambda_controller)
+        controller_class, controller_kwargs = self.lambda_controller_spec
+        if type(self.lambda_controller) is not controller_class or (
+            self.lambda_controller.get_constructor_parameters() != controller_kwargs
+        ):  # load: the saved controller, whose state (λ) set_parameters restores next
+            self.lambda_controller = controller_class(**controller_kwargs)
         self.lambda_controller.setup(self.divergence, self.device)
         if getattr(self, "adv_running_var", None) is None:
             self.adv_running_var = th.ones((), device=self.device)
@@ -482,6 +483,11 @@ class FRPOBase(OffPolicyAlgorithm):
         if isinstance(self.actor, GaussianActor):
             self.logger.record("train/std", float(self.actor.get_std().detach().mean()))
         super().dump_logs()
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        # BaseAlgorithm.save, with the controller's class and arguments as they are now (load rebuilds it from them)
+        self.lambda_controller_spec = (type(self.lambda_controller), self.lambda_controller.get_constructor_parameters())
+        super().save(path, exclude, include)
 
     def _excluded_save_params(self) -> list[str]:
         return [

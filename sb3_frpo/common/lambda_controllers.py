@@ -7,12 +7,14 @@ Sec. 3.5. :class:`FixedLambda` keeps λ constant. A user's controller subclasses
 
 A controller holds λ (a 0-dim tensor on the model's device), its own hyperparameters, and the sign of the update,
 computed once from the divergence by :meth:`~LambdaController.setup`. The model reads everything from it (no copies)
-and saves it once, through its :meth:`~LambdaController.state_dict` (SB3's ``_get_torch_save_params`` path, as the
-policy is saved); the model pickles only the controller's class.
+and saves it the way SB3 saves a policy: the class and constructor arguments
+(:meth:`~LambdaController.get_constructor_parameters`) with the model's attributes, the state (λ) once, through
+:meth:`~LambdaController.state_dict` (SB3's ``_get_torch_save_params`` path).
 """
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -61,36 +63,38 @@ class LambdaController(ABC):
         :return: the new λ (also kept in :attr:`lambda_`)
         """
 
-    def state_dict(self) -> dict[str, Any]:
+    def get_constructor_parameters(self) -> dict[str, Any]:
         """
-        The controller's whole state, as the model saves it: λ (on the CPU) and every other attribute, which must be
-        a number, a string, a bool or None (a controller with other state overrides this and :meth:`load_state_dict`).
+        The arguments that rebuild this controller (what ``load`` calls its class with before restoring
+        :meth:`state_dict`): by default every ``__init__`` parameter, read from the attribute of the same name. A
+        controller that stores an argument under another name overrides this.
         """
-        state: dict[str, Any] = {}
-        for key, value in self.__dict__.items():
-            if isinstance(value, th.Tensor):
-                state[key] = value.detach().cpu().clone()
-            elif value is None or isinstance(value, (bool, int, float, str)):
-                state[key] = value
-            else:
+        params = {}
+        for name in list(inspect.signature(type(self).__init__).parameters)[1:]:
+            if not hasattr(self, name):
                 raise TypeError(
-                    f"{type(self).__name__}.{key} is a {type(value).__name__}; the default state_dict saves tensors, "
-                    "numbers and strings only: override state_dict and load_state_dict"
+                    f"{type(self).__name__} keeps its __init__ argument {name!r} under another name: override "
+                    "get_constructor_parameters() to return the arguments that rebuild it"
                 )
-        return state
+            params[name] = getattr(self, name)
+        return params
 
-    def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
+    def state_dict(self) -> dict[str, th.Tensor]:
+        """The controller's state, λ (on the CPU)."""
+        return {"lambda_": self.lambda_.detach().cpu().clone()}
+
+    def load_state_dict(self, state: dict[str, th.Tensor], strict: bool = True) -> None:
         """
         Restore :meth:`state_dict` (λ moves to the device λ is on now).
 
         :param state: a :meth:`state_dict`
-        :param strict: raise when ``state`` lacks λ
+        :param strict: raise when ``state`` has other keys than :meth:`state_dict`'s, or lacks one
         """
-        if strict and "lambda_" not in state:
-            raise KeyError(f"{type(self).__name__}.load_state_dict: the state has no 'lambda_' (keys: {sorted(state)})")
-        device = self.lambda_.device if isinstance(getattr(self, "lambda_", None), th.Tensor) else "cpu"
-        for key, value in state.items():
-            setattr(self, key, value.to(device) if isinstance(value, th.Tensor) else value)
+        expected = set(self.state_dict())
+        if strict and set(state) != expected:
+            raise KeyError(f"{type(self).__name__}.load_state_dict: expected keys {sorted(expected)}, got {sorted(state)}")
+        if "lambda_" in state:
+            self.lambda_ = state["lambda_"].to(self.lambda_.device)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(lambda_={float(self.lambda_):.4g})"
@@ -134,6 +138,9 @@ class FixedLambda(LambdaController):
 
     def __init__(self, value: float = 0.0):
         super().__init__(value)
+
+    def get_constructor_parameters(self) -> dict[str, Any]:
+        return {"value": self.lambda_init}
 
     def update(self, clip_ratio: th.Tensor) -> th.Tensor:
         return self.lambda_

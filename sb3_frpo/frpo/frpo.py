@@ -12,7 +12,14 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_frpo.common.buffers import DictMonteCarloReplayBuffer, MonteCarloReplayBuffer, MonteCarloReturnsMixin
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from sb3_frpo.common.buffers import (
+    DictMonteCarloReplayBuffer,
+    HerMonteCarloReplayBuffer,
+    MonteCarloReplayBuffer,
+    MonteCarloReturnsMixin,
+)
 from sb3_frpo.common.frpo_base import FRPOBase, Targets, base_arguments
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN, monte_carlo_value_loss
@@ -67,8 +74,10 @@ class FRPO(FRPOBase):
         like ``(5, "step")`` or ``(2, "episode")``.
     :param gradient_steps: How many gradient steps to do after each rollout (``-1``: as many as environment steps)
     :param action_noise: extra action noise (None by default; the Gaussian policy explores by itself)
-    :param replay_buffer_class: a subclass of :class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer` (or of the
-        Dict variant); selected automatically when ``None``
+    :param replay_buffer_class: with ``policy_actions="replay"``, a buffer that gives Monte-Carlo returns:
+        :class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer` or its Dict variant (selected automatically when
+        ``None``), or SB3's ``HerReplayBuffer`` (replaced by :class:`~sb3_frpo.common.buffers.HerMonteCarloReplayBuffer`,
+        which recomputes each relabelled goal's return); with ``policy_actions="policy"``, any SB3 replay buffer
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation
     :param optimize_memory_usage: store each observation once (SB3's memory-saving layout; the buffer keeps the
         terminal observations truncations bootstrap from in a side table). Not for Dict observations.
@@ -149,15 +158,18 @@ class FRPO(FRPOBase):
             self.policy_kwargs = {"value_network": False, **self.policy_kwargs}  # a copy: the user's dict is left alone
             super()._setup_model()
             return
-        # V regresses on Monte-Carlo returns (Eq. 33): the replay buffer must store them.
+        # V regresses on Monte-Carlo returns (Eq. 33): the replay buffer must give them.
         if self.replay_buffer_class is None:
             self.replay_buffer_class = (
                 DictMonteCarloReplayBuffer if isinstance(self.observation_space, spaces.Dict) else MonteCarloReplayBuffer
             )
-        elif not issubclass(self.replay_buffer_class, MonteCarloReturnsMixin):
+        elif self.replay_buffer_class is HerReplayBuffer:  # SB3's HER, with each goal's returns recomputed
+            self.replay_buffer_class = HerMonteCarloReplayBuffer
+        elif not issubclass(self.replay_buffer_class, (MonteCarloReturnsMixin, HerMonteCarloReplayBuffer)):
             raise TypeError(
-                f"FRPO needs a replay buffer that stores Monte-Carlo returns (Eq. 33): a subclass of "
-                f"MonteCarloReplayBuffer or DictMonteCarloReplayBuffer, got {self.replay_buffer_class.__name__}"
+                f"FRPO needs a replay buffer that gives Monte-Carlo returns (Eq. 33): MonteCarloReplayBuffer, "
+                f"DictMonteCarloReplayBuffer or HerReplayBuffer (or subclasses), got {self.replay_buffer_class.__name__}; "
+                "with policy_actions='policy' any SB3 replay buffer works"
             )
         self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
         super()._setup_model()
@@ -193,7 +205,11 @@ class FRPO(FRPOBase):
         # Mirrors OffPolicyAlgorithm._setup_learn, which resets the environment: the buffer's open episodes end
         # here, as truncations (a reset is one).
         buffer = self.replay_buffer
-        if buffer is None or not (reset_num_timesteps or self._last_obs is None) or not (buffer.full or buffer.pos > 0):
+        if (
+            not isinstance(buffer, MonteCarloReturnsMixin)
+            or not (reset_num_timesteps or self._last_obs is None)
+            or not (buffer.full or buffer.pos > 0)
+        ):
             return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         buffer.truncate_open_episodes()
         last = (buffer.pos - 1) % buffer.buffer_size
@@ -226,7 +242,7 @@ class FRPO(FRPOBase):
         self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
     ) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
-        if not isinstance(self.replay_buffer, MonteCarloReturnsMixin):
+        if self.policy_actions == "replay" and not isinstance(self.replay_buffer, (MonteCarloReturnsMixin, HerMonteCarloReplayBuffer)):
             raise TypeError(
                 f"{path!r} holds a {type(self.replay_buffer).__name__}, but FRPO needs a MonteCarloReplayBuffer "
                 "(saved by FRPO.save_replay_buffer); convert an SB3 buffer with sb3_frpo's dataset tools"
