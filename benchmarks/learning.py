@@ -48,8 +48,8 @@ from _common import append_csv, git_commit
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
-SANITY_FIELDS = ["commit", "divergence", "variant", "env", "seed", "step", "lambda", "clip_ratio", "weight_mean",
-                 "policy_divergence", "policy_std", "weight_ess", "temperature"]
+SANITY_FIELDS = ["commit", "divergence", "variant", "env", "seed", "step", "lambda", "clip_ratio", "weight_capped_ratio",
+                 "weight_mean", "policy_divergence", "policy_std", "weight_ess", "temperature"]
 
 
 def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
@@ -111,6 +111,7 @@ class EvalRecorder(BaseCallback):
         append_csv(self.a.sanity_csv, SANITY_FIELDS, dict(
             commit=self.commit, divergence=self.divergence, variant=self.a.variant, env=self.env_id, seed=self.seed,
             step=self.num_timesteps, **{"lambda": round(lam, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
+            weight_capped_ratio=round(float(w.capped_ratio), 4),
             weight_mean=round(weight_mean, 4), policy_divergence=round(div, 6),
             policy_std=round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else "",
             **extra,
@@ -228,8 +229,8 @@ def plot(csv_path: str, sanity_path: str) -> None:
     with open(sanity_path) as f:
         rows = list(csv.DictReader(f))
     for env_id in sorted({r["env"] for r in rows}):
-        fig, axes = plt.subplots(1, 5, figsize=(18, 3.4))
-        for key, ax in zip(["lambda", "clip_ratio", "weight_mean", "policy_divergence", "policy_std"], axes):
+        fig, axes = plt.subplots(1, 6, figsize=(21, 3.4))
+        for key, ax in zip(["lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "policy_divergence", "policy_std"], axes):
             for div, variant in sorted({(r["divergence"], r.get("variant") or "") for r in rows if r["env"] == env_id}):
                 sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div and (r.get("variant") or "") == variant]
                 for seed in sorted({r["seed"] for r in sel}):

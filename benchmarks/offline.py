@@ -14,6 +14,14 @@ On this 2-core machine (about 15 minutes):
 
     python benchmarks/offline.py --behaviour-steps 20000 --dataset-steps 20000 --gradient-steps 3000
 
+With the D4RL-strength datasets of ``benchmarks/offline_datasets.py`` (``--dataset-dir``), one learner and seed per
+process (``--learners``: ``frpo:<divergence>``, ``iql`` for d3rlpy's IQL, ``td3bc`` for d3rlpy's TD3+BC), an evaluation
+every ``--eval-every`` gradient steps into ``--curve-csv`` and the final one, with the run's wall time, into ``--csv``:
+
+    python benchmarks/offline.py --dataset-dir benchmarks/data/d4rl --datasets medium medium-expert \
+        --learners frpo:reverse_kl --seeds 0 --gradient-steps 100000 --eval-every 10000 --eval-episodes 10 \
+        --csv docs/results/offline_d4rl.csv --curve-csv docs/results/offline_d4rl_curves.csv
+
 The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/3 of expert):
 
     python benchmarks/offline.py --behaviour-steps 300000 --dataset-steps 1000000 --gradient-steps 1000000 \\
@@ -23,12 +31,14 @@ The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 
 import numpy as np
 import torch as th
 from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
 
 from _common import append_csv, d3rlpy_iql, d3rlpy_fit, git_commit
 from sb3_frpo import OfflineFRPO
@@ -44,7 +54,10 @@ from sb3_frpo.datasets import (
 )
 
 DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
-CSV_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s"]
+CSV_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s",
+              "wall_s", "frpo_kwargs"]
+CURVE_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "normalized_std",
+                "wall_s", "frpo_kwargs"]
 
 
 def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, Dataset]:
@@ -77,29 +90,87 @@ def add_expert(datasets: dict[str, Dataset], env_id: str, expert_path: str, data
     datasets["medium-expert"] = medium_expert(datasets["medium"], expert)
 
 
-def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
+class Curve:
+    """Evaluations every ``every`` gradient steps (deterministic, ``episodes`` episodes), as CSV rows."""
+
+    def __init__(self, args, kind: str, learner: str, seed: int, commit: str, frpo_kwargs: str = ""):
+        self.a, self.kind, self.learner, self.seed, self.commit, self.kwargs = args, kind, learner, seed, commit, frpo_kwargs
+        self.start = time.perf_counter()
+
+    def evaluate(self, policy, step: int) -> float:
+        result = evaluate_normalized(policy, self.a.env, n_episodes=self.a.eval_episodes, seed=self.seed + 100)
+        if self.a.curve_csv:
+            append_csv(self.a.curve_csv, CURVE_FIELDS, dict(
+                commit=self.commit, env=self.a.env, dataset=self.kind, learner=self.learner, seed=self.seed,
+                gradient_steps=step, normalized_score=round(result["normalized_mean"], 2),
+                normalized_std=round(result["normalized_std"], 2), wall_s=round(time.perf_counter() - self.start, 1),
+                frpo_kwargs=self.kwargs,
+            ))
+            print(f"{self.kind} {self.learner} seed {self.seed} step {step}: {result['normalized_mean']:.1f}", flush=True)
+        return result["normalized_mean"]
+
+
+class _EvalEvery(BaseCallback):
+    def __init__(self, curve: Curve, every: int):
+        super().__init__()
+        self.curve, self.every = curve, every
+
+    def _on_step(self) -> bool:
+        if self.every and self.num_timesteps % self.every == 0 and self.num_timesteps < self.locals["total_timesteps"]:
+            self.curve.evaluate(self.model, self.num_timesteps)
+        return True
+
+
+def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes: int, env_id: str,
+             curve: Curve | None = None, every: int = 0, extra: dict | None = None) -> tuple[float, float]:
     kwargs = dict(temperature=1.0 / 3.0) if divergence == "kl" else {}  # the paper: KL is IQL, τ = 1/3
+    kwargs.update(extra or {})
     model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=divergence, seed=seed, **kwargs)
     start = time.perf_counter()
-    model.learn(steps)
+    model.learn(steps, callback=_EvalEvery(curve, every) if curve else None)
     rate = steps / (time.perf_counter() - start)
+    if curve is not None:
+        return curve.evaluate(model, steps), rate
     return evaluate_normalized(model, env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
 
 
-def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
+class _Greedy:
+    def __init__(self, algo):
+        self.algo = algo
+
+    def predict(self, obs, deterministic=True):
+        return self.algo.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
+
+
+def run_d3rlpy(name: str, dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str,
+               curve: Curve | None = None, every: int = 0) -> tuple[float, float]:
+    """d3rlpy's IQL (``iql``) or TD3+BC (``td3bc``), 256x256, batch 256."""
     import d3rlpy
 
     d3rlpy.seed(seed)
-    iql, mdp = d3rlpy_iql(dataset, steps)
+    if name == "iql":
+        algo, mdp = d3rlpy_iql(dataset, steps)
+    else:
+        _, mdp = d3rlpy_iql(dataset, steps)  # the same MDPDataset
+        algo = d3rlpy.algos.TD3PlusBCConfig(
+            batch_size=256, alpha=2.5, observation_scaler=d3rlpy.preprocessing.StandardObservationScaler()
+        ).create(device="cpu:0")
+    callback = None
+    if curve is not None and every:
+        def callback(algo_, epoch, total_step):  # d3rlpy's epoch_callback
+            if total_step < steps:
+                curve.evaluate(_Greedy(algo_), total_step)
     start = time.perf_counter()
-    d3rlpy_fit(iql, mdp, steps)
+    algo.fit(mdp, n_steps=steps, n_steps_per_epoch=every or steps, show_progress=False, save_interval=10**9,
+             logger_adapter=d3rlpy.logging.NoopAdapterFactory(), epoch_callback=callback)
     rate = steps / (time.perf_counter() - start)
+    if curve is not None:
+        return curve.evaluate(_Greedy(algo), steps), rate
+    return evaluate_normalized(_Greedy(algo), env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
 
-    class Greedy:
-        def predict(self, obs, deterministic=True):
-            return iql.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
 
-    return evaluate_normalized(Greedy(), env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
+def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
+    return run_d3rlpy("iql", dataset, steps, seed, episodes, env_id)
 
 
 def summarize(csv_path: str) -> str:
@@ -138,6 +209,14 @@ def main() -> None:
     parser.add_argument("--expert", default=None, help="a saved SB3/FRPO model (.zip): adds expert and medium-expert")
     parser.add_argument("--csv", default=None, help="append one row per (dataset, learner, seed) to this CSV")
     parser.add_argument("--table-only", action="store_true", help="print the Markdown table of --csv and exit")
+    parser.add_argument("--dataset-dir", default=None,
+                        help="use the datasets of benchmarks/offline_datasets.py ({env}-{kind}.hdf5) instead of building small ones")
+    parser.add_argument("--learners", nargs="+", default=None,
+                        help="frpo:<divergence>, iql or td3bc (default: every --divergences and d3rlpy's IQL)")
+    parser.add_argument("--eval-every", type=int, default=0, help="evaluate every this many gradient steps (--curve-csv)")
+    parser.add_argument("--curve-csv", default=None, help="append the evaluations of --eval-every to this CSV")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--frpo-kwargs", default="{}", help="JSON dict of extra OfflineFRPO arguments (ablations)")
     args = parser.parse_args()
     if args.table_only:
         if not args.csv:
@@ -145,13 +224,16 @@ def main() -> None:
         print(summarize(args.csv), end="")
         return
     commit = git_commit()
+    th.set_num_threads(args.threads)
     needs_expert = [kind for kind in args.datasets if kind in ("expert", "medium-expert")]
-    if needs_expert and not args.expert:
-        parser.error(f"--datasets {needs_expert}: expert and medium-expert need --expert MODEL.zip")
-
-    datasets = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
-    if args.expert:
-        add_expert(datasets, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
+    if args.dataset_dir:
+        datasets = {kind: load_dataset(os.path.join(args.dataset_dir, f"{args.env}-{kind}.hdf5")) for kind in args.datasets}
+    else:
+        if needs_expert and not args.expert:
+            parser.error(f"--datasets {needs_expert}: expert and medium-expert need --expert MODEL.zip")
+        datasets = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
+        if args.expert:
+            add_expert(datasets, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
     missing = [kind for kind in args.datasets if kind not in datasets]
     if missing:
         parser.error(f"--datasets {missing} not available; built: {sorted(datasets)} (choose among them)")
@@ -167,20 +249,32 @@ def main() -> None:
         print(f"# {kind}: {len(ds)} transitions, {len(ret)} episodes, data normalized return {float(normalized_score(args.env, ret.mean())):.1f}")
     print("\n| dataset | learner | normalized score (mean ± std over seeds) | gradient steps/s |")
     print("|---|---|---|---|")
+    learner_ids = args.learners or [f"frpo:{d}" for d in args.divergences] + ([] if args.no_d3rlpy else ["iql"])
+    names = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
+    extra = json.loads(args.frpo_kwargs)
     for kind in args.datasets:
-        learners = [(f"OfflineFRPO {d}", lambda ds, s, d=d: run_frpo(ds, d, args.gradient_steps, s, args.eval_episodes, args.env)) for d in args.divergences]
-        if not args.no_d3rlpy:
-            learners.append(("d3rlpy IQL", lambda ds, s: run_d3rlpy_iql(ds, args.gradient_steps, s, args.eval_episodes, args.env)))
-        for name, run in learners:
+        for learner_id in learner_ids:
+            name = f"OfflineFRPO {learner_id.split(':', 1)[1]}" if learner_id.startswith("frpo:") else names[learner_id]
             scores, rates = [], []
             for seed in args.seeds:
-                score, rate = run(datasets[kind], seed)
+                start = time.perf_counter()
+                kwargs_label = args.frpo_kwargs if learner_id.startswith("frpo:") and extra else ""
+                curve = Curve(args, kind, name, seed, commit, kwargs_label) if args.curve_csv else None
+                if learner_id.startswith("frpo:"):
+                    score, rate = run_frpo(datasets[kind], learner_id.split(":", 1)[1], args.gradient_steps, seed,
+                                           args.eval_episodes, args.env, curve, args.eval_every, extra)
+                elif learner_id in names:
+                    score, rate = run_d3rlpy(learner_id, datasets[kind], args.gradient_steps, seed, args.eval_episodes,
+                                             args.env, curve, args.eval_every)
+                else:
+                    parser.error(f"unknown learner {learner_id!r}; choose frpo:<divergence>, iql or td3bc")
                 scores.append(score)
                 rates.append(rate)
                 if args.csv:
                     append_csv(args.csv, CSV_FIELDS, dict(commit=commit, env=args.env, dataset=kind, learner=name, seed=seed,
                                               gradient_steps=args.gradient_steps, normalized_score=round(score, 2),
-                                              gradient_steps_per_s=round(rate, 1)))
+                                              gradient_steps_per_s=round(rate, 1),
+                                              wall_s=round(time.perf_counter() - start, 1), frpo_kwargs=kwargs_label))
             print(f"| {kind} | {name} | {np.mean(scores):.1f} ± {np.std(scores):.1f} | {np.mean(rates):.1f} |", flush=True)
 
 

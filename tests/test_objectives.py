@@ -115,3 +115,30 @@ def test_running_variance():
     assert float(var) == pytest.approx(9.0) and float(count) == 1.0
     var, count = update_running_variance(var, count, batch, 0.1)  # then an EMA with the larger of 1/(n+1), rate
     assert float(var) == pytest.approx(9.0 + 0.5 * (1.0 - 9.0))
+
+
+@pytest.mark.parametrize("name, cap, expected", [("reverse_kl", 20.0, 1 / 20), ("neyman", 20.0, 1 / (2 * 20.0**2)),
+                                                 ("hellinger", 100.0, 2 / 10.0)])
+def test_matching_clip_margin_puts_the_clip_at_the_cap(name, cap, expected):
+    from sb3_frpo.common.objectives import clip_bounds, matching_clip_margin
+
+    div = get_divergence(name)
+    eps = matching_clip_margin(div, cap)
+    assert eps == pytest.approx(expected, rel=1e-6)
+    upper = clip_bounds(div.domain, eps)[1]
+    assert float(div.conjugate_prime(th.tensor(upper, dtype=th.float64))) == pytest.approx(cap, rel=1e-6)
+    with pytest.raises(ValueError, match="no upper domain bound"):
+        matching_clip_margin(get_divergence("pearson"), cap)
+
+
+def test_auto_clip_margin_counts_the_capped_samples_in_c():
+    """With clip_margin='auto' every weight at the cap is a clipped sample, so C of Eq. (31) sees them."""
+    from sb3_frpo import FRPO
+
+    adv = th.linspace(-3, 3, 1001)
+    for name in ("reverse_kl", "neyman", "hellinger"):
+        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=name, clip_margin="auto", max_weight=20.0)
+        w = regression_weights(adv, 0.0, 0.3, model.divergence, model.clip_margin, 20.0, bounds=model._clip_bounds)
+        assert float(w.capped_ratio) <= float(w.clip_ratio) + 1e-3  # nothing capped that C does not count
+    with pytest.raises(ValueError, match="positive number or 'auto'"):
+        FRPO("MlpPolicy", "Pendulum-v1", clip_margin="tight")

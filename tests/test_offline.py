@@ -140,3 +140,10 @@ def test_online_model_buffer_as_dataset(tmp_path):
     model = OfflineFRPO("MlpPolicy", None, dataset=str(tmp_path / "buffer.pkl"), **SMALL)
     assert len(model.dataset) == 300
     model.learn(10)
+
+
+def test_temperature_defaults_follow_the_paper():
+    data = collect("Pendulum-v1", "random", 300, seed=0)
+    assert OfflineFRPO("MlpPolicy", None, dataset=data, divergence="kl").temperature == pytest.approx(1 / 3)
+    assert OfflineFRPO("MlpPolicy", None, dataset=data, divergence="reverse_kl").temperature == pytest.approx(1 / 15)
+    assert OfflineFRPO("MlpPolicy", None, dataset=data, divergence="kl", temperature=0.5).temperature == 0.5

@@ -28,11 +28,13 @@ from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 
 from sb3_frpo.common.lambda_controllers import ClipRatioController, LambdaController
 from sb3_frpo.common.objectives import (
+    DEFAULT_CLIP_MARGIN,
     PerStateWeights,
     Weights,
     advantage,
     clip_bounds,
     critic_loss,
+    matching_clip_margin,
     per_state_weights,
     q_target,
     regression_weights,
@@ -134,7 +136,7 @@ class FRPOBase(OffPolicyAlgorithm):
         lambda_lr: float,
         lambda_init: float,
         lambda_controller: LambdaController | None,
-        clip_margin: float,
+        clip_margin: float | str,
         max_weight: float | None,
         advantage_normalization: str,
         target_update_interval: int,
@@ -152,9 +154,14 @@ class FRPOBase(OffPolicyAlgorithm):
             raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
         self.divergence = get_divergence(divergence)
         check_finite_scalar("temperature", temperature, 0.0)
-        check_finite_scalar("clip_margin", clip_margin, 0.0)
         if max_weight is not None:
             check_finite_scalar("max_weight", max_weight, 0.0)
+        if clip_margin == "auto":  # ours: the clip at an upper bound and the weight cap at the same weight
+            upper = self.divergence.domain[1] != float("inf")
+            clip_margin = matching_clip_margin(self.divergence, max_weight) if upper and max_weight else DEFAULT_CLIP_MARGIN
+        elif isinstance(clip_margin, str):
+            raise ValueError(f"clip_margin must be a positive number or 'auto', got {clip_margin!r}")
+        check_finite_scalar("clip_margin", clip_margin, 0.0)
         if advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
             raise ValueError(
                 f"unknown advantage_normalization {advantage_normalization!r}; choose one of {list(ADVANTAGE_NORMALIZATIONS)}"

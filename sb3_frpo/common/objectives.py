@@ -47,6 +47,23 @@ def advantage(q_target_values: th.Tensor, values: th.Tensor) -> th.Tensor:
     return q_target_values.min(dim=1, keepdim=True).values - values  # Eq. (32)
 
 
+def matching_clip_margin(divergence: Divergence, max_weight: float) -> float:
+    """
+    The clip margin ε at which the clip of an upper-bounded domain and the weight cap agree (ours, docs/objective.md):
+    ``(f*)'(h - ε) = max_weight``, i.e. ``ε = h - f'(max_weight)`` (``f'`` inverts ``(f*)'``). Then the clipping ratio
+    C of Eq. (31) counts exactly the samples at the top weight. Reverse KL: ``1/max_weight``; Neyman:
+    ``1/(2·max_weight²)``; Hellinger: ``2/√max_weight``.
+
+    :param divergence: a divergence whose domain has a finite upper bound h
+    :param max_weight: the weight cap, above ``(f*)'(0) = 1``
+    :raises ValueError: for a domain without an upper bound (nothing clips there at the top)
+    """
+    high = divergence.domain[1]
+    if high == float("inf"):
+        raise ValueError(f"{divergence!r} has no upper domain bound: its clip margin does not meet the weight cap")
+    return float(high - divergence.f_prime(th.tensor(float(max_weight), dtype=th.float64)))
+
+
 def clip_bounds(domain: tuple[float, float], clip_margin: float) -> tuple[float | None, float | None]:
     """
     Where Algorithm 1, line 10 clips ``y``: ``(lower, upper)``, ``None`` on a side that does not clip.

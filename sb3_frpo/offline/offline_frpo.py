@@ -20,7 +20,7 @@ from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import DEFAULT_CLIP_MARGIN, IQL_MAX_WEIGHT, advantage, expectile_loss
 from sb3_frpo.common.utils import check_action_space, check_finite_scalar
 from sb3_frpo.datasets.core import Dataset, DatasetError, load_dataset
-from sb3_frpo.divergences import Divergence
+from sb3_frpo.divergences import KL, Divergence, get_divergence
 from sb3_frpo.frpo.policies import FRPOPolicy
 
 SelfOfflineFRPO = TypeVar("SelfOfflineFRPO", bound="OfflineFRPO")
@@ -30,6 +30,9 @@ ACTION_CLIP = 1.0 - 1e-5
 #: IQL's locomotion reward scaling: rewards · 1000 / (max episode return - min episode return).
 IQL_RETURN_RANGE = 1000.0
 REWARD_SCALINGS = ("iql", "none")
+#: The paper's offline temperatures: 1/15 (Sec. 4.2), and 1/3 for KL, IQL's inverse temperature β = 3.
+OFFLINE_TEMPERATURE = 1.0 / 15.0
+KL_TEMPERATURE = 1.0 / 3.0
 ACTOR_LR_SCHEDULES = ("cosine", "constant")
 
 
@@ -112,7 +115,7 @@ class OfflineFRPO(FRPOBase):
     3. the critics on ``r + γ(1 - terminal)V̂(s')`` (Eq. 34), then Polyak updates of Q̂ and V̂;
     4. the policy by the f-weighted log-likelihood of the dataset actions (Eq. 27).
 
-    With ``divergence="kl"`` and ``temperature=1/3`` this is IQL's policy extraction ``exp(3·A)``. What IQL does that
+    With ``divergence="kl"`` (whose τ defaults to 1/3) this is IQL's policy extraction ``exp(3·A)``. What IQL does that
     the paper does not mention is an argument, IQL's choice by default:
 
     - ``reward_scaling="iql"``: rewards · 1000 / (max - min episode return), IQL's locomotion rule (``"none"`` or a
@@ -135,7 +138,8 @@ class OfflineFRPO(FRPOBase):
     :param tau: Polyak coefficient of the target networks (0.005, IQL's)
     :param gamma: the discount factor
     :param divergence: the f-divergence; ``"reverse_kl"`` by default (the paper's offline pick, Table 3)
-    :param temperature: τ > 0; the paper uses 1/15 offline (1/3 for KL, IQL's)
+    :param temperature: τ > 0; ``None`` (default) takes the paper's offline values: 1/3 for KL (IQL's β = 3, the
+        paper's KL row) and 1/15 for every other divergence
     :param target_clip_ratio: C_target in (0, 1); the paper uses 0.15
     :param lambda_lr: β of Eq. (31)
     :param lambda_init: initial λ
@@ -168,7 +172,7 @@ class OfflineFRPO(FRPOBase):
         tau: float = 0.005,
         gamma: float = 0.99,
         divergence: str | float | Divergence = "reverse_kl",
-        temperature: float = 1.0 / 15.0,
+        temperature: float | None = None,
         target_clip_ratio: float = 0.15,
         lambda_lr: float = 0.1,
         lambda_init: float = 0.0,
@@ -189,6 +193,8 @@ class OfflineFRPO(FRPOBase):
         compile_update: bool = False,
         _init_setup_model: bool = True,
     ):
+        if temperature is None:  # the paper fixes τ per divergence offline: KL is IQL (β = 3), the others 1/15
+            temperature = KL_TEMPERATURE if get_divergence(divergence) == KL() else OFFLINE_TEMPERATURE
         check_finite_scalar("expectile", expectile, 0.0, 1.0)
         if isinstance(reward_scaling, str):
             if reward_scaling not in REWARD_SCALINGS:
