@@ -20,6 +20,7 @@ machine noise hits all of them alike; the median is reported.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
@@ -203,25 +204,54 @@ def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile
     return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15, max_name_column_width=45)
 
 
+#: Learners of the env-steps benchmark: FRPO variants by their constructor arguments, SB3's and SBX's SAC and TD3.
+FRPO_VARIANTS = {
+    "frpo": {},
+    "frpo+compile": {"compile_update": True},
+    "frpo+bf16": {"precision": "bf16"},
+    "frpo+compile+bf16": {"compile_update": True, "precision": "bf16"},
+    "frpo+policy": {"policy_actions": "policy"},
+    "frpo+policy+bf16": {"policy_actions": "policy", "precision": "bf16"},
+    "frpo+policy+compile+bf16": {"policy_actions": "policy", "compile_update": True, "precision": "bf16"},
+}
+BASELINES = ("sac", "td3", "sbx-sac", "sbx-td3")
+
+
+def learner_class(algo: str):
+    """The class behind ``algo``, or None (with a message) for an SBX learner when sbx-rl is not installed."""
+    if algo in FRPO_VARIANTS:
+        return FRPO
+    if algo in ("sac", "td3"):
+        return {"sac": SAC, "td3": TD3}[algo]
+    try:
+        import sbx
+    except ImportError:
+        print(f"# {algo}: skipped, sbx-rl is not installed (pip install -e '.[benchmarks]')")
+        return None
+    return {"sbx-sac": sbx.SAC, "sbx-td3": sbx.TD3}[algo]
+
+
 def measure(
     algo: str, env_id: str, steps: int, learning_starts: int, batch_size: int, net: list[int], seed: int, device: str,
     gradient_steps: int = 1,
-) -> float:
+) -> float | None:
+    cls = learner_class(algo)
+    if cls is None:
+        return None
     common = dict(
         learning_starts=learning_starts,
         batch_size=batch_size,
         train_freq=1,
         gradient_steps=gradient_steps,
         buffer_size=steps + learning_starts + 10,
-        policy_kwargs=dict(net_arch=net),
+        policy_kwargs=dict(net_arch=list(net)),  # a fresh dict per learner: SB3 writes use_sde into the one it gets
         seed=seed,
-        device=device,
         verbose=0,
     )
-    cls = {"frpo": FRPO, "frpo+compile": FRPO, "sac": SAC, "td3": TD3}[algo]
-    extra = {"compile_update": True} if algo == "frpo+compile" else {}
-    model = cls("MlpPolicy", env_id, **common, **extra)
-    # Not timed: the random warm-up steps and the first gradient step (where compile_update compiles).
+    if not algo.startswith("sbx"):
+        common["device"] = device
+    model = cls("MlpPolicy", env_id, **common, **FRPO_VARIANTS.get(algo, {}))
+    # Not timed: the random warm-up steps and the first gradient step (where compile_update compiles, JAX jits).
     model.learn(learning_starts + 1)
     timer = _Timer(0)
     model.learn(steps, callback=timer, reset_num_timesteps=False)
@@ -229,6 +259,28 @@ def measure(
         th.cuda.synchronize()
     elapsed = time.perf_counter() - timer.t0
     return (model.num_timesteps - timer.steps_at_t0) / elapsed
+
+
+def policy_mode_costs(env_id: str, net: list[int], device: str, samples: list[int], rounds: int = 3, n: int = 50
+                      ) -> dict[str, list[float]]:
+    """ms per gradient step of FRPO's own ``train`` in the replay mode and with ``policy_actions="policy"`` at each
+    ``n_policy_samples``, float32 and bf16, rounds alternating."""
+    learners = {"replay": {}, "replay bf16": {"precision": "bf16"}}
+    for n_samples in samples:
+        learners[f"policy N={n_samples}"] = {"policy_actions": "policy", "n_policy_samples": n_samples}
+        learners[f"policy N={n_samples} bf16"] = {"policy_actions": "policy", "n_policy_samples": n_samples, "precision": "bf16"}
+    models = {}
+    for name, extra in learners.items():
+        models[name] = FRPO("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
+                            policy_kwargs={"net_arch": list(net)}, **extra)
+        models[name].learn(1001)
+    times: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(rounds):
+        for name, model in models.items():
+            start = time.perf_counter()
+            model.train(n, 256)
+            times[name].append((time.perf_counter() - start) / n * 1000)
+    return times
 
 
 def main() -> None:
@@ -239,8 +291,12 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--net", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--algos", nargs="+", default=["frpo", "frpo+compile", "sac", "td3"],
-                        help="frpo+compile is FRPO(compile_update=True)")
+    parser.add_argument("--algos", nargs="+", default=["frpo", "frpo+compile", "sac", "td3", "sbx-sac", "sbx-td3"],
+                        choices=[*FRPO_VARIANTS, *BASELINES],
+                        help="frpo+compile is FRPO(compile_update=True), +bf16 precision='bf16', +policy "
+                             "policy_actions='policy'; sbx-* are SBX's JAX learners (skipped without sbx-rl)")
+    parser.add_argument("--policy-samples", type=int, nargs="*", default=[],
+                        help="also time the policy-actions mode per gradient step with these n_policy_samples")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--gradient-steps", type=int, default=1)
@@ -256,6 +312,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
+        if args.threads == 1:  # JAX (SBX): one XLA CPU thread as well
+            os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     if args.profile:
         print(f"# {args.env}, net {args.net}, batch 256, device {args.device}, torch {th.__version__} "
               f"({th.get_num_threads()} threads)")
@@ -274,9 +332,10 @@ def main() -> None:
         f"{args.steps} timed steps after {args.learning_starts}, {args.repeats} rounds, device {args.device}, "
         f"torch {th.__version__} ({th.get_num_threads()} threads), {platform.processor() or platform.machine()}"
     )
-    results: dict[str, list[float]] = {algo: [] for algo in args.algos}
+    algos = [algo for algo in args.algos if learner_class(algo) is not None]
+    results: dict[str, list[float]] = {algo: [] for algo in algos}
     for round_ in range(args.repeats):
-        for algo in args.algos:
+        for algo in algos:
             sps = measure(
                 algo, args.env, args.steps, args.learning_starts, args.batch_size, args.net, round_, args.device, args.gradient_steps
             )
@@ -288,10 +347,17 @@ def main() -> None:
     print("|---|---|---|")
     for algo, value in med.items():
         print(f"| {algo} | {value:.1f} | {', '.join(f'{v:.1f}' for v in results[algo])} |")
-    for frpo, label in (("frpo", "FRPO"), ("frpo+compile", "FRPO(compile_update=True)")):
-        for other in ("sac", "td3"):
-            if frpo in med and other in med:
-                print(f"{label}/{other.upper()} = {med[frpo] / med[other]:.2f}")
+    print()
+    for frpo in (a for a in med if a in FRPO_VARIANTS):
+        print(", ".join(f"{frpo}/{other} = {med[frpo] / med[other]:.2f}" for other in BASELINES if other in med))
+    if args.policy_samples:
+        times = policy_mode_costs(args.env, args.net, args.device, args.policy_samples)
+        print("\n| FRPO gradient step | ms (median) | / replay mode | rounds |")
+        print("|---|---|---|---|")
+        replay = statistics.median(times["replay"])
+        for name, values in times.items():
+            print(f"| {name} | {statistics.median(values):.2f} | {statistics.median(values) / replay:.2f} | "
+                  f"{', '.join(f'{v:.2f}' for v in values)} |", flush=True)
 
     import gymnasium as gym
 
@@ -322,7 +388,6 @@ def main() -> None:
             print(f"{name}/d3rlpy IQL = {med[name] / med['d3rlpy IQL']:.2f}")
 
     if args.memory:
-        import os
         import subprocess
         import sys
 

@@ -138,3 +138,42 @@ def test_fast_update_equals_plain_reference(divergence, compile_update):
     for fused, plain in ((model.critic, ref.q), (model.critic_target, ref.q_target)):
         for i, net in enumerate(unfuse(fused)):
             assert th.allclose(flat(net.parameters()), flat(plain[i].parameters()), atol=1e-5)
+
+
+BF16_LOSS_RTOL = 5e-2  # bfloat16 keeps 8 mantissa bits: ~0.4% per product, a few % on a loss
+BF16_PARAM_ATOL = 3e-3  # 5 Adam steps of lr 3e-4 move a weight by at most 1.5e-3: bf16 may differ by twice that
+
+
+def step_losses(model: FRPO, batch_size: int, rng: tuple) -> dict[str, float]:
+    """The statistics of one step of ``model.train`` taken from the random state ``rng`` (numpy, torch)."""
+    np.random.set_state(rng[0])
+    th.set_rng_state(rng[1])
+    model._train_stats.reset()
+    model.train(1, batch_size)
+    return model._train_stats.read()
+
+
+@pytest.mark.parametrize("policy_actions", ["replay", "policy"])
+def test_bf16_steps_stay_within_tolerance_of_float32(policy_actions):
+    """precision='bf16' (matrix products in bfloat16, float32 weights and losses) against float32 from the same state
+    on the same batches: losses within 5% at every step of 5, every parameter within 3e-3 after them."""
+    from sb3_frpo.common.utils import native_bf16
+
+    if not native_bf16(th.device("cpu")):
+        pytest.skip("this CPU has no native bfloat16 (precision='bf16' falls back to float32 here)")
+    kwargs = dict(learning_starts=200, batch_size=64, buffer_size=1000, policy_kwargs=dict(net_arch=[64, 64]), seed=0,
+                  policy_actions=policy_actions)
+    fp32 = FRPO("MlpPolicy", "Pendulum-v1", **kwargs)
+    fp32.learn(300)
+    bf16 = copy.deepcopy(fp32)
+    bf16.precision = "bf16"
+    bf16._autocast_dtype = th.bfloat16
+    keys = ("value_loss", "critic_loss", "actor_loss") if policy_actions == "replay" else ("critic_loss", "actor_loss")
+    for step in range(5):
+        rng = (np.random.get_state(), th.get_rng_state())
+        loss32, loss16 = step_losses(fp32, 64, rng), step_losses(bf16, 64, rng)
+        for key in keys:
+            assert loss16[key] == pytest.approx(loss32[key], rel=BF16_LOSS_RTOL, abs=1e-3), (step, key)
+    for p32, p16 in zip(fp32.policy.parameters(), bf16.policy.parameters()):
+        assert th.allclose(p32, p16, atol=BF16_PARAM_ATOL)
+    assert not th.equal(flat(fp32.actor.parameters()), flat(bf16.actor.parameters()))  # bf16 did run

@@ -42,7 +42,7 @@ from sb3_frpo.common.objectives import (
     weighted_log_likelihood_loss,
 )
 from sb3_frpo.common.train_stats import TrainStats
-from sb3_frpo.common.utils import check_action_space, check_finite_scalar
+from sb3_frpo.common.utils import PRECISIONS, check_action_space, check_finite_scalar, resolve_precision
 from sb3_frpo.divergences import Divergence, get_divergence
 from sb3_frpo.frpo.policies import (
     CategoricalActor,
@@ -146,6 +146,7 @@ class FRPOBase(OffPolicyAlgorithm):
         n_policy_samples: int = 8,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
+        precision: str = "float32",
         **off_policy_kwargs: Any,
     ):
         if not isinstance(compile_update, bool):
@@ -196,6 +197,9 @@ class FRPOBase(OffPolicyAlgorithm):
         self.n_policy_samples = n_policy_samples
         self.target_divergence = target_divergence
         self.std_trust_region = std_trust_region
+        if precision not in PRECISIONS:
+            raise ValueError(f"unknown precision {precision!r}; choose one of {list(PRECISIONS)}")
+        self.precision = precision
         super().__init__(
             policy,
             env,
@@ -239,6 +243,8 @@ class FRPOBase(OffPolicyAlgorithm):
             self.log_std_multiplier = th.zeros((), device=self.device)
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
+        # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
+        self._autocast_dtype = th.bfloat16 if resolve_precision(self.precision, self.device, type(self).__name__) == "bf16" else None
         online = [net for net in (self.critic, self.value_net) if net is not None]
         targets = [net for net in (self.critic_target, self.value_target) if net is not None]
         self._online_params = [p for net in online for p in net.parameters()]
@@ -275,10 +281,12 @@ class FRPOBase(OffPolicyAlgorithm):
         losses = self._compiled_losses if self.compile_update else self._losses
 
         n_before = self._n_updates
+        mixed = th.autocast(self.device.type, dtype=self._autocast_dtype or th.float32, enabled=self._autocast_dtype is not None)
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
-            targets = self._targets(data)
-            loss, stats = losses(data.observations, data.actions, data.rewards, data.dones, targets)  # lines 8-13, 15
+            with mixed:  # the networks return float32: every loss and target is formed in float32
+                targets = self._targets(data)
+                loss, stats = losses(data.observations, data.actions, data.rewards, data.dones, targets)  # lines 8-13, 15
             # Lines 12, 13 and 15 in one step: the losses touch disjoint parameters and their targets carry no
             # gradient, so one backward of their sum gives each network exactly its own loss's gradient.
             self.policy.optimizer.zero_grad(set_to_none=True)
@@ -510,6 +518,7 @@ class FRPOBase(OffPolicyAlgorithm):
             "_online_params",
             "_target_params",
             "_compiled_losses",
+            "_autocast_dtype",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -11,7 +11,10 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs
 
-__all__ = ["check_action_space", "check_finite_scalar", "concat_obs", "optional_import"]
+__all__ = ["PRECISIONS", "check_action_space", "check_finite_scalar", "concat_obs", "optional_import", "resolve_precision"]
+
+#: ``precision`` values: float32 everywhere, or bfloat16 matrix products (float32 weights, optimizer state and losses).
+PRECISIONS = ("float32", "bf16")
 
 
 def optional_import(module: str, extra: str) -> ModuleType:
@@ -75,3 +78,33 @@ def concat_obs(first: PyTorchObs, second: PyTorchObs) -> PyTorchObs:
         return {key: th.cat([first[key], second[key]], dim=0) for key in first}
     assert isinstance(second, th.Tensor)
     return th.cat([first, second], dim=0)
+
+
+def native_bf16(device: th.device) -> bool:
+    """Whether ``device`` computes bfloat16 matrix products natively (AVX512-BF16 or AMX on a CPU; CUDA's check)."""
+    if device.type == "cuda":
+        return bool(th.cuda.is_bf16_supported())
+    if device.type == "cpu":
+        amx = getattr(th.cpu, "_is_amx_tile_supported", lambda: False)
+        avx512_bf16 = getattr(th.cpu, "_is_avx512_bf16_supported", lambda: False)
+        return bool(amx() or avx512_bf16())
+    return False
+
+
+def resolve_precision(precision: str, device: th.device, algo: str) -> str:
+    """
+    Check ``precision`` and fall back to float32, with a warning that says why, where ``device`` has no native
+    bfloat16 (emulated bfloat16 would be slower than float32, not faster).
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r} for {algo}; choose one of {list(PRECISIONS)}")
+    if precision == "bf16" and not native_bf16(device):
+        import warnings
+
+        warnings.warn(
+            f"{algo}(precision='bf16'): {device} has no native bfloat16 (AVX512-BF16/AMX, or a CUDA device that "
+            "supports it), so it computes in float32",
+            stacklevel=3,
+        )
+        return "float32"
+    return precision

@@ -148,6 +148,7 @@ class FRPO(FRPOBase):
         n_policy_samples: int = 8,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
+        precision: str = "float32",
         _init_setup_model: bool = True,
     ):
         super().__init__(**base_arguments(locals()))

@@ -140,7 +140,7 @@ class GaussianActor(BasePolicy):
         :return: ``(mean, log σ)``, shapes ``(B, d)`` and ``(d,)``
         """
         features = self.extract_features(obs, self.features_extractor)
-        mean = th.tanh(self.mu(self.latent_pi(features)))
+        mean = th.tanh(self.mu(self.latent_pi(features)).float())  # float32 under bfloat16 autocast too
         log_std = self.log_std
         if self.fixed_std is None:
             log_std = log_std.clamp(self.log_std_min, self.log_std_max)
@@ -231,7 +231,7 @@ class CategoricalActor(BasePolicy):
 
     def logits(self, obs: PyTorchObs) -> th.Tensor:
         """:return: the logits of every action, shape ``(B, n_actions)``"""
-        return self.action_logits(self.latent_pi(self.extract_features(obs, self.features_extractor)))
+        return self.action_logits(self.latent_pi(self.extract_features(obs, self.features_extractor))).float()
 
     def log_prob(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """
@@ -286,7 +286,7 @@ class ValueNetwork(BaseModel):
         """:return: ``V(s)``, shape ``(B, 1)``"""
         with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        return self.v_net(features)
+        return self.v_net(features).float()
 
 
 class BatchedLinear(nn.Module):
@@ -371,7 +371,7 @@ class FusedContinuousCritic(BaseModel):
             h = layer(h)
             if i < len(self.layers) - 1:
                 h = self.activation(h)
-        return h.squeeze(-1).t()
+        return h.squeeze(-1).t().float()
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         return tuple(self.q_values(obs, actions).split(1, dim=1))
@@ -426,7 +426,7 @@ class FusedDiscreteCritic(BaseModel):
             h = layer(h)
             if i < len(self.layers) - 1:
                 h = self.activation(h)
-        return h.transpose(0, 1)
+        return h.transpose(0, 1).float()
 
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:param actions: indices ``(B, 1)``  :return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
@@ -441,7 +441,7 @@ def critic_q_values(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) -> t
     """``(B, n_critics)`` Q values of a fused (continuous or discrete) or an SB3 critic."""
     if isinstance(critic, (FusedContinuousCritic, FusedDiscreteCritic)):
         return critic.q_values(obs, actions)
-    return th.cat(critic(obs, actions), dim=1)
+    return th.cat(critic(obs, actions), dim=1).float()
 
 
 def critic_q_values_n(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
@@ -459,7 +459,7 @@ def critic_q_values_n(critic: nn.Module, obs: PyTorchObs, actions: th.Tensor) ->
     if isinstance(critic, FusedContinuousCritic):
         q = critic.q_values_of_input(x)
     else:
-        q = th.cat([q_net(x) for q_net in critic.q_networks], dim=1)
+        q = th.cat([q_net(x) for q_net in critic.q_networks], dim=1).float()
     return q.reshape(b, n, -1)
 
 

@@ -191,6 +191,7 @@ class OfflineFRPO(FRPOBase):
         seed: int | None = None,
         device: th.device | str = "auto",
         compile_update: bool = False,
+        precision: str = "float32",
         _init_setup_model: bool = True,
     ):
         if temperature is None:  # the paper fixes τ per divergence offline: KL is IQL (β = 3), the others 1/15
