@@ -348,8 +348,10 @@ def main() -> None:
     for algo, value in med.items():
         print(f"| {algo} | {value:.1f} | {', '.join(f'{v:.1f}' for v in results[algo])} |")
     print()
+    labels = {"frpo": "FRPO", "frpo+compile": "FRPO(compile_update=True)"}
     for frpo in (a for a in med if a in FRPO_VARIANTS):
-        print(", ".join(f"{frpo}/{other} = {med[frpo] / med[other]:.2f}" for other in BASELINES if other in med))
+        label = labels.get(frpo, frpo)
+        print(", ".join(f"{label}/{other.upper()} = {med[frpo] / med[other]:.2f}" for other in BASELINES if other in med))
     if args.policy_samples:
         times = policy_mode_costs(args.env, args.net, args.device, args.policy_samples)
         print("\n| FRPO gradient step | ms (median) | / replay mode | rounds |")
