@@ -1,0 +1,71 @@
+"""
+The paper's mode (``policy_actions="replay"``) stays bit for bit what a reference commit computes: the same short
+trainings (Pendulum-v1, three divergences, both buffer layouts) run in a git worktree of ``--against`` and in this
+tree, and every parameter, λ and the advantage scale must be identical (``torch.equal``), not just close.
+
+    python benchmarks/replay_identity.py --against 2892970
+
+(2892970 is the last commit before the redesign of issue 14: this script proves the redesign and the modes added
+after it left Algorithm 1's arithmetic alone.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+
+RUN = r"""
+import sys, torch as th
+th.set_num_threads(1)
+from sb3_frpo import FRPO
+states = {}
+for divergence in ("pearson", "neyman", "kl"):
+    for memory in (False, True):
+        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence, learning_starts=100, buffer_size=3000, seed=0,
+                     optimize_memory_usage=memory, policy_kwargs=dict(net_arch=[64, 64]))
+        model.learn(600)
+        state = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        state["lambda"] = model.lambda_controller.lambda_.clone()
+        state["adv_running_var"] = model.adv_running_var.clone()
+        states[f"{divergence}, optimize_memory_usage={memory}"] = state
+th.save(states, sys.argv[1])
+"""
+
+
+def train(tree: str, out: str) -> None:
+    env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS="1")
+    subprocess.run([sys.executable, "-c", RUN, out], cwd=tree, env=env, check=True, capture_output=True, text=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--against", default="2892970", help="the reference commit")
+    args = parser.parse_args()
+    import torch as th
+
+    root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, check=True).stdout.strip()
+    with tempfile.TemporaryDirectory() as tmp:
+        reference = os.path.join(tmp, "reference")
+        subprocess.run(["git", "worktree", "add", "--detach", reference, args.against], cwd=root, check=True,
+                       capture_output=True)
+        try:
+            train(reference, os.path.join(tmp, "reference.pt"))
+            train(root, os.path.join(tmp, "here.pt"))
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", reference], cwd=root, check=False, capture_output=True)
+        before, after = th.load(os.path.join(tmp, "reference.pt")), th.load(os.path.join(tmp, "here.pt"))
+    different = []
+    for run, state in before.items():
+        names = sorted(set(state) | set(after[run]))
+        bad = [n for n in names if n not in state or n not in after[run] or not th.equal(state[n], after[run][n])]
+        print(f"{run}: {len(names)} tensors, {'identical' if not bad else 'DIFFERENT: ' + ', '.join(bad)}")
+        different += bad
+    if different:
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
