@@ -98,3 +98,13 @@ def test_throughput_prints_the_ratios():
     out = run_script("throughput.py", "--env", "Pendulum-v1", "--steps", "30", "--learning-starts", "100", "--repeats", "1",
                      "--algos", "frpo", "sac", "td3")
     assert "FRPO/SAC = " in out and "FRPO/TD3 = " in out and "| 256 |" in out
+
+
+@pytest.mark.slow
+def test_replay_mode_is_bit_for_bit_the_pre_redesign_one():
+    """policy_actions='replay' computes what commit 2892970 (before issue 14's redesign) computed, to the bit."""
+    known = subprocess.run(["git", "cat-file", "-e", "2892970^{commit}"], cwd=ROOT, capture_output=True, check=False)
+    if known.returncode != 0:
+        pytest.skip("this checkout has no git history with commit 2892970")
+    out = run_script("replay_identity.py", "--against", "2892970")
+    assert out.count("identical") == 6 and "DIFFERENT" not in out
