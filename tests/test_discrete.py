@@ -159,3 +159,14 @@ def test_offline_on_discrete_data_and_the_dataset_tools(tmp_path):
     arrays["actions"][123] = 0.5
     with pytest.raises(DatasetError, match=r"row 123 = 0.5 is not an action"):
         Dataset.from_arrays(arrays, action_space=spaces.Discrete(2))
+
+
+@pytest.mark.parametrize("policy_actions", ["replay", "policy"])
+def test_multi_input_policy_with_discrete_actions(policy_actions):
+    from stable_baselines3.common.envs import BitFlippingEnv
+
+    env = BitFlippingEnv(n_bits=4, max_steps=4)  # Dict observations, Discrete(4) actions
+    model = FRPO("MultiInputPolicy", env, policy_actions=policy_actions, seed=0, **SMALL)
+    model.learn(150)
+    action, _ = model.predict(env.reset()[0], deterministic=True)
+    assert action.shape == () and 0 <= int(action) < 4
