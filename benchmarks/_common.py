@@ -11,10 +11,14 @@ import numpy as np
 
 
 def git_commit() -> str:
-    """The short commit of the code that runs, ``+dirty`` when tracked files differ from it."""
+    """
+    The short commit of the code that runs, ``+dirty`` when tracked files other than the result files
+    (``docs/results/``, which the benchmarks append to while they run) differ from it.
+    """
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=False)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs/results"],
+                               capture_output=True, text=True, check=False)
         return out.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
