@@ -71,8 +71,9 @@ class EvalRecorder(BaseCallback):
     def __init__(self, args, algo: str, divergence: str, env_id: str, seed: int, commit: str):
         super().__init__()
         self.a, self.algo, self.divergence, self.env_id, self.seed, self.commit = args, algo, divergence, env_id, seed, commit
-        self.eval_env = Monitor(gym.make(env_id))
-        self.eval_env.reset(seed=10_000 + seed)
+        self.eval_env = make_env(env_id, seed=10_000 + seed, training=False)
+        if not is_atari(env_id):
+            self.eval_env.reset(seed=10_000 + seed)
         self.start = time.perf_counter()
         self.old_actor = None
 
@@ -145,17 +146,37 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
     return kwargs
 
 
+def is_atari(env_id: str) -> bool:
+    return "NoFrameskip" in env_id or env_id.startswith("ALE/")
+
+
+def make_env(env_id: str, seed: int, training: bool = True):
+    """The env as its id names it; an ALE game as the RL Zoo makes one (AtariWrapper, 4 stacked frames; the
+    evaluation env keeps the unclipped rewards, which Monitor reports)."""
+    if not is_atari(env_id):
+        return env_id if training else Monitor(gym.make(env_id))
+    import ale_py
+    from stable_baselines3.common.env_util import make_atari_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    gym.register_envs(ale_py)
+    return VecFrameStack(make_atari_env(env_id, n_envs=1, seed=seed), n_stack=4)
+
+
 def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -> None:
     common = dict(seed=seed, learning_starts=args.learning_starts, verbose=0)
+    policy = "CnnPolicy" if is_atari(env_id) else "MlpPolicy"
+    env = make_env(env_id, seed)
     if algo == "frpo":
-        model = FRPO("MlpPolicy", env_id, divergence=divergence, **common, **json.loads(args.frpo_kwargs))
+        model = FRPO(policy, env, divergence=divergence, **common, **json.loads(args.frpo_kwargs))
     elif algo in ZOO_BASELINES:
         from sb3_contrib import QRDQN
         from stable_baselines3 import DQN
 
-        model = {"dqn": DQN, "qrdqn": QRDQN}[algo]("MlpPolicy", env_id, seed=seed, verbose=0, **zoo_hyperparameters(algo, env_id))
+        kwargs = {**zoo_hyperparameters(algo, env_id), **json.loads(args.baseline_kwargs)}
+        model = {"dqn": DQN, "qrdqn": QRDQN}[algo](policy, env, seed=seed, verbose=0, **kwargs)
     else:
-        model = {"sac": SAC, "td3": TD3}[algo]("MlpPolicy", env_id, **common)
+        model = {"sac": SAC, "td3": TD3}[algo](policy, env, **common)
     model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))
     if args.save_dir:
         # the trained agents double as behaviour/expert policies for the offline datasets (benchmarks/offline.py)
@@ -262,6 +283,8 @@ def main() -> None:
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
+    parser.add_argument("--baseline-kwargs", default="{}",
+                        help="JSON dict of arguments that replace the zoo's for DQN/QR-DQN (say why on the results page)")
     parser.add_argument("--variant", default="", help="label of the FRPO variant in the CSVs (e.g. 'policy')")
     parser.add_argument("--frpo-kwargs", default="{}",
                         help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "

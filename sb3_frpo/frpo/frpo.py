@@ -157,6 +157,10 @@ class FRPO(FRPOBase):
         if self.policy_actions == "policy":
             # No V and no Monte-Carlo returns in this mode: any SB3 replay buffer works (HerReplayBuffer too).
             self.policy_kwargs = {"value_network": False, **self.policy_kwargs}  # a copy: the user's dict is left alone
+            if self.replay_buffer_class is None and self.optimize_memory_usage:
+                # SB3's ReplayBuffer refuses its memory-saving layout with time-limit handling; this one keeps both
+                self.replay_buffer_class = MonteCarloReplayBuffer
+                self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
             super()._setup_model()
             return
         # V regresses on Monte-Carlo returns (Eq. 33): the replay buffer must give them.
