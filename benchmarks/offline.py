@@ -40,7 +40,7 @@ import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from _common import append_csv, d3rlpy_iql, d3rlpy_fit, git_commit
+from _common import append_csv, d3rlpy_iql, git_commit
 from sb3_frpo import OfflineFRPO
 from sb3_frpo.datasets import (
     Dataset,

@@ -9,6 +9,7 @@ import pytest
 from stable_baselines3 import SAC
 
 from sb3_frpo import FRPO
+from sb3_frpo.common.buffers import MonteCarloReplayBuffer
 from sb3_frpo.datasets import (
     Dataset,
     DatasetError,
@@ -26,7 +27,6 @@ from sb3_frpo.datasets import (
     save_npz,
     to_replay_buffer,
 )
-from sb3_frpo.common.buffers import MonteCarloReplayBuffer
 
 
 @pytest.fixture(autouse=True)

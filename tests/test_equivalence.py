@@ -13,6 +13,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
 from sb3_frpo import FRPO
+from sb3_frpo.common.frpo_base import ADVANTAGE_EMA_RATE
 from sb3_frpo.common.objectives import (
     advantage,
     critic_loss,
@@ -23,7 +24,6 @@ from sb3_frpo.common.objectives import (
     update_running_variance,
     weighted_log_likelihood_loss,
 )
-from sb3_frpo.common.frpo_base import ADVANTAGE_EMA_RATE
 from sb3_frpo.frpo.policies import FusedContinuousCritic
 
 

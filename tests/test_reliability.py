@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 
 from sb3_frpo import FRPO
 from sb3_frpo.common.checkpoints import atomic_write, latest_checkpoint
-from sb3_frpo.common.train_stats import NonFiniteTrainingError
 from sb3_frpo.common.objectives import lambda_update, regression_weights
+from sb3_frpo.common.train_stats import NonFiniteTrainingError
 from sb3_frpo.divergences import AlphaDivergence, get_divergence
 
 NAMES = ["kl", "reverse_kl", "pearson", "neyman", "hellinger"]

@@ -213,7 +213,6 @@ class FRPOBase(OffPolicyAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
-
     def _setup_model(self) -> None:
         check_action_space(self.action_space, type(self).__name__, self.supported_action_spaces)
         if isinstance(self.action_space, spaces.Discrete) and self.std_trust_region is not None:
@@ -271,7 +270,6 @@ class FRPOBase(OffPolicyAlgorithm):
     def lambda_init(self) -> float:
         """The controller's initial λ."""
         return self.lambda_controller.lambda_init
-
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
@@ -442,7 +440,6 @@ class FRPOBase(OffPolicyAlgorithm):
         """V's loss (Algorithm 1, line 12); each algorithm defines its own (Eq. 33 online, Eq. 35 offline)."""
         raise NotImplementedError
 
-
     def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""
         with th.no_grad():
@@ -482,7 +479,6 @@ class FRPOBase(OffPolicyAlgorithm):
             if update:
                 self.lambda_controller.update(weights.clip_ratio)  # Eq. (31)
         return advantages, weights
-
 
     @classmethod
     def _wrap_env(cls, env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> Any:  # type: ignore[override]

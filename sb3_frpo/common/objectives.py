@@ -319,7 +319,6 @@ def per_state_weights(
         y_one = float(divergence.f_prime(th.ones((), dtype=th.float64)))
         u = adv / tau
 
-
         def weights_at(lam: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
             """The weights at ``λ(s) = τ·lam`` (lam in units of τ)."""
             y, clipped = clip_to_bounds(u - lam, bounds)  # Algorithm 1, line 10

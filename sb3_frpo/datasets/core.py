@@ -105,7 +105,6 @@ class Dataset:
     env_id: str | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
-
     @classmethod
     def from_arrays(
         cls,
@@ -220,7 +219,6 @@ class Dataset:
             raise DatasetError(f"{source}: no transition is left once those without a next observation are dropped")
         dataset.check_spaces(observation_space, action_space, source=source)
         return dataset
-
 
     def __len__(self) -> int:
         return len(self.observations)

@@ -11,7 +11,6 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_frpo.common.buffers import (
@@ -197,7 +196,6 @@ class FRPO(FRPOBase):
     def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
         """Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33)."""
         return monte_carlo_value_loss(values, targets.value_targets, targets.value_mask)  # Eq. (33)
-
 
     def _setup_learn(
         self,

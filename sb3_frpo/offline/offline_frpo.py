@@ -223,7 +223,6 @@ class OfflineFRPO(FRPOBase):
                 raise ValueError("OfflineFRPO needs a dataset (or an env) to know its observation and action spaces")
             self._setup_model()
 
-
     def _read_dataset(self, source: Any) -> Dataset:
         dataset = load_dataset(source, env=self.env)
         if self.env is None:
@@ -285,7 +284,6 @@ class OfflineFRPO(FRPOBase):
         """Algorithm 1, line 12 (offline): V by the expectile loss on ``min_i Q̂_i(s, a) - V(s)``, Eq. (35)."""
         return expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
 
-
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         # Mirrors BaseAlgorithm._update_learning_rate (every group at the schedule's lr, logged as train/learning_rate),
         # then sets the actor's group on IQL's cosine decay over the training budget (optax.cosine_decay_schedule).
@@ -297,7 +295,6 @@ class OfflineFRPO(FRPOBase):
             if group.get("name") == "actor":
                 group["lr"] = lr
         self.logger.record("train/actor_learning_rate", lr)
-
 
     def _setup_learn(
         self,
