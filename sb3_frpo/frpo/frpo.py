@@ -90,7 +90,9 @@ class FRPO(FRPOBase):
     :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController` called at every
         gradient step with C; when given, ``target_clip_ratio``, ``lambda_lr`` and ``lambda_init`` are not used.
         Defaults to :class:`~sb3_frpo.common.lambda_controllers.ClipRatioController` (Eq. 31).
-    :param clip_margin: ε > 0 below an upper domain bound (see above)
+    :param clip_margin: ε > 0 below an upper domain bound (see above), or ``"auto"``: the ε at which the clipped
+        weight equals ``max_weight`` (:func:`~sb3_frpo.common.objectives.matching_clip_margin`), so C counts the
+        capped samples
     :param max_weight: cap on the regression weight (``None``: no cap); AWR's 20 by default
     :param advantage_normalization: ``"running_std"`` (default), ``"batch_std"`` or ``"none"`` (see above)
     :param target_update_interval: update the target networks every ``target_update_interval`` gradient steps
@@ -104,6 +106,22 @@ class FRPO(FRPOBase):
     :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
         ``torch.compile`` (the same arithmetic; compiled on the first gradient step, which then takes tens of seconds;
         see docs/performance.md for what it buys). Off by default.
+    :param policy_actions: where the policy step's actions come from. ``"replay"`` (default): the replayed actions,
+        Algorithm 1 as above. ``"policy"`` (ours, docs/objective.md): actions of the current policy at each replayed
+        state — ``n_policy_samples`` samples for Box actions, every action for Discrete ones —, weighted by Eq. (22)
+        with λ(s) solved exactly per state (no scalar λ, no Eq. 31), the policy fitted by Eq. (27) on them, and the
+        critics evaluating the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no
+        Monte-Carlo return, so any SB3 replay buffer works (``HerReplayBuffer`` too)
+    :param n_policy_samples: actions sampled per state with ``policy_actions="policy"`` (Box actions), at least 2
+    :param target_divergence: with ``policy_actions="policy"``, read Eq. (19) in its constrained form: τ (starting at
+        ``temperature``) takes a dual step after every gradient step so that the batch's ``D_f(π*‖π_k)`` stays near
+        this ε (MPO's E-step for any f). ``None``: τ stays fixed
+    :param std_trust_region: with ``policy_actions="policy"``, hold the learned σ within this KL of its lagged
+        average (MPO's decoupled covariance bound, with a dual multiplier). ``None``: no trust region. A floor on σ is
+        ``policy_kwargs=dict(min_std=...)``
+    :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's matrix products in bfloat16
+        (``torch.autocast``; weights, optimizer state and losses stay float32), where the CPU (AVX512-BF16/AMX) or GPU
+        has native bfloat16; elsewhere float32, with a warning
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 

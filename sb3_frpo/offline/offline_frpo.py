@@ -145,7 +145,8 @@ class OfflineFRPO(FRPOBase):
     :param lambda_init: initial λ
     :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController`; Eq. (31) by default
     :param expectile: ρ of Eq. (35) in (0, 1); 0.7 as IQL
-    :param clip_margin: ε > 0 below an upper domain bound
+    :param clip_margin: ε > 0 below an upper domain bound, or ``"auto"`` (the ε at which the clipped weight equals
+        ``max_weight``)
     :param max_weight: cap on the regression weight (None: no cap)
     :param advantage_normalization: ``"none"`` (default), ``"batch_std"`` or ``"running_std"``
     :param reward_scaling: ``"iql"``, ``"none"`` or a positive factor
@@ -159,6 +160,7 @@ class OfflineFRPO(FRPOBase):
     :param device: Device (cpu, cuda, ...)
     :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
         ``torch.compile`` (the same arithmetic; the first gradient step compiles, tens of seconds). Off by default.
+    :param precision: ``"float32"`` (default) or ``"bf16"`` (matrix products in bfloat16, see FRPO)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
