@@ -192,7 +192,9 @@ class FRPOBase(OffPolicyAlgorithm):
                 if policy_actions != "policy":
                     raise ValueError(f"{name} controls the per-state policy step: it needs policy_actions='policy'")
         if policy_actions == "policy" and max_weight is not None and max_weight < 1.0:
-            raise ValueError(f"max_weight must be at least 1 with policy_actions='policy' (the weights average 1), got {max_weight!r}")
+            raise ValueError(
+                f"max_weight must be at least 1 with policy_actions='policy' (the weights average 1), got {max_weight!r}"
+            )
         self.policy_actions = policy_actions
         self.n_policy_samples = n_policy_samples
         self.target_divergence = target_divergence
@@ -243,7 +245,8 @@ class FRPOBase(OffPolicyAlgorithm):
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
         # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
-        self._autocast_dtype = th.bfloat16 if resolve_precision(self.precision, self.device, type(self).__name__) == "bf16" else None
+        bf16 = resolve_precision(self.precision, self.device, type(self).__name__) == "bf16"
+        self._autocast_dtype = th.bfloat16 if bf16 else None
         online = [net for net in (self.critic, self.value_net) if net is not None]
         targets = [net for net in (self.critic_target, self.value_target) if net is not None]
         self._online_params = [p for net in online for p in net.parameters()]
@@ -279,7 +282,8 @@ class FRPOBase(OffPolicyAlgorithm):
         losses = self._compiled_losses if self.compile_update else self._losses
 
         n_before = self._n_updates
-        mixed = th.autocast(self.device.type, dtype=self._autocast_dtype or th.float32, enabled=self._autocast_dtype is not None)
+        dtype = self._autocast_dtype
+        mixed = th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
             with mixed:  # the networks return float32: every loss and target is formed in float32
@@ -416,7 +420,9 @@ class FRPOBase(OffPolicyAlgorithm):
             self.log_std_reference = ref + STD_REFERENCE_RATE * (log_std.detach() - ref)
         return th.exp(self.log_std_multiplier) * kl
 
-    def _per_state_weights(self, advantages: th.Tensor, probs: th.Tensor | None = None, update: bool = True) -> PerStateWeights:
+    def _per_state_weights(
+        self, advantages: th.Tensor, probs: th.Tensor | None = None, update: bool = True
+    ) -> PerStateWeights:
         """
         The weights of the per-state step on ``(B, N)`` advantages, with the advantage scaling of
         ``advantage_normalization``; with ``target_divergence`` set, τ then takes one dual step toward
@@ -520,4 +526,5 @@ class FRPOBase(OffPolicyAlgorithm):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
         state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
-        return state_dicts, ["adv_running_var", "adv_update_count", "log_temperature", "log_std_reference", "log_std_multiplier"]
+        torch_variables = ["adv_running_var", "adv_update_count", "log_temperature", "log_std_reference", "log_std_multiplier"]
+        return state_dicts, torch_variables

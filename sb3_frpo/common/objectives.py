@@ -293,8 +293,8 @@ def per_state_weights(
     λ(s) has a closed form for KL, ``λ(s) = τ log Σ_i p_i e^(A_i/τ)`` (used when the cap cannot bind, so that
     ``w = N·softmax(A/τ)`` for samples), and for Pearson after sorting (the sparsemax threshold); for the others the sum
     is monotone in λ and is solved by a batched bisection on ``[min_i A_i, max_i A_i] - τ·f'(1)`` (``n_iterations``
-    halvings, in the advantages' dtype), after which each state's weights are divided by their ``Σ_i p_i w_i`` so the constraint holds
-    to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the bound itself below) is
+    halvings, in the advantages' dtype), after which each state's weights are divided by their ``Σ_i p_i w_i``
+    so the constraint holds to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the bound itself below) is
     the same as in :func:`regression_weights`. No step synchronizes with the host.
 
     :param advantages: ``A(s, a_i)``, shape ``(B, N)`` (detached inside; any per-state shift cancels in λ(s))

@@ -263,7 +263,8 @@ class FRPO(FRPOBase):
         self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
     ) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
-        if self.policy_actions == "replay" and not isinstance(self.replay_buffer, (MonteCarloReturnsMixin, HerMonteCarloReplayBuffer)):
+        with_returns = (MonteCarloReturnsMixin, HerMonteCarloReplayBuffer)
+        if self.policy_actions == "replay" and not isinstance(self.replay_buffer, with_returns):
             raise TypeError(
                 f"{path!r} holds a {type(self.replay_buffer).__name__}, but FRPO needs a MonteCarloReplayBuffer "
                 "(saved by FRPO.save_replay_buffer); convert an SB3 buffer with sb3_frpo's dataset tools"

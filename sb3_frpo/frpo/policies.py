@@ -508,8 +508,8 @@ class FRPOPolicy(BasePolicy):
         ``policy_actions="policy"``; then ``value_net`` and ``value_target`` are None)
 
     All parameters are trained by one optimizer (``policy.optimizer``) with three parameter groups, ``actor``,
-    ``critic`` and ``value`` (when V is built) in that order: Adam is per-parameter, so this is the arithmetic of three optimizers in a
-    single (fused, where torch supports it) step. ``optimizer_kwargs`` default to ``fused=True`` for Adam.
+    ``critic`` and ``value`` (when V is built) in that order: Adam is per-parameter, so this is the arithmetic of
+    three optimizers in a single (fused, where torch supports it) step. ``optimizer_kwargs`` default to ``fused=True`` for Adam.
     """
 
     actor: GaussianActor | CategoricalActor
@@ -586,7 +586,9 @@ class FRPOPolicy(BasePolicy):
         if min_std is not None and not self.discrete:
             self.actor_kwargs["log_std_min"] = math.log(min_std)
         self.share_features_extractor = share_features_extractor
-        self.critic_kwargs = dict(common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=share_features_extractor)
+        self.critic_kwargs = dict(
+            common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=share_features_extractor
+        )
         self.value_kwargs = dict(common, net_arch=value_arch, share_features_extractor=share_features_extractor)
         self._build(lr_schedule)
 
