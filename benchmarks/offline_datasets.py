@@ -69,6 +69,7 @@ def main() -> None:
     parser.add_argument("--summary", default=os.path.join("docs", "results", "offline_datasets.md"))
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
+    commit = git_commit()  # the code that runs (read now: the build takes a while)
     checkpoint = lambda step: os.path.join(args.behaviour_dir, f"{args.env}-sac-seed{args.seed}-{step}.zip")  # noqa: E731
     medium = collect(args.env, load_policy(checkpoint(args.medium_step), "sac"), args.steps, seed=1, kind="medium")
     expert = collect(args.env, load_policy(checkpoint(args.expert_step), "sac"), args.steps, seed=2, kind="expert")
@@ -81,7 +82,7 @@ def main() -> None:
         "medium-expert": medium_expert(medium, expert),
     }
     lines = [
-        f"Built at commit {git_commit()} by `python benchmarks/offline_datasets.py --env {args.env} --seed {args.seed} "
+        f"Built at commit {commit} by `python benchmarks/offline_datasets.py --env {args.env} --seed {args.seed} "
         f"--medium-step {args.medium_step} --expert-step {args.expert_step} --steps {args.steps}` from the behaviour "
         f"run of `benchmarks/behaviour.py` (SAC, seed {args.seed}); normalized with D4RL's hopper references.",
         "",
