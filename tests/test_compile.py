@@ -41,3 +41,22 @@ def test_offline_compiled_steps_equal_eager_steps(tmp_path):
     assert loaded.compile_update is True and loaded._compiled_losses is None
     obs = data.observations[:5]
     assert np.allclose(loaded.predict(obs, deterministic=True)[0], compiled.predict(obs, deterministic=True)[0])
+
+
+@pytest.mark.parametrize("env_id", ["Pendulum-v1", "CartPole-v1"])
+def test_policy_mode_compiles_into_one_graph_and_equals_eager(env_id):
+    """The per-state step (bisection included) compiles without a graph break and does the eager arithmetic (with
+    inductor drawing its random numbers as eager does: by default its own generator samples other actions)."""
+    from torch._dynamo.utils import counters
+    from torch._inductor import config as inductor_config
+
+    kwargs = dict(policy_actions="policy", learning_starts=40, seed=0, **SMALL)
+    eager = FRPO("MlpPolicy", env_id, divergence="neyman", **kwargs)
+    eager.learn(60)
+    counters.clear()
+    compiled = FRPO("MlpPolicy", env_id, divergence="neyman", compile_update=True, **kwargs)
+    with inductor_config.patch(fallback_random=True):
+        compiled.learn(60)
+    assert compiled._compiled_losses is not None
+    assert sum(counters["graph_break"].values()) == 0, dict(counters["graph_break"])
+    assert th.allclose(flat(compiled), flat(eager), atol=1e-4)

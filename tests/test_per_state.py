@@ -89,7 +89,7 @@ def test_weights_are_monotone_in_the_advantage(divergence_name):
 def test_extreme_advantages_and_ties_stay_finite(divergence_name, scale):
     adv = th.tensor([[1.0, -1.0, 0.0, 1.0], [0.5, 0.5, 0.5, 0.5], [1.0, -1.0, -1.0, -1.0]]) * scale
     out = per_state_weights(adv, get_divergence(divergence_name), 1.0, max_weight=20.0)
-    for value in out:
+    for value in (out.weights, *out.extras):
         assert th.isfinite(value).all()
     assert th.allclose(out.weights.mean(-1), th.ones(3), atol=TOL)
     assert th.allclose(out.weights[1], th.ones(4))  # ties: π* = π_k
@@ -104,3 +104,15 @@ def test_no_gradient_flows_through_the_weights():
     adv = th.randn(4, 8, requires_grad=True)
     out = per_state_weights(adv, get_divergence("neyman"), 1.0)
     assert not out.weights.requires_grad
+
+
+def test_result_is_weights_and_extras_and_takes_a_name():
+    """``(weights, extras)`` unpacks as rlax's outputs do; a divergence name or α resolves as FRPO's argument does."""
+    adv = th.randn(8, 4, generator=th.Generator().manual_seed(9))
+    by_object = per_state_weights(adv, get_divergence("pearson"), 1.0)
+    weights, extras = per_state_weights(adv, "pearson", 1.0)
+    assert th.equal(weights, by_object.weights) and th.equal(by_object[0], weights)
+    assert th.equal(extras.lambdas, by_object.lambdas) and float(extras.ess) == float(by_object.ess)
+    assert th.allclose(per_state_weights(adv, 1.0, 0.5).weights, per_state_weights(adv, "kl", 0.5).weights)
+    with pytest.raises(ValueError, match="unknown divergence 'nope'"):
+        per_state_weights(adv, "nope", 1.0)

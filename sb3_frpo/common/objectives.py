@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import torch as th
 
-from sb3_frpo.divergences import AlphaDivergence, Divergence, domain_clip_side
+from sb3_frpo.divergences import AlphaDivergence, Divergence, domain_clip_side, get_divergence
 
 #: Default clip margin ε below an upper domain bound, where (f*)' diverges (a prototype of Algorithm 1 written before
 #: this package, Pendulum-v1: 1e-2 and 1e-3 behaved alike online, 1e-1 left too little weight on the best actions).
@@ -258,11 +258,10 @@ def update_running_variance(
 PER_STATE_ITERATIONS = 24
 
 
-class PerStateWeights(NamedTuple):
-    """Output of :func:`per_state_weights`; every statistic is a 0-dim tensor averaged over states."""
+class PerStateDiagnostics(NamedTuple):
+    """What :func:`per_state_weights` reports beside the weights; every statistic is a 0-dim tensor averaged over
+    states except ``lambdas``."""
 
-    #: ``w(s, a_i) = π*(a_i|s)/π_k(a_i|s)``, shape ``(B, N)``, non-negative, ``Σ_i p_i w_i = 1`` per state; no gradient
-    weights: th.Tensor
     #: ``λ(s)``, shape ``(B, 1)``
     lambdas: th.Tensor
     #: π_k-weighted share of the samples whose ``y`` was clipped into the domain
@@ -275,9 +274,38 @@ class PerStateWeights(NamedTuple):
     ess: th.Tensor
 
 
+class PerStateWeights(NamedTuple):
+    """Output of :func:`per_state_weights`: ``(weights, extras)``, rlax-style; the diagnostics are also attributes
+    (``out.lambdas``, ``out.clip_ratio``, ...)."""
+
+    #: ``w(s, a_i) = π*(a_i|s)/π_k(a_i|s)``, shape ``(B, N)``, non-negative, ``Σ_i p_i w_i = 1`` per state; no gradient
+    weights: th.Tensor
+    extras: PerStateDiagnostics
+
+    @property
+    def lambdas(self) -> th.Tensor:
+        return self.extras.lambdas
+
+    @property
+    def clip_ratio(self) -> th.Tensor:
+        return self.extras.clip_ratio
+
+    @property
+    def capped_ratio(self) -> th.Tensor:
+        return self.extras.capped_ratio
+
+    @property
+    def divergence(self) -> th.Tensor:
+        return self.extras.divergence
+
+    @property
+    def ess(self) -> th.Tensor:
+        return self.extras.ess
+
+
 def per_state_weights(
     advantages: th.Tensor,
-    divergence: Divergence,
+    divergence: Divergence | str | float,
     temperature: float | th.Tensor,
     clip_margin: float = DEFAULT_CLIP_MARGIN,
     probs: th.Tensor | None = None,
@@ -290,15 +318,18 @@ def per_state_weights(
     normalization constraint holds exactly, ``Σ_i p_i w_i = 1`` (``p_i = π_k(a_i|s)``, or ``1/N`` for N samples drawn
     from π_k).
 
-    λ(s) has a closed form for KL, ``λ(s) = τ log Σ_i p_i e^(A_i/τ)`` (used when the cap cannot bind, so that
-    ``w = N·softmax(A/τ)`` for samples), and for Pearson after sorting (the sparsemax threshold); for the others the sum
-    is monotone in λ and is solved by a batched bisection on ``[min_i A_i, max_i A_i] - τ·f'(1)`` (``n_iterations``
+    λ(s) has a closed form for KL, ``λ(s) = τ log Σ_i p_i e^(A_i/τ)``, used when the cap cannot bind (so that
+    ``w = N·softmax(A/τ)`` for samples). Pearson has one too, after sorting the advantages (the sparsemax threshold;
+    ``tests/test_per_state.py`` uses it as the reference), and Neyman, reverse KL and Hellinger have none; every
+    divergence but KL is solved here by the same batched bisection (no sort, one code path): the sum is monotone in λ,
+    searched on ``[min_i A_i, max_i A_i] - τ·f'(1)`` (``n_iterations``
     halvings, in the advantages' dtype), after which each state's weights are divided by their ``Σ_i p_i w_i``
     so the constraint holds to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the bound itself below) is
     the same as in :func:`regression_weights`. No step synchronizes with the host.
 
     :param advantages: ``A(s, a_i)``, shape ``(B, N)`` (detached inside; any per-state shift cancels in λ(s))
-    :param divergence: the f-divergence
+    :param divergence: the f-divergence (a :class:`~sb3_frpo.divergences.Divergence`, or a name or α as
+        :func:`~sb3_frpo.divergences.get_divergence` takes)
     :param temperature: τ > 0 (a float or a 0-dim tensor)
     :param clip_margin: ε below an upper domain bound
     :param probs: ``π_k(a_i|s)``, shape ``(B, N)``, rows summing to 1; ``None`` for N samples from π_k (uniform)
@@ -308,6 +339,8 @@ def per_state_weights(
     """
     if max_weight is not None and max_weight < 1.0:
         raise ValueError(f"max_weight must be at least 1 for the per-state normalization to hold, got {max_weight!r}")
+    if isinstance(divergence, (str, int, float)):
+        divergence = get_divergence(divergence)  # a name or α (agents pass the resolved instance)
     with th.no_grad():
         adv = advantages.detach()
         n = adv.shape[-1]
@@ -316,7 +349,7 @@ def per_state_weights(
         bounds = clip_bounds(divergence.domain, clip_margin)
         # (f*)'(y) = 1 at y = f'(1) (0 for every divergence normalized with f'(1) = 0): at λ = max A - τ·f'(1) every
         # weight is ≤ 1, at λ = min A - τ·f'(1) every weight is ≥ 1, so the root lies between.
-        y_one = float(divergence.f_prime(th.ones((), dtype=th.float64)))
+        y_one = divergence.f_prime(th.ones((), dtype=adv.dtype, device=adv.device))  # a tensor: no graph break
         u = adv / tau
 
         def weights_at(lam: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -348,11 +381,11 @@ def per_state_weights(
         w, clipped, capped = weights_at(lam)
         w = w / constraint(w).clamp(min=1e-30)  # Σ_i p_i w_i = 1 to rounding
         pw = p * w
-        return PerStateWeights(
-            weights=w,
+        extras = PerStateDiagnostics(
             lambdas=lam * tau,
             clip_ratio=(p * clipped).sum(dim=-1).mean(),
             capped_ratio=(p * capped).sum(dim=-1).mean(),
             divergence=(p * divergence.f(w.clamp(min=1e-12))).sum(dim=-1).mean(),
             ess=(1.0 / (n * (pw * pw).sum(dim=-1))).mean(),
         )
+        return PerStateWeights(weights=w, extras=extras)

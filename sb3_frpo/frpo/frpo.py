@@ -105,7 +105,9 @@ class FRPO(FRPOBase):
     :param device: Device (cpu, cuda, ...) on which the code should be run
     :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
         ``torch.compile`` (the same arithmetic; compiled on the first gradient step, which then takes tens of seconds;
-        see docs/performance.md for what it buys). Off by default.
+        see docs/performance.md for what it buys; with ``policy_actions="policy"`` and Box actions the sampled
+        actions come from inductor's own random stream, the eager one's under
+        ``torch._inductor.config.fallback_random = True``). Off by default.
     :param policy_actions: where the policy step's actions come from. ``"replay"`` (default): the replayed actions,
         Algorithm 1 as above. ``"policy"`` (ours, docs/objective.md): actions of the current policy at each replayed
         state — ``n_policy_samples`` samples for Box actions, every action for Discrete ones —, weighted by Eq. (22)
