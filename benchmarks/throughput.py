@@ -211,6 +211,7 @@ FRPO_VARIANTS = {
     "frpo+bf16": {"precision": "bf16"},
     "frpo+compile+bf16": {"compile_update": True, "precision": "bf16"},
     "frpo+policy": {"policy_actions": "policy"},
+    "frpo+policy+compile": {"policy_actions": "policy", "compile_update": True},
     "frpo+policy+bf16": {"policy_actions": "policy", "precision": "bf16"},
     "frpo+policy+compile+bf16": {"policy_actions": "policy", "compile_update": True, "precision": "bf16"},
 }
