@@ -26,6 +26,10 @@ from sb3_frpo.common.utils import concat_obs
 from sb3_frpo.divergences import Divergence
 from sb3_frpo.frpo.policies import FRPOPolicy
 
+#: The floor on σ that ``policy_actions="policy"`` puts on a Box action space's Gaussian unless ``policy_kwargs`` sets
+#: ``min_std`` (``None``: no floor) or ``fixed_std`` (ours; chosen by the exploration study of docs/results.md).
+POLICY_MODE_MIN_STD = 0.1
+
 SelfFRPO = TypeVar("SelfFRPO", bound="FRPO")
 
 
@@ -113,7 +117,9 @@ class FRPO(FRPOBase):
         state — ``n_policy_samples`` samples for Box actions, every action for Discrete ones —, weighted by Eq. (22)
         with λ(s) solved exactly per state (no scalar λ, no Eq. 31), the policy fitted by Eq. (27) on them, and the
         critics evaluating the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no
-        Monte-Carlo return, so any SB3 replay buffer works (``HerReplayBuffer`` too)
+        Monte-Carlo return, so any SB3 replay buffer works (``HerReplayBuffer`` too). With Box actions this mode
+        floors the learned σ at ``POLICY_MODE_MIN_STD`` = 0.1 unless ``policy_kwargs`` sets ``min_std`` (``None``
+        for no floor) or ``fixed_std``
     :param n_policy_samples: actions sampled per state with ``policy_actions="policy"`` (Box actions), at least 2
     :param target_divergence: with ``policy_actions="policy"``, read Eq. (19) in its constrained form: τ (starting at
         ``temperature``) takes a dual step after every gradient step so that the batch's ``D_f(π*‖π_k)`` stays near
@@ -176,6 +182,9 @@ class FRPO(FRPOBase):
         if self.policy_actions == "policy":
             # No V and no Monte-Carlo returns in this mode: any SB3 replay buffer works (HerReplayBuffer too).
             self.policy_kwargs = {"value_network": False, **self.policy_kwargs}  # a copy: the user's dict is left alone
+            if isinstance(self.action_space, spaces.Box) and "fixed_std" not in self.policy_kwargs:
+                # Without a floor the fit shrinks σ to 0.015 by 40k Hopper-v5 steps (docs/results.md, "Exploration")
+                self.policy_kwargs.setdefault("min_std", POLICY_MODE_MIN_STD)
             if self.replay_buffer_class is None and self.optimize_memory_usage:
                 # SB3's ReplayBuffer refuses its memory-saving layout with time-limit handling; this one keeps both
                 self.replay_buffer_class = MonteCarloReplayBuffer
