@@ -24,8 +24,11 @@ def git_commit() -> str:
         return "unknown"
 
 
-def append_csv(path: str, fields: list[str], row: dict) -> None:
-    """Append ``row``; a file written with other columns (an older version) is first rewritten with ``fields``."""
+def append_csv(path: str, fields: list[str], row: dict, echo: bool = False) -> None:
+    """
+    Append ``row`` (Unix line ends); a file written with other columns (an older version) is first rewritten with
+    ``fields``. ``echo``: print the row too, for the run's log.
+    """
     new = not os.path.exists(path)
     if not new:
         with open(path, newline="") as f:
@@ -33,14 +36,16 @@ def append_csv(path: str, fields: list[str], row: dict) -> None:
             old_fields, old_rows = list(reader.fieldnames or []), list(reader)
         if old_fields != fields:
             with open(path, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=fields)
+                writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
                 writer.writeheader()
                 writer.writerows({k: r.get(k, "") for k in fields} for r in old_rows)
     with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
+        writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
         if new:
             writer.writeheader()
         writer.writerow(row)
+    if echo:
+        print(row, flush=True)
 
 
 def d3rlpy_iql(dataset: Any, steps: int, device: str = "cpu") -> tuple[Any, Any]:

@@ -61,8 +61,7 @@ class Checkpoints(BaseCallback):
                    deterministic_return=round(float(det), 1), stochastic_return=round(float(sto), 1),
                    normalized_stochastic=round(float(normalized_score(self.a.env, sto)), 1),
                    wall_s=round(time.perf_counter() - self.start, 1))
-        append_csv(self.a.csv, FIELDS, row)
-        print(row, flush=True)
+        append_csv(self.a.csv, FIELDS, row, echo=True)
         return True
 
 

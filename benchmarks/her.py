@@ -56,8 +56,7 @@ class Recorder(BaseCallback):
             row = dict(commit=self.commit, algo=self.algo, bits=self.a.bits, seed=self.seed, step=self.num_timesteps,
                        success_rate=round(success, 3), mean_return=round(ret, 2),
                        wall_s=round(time.perf_counter() - self.start, 1))
-            append_csv(self.a.csv, FIELDS, row)
-            print(row, flush=True)
+            append_csv(self.a.csv, FIELDS, row, echo=True)
         return True
 
 

@@ -85,8 +85,7 @@ class EvalRecorder(BaseCallback):
         row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, variant=variant, env=self.env_id, seed=self.seed,
                    step=self.num_timesteps, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
                    wall_s=round(time.perf_counter() - self.start, 1))
-        append_csv(self.a.csv, FIELDS, row)
-        print(row, flush=True)
+        append_csv(self.a.csv, FIELDS, row, echo=True)
         if isinstance(self.model, FRPO) and self.model.replay_buffer.size() > self.model.batch_size:
             self._sanity()
         return True

@@ -313,12 +313,12 @@ class FRPOBase(OffPolicyAlgorithm):
         """
         with th.no_grad():
             if self.policy_actions == "policy" and isinstance(self.actor, CategoricalActor):
-                # over all actions: Σ_a' π_θ(a'|s') min_i Q̂_i(s', a')
+                # (P4) over all actions: Σ_a' π_θ(a'|s') min_i Q̂_i(s', a')
                 probs = th.softmax(self.actor.logits(data.next_observations), dim=-1)
                 q_next = self.critic_target.q_all(data.next_observations).min(dim=1).values
                 return Targets((probs * q_next).sum(dim=-1, keepdim=True))
             if self.policy_actions == "policy":
-                next_actions = self.actor(data.next_observations)  # one sample, clipped to [-1, 1] as the env sees it
+                next_actions = self.actor(data.next_observations)  # (P4), one sample, clipped to [-1, 1] as the env sees it
                 q_next = critic_q_values(self.critic_target, data.next_observations, next_actions)
                 return Targets(q_next.min(dim=1, keepdim=True).values)
             return Targets(self.value_target(data.next_observations))
@@ -366,16 +366,16 @@ class FRPOBase(OffPolicyAlgorithm):
         """
         log_prob, probs, advantages, weights = self._policy_candidates(observations)
         p = 1.0 / log_prob.shape[-1] if probs is None else probs
-        actor_loss = -(p * weights.weights * log_prob).sum(dim=-1).mean()  # Eq. (27) with π_k's own actions
+        actor_loss = -(p * weights.weights * log_prob).sum(dim=-1).mean()  # (P3): Eq. (27) with π_k's own actions
         if self.std_trust_region is not None:
-            actor_loss = actor_loss + self._std_trust_region_penalty(th.log(self.actor.get_std()))
+            actor_loss = actor_loss + self._std_trust_region_penalty(th.log(self.actor.get_std()))  # (P6)
         stats = {
             "actor_loss": actor_loss.detach(),
-            "lambda": weights.lambdas.mean(),
-            "clip_ratio": weights.clip_ratio,
-            "weight_capped_ratio": weights.capped_ratio,
-            "policy_divergence": weights.divergence,
-            "weight_ess": weights.ess,
+            "lambda": weights.extras.lambdas.mean(),
+            "clip_ratio": weights.extras.clip_ratio,
+            "weight_capped_ratio": weights.extras.capped_ratio,
+            "policy_divergence": weights.extras.divergence,
+            "weight_ess": weights.extras.ess,
             "temperature": th.exp(self.log_temperature),
             "advantage_std": advantages.std(unbiased=False),
             "weight_max": weights.weights.max(),
@@ -395,13 +395,13 @@ class FRPOBase(OffPolicyAlgorithm):
             with th.no_grad():
                 probs = th.exp(log_prob.detach())
                 q = self.critic_target.q_all(observations).min(dim=1).values  # min_i Q̂_i(s, a), (B, n_actions)
-                advantages = q - (probs * q).sum(dim=-1, keepdim=True)  # A = Q̂ - V^{π_k}
+                advantages = q - (probs * q).sum(dim=-1, keepdim=True)  # (P1): A = Q̂ - V^{π_k}
                 return log_prob, probs, advantages, self._per_state_weights(advantages, probs, update)
         mean, log_std = self.actor.mean_log_std(observations)  # θ = θ_k at this step: π_θ and π_k coincide here
         with th.no_grad():
             sampled = self.actor.sample(mean.detach(), log_std.detach(), self.n_policy_samples)  # a_i ~ π_k(·|s)
             q = critic_q_values_n(self.critic_target, observations, sampled.clamp(-1.0, 1.0)).min(dim=-1).values
-            advantages = q - q.mean(dim=-1, keepdim=True)  # within the state: A(s, a_i) ≈ Q̂(s, a_i) - V^{π_k}(s)
+            advantages = q - q.mean(dim=-1, keepdim=True)  # (P1) within the state: A(s, a_i) ≈ Q̂(s, a_i) - V^{π_k}(s)
             weights = self._per_state_weights(advantages, None, update)
         log_prob = gaussian_log_prob(mean.unsqueeze(1), log_std, sampled).squeeze(-1)  # (B, N), unclipped samples
         return log_prob, None, advantages, weights
@@ -413,9 +413,9 @@ class FRPOBase(OffPolicyAlgorithm):
         ``std_trust_region``; both move once per gradient step.
         """
         ref = self.log_std_reference
-        kl = (log_std - ref + 0.5 * th.exp(2 * (ref - log_std)) - 0.5).sum()
+        kl = (log_std - ref + 0.5 * th.exp(2 * (ref - log_std)) - 0.5).sum()  # (P6): KL(N(0, σ_ref²) ‖ N(0, σ_θ²))
         with th.no_grad():
-            excess = kl.detach() / self.std_trust_region - 1.0
+            excess = kl.detach() / self.std_trust_region - 1.0  # (P6): α's dual step
             self.log_std_multiplier = th.clamp(self.log_std_multiplier + STD_TRUST_DUAL_LR * excess, -10.0, 10.0)
             self.log_std_reference = ref + STD_REFERENCE_RATE * (log_std.detach() - ref)
         return th.exp(self.log_std_multiplier) * kl
@@ -438,7 +438,7 @@ class FRPOBase(OffPolicyAlgorithm):
             max_weight=self.max_weight,
         )
         if update and self.target_divergence is not None:
-            excess = weights.divergence / self.target_divergence - 1.0  # dual step on log τ: τ grows when D_f > ε
+            excess = weights.extras.divergence / self.target_divergence - 1.0  # (P5): τ grows when D_f > ε
             self.log_temperature = th.clamp(self.log_temperature + TEMPERATURE_DUAL_LR * excess, *LOG_TEMPERATURE_BOUNDS)
         return weights
 

@@ -282,25 +282,12 @@ class PerStateWeights(NamedTuple):
     weights: th.Tensor
     extras: PerStateDiagnostics
 
-    @property
-    def lambdas(self) -> th.Tensor:
-        return self.extras.lambdas
-
-    @property
-    def clip_ratio(self) -> th.Tensor:
-        return self.extras.clip_ratio
-
-    @property
-    def capped_ratio(self) -> th.Tensor:
-        return self.extras.capped_ratio
-
-    @property
-    def divergence(self) -> th.Tensor:
-        return self.extras.divergence
-
-    @property
-    def ess(self) -> th.Tensor:
-        return self.extras.ess
+    # The diagnostics as attributes too (properties: torch.compile traces them, it does not trace a __getattr__)
+    lambdas = property(lambda self: self.extras.lambdas)
+    clip_ratio = property(lambda self: self.extras.clip_ratio)
+    capped_ratio = property(lambda self: self.extras.capped_ratio)
+    divergence = property(lambda self: self.extras.divergence)
+    ess = property(lambda self: self.extras.ess)
 
 
 def per_state_weights(
@@ -355,7 +342,7 @@ def per_state_weights(
         def weights_at(lam: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
             """The weights at ``λ(s) = τ·lam`` (lam in units of τ)."""
             y, clipped = clip_to_bounds(u - lam, bounds)  # Algorithm 1, line 10
-            w = divergence.conjugate_prime(y)  # Eq. (22)
+            w = divergence.conjugate_prime(y)  # Eq. (22) at λ(s), (P2)
             capped = th.zeros_like(clipped) if max_weight is None else w > max_weight
             return (w if max_weight is None else th.clamp(w, max=max_weight)), clipped, capped
 
@@ -364,7 +351,7 @@ def per_state_weights(
 
         cap_can_bind = max_weight is not None and (probs is not None or n > max_weight)
         if isinstance(divergence, AlphaDivergence) and divergence.alpha == 1.0 and not cap_can_bind:
-            lam = th.logsumexp(u + th.log(p), dim=-1, keepdim=True)  # KL's closed form: λ(s)/τ = log Σ_i p_i e^(A_i/τ)
+            lam = th.logsumexp(u + th.log(p), dim=-1, keepdim=True)  # (P2), KL's closed form: λ(s)/τ = log Σ_i p_i e^(A_i/τ)
         else:
             lo = u.min(dim=-1, keepdim=True).values - y_one
             hi = u.max(dim=-1, keepdim=True).values - y_one
@@ -379,7 +366,7 @@ def per_state_weights(
                 lo, hi = th.where(above, mid, lo), th.where(above, hi, mid)
             lam = 0.5 * (lo + hi)
         w, clipped, capped = weights_at(lam)
-        w = w / constraint(w).clamp(min=1e-30)  # Σ_i p_i w_i = 1 to rounding
+        w = w / constraint(w).clamp(min=1e-30)  # (P2): Σ_i p_i w_i = 1 to rounding
         pw = p * w
         extras = PerStateDiagnostics(
             lambdas=lam * tau,
