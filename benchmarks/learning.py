@@ -129,7 +129,6 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
     arguments (``policy_kwargs`` evaluated, ``lin_`` schedules made linear as the zoo does)."""
     import rl_zoo3
     import yaml
-    from rl_zoo3.utils import linear_schedule
 
     with open(os.path.join(os.path.dirname(rl_zoo3.__file__), "hyperparams", f"{algo}.yml")) as f:
         entries = yaml.safe_load(f)
@@ -139,10 +138,14 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_ONLY_KEYS}
     if isinstance(kwargs.get("policy_kwargs"), str):
         kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])  # noqa: S307  (the zoo's own format)
-    for key, value in kwargs.items():
-        if isinstance(value, str) and value.startswith("lin_"):
-            kwargs[key] = linear_schedule(float(value[4:]))
-    return kwargs
+    return zoo_schedules(kwargs)
+
+
+def zoo_schedules(kwargs: dict) -> dict:
+    """``"lin_<x>"`` values made linear schedules from x to 0, as the RL Zoo reads them (also in ``--frpo-kwargs``)."""
+    from rl_zoo3.utils import linear_schedule
+
+    return {k: linear_schedule(float(v[4:])) if isinstance(v, str) and v.startswith("lin_") else v for k, v in kwargs.items()}
 
 
 def is_atari(env_id: str) -> bool:
@@ -167,7 +170,7 @@ def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -
     policy = "CnnPolicy" if is_atari(env_id) else "MlpPolicy"
     env = make_env(env_id, seed)
     if algo == "frpo":
-        model = FRPO(policy, env, divergence=divergence, **common, **json.loads(args.frpo_kwargs))
+        model = FRPO(policy, env, divergence=divergence, **common, **zoo_schedules(json.loads(args.frpo_kwargs)))
     elif algo in ZOO_BASELINES:
         from sb3_contrib import QRDQN
         from stable_baselines3 import DQN
