@@ -123,9 +123,8 @@ class _EvalEvery(BaseCallback):
 
 def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes: int, env_id: str,
              curve: Curve | None = None, every: int = 0, extra: dict | None = None) -> tuple[float, float]:
-    kwargs = dict(temperature=1.0 / 3.0) if divergence == "kl" else {}  # the paper: KL is IQL, τ = 1/3
-    kwargs.update(extra or {})
-    model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=divergence, seed=seed, **kwargs)
+    # OfflineFRPO's own temperature default follows the divergence (KL: 1/3, IQL's β = 3; others 1/15)
+    model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=divergence, seed=seed, **(extra or {}))
     start = time.perf_counter()
     model.learn(steps, callback=_EvalEvery(curve, every) if curve else None)
     rate = steps / (time.perf_counter() - start)
@@ -173,25 +172,96 @@ def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_i
     return run_d3rlpy("iql", dataset, steps, seed, episodes, env_id)
 
 
-def summarize(csv_path: str) -> str:
-    """A Markdown table from ``--csv`` rows: mean ± std over seeds per (env, dataset, learner), with the commits."""
+def summarize(csv_path: str, curve_csv: str | None = None) -> str:
+    """
+    A Markdown table from ``--csv`` rows: mean ± std over seeds per (env, dataset, learner, extra arguments), with
+    the commits; with ``curve_csv``, also the mean over seeds of each run's last three evaluations.
+    """
     import csv
 
     with open(csv_path) as f:
         rows = list(csv.DictReader(f))
+    curves: list[dict] = []
+    if curve_csv:
+        with open(curve_csv) as f:
+            curves = list(csv.DictReader(f))
+    for r in rows + curves:
+        if r.get("frpo_kwargs") and json.loads(r["frpo_kwargs"]) == {"compile_update": True}:
+            r["frpo_kwargs"] = ""  # the same arithmetic
     groups: dict[tuple[str, str, str], list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["env"], r["dataset"], r["learner"]), []).append(r)
-    lines = ["| env | dataset | learner | normalized score (mean ± std) | seeds | gradient steps | gradient steps/s | commit |",
-             "|---|---|---|---|---|---|---|---|"]
+        groups.setdefault((r["env"], r["dataset"], learner_label(r)), []).append(r)
+    last3 = " last 3 evaluations |" if curves else ""
+    lines = [f"| env | dataset | learner | normalized score (mean ± std) |{last3} seeds | gradient steps | gradient steps/s | "
+             "wall s per run | commit |",
+             "|---|---|---|---|" + ("---|" if curves else "") + "---|---|---|---|---|"]
     for (env, kind, learner), rs in groups.items():
         scores = np.array([float(r["normalized_score"]) for r in rs])
         rates = np.array([float(r["gradient_steps_per_s"]) for r in rs])
+        walls = np.array([float(r.get("wall_s") or "nan") for r in rs])
+        cell = ""
+        if curves:
+            tails = []
+            for r in rs:
+                run = sorted((int(c["gradient_steps"]), float(c["normalized_score"])) for c in curves
+                             if (c["env"], c["dataset"], learner_label(c), c["seed"], c["commit"])
+                             == (env, kind, learner, r["seed"], r["commit"])
+                             and int(c["gradient_steps"]) <= int(r["gradient_steps"]))
+                if run:
+                    tails.append(np.mean([score for _, score in run[-3:]]))
+            cell = f" {np.mean(tails):.1f} ± {np.std(tails):.1f} |" if tails else " – |"
         lines.append(
-            f"| {env} | {kind} | {learner} | {scores.mean():.1f} ± {scores.std():.1f} | {', '.join(r['seed'] for r in rs)} | "
-            f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {', '.join(sorted({r['commit'] for r in rs}))} |"
+            f"| {env} | {kind} | {learner} | {scores.mean():.1f} ± {scores.std():.1f} |{cell} {', '.join(r['seed'] for r in rs)} | "
+            f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {np.nanmean(walls):.0f} | "
+            f"{', '.join(sorted({r['commit'] for r in rs}))} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def learner_label(row: dict) -> str:
+    """The learner of a CSV row, with its extra OfflineFRPO arguments when it has some."""
+    return row["learner"] + (f" {row['frpo_kwargs']}" if row.get("frpo_kwargs") else "")
+
+
+def plot_curves(curve_csv: str, compile_only: bool = True) -> list[str]:
+    """
+    One PNG per (env, dataset) beside ``curve_csv``: the normalized score against gradient steps for each learner,
+    the mean over seeds with a min..max band. ``frpo_kwargs`` that only ask for ``compile_update`` (the same
+    arithmetic) do not make a learner of their own.
+    """
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(curve_csv) as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        if compile_only and r.get("frpo_kwargs") and json.loads(r["frpo_kwargs"]) == {"compile_update": True}:
+            r["frpo_kwargs"] = ""
+    written = []
+    for env_id, kind in sorted({(r["env"], r["dataset"]) for r in rows}):
+        sel = [r for r in rows if r["env"] == env_id and r["dataset"] == kind]
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for label in sorted({learner_label(r) for r in sel}):
+            runs = [r for r in sel if learner_label(r) == label]
+            steps = sorted({int(r["gradient_steps"]) for r in runs})
+            by_step = [[float(r["normalized_score"]) for r in runs if int(r["gradient_steps"]) == s] for s in steps]
+            mean = np.array([np.mean(v) for v in by_step])
+            ax.plot(steps, mean, marker="o", ms=3, label=f"{label} (n={max(len(v) for v in by_step)})")
+            ax.fill_between(steps, [min(v) for v in by_step], [max(v) for v in by_step], alpha=0.15)
+        ax.set_xlabel("gradient steps")
+        ax.set_ylabel("D4RL normalized score")
+        ax.set_title(f"{env_id} {kind}: mean over seeds, band = min..max")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = os.path.join(os.path.dirname(curve_csv) or ".", f"offline_{env_id}-{kind}.png")
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
 
 
 def main() -> None:
@@ -217,11 +287,18 @@ def main() -> None:
     parser.add_argument("--curve-csv", default=None, help="append the evaluations of --eval-every to this CSV")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--frpo-kwargs", default="{}", help="JSON dict of extra OfflineFRPO arguments (ablations)")
+    parser.add_argument("--plot-only", action="store_true",
+                        help="draw --curve-csv as one PNG per dataset (offline_<env>-<dataset>.png beside it) and exit")
     args = parser.parse_args()
+    if args.plot_only:
+        if not args.curve_csv:
+            parser.error("--plot-only needs --curve-csv FILE (the evaluations to draw)")
+        print("\n".join(plot_curves(args.curve_csv)))
+        return
     if args.table_only:
         if not args.csv:
             parser.error("--table-only needs --csv FILE (the rows to summarize)")
-        print(summarize(args.csv), end="")
+        print(summarize(args.csv, args.curve_csv), end="")
         return
     commit = git_commit()
     th.set_num_threads(args.threads)
