@@ -60,6 +60,19 @@ def test_train_params_enjoy(tmp_path):
     assert "Mean reward" in result.stdout or "Episode Reward" in result.stdout
 
 
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1"])
+def test_train_discrete_entries(env_id, tmp_path):
+    """The zoo's discrete entries (a categorical policy, the per-state mode) train, save and load as the zoo does."""
+    result = zoo("train", "--algo", "frpo", "--env", env_id, "-f", "logs", "-n", "300", "--eval-freq", "-1",
+                 "-params", "learning_starts:100", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    model = FRPO.load(tmp_path / "logs" / "frpo" / f"{env_id}_1" / f"{env_id}.zip")
+    with open(os.path.join(HYPERPARAMS_DIR, "frpo.yml")) as f:
+        entry = yaml.safe_load(f)[env_id]
+    assert model.policy_actions == entry["policy_actions"] == "policy" and model.num_timesteps == 300
+    assert model.action_space.n == {"CartPole-v1": 2, "Acrobot-v1": 3}[env_id]
+
+
 def test_bad_yaml_key_fails_clearly(tmp_path):
     conf = tmp_path / "bad.yml"
     conf.write_text("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  temprature: 0.5\n")
