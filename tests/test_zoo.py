@@ -71,6 +71,8 @@ def test_train_discrete_entries(env_id, tmp_path):
         entry = yaml.safe_load(f)[env_id]
     assert model.policy_actions == entry["policy_actions"] == "policy" and model.num_timesteps == 300
     assert model.action_space.n == {"CartPole-v1": 2, "Acrobot-v1": 3}[env_id]
+    if env_id == "CartPole-v1":  # lin_1e-3: the zoo's linear schedule from 1e-3 to 0
+        assert model.lr_schedule(1.0) == pytest.approx(1e-3) and model.lr_schedule(0.5) == pytest.approx(5e-4)
 
 
 def test_bad_yaml_key_fails_clearly(tmp_path):

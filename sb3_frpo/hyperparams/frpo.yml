@@ -13,12 +13,15 @@ default:
   lambda_lr: 0.1
 
 # Discrete actions (categorical policy): every action weighted with its exact per-state normalization
-# (policy_actions: policy); everything else FRPO's defaults, as in the CartPole/Acrobot runs of docs/results.md.
+# (policy_actions: policy), as in the CartPole/Acrobot runs of docs/results.md. CartPole-v1 takes a learning rate
+# from 1e-3 decaying linearly to 0 (with the constant default 3e-4 one seed of two fell from 500 to 371 at the last
+# evaluation, and lin_3e-4 learned too slowly: 208 at 50k); Acrobot-v1 FRPO's defaults.
 CartPole-v1:
   n_timesteps: !!float 5e4
   policy: 'MlpPolicy'
   divergence: 'pearson'
   policy_actions: 'policy'
+  learning_rate: lin_1e-3
 
 Acrobot-v1:
   n_timesteps: !!float 5e4
