@@ -219,8 +219,10 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
 
 
 def learner_label(row: dict) -> str:
-    """The learner of a CSV row, with its extra OfflineFRPO arguments when it has some."""
-    return row["learner"] + (f" {row['frpo_kwargs']}" if row.get("frpo_kwargs") else "")
+    """The learner of a CSV row, with its extra OfflineFRPO arguments but ``compile_update`` (the same arithmetic)."""
+    kwargs = json.loads(row["frpo_kwargs"]) if row.get("frpo_kwargs") else {}
+    kwargs.pop("compile_update", None)
+    return row["learner"] + (f" {json.dumps(kwargs)}" if kwargs else "")
 
 
 def plot_curves(curve_csv: str, compile_only: bool = True) -> list[str]:
