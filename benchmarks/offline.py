@@ -185,9 +185,6 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
     if curve_csv:
         with open(curve_csv) as f:
             curves = list(csv.DictReader(f))
-    for r in rows + curves:
-        if r.get("frpo_kwargs") and json.loads(r["frpo_kwargs"]) == {"compile_update": True}:
-            r["frpo_kwargs"] = ""  # the same arithmetic
     groups: dict[tuple[str, str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["env"], r["dataset"], learner_label(r)), []).append(r)
@@ -225,11 +222,10 @@ def learner_label(row: dict) -> str:
     return row["learner"] + (f" {json.dumps(kwargs)}" if kwargs else "")
 
 
-def plot_curves(curve_csv: str, compile_only: bool = True) -> list[str]:
+def plot_curves(curve_csv: str) -> list[str]:
     """
     One PNG per (env, dataset) beside ``curve_csv``: the normalized score against gradient steps for each learner,
-    the mean over seeds with a min..max band. ``frpo_kwargs`` that only ask for ``compile_update`` (the same
-    arithmetic) do not make a learner of their own.
+    the mean over seeds with a min..max band; learners as :func:`learner_label` names them.
     """
     import csv
 
@@ -240,9 +236,6 @@ def plot_curves(curve_csv: str, compile_only: bool = True) -> list[str]:
 
     with open(curve_csv) as f:
         rows = list(csv.DictReader(f))
-    for r in rows:
-        if compile_only and r.get("frpo_kwargs") and json.loads(r["frpo_kwargs"]) == {"compile_update": True}:
-            r["frpo_kwargs"] = ""
     written = []
     for env_id, kind in sorted({(r["env"], r["dataset"]) for r in rows}):
         sel = [r for r in rows if r["env"] == env_id and r["dataset"] == kind]

@@ -108,9 +108,9 @@ def test_offline_curves_and_table(tmp_path):
     assert '| OfflineFRPO hellinger {"clip_margin": "auto"} | 65.0 ± 5.0 |' in table and "| d3rlpy IQL |" in table
 
 
-def test_learning_reads_zoo_schedules():
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+def test_learning_reads_zoo_schedules(monkeypatch):
     pytest.importorskip("rl_zoo3")
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
     from learning import zoo_schedules
 
     kwargs = zoo_schedules({"learning_rate": "lin_3e-4", "policy_actions": "policy"})
