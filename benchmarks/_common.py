@@ -48,6 +48,15 @@ def append_csv(path: str, fields: list[str], row: dict, echo: bool = False) -> N
         print(row, flush=True)
 
 
+def plot_seed_band(ax: Any, points: list[tuple[int, float]], label: str, **plot_kwargs: Any) -> None:
+    """On ``ax``: the mean over seeds at each step of ``points`` ((step, value) of every seed), a min..max band."""
+    steps = sorted({step for step, _ in points})
+    by_step = [[value for s, value in points if s == step] for step in steps]
+    n = max(len(v) for v in by_step)
+    ax.plot(steps, [np.mean(v) for v in by_step], label=f"{label} (n={n})", **plot_kwargs)
+    ax.fill_between(steps, [np.min(v) for v in by_step], [np.max(v) for v in by_step], alpha=0.15)
+
+
 def d3rlpy_iql(dataset: Any, steps: int, device: str = "cpu") -> tuple[Any, Any]:
     """
     d3rlpy's IQL configured as IQL's paper (expectile 0.7, β = 3, weight cap 100, rewards scaled by 1000/return range,

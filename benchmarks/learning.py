@@ -44,7 +44,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from _common import append_csv, git_commit
+from _common import append_csv, git_commit, plot_seed_band
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
@@ -231,15 +231,8 @@ def plot(csv_path: str, sanity_path: str) -> None:
         fig, ax = plt.subplots(figsize=(7, 4.5))
         labels = sorted({learner(r) for r in rows if r["env"] == env_id})
         for key in labels:
-            sel = [r for r in rows if r["env"] == env_id and learner(r) == key]
-            steps = sorted({int(r["step"]) for r in sel})
-            by_step = [[float(r["mean_return"]) for r in sel if int(r["step"]) == s] for s in steps]
-            mean = np.array([np.mean(v) for v in by_step])
-            lo = np.array([np.min(v) for v in by_step])
-            hi = np.array([np.max(v) for v in by_step])
-            n = max(len(v) for v in by_step)
-            ax.plot(steps, mean, label=f"{learner_name(key)} (n={n})")
-            ax.fill_between(steps, lo, hi, alpha=0.15)
+            points = [(int(r["step"]), float(r["mean_return"])) for r in rows if r["env"] == env_id and learner(r) == key]
+            plot_seed_band(ax, points, learner_name(key))
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean evaluation return")
         ax.set_title(f"{env_id}: mean over seeds, band = min..max")

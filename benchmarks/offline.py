@@ -40,7 +40,7 @@ import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from _common import append_csv, d3rlpy_iql, git_commit
+from _common import append_csv, d3rlpy_iql, git_commit, plot_seed_band
 from sb3_frpo import OfflineFRPO
 from sb3_frpo.datasets import (
     Dataset,
@@ -241,12 +241,8 @@ def plot_curves(curve_csv: str) -> list[str]:
         sel = [r for r in rows if r["env"] == env_id and r["dataset"] == kind]
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for label in sorted({learner_label(r) for r in sel}):
-            runs = [r for r in sel if learner_label(r) == label]
-            steps = sorted({int(r["gradient_steps"]) for r in runs})
-            by_step = [[float(r["normalized_score"]) for r in runs if int(r["gradient_steps"]) == s] for s in steps]
-            mean = np.array([np.mean(v) for v in by_step])
-            ax.plot(steps, mean, marker="o", ms=3, label=f"{label} (n={max(len(v) for v in by_step)})")
-            ax.fill_between(steps, [min(v) for v in by_step], [max(v) for v in by_step], alpha=0.15)
+            points = [(int(r["gradient_steps"]), float(r["normalized_score"])) for r in sel if learner_label(r) == label]
+            plot_seed_band(ax, points, label, marker="o", ms=3)
         ax.set_xlabel("gradient steps")
         ax.set_ylabel("D4RL normalized score")
         ax.set_title(f"{env_id} {kind}: mean over seeds, band = min..max")
