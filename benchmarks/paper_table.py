@@ -1,0 +1,104 @@
+"""
+The paper's Table 2 at its budget: FRPO on Hopper-v5, 1M env steps, seeds 1-3, each seed scored by the mean of its
+last 5 evaluations (evaluation every 10k steps, 10 deterministic episodes on a separate env).
+
+Settings: the RL Zoo entry of ``hyperparams/frpo.yml`` for the env (the paper's τ = 1, C_target = 0.15, β = 0.1,
+Pearson; learning starts 10k, batch 256, learning rate 3e-4), everything else FRPO's default; for speed
+``compile_update=True`` and ``precision="bf16"`` (both held to the float32 eager step by tests/test_compile.py and
+tests/test_equivalence.py). ``--mode paper`` is Algorithm 1 (``policy_actions="replay"``); ``--mode per-state`` the
+per-state step with the defaults the online suite settles on.
+
+The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it continues each
+unfinished run from its last checkpoint (every 50k steps, in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
+skips the finished ones. Two at a time, one torch thread each:
+
+    python benchmarks/paper_table.py --mode paper --seeds 1 2 3 --jobs 2
+    python benchmarks/paper_table.py --table-only     # the table, curves and diagnostics from the CSVs
+
+Rows: ``docs/results/paper_table/learning.csv`` (the columns of docs/results/learning.csv) and ``diagnostics.csv``
+(resident memory, λ, C, σ, the advantage scale at each evaluation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import yaml
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from runner import RunSpec, read_rows, run_all  # noqa: E402
+
+OUT = os.path.join("docs", "results", "paper_table")
+ZOO_YAML = os.path.join(os.path.dirname(HERE), "hyperparams", "frpo.yml")
+#: Table 2 of the paper (Hopper-v2, 1M steps, seeds 1-3, mean ± std over seeds of each seed's last-5 mean).
+PAPER_TABLE2 = {"fRPO Pearson": (2862, 854), "AWR": (1915, 744), "SAC": (2769, None)}
+#: AWR's own logs (xbpeng/awr, 9 runs, REFERENCES.md): mean ± std at 100k, 300k and 1M steps.
+AWR_CURVE = {100_000: (224, 119), 300_000: (458, 185), 1_000_000: (2604, 1043)}
+#: The RL Zoo's SAC on Hopper-v3 at 1M steps (REFERENCES.md).
+ZOO_SAC_HOPPER = 2326
+#: Not constructor arguments of the zoo entry.
+ZOO_ONLY_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "env_wrapper", "callback", "frame_stack"}
+SPEED = {"compile_update": True, "precision": "bf16"}
+LAST_N = 5
+
+
+def zoo_entry(env_id: str) -> dict:
+    """The constructor arguments of ``env_id``'s entry in hyperparams/frpo.yml (the divergence kept apart)."""
+    with open(ZOO_YAML) as f:
+        entries = yaml.safe_load(f)
+    if env_id not in entries:
+        raise SystemExit(f"hyperparams/frpo.yml has no entry for {env_id!r}; it has {sorted(entries)}")
+    return {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS}
+
+
+def specs(mode: str, env_id: str, seeds: list[int], steps: int, eval_freq: int, eval_episodes: int,
+          per_state_kwargs: dict | None = None) -> list[RunSpec]:
+    kwargs = zoo_entry(env_id)
+    divergence = kwargs.pop("divergence", "pearson")
+    if mode == "paper":
+        kwargs.update(policy_actions="replay", **SPEED)
+        variant = "paper+compile+bf16"
+    elif mode == "per-state":
+        kwargs.update(policy_actions="policy", **SPEED, **(per_state_kwargs or {}))
+        variant = "policy+compile+bf16"
+    else:
+        raise SystemExit(f"--mode must be 'paper' or 'per-state', got {mode!r}")
+    return [RunSpec(algo="frpo", env=env_id, seed=seed, steps=steps, eval_freq=eval_freq, eval_episodes=eval_episodes,
+                    checkpoint_freq=50_000 if steps % 50_000 == 0 else eval_freq, divergence=divergence,
+                    variant=variant, kwargs=kwargs) for seed in seeds]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--mode", default="paper", help="'paper' (Algorithm 1) or 'per-state'")
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--steps", type=int, default=1_000_000)
+    parser.add_argument("--eval-freq", type=int, default=10_000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", default=OUT)
+    parser.add_argument("--per-state-kwargs", default="{}", help="JSON: the per-state mode's arguments")
+    parser.add_argument("--table-only", action="store_true")
+    args = parser.parse_args()
+    csv_path, diag_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "diagnostics.csv")
+    if not args.table_only:
+        import json
+
+        todo = specs(args.mode, args.env, args.seeds, args.steps, args.eval_freq, args.eval_episodes,
+                     json.loads(args.per_state_kwargs))
+        codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
+        if any(codes.values()):
+            raise SystemExit(f"runs failed: {codes}")
+    if read_rows(csv_path):
+        from paper_table_report import write_report
+
+        write_report(csv_path, diag_path, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,425 @@
+"""
+Resumable learning runs: one process per run, checkpoints outside the repository, rows written as they come.
+
+A run is a :class:`RunSpec` (learner, env, seed, budget, evaluation protocol, constructor arguments). Every
+``eval_freq`` env steps the run is evaluated on its own env instance (``eval_episodes`` deterministic episodes, the
+env reseeded from the run's seed and the step, so an evaluation depends on the model alone) and appends
+
+- a row to ``csv`` in the columns of ``docs/results/learning.csv`` (the commit of the code that wrote it), and
+- a row to ``diag_csv``: the process's resident memory and, for FRPO, λ, the clipping ratio C, σ and the advantage
+  scale on a fresh replay batch (read without moving any of them).
+
+Every ``checkpoint_freq`` env steps (a multiple of ``eval_freq``), after that step's rows, the model and its replay
+buffer are written to ``<checkpoint_root>/<run id>/ckpt-<step>/``, each file atomically (``atomic_write``, as
+``ResumableCheckpointCallback`` writes), and only then ``latest.json`` is pointed at it.
+Run the same command again and each run
+
+- whose final row is in ``csv`` is skipped (finished);
+- with a checkpoint continues from it; its rows past the checkpoint's step, measured by the continuation that was
+  lost, are removed first and measured again, so the CSV never holds two rows of one run and step, nor a row of a
+  trajectory that no longer leads to the final one;
+- without a checkpoint (never started, or the checkpoint was lost) starts from scratch; its rows, if any, are
+  removed first. A lost checkpoint costs a restart, never a wrong row.
+
+The run id names the learner, env, seed and budget, plus a hash of the whole spec: changing any argument makes a new
+run. The checkpoint root is ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``.
+
+    python benchmarks/runner.py --spec '{"algo": "frpo", "env": "Pendulum-v1", "seed": 0, "steps": 2000, ...}' \
+        --csv rows.csv --diag-csv diag.csv
+
+runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at a time (``paper_table.py``,
+``suite.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import fcntl
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from typing import Any, Iterator
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from _common import git_commit  # noqa: E402
+
+#: The columns of docs/results/learning.csv.
+FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
+#: The diagnostics of each evaluation (empty cells where a learner has no such quantity).
+DIAG_FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "rss_mb", "lambda", "clip_ratio",
+               "weight_capped_ratio", "weight_mean", "policy_std", "advantage_scale", "temperature"]
+#: Names the run's last complete checkpoint (its step, the wall time so far, its directory).
+LATEST_FILE = "latest.json"
+LEARNERS = ("frpo", "sac", "td3")
+
+
+def default_checkpoint_root() -> str:
+    return os.environ.get("SB3_FRPO_RUNS") or os.path.join(os.path.expanduser("~"), ".cache", "sb3-frpo", "runs")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """
+    One learning run.
+
+    :param algo: ``"frpo"``, ``"sac"`` or ``"td3"``
+    :param env: a gymnasium env id
+    :param seed: the run's seed (training; the evaluation env's seeds derive from it)
+    :param steps: env steps in all
+    :param eval_freq: evaluate every this many env steps
+    :param eval_episodes: deterministic episodes per evaluation
+    :param checkpoint_freq: checkpoint every this many env steps, a multiple of ``eval_freq``
+    :param divergence: FRPO's divergence (``"-"`` for the other learners)
+    :param variant: the label of the FRPO setting in the CSVs
+    :param kwargs: constructor arguments (JSON values; ``"lin_<x>"`` strings are the zoo's linear schedules)
+    """
+
+    algo: str
+    env: str
+    seed: int
+    steps: int
+    eval_freq: int
+    eval_episodes: int = 10
+    checkpoint_freq: int = 50_000
+    divergence: str = "-"
+    variant: str = ""
+    kwargs: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo not in LEARNERS:
+            raise ValueError(f"algo must be one of {LEARNERS}, got {self.algo!r}")
+        for name in ("steps", "eval_freq", "eval_episodes", "checkpoint_freq"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.checkpoint_freq % self.eval_freq or self.steps % self.eval_freq:
+            raise ValueError(
+                f"checkpoint_freq ({self.checkpoint_freq}) and steps ({self.steps}) must be multiples of eval_freq "
+                f"({self.eval_freq})"
+            )
+        if self.algo != "frpo" and (self.divergence != "-" or self.variant):
+            raise ValueError(f"divergence and variant name FRPO settings; {self.algo} takes divergence='-', variant=''")
+
+    @property
+    def key(self) -> tuple[str, str, str, str, str]:
+        """What identifies the run's rows in a CSV: (algo, divergence, variant, env, seed)."""
+        return self.algo, self.divergence, self.variant, self.env, str(self.seed)
+
+    @property
+    def run_id(self) -> str:
+        digest = hashlib.sha256(json.dumps(dataclasses.asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+        name = "-".join(p for p in (self.algo, self.divergence if self.algo == "frpo" else "", self.variant) if p)
+        return f"{name}-{self.env}-s{self.seed}-{self.steps}-{digest}".replace("/", "_").replace(" ", "_")
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> RunSpec:
+        return cls(**json.loads(text))
+
+
+# --- the result CSVs, shared by runs that write at the same time ---------------------------------------------------
+
+
+@contextmanager
+def locked(path: str) -> Iterator[None]:
+    """An exclusive lock on ``path + '.lock'`` (runs in other processes append to the same CSV)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def read_rows(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def row_key(row: dict) -> tuple[str, str, str, str, str]:
+    return row["algo"], row["divergence"], row.get("variant") or "", row["env"], str(row["seed"])
+
+
+def append_row(path: str, fields: list[str], row: dict) -> None:
+    """Append ``row`` under the lock (the header first when the file is new)."""
+    with locked(path):
+        new = not os.path.exists(path) or os.path.getsize(path) == 0
+        with open(path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+            f.flush()
+            os.fsync(f.fileno())
+    print(row, flush=True)
+
+
+def drop_rows(path: str, fields: list[str], key: tuple, after_step: int) -> int:
+    """Remove the rows of run ``key`` with ``step > after_step`` (atomically, under the lock); how many went."""
+    with locked(path):
+        rows = read_rows(path)
+        keep = [r for r in rows if not (row_key(r) == key and int(r["step"]) > after_step)]
+        if len(keep) == len(rows):
+            return 0
+        tmp = path + ".tmp"
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows({k: r.get(k, "") for k in fields} for r in keep)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    return len(rows) - len(keep)
+
+
+def is_finished(spec: RunSpec, csv_path: str) -> bool:
+    return any(row_key(r) == spec.key and int(r["step"]) == spec.steps for r in read_rows(csv_path))
+
+
+# --- one run ------------------------------------------------------------------------------------------------------
+
+
+def resident_memory_mb() -> float:
+    """The process's resident set size (VmRSS) in MiB."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return round(int(line.split()[1]) / 1024, 1)
+    return float("nan")
+
+
+def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
+    """
+    λ, C, the capped share, the mean weight, σ, the advantage scale and τ that FRPO's current state gives on a fresh
+    replay batch, read without moving λ, τ or the advantage scale (``update=False``).
+    """
+    import torch as th
+
+    if model.replay_buffer.size() <= model.batch_size:
+        return {}
+    data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
+    out: dict[str, Any] = {}
+    with th.no_grad():
+        if model.policy_actions == "policy":
+            _, _, _, w = model._policy_candidates(data.observations, update=False)
+            out["lambda"] = round(float(w.lambdas.mean()), 4)
+            out["temperature"] = round(float(th.exp(model.log_temperature)), 4)
+        else:
+            _, w = model._policy_weights(
+                model._target_q_values(data.observations, data.actions), model.value_net(data.observations), update=False
+            )
+            out["lambda"] = round(float(model.lambda_), 4)
+            out["temperature"] = model.temperature
+        out.update(clip_ratio=round(float(w.clip_ratio), 4), weight_capped_ratio=round(float(w.capped_ratio), 4),
+                   weight_mean=round(float(w.weights.mean()), 4))
+    if hasattr(model.actor, "get_std"):
+        out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4)
+    if model.advantage_normalization == "running_std":
+        out["advantage_scale"] = round(float(th.sqrt(model.adv_running_var)), 4)
+    return out
+
+
+def zoo_schedule(value: Any) -> Any:
+    """``"lin_<x>"``: the RL Zoo's linear schedule from x to 0 (``progress_remaining * x``); anything else as it is."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        initial = float(value[4:])
+        return lambda progress_remaining: progress_remaining * initial
+    return value
+
+
+def make_model(spec: RunSpec) -> Any:
+    """The learner of ``spec``, new (the zoo's ``lin_`` schedules read as the zoo reads them)."""
+    from stable_baselines3 import SAC, TD3
+
+    from sb3_frpo import FRPO
+
+    kwargs = {k: zoo_schedule(v) for k, v in spec.kwargs.items()}
+    common = dict(seed=spec.seed, verbose=0)
+    if spec.algo == "frpo":
+        return FRPO("MlpPolicy", spec.env, divergence=spec.divergence, **common, **kwargs)
+    return {"sac": SAC, "td3": TD3}[spec.algo]("MlpPolicy", spec.env, **common, **kwargs)
+
+
+def algo_class(algo: str) -> Any:
+    from stable_baselines3 import SAC, TD3
+
+    from sb3_frpo import FRPO
+
+    return {"frpo": FRPO, "sac": SAC, "td3": TD3}[algo]
+
+
+def save_checkpoint(run_dir: str, model: Any, step: int, wall_s: float) -> None:
+    """
+    The model, its replay buffer and the run's progress in ``ckpt-<step>/`` (each file written atomically), then
+    ``latest.json`` pointing at it (atomically too), then the older checkpoints removed: a kill at any point leaves
+    one complete checkpoint that ``latest.json`` names.
+    """
+    import pickle
+    import shutil
+
+    from sb3_frpo.common.checkpoints import atomic_write
+
+    ckpt = os.path.join(run_dir, f"ckpt-{step}")
+    os.makedirs(ckpt, exist_ok=True)
+    atomic_write(os.path.join(ckpt, "model.zip"), model.save)
+    atomic_write(os.path.join(ckpt, "replay_buffer.pkl"),
+                 lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL))
+    atomic_write(os.path.join(run_dir, LATEST_FILE),
+                 lambda f: f.write(json.dumps({"num_timesteps": step, "wall_s": wall_s, "dir": ckpt}).encode()))
+    for name in os.listdir(run_dir):
+        if name.startswith("ckpt-") and os.path.join(run_dir, name) != ckpt:
+            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
+
+
+def load_checkpoint(run_dir: str) -> dict | None:
+    """``{"num_timesteps", "wall_s", "dir"}`` of the run's last complete checkpoint, or ``None``."""
+    path = os.path.join(run_dir, LATEST_FILE)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        latest = json.load(f)
+    files = [os.path.join(latest["dir"], name) for name in ("model.zip", "replay_buffer.pkl")]
+    return latest if all(os.path.exists(p) for p in files) else None
+
+
+def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: str | None = None) -> str:
+    """
+    Run ``spec`` to its end, from its checkpoint if there is one; ``"finished"`` (already done), ``"resumed"`` or
+    ``"started"``.
+    """
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    if is_finished(spec, csv_path):
+        return "finished"
+    run_dir = os.path.join(checkpoint_root or default_checkpoint_root(), spec.run_id)
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "spec.json"), "w") as f:
+        f.write(spec.to_json())
+    checkpoint = load_checkpoint(run_dir)
+    start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
+    wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
+    for path, fields in ((csv_path, FIELDS), (diag_csv_path, DIAG_FIELDS)):
+        dropped = drop_rows(path, fields, spec.key, start_step)
+        if dropped:
+            print(f"{spec.run_id}: removed {dropped} rows of {path} past step {start_step} (the lost continuation)",
+                  flush=True)
+
+    if checkpoint is None:
+        model = make_model(spec)
+        status = "started"
+    else:
+        # A fresh env and generators seeded from the run's seed and the step: the continuation is reproducible.
+        resume_seed = spec.seed + 1_000_003 * (start_step // spec.eval_freq)
+        env = make_vec_env(spec.env, n_envs=1, seed=resume_seed)
+        model = algo_class(spec.algo).load(os.path.join(checkpoint["dir"], "model.zip"), env=env, device="cpu")
+        model.set_random_seed(resume_seed)
+        model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
+        status = "resumed"
+        print(f"{spec.run_id}: resumed at step {start_step} from {checkpoint['dir']}", flush=True)
+
+    eval_env = Monitor(gym.make(spec.env))
+    commit = git_commit()
+    start = time.perf_counter()
+
+    class Evaluate(BaseCallback):
+        def _on_step(self) -> bool:
+            step = self.num_timesteps
+            if step % spec.eval_freq:
+                return True
+            eval_env.reset(seed=int(10_000 + spec.seed * 100_003 + step))  # the evaluation depends on the model alone
+            mean, std = evaluate_policy(self.model, eval_env, n_eval_episodes=spec.eval_episodes, deterministic=True)
+            wall = round(wall_before + time.perf_counter() - start, 1)
+            algo, divergence, variant, env_id, seed = spec.key
+            ids = dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
+            append_row(csv_path, FIELDS, dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
+                                              wall_s=wall))
+            diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
+            append_row(diag_csv_path, DIAG_FIELDS, {**{k: "" for k in DIAG_FIELDS}, **ids,
+                                                    "rss_mb": resident_memory_mb(), **diag})
+            if step % spec.checkpoint_freq == 0 and step < spec.steps:
+                save_checkpoint(run_dir, self.model, step, wall)
+            return True
+
+    model.learn(spec.steps - start_step, callback=Evaluate(), reset_num_timesteps=checkpoint is None)
+    # Finished (the final row is written): the checkpoint's large files are no longer needed.
+    import shutil
+
+    os.remove(os.path.join(run_dir, LATEST_FILE)) if os.path.exists(os.path.join(run_dir, LATEST_FILE)) else None
+    for name in os.listdir(run_dir):
+        if name.startswith("ckpt-"):
+            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
+    return status
+
+
+# --- many runs, a few processes at a time --------------------------------------------------------------------------
+
+
+def run_all(specs: list[RunSpec], csv_path: str, diag_csv_path: str, jobs: int = 2, checkpoint_root: str | None = None,
+            threads: int = 1) -> dict[str, int]:
+    """
+    Run every unfinished spec, each in its own process (its log in ``<checkpoint_root>/<run id>/log.txt``), at most
+    ``jobs`` at a time; returns each run's exit code (0 for the finished ones skipped).
+    """
+    if jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    root = checkpoint_root or default_checkpoint_root()
+    todo = [s for s in specs if not is_finished(s, csv_path)]
+    codes = {s.run_id: 0 for s in specs if s not in todo}
+    for s in specs:
+        if s not in todo:
+            print(f"{s.run_id}: finished (its step-{s.steps} row is in {csv_path})", flush=True)
+    running: list[tuple[RunSpec, subprocess.Popen, Any]] = []
+    while todo or running:
+        while todo and len(running) < jobs:
+            spec = todo.pop(0)
+            os.makedirs(os.path.join(root, spec.run_id), exist_ok=True)
+            log = open(os.path.join(root, spec.run_id, "log.txt"), "a")  # noqa: SIM115  (closed when the run ends)
+            cmd = [sys.executable, os.path.abspath(__file__), "--spec", spec.to_json(), "--csv", csv_path,
+                   "--diag-csv", diag_csv_path, "--checkpoint-root", root, "--threads", str(threads)]
+            print(f"{spec.run_id}: running (log {log.name})", flush=True)
+            env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+            running.append((spec, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
+        time.sleep(1.0)
+        for item in list(running):
+            spec, proc, log = item
+            if proc.poll() is not None:
+                log.close()
+                running.remove(item)
+                codes[spec.run_id] = proc.returncode
+                print(f"{spec.run_id}: exit code {proc.returncode}", flush=True)
+    return codes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--spec", required=True, help="the run, as RunSpec's JSON")
+    parser.add_argument("--csv", required=True)
+    parser.add_argument("--diag-csv", required=True)
+    parser.add_argument("--checkpoint-root", default=None)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    spec = RunSpec.from_json(args.spec)
+    import torch as th
+
+    th.set_num_threads(args.threads)
+    print(f"{spec.run_id}: {run_one(spec, args.csv, args.diag_csv, args.checkpoint_root)}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""The resumable runner of the long benchmark runs (benchmarks/runner.py): kill -9, resume, skip, no duplicate rows."""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+sys.path.insert(0, BENCH)
+
+from runner import FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_one  # noqa: E402
+
+SPEC = RunSpec(algo="frpo", env="Pendulum-v1", seed=3, steps=800, eval_freq=100, eval_episodes=1, checkpoint_freq=200,
+               divergence="pearson", variant="test", kwargs={"learning_starts": 50, "batch_size": 32})
+
+
+def rows_of(path: str) -> list[tuple[int, str]]:
+    return [(int(r["step"]), r["mean_return"]) for r in read_rows(path)]
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (dict(algo="ppo"), "algo must be one of"),
+        (dict(steps=0), "steps must be a positive integer"),
+        (dict(checkpoint_freq=150), "multiples of eval_freq"),
+        (dict(algo="sac"), "divergence and variant name FRPO settings"),
+    ],
+)
+def test_bad_specs_are_refused_with_the_value(changes, message):
+    with pytest.raises(ValueError, match=message):
+        RunSpec(**{**SPEC.__dict__, **changes})
+
+
+def test_run_id_changes_with_any_argument():
+    other = RunSpec(**{**SPEC.__dict__, "kwargs": {"learning_starts": 60, "batch_size": 32}})
+    assert SPEC.run_id != other.run_id and SPEC.run_id.startswith("frpo-pearson-test-Pendulum-v1-s3-800-")
+    assert RunSpec.from_json(SPEC.to_json()) == SPEC
+
+
+def test_drop_rows_keeps_other_runs_and_earlier_steps(tmp_path):
+    path = str(tmp_path / "rows.csv")
+    rows = [dict(commit="c", algo="frpo", divergence="pearson", variant="test", env="Pendulum-v1", seed=seed, step=step,
+                 mean_return=1, std_return=0, wall_s=0) for seed in (3, 4) for step in (100, 200, 300)]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    assert drop_rows(path, FIELDS, SPEC.key, 100) == 2
+    left = [(r["seed"], int(r["step"])) for r in read_rows(path)]
+    assert left == [("3", 100), ("4", 100), ("4", 200), ("4", 300)]
+
+
+def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path):
+    """
+    A run killed with SIGKILL after a checkpoint resumes from it: the rows up to the checkpoint are kept as they were,
+    the rows past it are measured again, each step appears once, and a finished run is skipped.
+    """
+    csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
+    cmd = [sys.executable, os.path.join(BENCH, "runner.py"), "--spec", SPEC.to_json(), "--csv", csv_path,
+           "--diag-csv", diag_path, "--checkpoint-root", root]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    run_dir = os.path.join(root, SPEC.run_id)
+    deadline = time.time() + 240
+    while time.time() < deadline:  # kill once a checkpoint exists and a row past it was written
+        ckpt = load_checkpoint(run_dir)
+        if ckpt and any(step > ckpt["num_timesteps"] for step, _ in rows_of(csv_path)):
+            break
+        assert proc.poll() is None, proc.stdout.read().decode()
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    ckpt_step = load_checkpoint(run_dir)["num_timesteps"]
+    kept = [r for r in rows_of(csv_path) if r[0] <= ckpt_step]
+    assert 200 <= ckpt_step < SPEC.steps and kept
+
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert f"resumed at step {ckpt_step}" in out.stdout and out.stdout.strip().endswith("resumed")
+    rows = rows_of(csv_path)
+    assert [step for step, _ in rows] == list(range(100, SPEC.steps + 1, 100))  # each step once, in order
+    assert rows[: len(kept)] == kept  # the rows before the checkpoint are untouched
+    diag = read_rows(diag_path)
+    assert [int(r["step"]) for r in diag] == list(range(100, SPEC.steps + 1, 100))
+    assert all(float(r["rss_mb"]) > 0 for r in diag) and diag[-1]["lambda"] != "" and diag[-1]["policy_std"] != ""
+    assert is_finished(SPEC, csv_path) and load_checkpoint(run_dir) is None  # the large files are gone
+
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and again.stdout.strip().endswith("finished")
+    assert rows_of(csv_path) == rows
+
+
+def test_a_lost_checkpoint_costs_a_restart_not_a_wrong_row(tmp_path):
+    """With the checkpoint gone, the run's rows are removed and it starts again: no row of the lost trajectory stays."""
+    csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
+    short = RunSpec(**{**SPEC.__dict__, "steps": 400})
+    row = dict(commit="old", algo="frpo", divergence="pearson", variant="test", env="Pendulum-v1", seed=3, step=100,
+               mean_return=12345, std_return=0, wall_s=0)
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerow(row)
+    shutil.rmtree(os.path.join(root, short.run_id), ignore_errors=True)
+    assert run_one(short, csv_path, diag_path, root) == "started"
+    rows = read_rows(csv_path)
+    assert [int(r["step"]) for r in rows] == [100, 200, 300, 400]
+    assert "12345" not in {r["mean_return"] for r in rows}
