@@ -255,6 +255,25 @@ def plot_curves(curve_csv: str) -> list[str]:
     return written
 
 
+def provenance_lines(args: argparse.Namespace, datasets: dict) -> list[str]:
+    """
+    What the table below was measured on, as Markdown that is no heading (the output is included in the docs: a
+    ``# `` line there would become a page section): a sentence, then one list item per dataset.
+    """
+    from sb3_frpo.datasets import normalized_score
+
+    lines = [
+        f"Measured on {args.env}: behaviour SAC {args.behaviour_steps} steps; {args.gradient_steps} gradient steps per "
+        f"run; seeds {args.seeds}; torch {th.__version__}, {th.get_num_threads()} threads.",
+        "",
+    ]
+    for kind in args.datasets:
+        ret = datasets[kind].episode_returns()
+        score = float(normalized_score(args.env, ret.mean()))
+        lines.append(f"- {kind}: {len(datasets[kind])} transitions, {len(ret)} episodes, data normalized return {score:.1f}")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5")
@@ -305,16 +324,7 @@ def main() -> None:
     missing = [kind for kind in args.datasets if kind not in datasets]
     if missing:
         parser.error(f"--datasets {missing} not available; built: {sorted(datasets)} (choose among them)")
-    print(
-        f"# {args.env}: behaviour SAC {args.behaviour_steps} steps; {args.gradient_steps} gradient steps per run; "
-        f"seeds {args.seeds}; torch {th.__version__}, {th.get_num_threads()} threads"
-    )
-    for kind in args.datasets:
-        ds = datasets[kind]
-        ret = ds.episode_returns()
-        from sb3_frpo.datasets import normalized_score
-
-        print(f"# {kind}: {len(ds)} transitions, {len(ret)} episodes, data normalized return {float(normalized_score(args.env, ret.mean())):.1f}")
+    print("\n".join(provenance_lines(args, datasets)))
     print("\n| dataset | learner | normalized score (mean ± std over seeds) | gradient steps/s |")
     print("|---|---|---|---|")
     learner_ids = args.learners or [f"frpo:{d}" for d in args.divergences] + ([] if args.no_d3rlpy else ["iql"])

@@ -18,6 +18,8 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.viewcode",
     "sphinx.ext.mathjax",
+    # MathJax bundled with the built docs (_static/mathjax/), so the equations render without a network
+    "sphinx-mathjax-offline",
 ]
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_heading_anchors = 3
@@ -28,5 +30,6 @@ autodoc_typehints = "none"
 autodoc_mock_imports = []
 html_theme = "sphinx_rtd_theme"
 html_static_path = ["_static"]
+html_css_files = ["custom.css"]  # table cells wrap inside the page width
 nitpicky = False
 suppress_warnings = ["myst.header"]

@@ -62,6 +62,7 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
         "--data-dir", str(tmp_path / "data"), "--csv", str(out_csv),
     )
     assert "| medium-expert | OfflineFRPO pearson |" in out
+    assert not [line for line in out.splitlines() if line.startswith("#")]  # its output is included in the docs
     rows = read_csv(out_csv)
     assert sorted((r["dataset"], r["seed"]) for r in rows) == sorted(
         (d, s) for d in ("medium", "medium-replay", "medium-expert") for s in ("0", "1")
@@ -116,6 +117,21 @@ def test_learning_reads_zoo_schedules(monkeypatch):
     kwargs = zoo_schedules({"learning_rate": "lin_3e-4", "policy_actions": "policy"})
     assert kwargs["policy_actions"] == "policy"
     assert kwargs["learning_rate"](1.0) == pytest.approx(3e-4) and kwargs["learning_rate"](0.0) == 0.0
+
+
+def test_offline_provenance_is_no_markdown_heading(monkeypatch):
+    """offline.py's output is pasted into the docs: its provenance lines must not be headings there."""
+    import argparse
+
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
+    from offline import provenance_lines
+    from sb3_frpo.datasets import collect
+    from test_docs import markdown_headings
+
+    args = argparse.Namespace(env="Hopper-v5", behaviour_steps=300, gradient_steps=20, seeds=[0], datasets=["medium"])
+    lines = provenance_lines(args, {"medium": collect("Hopper-v5", "random", 60, seed=0)})
+    assert lines[0].startswith("Measured on Hopper-v5") and lines[-1].startswith("- medium: 60 transitions")
+    assert markdown_headings("\n".join(lines)) == []
 
 
 def test_offline_refuses_medium_expert_without_an_expert(tmp_path):
