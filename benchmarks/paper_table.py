@@ -34,16 +34,9 @@ from runner import RunSpec, read_rows, run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "paper_table")
 ZOO_YAML = os.path.join(os.path.dirname(HERE), "hyperparams", "frpo.yml")
-#: Table 2 of the paper (Hopper-v2, 1M steps, seeds 1-3, mean ± std over seeds of each seed's last-5 mean).
-PAPER_TABLE2 = {"fRPO Pearson": (2862, 854), "AWR": (1915, 744), "SAC": (2769, None)}
-#: AWR's own logs (xbpeng/awr, 9 runs, REFERENCES.md): mean ± std at 100k, 300k and 1M steps.
-AWR_CURVE = {100_000: (224, 119), 300_000: (458, 185), 1_000_000: (2604, 1043)}
-#: The RL Zoo's SAC on Hopper-v3 at 1M steps (REFERENCES.md).
-ZOO_SAC_HOPPER = 2326
 #: Not constructor arguments of the zoo entry.
 ZOO_ONLY_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "env_wrapper", "callback", "frame_stack"}
 SPEED = {"compile_update": True, "precision": "bf16"}
-LAST_N = 5
 
 
 def zoo_entry(env_id: str) -> dict:
@@ -97,7 +90,7 @@ def main() -> None:
     if read_rows(csv_path):
         from paper_table_report import write_report
 
-        write_report(csv_path, diag_path, args.out)
+        write_report(csv_path, diag_path, args.out, budget=args.steps)
 
 
 if __name__ == "__main__":

@@ -113,3 +113,31 @@ def test_a_lost_checkpoint_costs_a_restart_not_a_wrong_row(tmp_path):
     rows = read_rows(csv_path)
     assert [int(r["step"]) for r in rows] == [100, 200, 300, 400]
     assert "12345" not in {r["mean_return"] for r in rows}
+
+
+def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
+    """Table 2's form from the CSV: a seed's score is the mean of its last 5 evaluations; an unfinished run is listed."""
+    from paper_table_report import write_report
+
+    csv_path, diag_path = str(tmp_path / "learning.csv"), str(tmp_path / "diagnostics.csv")
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for seed, last in ((1, 100), (2, 100), (3, 60)):
+            for step in range(10, last + 1, 10):  # returns: seed 1 = step, seed 2 = 2 * step
+                writer.writerow(dict(commit="c", algo="frpo", divergence="pearson", variant="paper", env="Hopper-v5",
+                                     seed=seed, step=step, mean_return=step * (2 if seed == 2 else 1), std_return=0,
+                                     wall_s=0))
+    from runner import DIAG_FIELDS
+
+    with open(diag_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=DIAG_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerow({k: "" for k in DIAG_FIELDS} | dict(env="Hopper-v5", variant="paper", seed=1, step=10,
+                                                            rss_mb=500, **{"lambda": 0.1}))
+    written = write_report(csv_path, diag_path, str(tmp_path), budget=100)
+    text = (tmp_path / "table.md").read_text()
+    # seed 1: mean(60..100) = 80, seed 2: 160 -> 120 ± 40; seed 3 stopped at 60 and is not scored
+    assert "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 40** | 1: 80, 2: 160 | seed 3 at 0k (last 5 so far 40) |" in text
+    assert "2862 ± 854" in text and not [line for line in text.splitlines() if line.startswith("#")]
+    assert all(os.path.exists(p) for p in written) and len(written) == 4
