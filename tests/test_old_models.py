@@ -1,0 +1,30 @@
+"""Model files saved by an earlier version (tests/fixtures/models, written by make_models.py) load and predict the same."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_frpo import FRPO, OfflineFRPO
+
+HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fixtures", "models")
+with open(os.path.join(HERE, "expected.json")) as f:
+    EXPECTED = json.load(f)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED["models"]))
+def test_an_old_model_file_loads_predicts_the_same_and_trains_on(name):
+    case = EXPECTED["models"][name]
+    cls = {"FRPO": FRPO, "OfflineFRPO": OfflineFRPO}[case["algo"]]
+    env = make_vec_env(case["env"], n_envs=1, seed=0) if cls is FRPO else None
+    model = cls.load(os.path.join(HERE, name), env=env, device="cpu")
+    actions, _ = model.predict(np.array(case["observations"], dtype=np.float32), deterministic=True)
+    np.testing.assert_array_equal(actions, np.array(case["actions"], dtype=actions.dtype))
+    assert model.lambda_ == pytest.approx(case["lambda"], abs=0)
+    if cls is FRPO:  # and it trains on
+        model.learn(100, reset_num_timesteps=False)
+        assert model.num_timesteps == 400
