@@ -17,8 +17,12 @@ def git_commit() -> str:
     """
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs/results"],
-                               capture_output=True, text=True, check=False)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs/results"],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
         return out.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -87,5 +91,11 @@ def d3rlpy_fit(iql: Any, mdp: Any, steps: int) -> None:
     """``steps`` gradient steps, quietly (no progress bar, no logs, no model files)."""
     import d3rlpy
 
-    iql.fit(mdp, n_steps=steps, n_steps_per_epoch=steps, show_progress=False, save_interval=10**9,
-            logger_adapter=d3rlpy.logging.NoopAdapterFactory())
+    iql.fit(
+        mdp,
+        n_steps=steps,
+        n_steps_per_epoch=steps,
+        show_progress=False,
+        save_interval=10**9,
+        logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
+    )

@@ -23,12 +23,11 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
+from _common import append_csv, git_commit
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
-
-from _common import append_csv, git_commit
 
 FIELDS = ["commit", "env", "seed", "step", "deterministic_return", "stochastic_return", "normalized_stochastic", "wall_s"]
 
@@ -57,10 +56,16 @@ class Checkpoints(BaseCallback):
         self.model.save(checkpoint_path(self.a.out, self.a.env, self.a.seed, self.num_timesteps))
         det, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
         sto, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=False)
-        row = dict(commit=self.commit, env=self.a.env, seed=self.a.seed, step=self.num_timesteps,
-                   deterministic_return=round(float(det), 1), stochastic_return=round(float(sto), 1),
-                   normalized_stochastic=round(float(normalized_score(self.a.env, sto)), 1),
-                   wall_s=round(time.perf_counter() - self.start, 1))
+        row = dict(
+            commit=self.commit,
+            env=self.a.env,
+            seed=self.a.seed,
+            step=self.num_timesteps,
+            deterministic_return=round(float(det), 1),
+            stochastic_return=round(float(sto), 1),
+            normalized_stochastic=round(float(normalized_score(self.a.env, sto)), 1),
+            wall_s=round(time.perf_counter() - self.start, 1),
+        )
         append_csv(self.a.csv, FIELDS, row, echo=True)
         return True
 

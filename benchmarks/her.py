@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 import torch as th
+from _common import append_csv, git_commit
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.envs import BitFlippingEnv
 
-from _common import append_csv, git_commit
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]
@@ -53,9 +53,16 @@ class Recorder(BaseCallback):
     def _on_step(self) -> bool:
         if self.num_timesteps % self.a.eval_freq == 0:
             success, ret = evaluate(self.model, self.a.bits, self.a.eval_episodes, 10_000 + self.seed)
-            row = dict(commit=self.commit, algo=self.algo, bits=self.a.bits, seed=self.seed, step=self.num_timesteps,
-                       success_rate=round(success, 3), mean_return=round(ret, 2),
-                       wall_s=round(time.perf_counter() - self.start, 1))
+            row = dict(
+                commit=self.commit,
+                algo=self.algo,
+                bits=self.a.bits,
+                seed=self.seed,
+                step=self.num_timesteps,
+                success_rate=round(success, 3),
+                mean_return=round(ret, 2),
+                wall_s=round(time.perf_counter() - self.start, 1),
+            )
             append_csv(self.a.csv, FIELDS, row, echo=True)
         return True
 
@@ -67,8 +74,9 @@ def main() -> None:
     parser.add_argument("--eval-freq", type=int, default=2_000)
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--algos", nargs="+", default=["frpo-replay", "frpo-policy", "sac"],
-                        choices=["frpo-replay", "frpo-policy", "sac"])
+    parser.add_argument(
+        "--algos", nargs="+", default=["frpo-replay", "frpo-policy", "sac"], choices=["frpo-replay", "frpo-policy", "sac"]
+    )
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--csv", default=os.path.join("docs", "results", "her.csv"))
     parser.add_argument("--threads", type=int, default=1)
@@ -81,7 +89,9 @@ def main() -> None:
             common = dict(
                 replay_buffer_class=HerReplayBuffer,
                 replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
-                learning_starts=args.learning_starts, seed=seed, verbose=0,
+                learning_starts=args.learning_starts,
+                seed=seed,
+                verbose=0,
             )
             if algo == "sac":
                 model = SAC("MultiInputPolicy", env, **common)

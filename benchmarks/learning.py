@@ -39,17 +39,31 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
+from _common import append_csv, git_commit, plot_seed_band
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from _common import append_csv, git_commit, plot_seed_band
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
-SANITY_FIELDS = ["commit", "divergence", "variant", "env", "seed", "step", "lambda", "clip_ratio", "weight_capped_ratio",
-                 "weight_mean", "policy_divergence", "policy_std", "weight_ess", "temperature"]
+SANITY_FIELDS = [
+    "commit",
+    "divergence",
+    "variant",
+    "env",
+    "seed",
+    "step",
+    "lambda",
+    "clip_ratio",
+    "weight_capped_ratio",
+    "weight_mean",
+    "policy_divergence",
+    "policy_std",
+    "weight_ess",
+    "temperature",
+]
 
 
 def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
@@ -82,9 +96,18 @@ class EvalRecorder(BaseCallback):
             return True
         mean, std = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
         variant = self.a.variant if self.algo == "frpo" else ""
-        row = dict(commit=self.commit, algo=self.algo, divergence=self.divergence, variant=variant, env=self.env_id, seed=self.seed,
-                   step=self.num_timesteps, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
-                   wall_s=round(time.perf_counter() - self.start, 1))
+        row = dict(
+            commit=self.commit,
+            algo=self.algo,
+            divergence=self.divergence,
+            variant=variant,
+            env=self.env_id,
+            seed=self.seed,
+            step=self.num_timesteps,
+            mean_return=round(float(mean), 2),
+            std_return=round(float(std), 2),
+            wall_s=round(time.perf_counter() - self.start, 1),
+        )
         append_csv(self.a.csv, FIELDS, row, echo=True)
         if isinstance(self.model, FRPO) and self.model.replay_buffer.size() > self.model.batch_size:
             self._sanity()
@@ -108,14 +131,25 @@ class EvalRecorder(BaseCallback):
                 lam, weight_mean = model.lambda_, float(w.weights.mean())
         div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
         self.old_actor = copy.deepcopy(model.actor)
-        append_csv(self.a.sanity_csv, SANITY_FIELDS, dict(
-            commit=self.commit, divergence=self.divergence, variant=self.a.variant, env=self.env_id, seed=self.seed,
-            step=self.num_timesteps, **{"lambda": round(lam, 4)}, clip_ratio=round(float(w.clip_ratio), 4),
-            weight_capped_ratio=round(float(w.capped_ratio), 4),
-            weight_mean=round(weight_mean, 4), policy_divergence=round(div, 6),
-            policy_std=round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else "",
-            **extra,
-        ))
+        append_csv(
+            self.a.sanity_csv,
+            SANITY_FIELDS,
+            dict(
+                commit=self.commit,
+                divergence=self.divergence,
+                variant=self.a.variant,
+                env=self.env_id,
+                seed=self.seed,
+                step=self.num_timesteps,
+                **{"lambda": round(lam, 4)},
+                clip_ratio=round(float(w.clip_ratio), 4),
+                weight_capped_ratio=round(float(w.capped_ratio), 4),
+                weight_mean=round(weight_mean, 4),
+                policy_divergence=round(div, 6),
+                policy_std=round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else "",
+                **extra,
+            ),
+        )
 
 
 #: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
@@ -205,12 +239,19 @@ def write_summary(rows: list[dict], path: str) -> None:
         learners = sorted({learner(r) for r in rows if r["env"] == env_id})
         steps = sorted({int(r["step"]) for r in rows if r["env"] == env_id})
         names = [learner_name(key) for key in learners]
-        lines += [f"**{env_id}** (mean evaluation return; commits {sorted({r['commit'] for r in rows if r['env'] == env_id})})", ""]
+        lines += [
+            f"**{env_id}** (mean evaluation return; commits {sorted({r['commit'] for r in rows if r['env'] == env_id})})",
+            "",
+        ]
         lines += ["| steps | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
         for step in steps:
             cells = []
             for key in learners:
-                vals = [float(r["mean_return"]) for r in rows if r["env"] == env_id and learner(r) == key and int(r["step"]) == step]
+                vals = [
+                    float(r["mean_return"])
+                    for r in rows
+                    if r["env"] == env_id and learner(r) == key and int(r["step"]) == step
+                ]
                 cells.append(f"{np.mean(vals):.0f} (n={len(vals)})" if vals else "")
             lines.append(f"| {step} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -246,9 +287,13 @@ def plot(csv_path: str, sanity_path: str) -> None:
         rows = list(csv.DictReader(f))
     for env_id in sorted({r["env"] for r in rows}):
         fig, axes = plt.subplots(1, 6, figsize=(21, 3.4))
-        for key, ax in zip(["lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "policy_divergence", "policy_std"], axes):
+        for key, ax in zip(
+            ["lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "policy_divergence", "policy_std"], axes
+        ):
             for div, variant in sorted({(r["divergence"], r.get("variant") or "") for r in rows if r["env"] == env_id}):
-                sel = [r for r in rows if r["env"] == env_id and r["divergence"] == div and (r.get("variant") or "") == variant]
+                sel = [
+                    r for r in rows if r["env"] == env_id and r["divergence"] == div and (r.get("variant") or "") == variant
+                ]
                 for seed in sorted({r["seed"] for r in sel}):
                     pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed and r.get(key)]
                     xs, ys = zip(*pts) if pts else ((), ())  # plot even when empty, to keep one colour per run
@@ -278,12 +323,18 @@ def main() -> None:
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
-    parser.add_argument("--baseline-kwargs", default="{}",
-                        help="JSON dict of arguments that replace the zoo's for DQN/QR-DQN (say why on the results page)")
+    parser.add_argument(
+        "--baseline-kwargs",
+        default="{}",
+        help="JSON dict of arguments that replace the zoo's for DQN/QR-DQN (say why on the results page)",
+    )
     parser.add_argument("--variant", default="", help="label of the FRPO variant in the CSVs (e.g. 'policy')")
-    parser.add_argument("--frpo-kwargs", default="{}",
-                        help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "
-                             "e.g. '{\"buffer_size\": 2000}'")
+    parser.add_argument(
+        "--frpo-kwargs",
+        default="{}",
+        help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "
+        "e.g. '{\"buffer_size\": 2000}'",
+    )
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
@@ -292,7 +343,7 @@ def main() -> None:
         for env_id in args.envs:
             for seed in args.seeds:
                 for algo in args.algos:
-                    for div in (args.divergences if algo == "frpo" else ["-"]):
+                    for div in args.divergences if algo == "frpo" else ["-"]:
                         run(args, algo, div, env_id, seed, commit)
     if args.plot or args.plot_only:
         plot(args.csv, args.sanity_csv)

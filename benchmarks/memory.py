@@ -36,8 +36,12 @@ def fill(kind: str, size: int) -> dict:
     for name in names:  # touch every page, as a full buffer would
         getattr(buf, name)[...] = 1
     arrays = {name: int(getattr(buf, name).nbytes) for name in names}
-    return {"kind": kind, "arrays": arrays, "total": sum(arrays.values()),
-            "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
+    return {
+        "kind": kind,
+        "arrays": arrays,
+        "total": sum(arrays.values()),
+        "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    }
 
 
 def main() -> None:
@@ -50,19 +54,26 @@ def main() -> None:
         return
     results = {}
     for kind in ("sb3", "frpo"):
-        out = subprocess.run([sys.executable, __file__, "--size", str(args.size), "--child", kind], capture_output=True,
-                             text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, __file__, "--size", str(args.size), "--child", kind], capture_output=True, text=True, check=True
+        )
         results[kind] = json.loads(out.stdout.strip().splitlines()[-1])
     sb3, frpo = results["sb3"], results["frpo"]
     return_column = args.size * 4
     print(f"# {args.size} transitions, Humanoid-v5 shapes (obs {OBS_DIM}, float64 as the env; actions {ACT_DIM})")
     print("| buffer | array bytes | peak RSS |")
     print("|---|---|---|")
-    print(f"| SB3 ReplayBuffer(optimize_memory_usage=True) | {sb3['total'] / 2**20:.1f} MiB | {sb3['peak_rss'] / 2**20:.1f} MiB |")
-    print(f"| FRPO MonteCarloReplayBuffer(optimize_memory_usage=True) | {frpo['total'] / 2**20:.1f} MiB | {frpo['peak_rss'] / 2**20:.1f} MiB |")
-    print(f"target: FRPO <= SB3 + return column ({return_column / 2**20:.1f} MiB) = {(sb3['total'] + return_column) / 2**20:.1f} MiB "
-          f"-> {'met' if frpo['total'] <= sb3['total'] + return_column else 'missed'}; "
-          f"FRPO arrays {frpo['arrays']}")
+    print(
+        f"| SB3 ReplayBuffer(optimize_memory_usage=True) | {sb3['total'] / 2**20:.1f} MiB | {sb3['peak_rss'] / 2**20:.1f} MiB |"
+    )
+    print(
+        f"| FRPO MonteCarloReplayBuffer(optimize_memory_usage=True) | {frpo['total'] / 2**20:.1f} MiB | {frpo['peak_rss'] / 2**20:.1f} MiB |"
+    )
+    print(
+        f"target: FRPO <= SB3 + return column ({return_column / 2**20:.1f} MiB) = {(sb3['total'] + return_column) / 2**20:.1f} MiB "
+        f"-> {'met' if frpo['total'] <= sb3['total'] + return_column else 'missed'}; "
+        f"FRPO arrays {frpo['arrays']}"
+    )
 
 
 if __name__ == "__main__":

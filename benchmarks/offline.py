@@ -37,10 +37,10 @@ import time
 
 import numpy as np
 import torch as th
+from _common import append_csv, d3rlpy_iql, git_commit, plot_seed_band
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from _common import append_csv, d3rlpy_iql, git_commit, plot_seed_band
 from sb3_frpo import OfflineFRPO
 from sb3_frpo.datasets import (
     Dataset,
@@ -54,18 +54,43 @@ from sb3_frpo.datasets import (
 )
 
 DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
-CSV_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s",
-              "wall_s", "frpo_kwargs"]
-CURVE_FIELDS = ["commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "normalized_std",
-                "wall_s", "frpo_kwargs"]
+CSV_FIELDS = [
+    "commit",
+    "env",
+    "dataset",
+    "learner",
+    "seed",
+    "gradient_steps",
+    "normalized_score",
+    "gradient_steps_per_s",
+    "wall_s",
+    "frpo_kwargs",
+]
+CURVE_FIELDS = [
+    "commit",
+    "env",
+    "dataset",
+    "learner",
+    "seed",
+    "gradient_steps",
+    "normalized_score",
+    "normalized_std",
+    "wall_s",
+    "frpo_kwargs",
+]
 
 
 def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, Dataset]:
-    paths = {kind: os.path.join(out_dir, f"{env_id}-{kind}-{behaviour_steps}-{dataset_steps}.hdf5") for kind in ("medium", "medium-replay")}
+    paths = {
+        kind: os.path.join(out_dir, f"{env_id}-{kind}-{behaviour_steps}-{dataset_steps}.hdf5")
+        for kind in ("medium", "medium-replay")
+    }
     if all(os.path.exists(p) for p in paths.values()):
         return {kind: load_dataset(p) for kind, p in paths.items()}
     os.makedirs(out_dir, exist_ok=True)
-    agent = SAC("MlpPolicy", env_id, learning_starts=min(10_000, behaviour_steps // 10), buffer_size=behaviour_steps, seed=seed)
+    agent = SAC(
+        "MlpPolicy", env_id, learning_starts=min(10_000, behaviour_steps // 10), buffer_size=behaviour_steps, seed=seed
+    )
     agent.learn(behaviour_steps)
     datasets = {
         "medium": collect(env_id, agent, dataset_steps, deterministic=False, seed=seed, kind="medium"),
@@ -76,7 +101,9 @@ def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_di
     return datasets
 
 
-def add_expert(datasets: dict[str, Dataset], env_id: str, expert_path: str, dataset_steps: int, out_dir: str, seed: int) -> None:
+def add_expert(
+    datasets: dict[str, Dataset], env_id: str, expert_path: str, dataset_steps: int, out_dir: str, seed: int
+) -> None:
     """``expert`` from a saved model (its class read from the file name: sac-..., td3-..., else frpo) and ``medium-expert``."""
     name = os.path.basename(expert_path).removesuffix(".zip")
     path = os.path.join(out_dir, f"{env_id}-expert-{name}-{dataset_steps}.hdf5")
@@ -100,12 +127,22 @@ class Curve:
     def evaluate(self, policy, step: int) -> float:
         result = evaluate_normalized(policy, self.a.env, n_episodes=self.a.eval_episodes, seed=self.seed + 100)
         if self.a.curve_csv:
-            append_csv(self.a.curve_csv, CURVE_FIELDS, dict(
-                commit=self.commit, env=self.a.env, dataset=self.kind, learner=self.learner, seed=self.seed,
-                gradient_steps=step, normalized_score=round(result["normalized_mean"], 2),
-                normalized_std=round(result["normalized_std"], 2), wall_s=round(time.perf_counter() - self.start, 1),
-                frpo_kwargs=self.kwargs,
-            ))
+            append_csv(
+                self.a.curve_csv,
+                CURVE_FIELDS,
+                dict(
+                    commit=self.commit,
+                    env=self.a.env,
+                    dataset=self.kind,
+                    learner=self.learner,
+                    seed=self.seed,
+                    gradient_steps=step,
+                    normalized_score=round(result["normalized_mean"], 2),
+                    normalized_std=round(result["normalized_std"], 2),
+                    wall_s=round(time.perf_counter() - self.start, 1),
+                    frpo_kwargs=self.kwargs,
+                ),
+            )
             print(f"{self.kind} {self.learner} seed {self.seed} step {step}: {result['normalized_mean']:.1f}", flush=True)
         return result["normalized_mean"]
 
@@ -121,8 +158,17 @@ class _EvalEvery(BaseCallback):
         return True
 
 
-def run_frpo(dataset: Dataset, divergence: str, steps: int, seed: int, episodes: int, env_id: str,
-             curve: Curve | None = None, every: int = 0, extra: dict | None = None) -> tuple[float, float]:
+def run_frpo(
+    dataset: Dataset,
+    divergence: str,
+    steps: int,
+    seed: int,
+    episodes: int,
+    env_id: str,
+    curve: Curve | None = None,
+    every: int = 0,
+    extra: dict | None = None,
+) -> tuple[float, float]:
     # OfflineFRPO's own temperature default follows the divergence (KL: 1/3, IQL's β = 3; others 1/15)
     model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=divergence, seed=seed, **(extra or {}))
     start = time.perf_counter()
@@ -141,8 +187,9 @@ class _Greedy:
         return self.algo.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
 
 
-def run_d3rlpy(name: str, dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str,
-               curve: Curve | None = None, every: int = 0) -> tuple[float, float]:
+def run_d3rlpy(
+    name: str, dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str, curve: Curve | None = None, every: int = 0
+) -> tuple[float, float]:
     """d3rlpy's IQL (``iql``) or TD3+BC (``td3bc``), 256x256, batch 256."""
     import d3rlpy
 
@@ -156,12 +203,21 @@ def run_d3rlpy(name: str, dataset: Dataset, steps: int, seed: int, episodes: int
         ).create(device="cpu:0")
     callback = None
     if curve is not None and every:
+
         def callback(algo_, epoch, total_step):  # d3rlpy's epoch_callback
             if total_step < steps:
                 curve.evaluate(_Greedy(algo_), total_step)
+
     start = time.perf_counter()
-    algo.fit(mdp, n_steps=steps, n_steps_per_epoch=every or steps, show_progress=False, save_interval=10**9,
-             logger_adapter=d3rlpy.logging.NoopAdapterFactory(), epoch_callback=callback)
+    algo.fit(
+        mdp,
+        n_steps=steps,
+        n_steps_per_epoch=every or steps,
+        show_progress=False,
+        save_interval=10**9,
+        logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
+        epoch_callback=callback,
+    )
     rate = steps / (time.perf_counter() - start)
     if curve is not None:
         return curve.evaluate(_Greedy(algo), steps), rate
@@ -189,9 +245,11 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
     for r in rows:
         groups.setdefault((r["env"], r["dataset"], learner_label(r)), []).append(r)
     last3 = " last 3 evaluations |" if curves else ""
-    lines = [f"| env | dataset | learner | normalized score (mean ± std) |{last3} seeds | gradient steps | gradient steps/s | "
-             "wall s per run | commit |",
-             "|---|---|---|---|" + ("---|" if curves else "") + "---|---|---|---|---|"]
+    lines = [
+        f"| env | dataset | learner | normalized score (mean ± std) |{last3} seeds | gradient steps | gradient steps/s | "
+        "wall s per run | commit |",
+        "|---|---|---|---|" + ("---|" if curves else "") + "---|---|---|---|---|",
+    ]
     for (env, kind, learner), rs in groups.items():
         scores = np.array([float(r["normalized_score"]) for r in rs])
         rates = np.array([float(r["gradient_steps_per_s"]) for r in rs])
@@ -200,10 +258,13 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
         if curves:
             tails = []
             for r in rs:
-                run = sorted((int(c["gradient_steps"]), float(c["normalized_score"])) for c in curves
-                             if (c["env"], c["dataset"], learner_label(c), c["seed"], c["commit"])
-                             == (env, kind, learner, r["seed"], r["commit"])
-                             and int(c["gradient_steps"]) <= int(r["gradient_steps"]))
+                run = sorted(
+                    (int(c["gradient_steps"]), float(c["normalized_score"]))
+                    for c in curves
+                    if (c["env"], c["dataset"], learner_label(c), c["seed"], c["commit"])
+                    == (env, kind, learner, r["seed"], r["commit"])
+                    and int(c["gradient_steps"]) <= int(r["gradient_steps"])
+                )
                 if run:
                     tails.append(np.mean([score for _, score in run[-3:]]))
             cell = f" {np.mean(tails):.1f} ± {np.std(tails):.1f} |" if tails else " – |"
@@ -289,16 +350,26 @@ def main() -> None:
     parser.add_argument("--expert", default=None, help="a saved SB3/FRPO model (.zip): adds expert and medium-expert")
     parser.add_argument("--csv", default=None, help="append one row per (dataset, learner, seed) to this CSV")
     parser.add_argument("--table-only", action="store_true", help="print the Markdown table of --csv and exit")
-    parser.add_argument("--dataset-dir", default=None,
-                        help="use the datasets of benchmarks/offline_datasets.py ({env}-{kind}.hdf5) instead of building small ones")
-    parser.add_argument("--learners", nargs="+", default=None,
-                        help="frpo:<divergence>, iql or td3bc (default: every --divergences and d3rlpy's IQL)")
+    parser.add_argument(
+        "--dataset-dir",
+        default=None,
+        help="use the datasets of benchmarks/offline_datasets.py ({env}-{kind}.hdf5) instead of building small ones",
+    )
+    parser.add_argument(
+        "--learners",
+        nargs="+",
+        default=None,
+        help="frpo:<divergence>, iql or td3bc (default: every --divergences and d3rlpy's IQL)",
+    )
     parser.add_argument("--eval-every", type=int, default=0, help="evaluate every this many gradient steps (--curve-csv)")
     parser.add_argument("--curve-csv", default=None, help="append the evaluations of --eval-every to this CSV")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--frpo-kwargs", default="{}", help="JSON dict of extra OfflineFRPO arguments (ablations)")
-    parser.add_argument("--plot-only", action="store_true",
-                        help="draw --curve-csv as one PNG per dataset (offline_<env>-<dataset>.png beside it) and exit")
+    parser.add_argument(
+        "--plot-only",
+        action="store_true",
+        help="draw --curve-csv as one PNG per dataset (offline_<env>-<dataset>.png beside it) and exit",
+    )
     args = parser.parse_args()
     if args.plot_only:
         if not args.curve_csv:
@@ -339,20 +410,49 @@ def main() -> None:
                 kwargs_label = args.frpo_kwargs if learner_id.startswith("frpo:") and extra else ""
                 curve = Curve(args, kind, name, seed, commit, kwargs_label) if args.curve_csv else None
                 if learner_id.startswith("frpo:"):
-                    score, rate = run_frpo(datasets[kind], learner_id.split(":", 1)[1], args.gradient_steps, seed,
-                                           args.eval_episodes, args.env, curve, args.eval_every, extra)
+                    score, rate = run_frpo(
+                        datasets[kind],
+                        learner_id.split(":", 1)[1],
+                        args.gradient_steps,
+                        seed,
+                        args.eval_episodes,
+                        args.env,
+                        curve,
+                        args.eval_every,
+                        extra,
+                    )
                 elif learner_id in names:
-                    score, rate = run_d3rlpy(learner_id, datasets[kind], args.gradient_steps, seed, args.eval_episodes,
-                                             args.env, curve, args.eval_every)
+                    score, rate = run_d3rlpy(
+                        learner_id,
+                        datasets[kind],
+                        args.gradient_steps,
+                        seed,
+                        args.eval_episodes,
+                        args.env,
+                        curve,
+                        args.eval_every,
+                    )
                 else:
                     parser.error(f"unknown learner {learner_id!r}; choose frpo:<divergence>, iql or td3bc")
                 scores.append(score)
                 rates.append(rate)
                 if args.csv:
-                    append_csv(args.csv, CSV_FIELDS, dict(commit=commit, env=args.env, dataset=kind, learner=name, seed=seed,
-                                              gradient_steps=args.gradient_steps, normalized_score=round(score, 2),
-                                              gradient_steps_per_s=round(rate, 1),
-                                              wall_s=round(time.perf_counter() - start, 1), frpo_kwargs=kwargs_label))
+                    append_csv(
+                        args.csv,
+                        CSV_FIELDS,
+                        dict(
+                            commit=commit,
+                            env=args.env,
+                            dataset=kind,
+                            learner=name,
+                            seed=seed,
+                            gradient_steps=args.gradient_steps,
+                            normalized_score=round(score, 2),
+                            gradient_steps_per_s=round(rate, 1),
+                            wall_s=round(time.perf_counter() - start, 1),
+                            frpo_kwargs=kwargs_label,
+                        ),
+                    )
             print(f"| {kind} | {name} | {np.mean(scores):.1f} ± {np.std(scores):.1f} | {np.mean(rates):.1f} |", flush=True)
 
 

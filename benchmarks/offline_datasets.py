@@ -26,8 +26,8 @@ import os
 import pickle
 
 import numpy as np
-
 from _common import git_commit
+
 from sb3_frpo.datasets import collect, from_replay_buffer, load_policy, medium_expert, normalized_score, save_hdf5
 from sb3_frpo.datasets.core import Dataset
 

@@ -48,8 +48,15 @@ def zoo_entry(env_id: str) -> dict:
     return {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS}
 
 
-def specs(mode: str, env_id: str, seeds: list[int], steps: int, eval_freq: int, eval_episodes: int,
-          per_state_kwargs: dict | None = None) -> list[RunSpec]:
+def specs(
+    mode: str,
+    env_id: str,
+    seeds: list[int],
+    steps: int,
+    eval_freq: int,
+    eval_episodes: int,
+    per_state_kwargs: dict | None = None,
+) -> list[RunSpec]:
     kwargs = zoo_entry(env_id)
     divergence = kwargs.pop("divergence", "pearson")
     if mode == "paper":
@@ -60,9 +67,21 @@ def specs(mode: str, env_id: str, seeds: list[int], steps: int, eval_freq: int, 
         variant = "policy+compile+bf16"
     else:
         raise SystemExit(f"--mode must be 'paper' or 'per-state', got {mode!r}")
-    return [RunSpec(algo="frpo", env=env_id, seed=seed, steps=steps, eval_freq=eval_freq, eval_episodes=eval_episodes,
-                    checkpoint_freq=50_000 if steps % 50_000 == 0 else eval_freq, divergence=divergence,
-                    variant=variant, kwargs=kwargs) for seed in seeds]
+    return [
+        RunSpec(
+            algo="frpo",
+            env=env_id,
+            seed=seed,
+            steps=steps,
+            eval_freq=eval_freq,
+            eval_episodes=eval_episodes,
+            checkpoint_freq=50_000 if steps % 50_000 == 0 else eval_freq,
+            divergence=divergence,
+            variant=variant,
+            kwargs=kwargs,
+        )
+        for seed in seeds
+    ]
 
 
 def main() -> None:
@@ -82,8 +101,9 @@ def main() -> None:
     if not args.table_only:
         import json
 
-        todo = specs(args.mode, args.env, args.seeds, args.steps, args.eval_freq, args.eval_episodes,
-                     json.loads(args.per_state_kwargs))
+        todo = specs(
+            args.mode, args.env, args.seeds, args.steps, args.eval_freq, args.eval_episodes, json.loads(args.per_state_kwargs)
+        )
         codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):
             raise SystemExit(f"runs failed: {codes}")

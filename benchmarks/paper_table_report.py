@@ -26,8 +26,11 @@ from _common import plot_seed_band  # noqa: E402
 from runner import read_rows  # noqa: E402
 
 #: Table 2 of the paper (Hopper-v2, 1M steps, seeds 1-3, mean ± std over seeds of each seed's last-5 mean).
-PAPER_TABLE2 = {"fRPO Pearson (paper, Hopper-v2)": (2862.0, 854.0), "AWR (paper's Table 2)": (1915.0, 744.0),
-                "SAC (paper's Table 2)": (2769.0, None)}
+PAPER_TABLE2 = {
+    "fRPO Pearson (paper, Hopper-v2)": (2862.0, 854.0),
+    "AWR (paper's Table 2)": (1915.0, 744.0),
+    "SAC (paper's Table 2)": (2769.0, None),
+}
 #: AWR's own logs (xbpeng/awr, 9 runs, REFERENCES.md): Hopper mean ± std at 100k, 300k and 1M steps.
 AWR_CURVE = {100_000: (224.0, 119.0), 300_000: (458.0, 185.0), 1_000_000: (2604.0, 1043.0)}
 #: The RL Zoo's SAC on Hopper-v3 at 1M steps (REFERENCES.md).
@@ -59,26 +62,33 @@ def runs_of(rows: list[dict]) -> dict[tuple[str, str, str, str], dict[int, list[
 
 def table(rows: list[dict], budget: int) -> str:
     """The Markdown table (no headings: the results page includes it)."""
-    lines = [f"Each seed's score is the mean of its last {LAST_N} evaluations (every 10k steps, 10 deterministic "
-             f"episodes); a run short of {budget:,} steps is not scored yet.", "",
-             "| env | learner | seeds scored | score, mean ± std over seeds | per seed | runs in progress |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"Each seed's score is the mean of its last {LAST_N} evaluations (every 10k steps, 10 deterministic "
+        f"episodes); a run short of {budget:,} steps is not scored yet.",
+        "",
+        "| env | learner | seeds scored | score, mean ± std over seeds | per seed | runs in progress |",
+        "|---|---|---|---|---|---|",
+    ]
     for (env, algo, divergence, variant), seeds in sorted(runs_of(rows).items()):
         done = {s: last_n_mean(p) for s, p in sorted(seeds.items()) if max(st for st, _ in p) >= budget}
         going = {s: max(st for st, _ in p) for s, p in sorted(seeds.items()) if s not in done}
         scores = list(done.values())
         score = f"**{np.mean(scores):.0f} ± {np.std(scores):.0f}**" if scores else ""
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in done.items())
-        progress = ", ".join(f"seed {s} at {st // 1000}k (last {LAST_N} so far {last_n_mean(seeds[s]):.0f})"
-                             for s, st in going.items())
-        lines.append(f"| {env} | {learner_label(algo, divergence, variant)} | {len(done)} | {score} | {per_seed} | "
-                     f"{progress} |")
+        progress = ", ".join(
+            f"seed {s} at {st // 1000}k (last {LAST_N} so far {last_n_mean(seeds[s]):.0f})" for s, st in going.items()
+        )
+        lines.append(
+            f"| {env} | {learner_label(algo, divergence, variant)} | {len(done)} | {score} | {per_seed} | {progress} |"
+        )
     for name, (mean, std) in PAPER_TABLE2.items():
         lines.append(f"| Hopper-v2 | {name} | | {mean:.0f}" + (f" ± {std:.0f}" if std is not None else "") + " | | |")
     lines.append(f"| Hopper-v3 | SAC (RL Zoo, one agent) | | {ZOO_SAC_HOPPER:.0f} | | |")
     awr = ", ".join(f"{step // 1000}k: {m:.0f} ± {s:.0f}" for step, (m, s) in AWR_CURVE.items())
-    lines += ["", f"AWR's own logs (9 runs, REFERENCES.md): {awr}. The paper's mean minus one standard deviation is "
-                  f"{PAPER_FLOOR:.0f}."]
+    lines += [
+        "",
+        f"AWR's own logs (9 runs, REFERENCES.md): {awr}. The paper's mean minus one standard deviation is {PAPER_FLOOR:.0f}.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -97,11 +107,24 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
                 plot_seed_band(ax, points, learner_label(algo, divergence, variant))
         if env.startswith("Hopper"):
             steps = list(AWR_CURVE)
-            ax.errorbar(steps, [AWR_CURVE[s][0] for s in steps], yerr=[AWR_CURVE[s][1] for s in steps], fmt="ks",
-                        capsize=4, label="AWR's logs (mean ± std, 9 runs)")
+            ax.errorbar(
+                steps,
+                [AWR_CURVE[s][0] for s in steps],
+                yerr=[AWR_CURVE[s][1] for s in steps],
+                fmt="ks",
+                capsize=4,
+                label="AWR's logs (mean ± std, 9 runs)",
+            )
             mean, std = PAPER_TABLE2["fRPO Pearson (paper, Hopper-v2)"]
-            ax.errorbar([1_000_000], [mean], yerr=[std], fmt="r*", markersize=12, capsize=4,
-                        label="paper: fRPO Pearson at 1M (Table 2)")
+            ax.errorbar(
+                [1_000_000],
+                [mean],
+                yerr=[std],
+                fmt="r*",
+                markersize=12,
+                capsize=4,
+                label="paper: fRPO Pearson at 1M (Table 2)",
+            )
             ax.axhline(ZOO_SAC_HOPPER, color="grey", ls=":", lw=1, label="RL Zoo SAC at 1M (Hopper-v3)")
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean evaluation return")
@@ -120,8 +143,11 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
         for key, ax in zip(DIAG_KEYS, axes):
             for variant in sorted({r.get("variant") or "" for r in sel}):
                 for seed in sorted({int(r["seed"]) for r in sel}):
-                    pts = [(int(r["step"]), float(r[key])) for r in sel
-                           if (r.get("variant") or "") == variant and int(r["seed"]) == seed and r.get(key)]
+                    pts = [
+                        (int(r["step"]), float(r[key]))
+                        for r in sel
+                        if (r.get("variant") or "") == variant and int(r["seed"]) == seed and r.get(key)
+                    ]
                     if pts:
                         ax.plot(*zip(*sorted(pts)), label=f"{variant} s{seed}", alpha=0.8)
             ax.set_title(key)
@@ -137,8 +163,11 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
         fig, ax = plt.subplots(figsize=(7, 3.6))
         for variant in sorted({r.get("variant") or "" for r in sel}):
             for seed in sorted({int(r["seed"]) for r in sel}):
-                pts = [(int(r["step"]), float(r["rss_mb"])) for r in sel
-                       if (r.get("variant") or "") == variant and int(r["seed"]) == seed]
+                pts = [
+                    (int(r["step"]), float(r["rss_mb"]))
+                    for r in sel
+                    if (r.get("variant") or "") == variant and int(r["seed"]) == seed
+                ]
                 ax.plot(*zip(*sorted(pts)), label=f"{variant} s{seed}")
         ax.set_xlabel("env steps")
         ax.set_ylabel("resident memory (MiB)")

@@ -49,8 +49,9 @@ def main() -> None:
     root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, check=True).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
         reference = os.path.join(tmp, "reference")
-        subprocess.run(["git", "worktree", "add", "--detach", reference, args.against], cwd=root, check=True,
-                       capture_output=True)
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", reference, args.against], cwd=root, check=True, capture_output=True
+        )
         try:
             train(reference, os.path.join(tmp, "reference.pt"))
             train(root, os.path.join(tmp, "here.pt"))

@@ -54,8 +54,23 @@ from _common import git_commit  # noqa: E402
 #: The columns of docs/results/learning.csv.
 FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
 #: The diagnostics of each evaluation (empty cells where a learner has no such quantity).
-DIAG_FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "rss_mb", "lambda", "clip_ratio",
-               "weight_capped_ratio", "weight_mean", "policy_std", "advantage_scale", "temperature"]
+DIAG_FIELDS = [
+    "commit",
+    "algo",
+    "divergence",
+    "variant",
+    "env",
+    "seed",
+    "step",
+    "rss_mb",
+    "lambda",
+    "clip_ratio",
+    "weight_capped_ratio",
+    "weight_mean",
+    "policy_std",
+    "advantage_scale",
+    "temperature",
+]
 #: Names the run's last complete checkpoint (its step, the wall time so far, its directory).
 LATEST_FILE = "latest.json"
 LEARNERS = ("frpo", "sac", "td3")
@@ -222,8 +237,11 @@ def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
             )
             out["lambda"] = round(float(model.lambda_), 4)
             out["temperature"] = model.temperature
-        out.update(clip_ratio=round(float(w.clip_ratio), 4), weight_capped_ratio=round(float(w.capped_ratio), 4),
-                   weight_mean=round(float(w.weights.mean()), 4))
+        out.update(
+            clip_ratio=round(float(w.clip_ratio), 4),
+            weight_capped_ratio=round(float(w.capped_ratio), 4),
+            weight_mean=round(float(w.weights.mean()), 4),
+        )
     if hasattr(model.actor, "get_std"):
         out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4)
     if model.advantage_normalization == "running_std":
@@ -274,10 +292,14 @@ def save_checkpoint(run_dir: str, model: Any, step: int, wall_s: float) -> None:
     ckpt = os.path.join(run_dir, f"ckpt-{step}")
     os.makedirs(ckpt, exist_ok=True)
     atomic_write(os.path.join(ckpt, "model.zip"), model.save)
-    atomic_write(os.path.join(ckpt, "replay_buffer.pkl"),
-                 lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL))
-    atomic_write(os.path.join(run_dir, LATEST_FILE),
-                 lambda f: f.write(json.dumps({"num_timesteps": step, "wall_s": wall_s, "dir": ckpt}).encode()))
+    atomic_write(
+        os.path.join(ckpt, "replay_buffer.pkl"),
+        lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL),
+    )
+    atomic_write(
+        os.path.join(run_dir, LATEST_FILE),
+        lambda f: f.write(json.dumps({"num_timesteps": step, "wall_s": wall_s, "dir": ckpt}).encode()),
+    )
     for name in os.listdir(run_dir):
         if name.startswith("ckpt-") and os.path.join(run_dir, name) != ckpt:
             shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
@@ -317,8 +339,9 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
     for path, fields in ((csv_path, FIELDS), (diag_csv_path, DIAG_FIELDS)):
         dropped = drop_rows(path, fields, spec.key, start_step)
         if dropped:
-            print(f"{spec.run_id}: removed {dropped} rows of {path} past step {start_step} (the lost continuation)",
-                  flush=True)
+            print(
+                f"{spec.run_id}: removed {dropped} rows of {path} past step {start_step} (the lost continuation)", flush=True
+            )
 
     if checkpoint is None:
         model = make_model(spec)
@@ -347,11 +370,13 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
             wall = round(wall_before + time.perf_counter() - start, 1)
             algo, divergence, variant, env_id, seed = spec.key
             ids = dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
-            append_row(csv_path, FIELDS, dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2),
-                                              wall_s=wall))
+            append_row(
+                csv_path, FIELDS, dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
+            )
             diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
-            append_row(diag_csv_path, DIAG_FIELDS, {**{k: "" for k in DIAG_FIELDS}, **ids,
-                                                    "rss_mb": resident_memory_mb(), **diag})
+            append_row(
+                diag_csv_path, DIAG_FIELDS, {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
+            )
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
                 save_checkpoint(run_dir, self.model, step, wall)
             return True
@@ -370,8 +395,14 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
 # --- many runs, a few processes at a time --------------------------------------------------------------------------
 
 
-def run_all(specs: list[RunSpec], csv_path: str, diag_csv_path: str, jobs: int = 2, checkpoint_root: str | None = None,
-            threads: int = 1) -> dict[str, int]:
+def run_all(
+    specs: list[RunSpec],
+    csv_path: str,
+    diag_csv_path: str,
+    jobs: int = 2,
+    checkpoint_root: str | None = None,
+    threads: int = 1,
+) -> dict[str, int]:
     """
     Run every unfinished spec, each in its own process (its log in ``<checkpoint_root>/<run id>/log.txt``), at most
     ``jobs`` at a time; returns each run's exit code (0 for the finished ones skipped).
@@ -390,8 +421,20 @@ def run_all(specs: list[RunSpec], csv_path: str, diag_csv_path: str, jobs: int =
             spec = todo.pop(0)
             os.makedirs(os.path.join(root, spec.run_id), exist_ok=True)
             log = open(os.path.join(root, spec.run_id, "log.txt"), "a")  # noqa: SIM115  (closed when the run ends)
-            cmd = [sys.executable, os.path.abspath(__file__), "--spec", spec.to_json(), "--csv", csv_path,
-                   "--diag-csv", diag_csv_path, "--checkpoint-root", root, "--threads", str(threads)]
+            cmd = [
+                sys.executable,
+                os.path.abspath(__file__),
+                "--spec",
+                spec.to_json(),
+                "--csv",
+                csv_path,
+                "--diag-csv",
+                diag_csv_path,
+                "--checkpoint-root",
+                root,
+                "--threads",
+                str(threads),
+            ]
             print(f"{spec.run_id}: running (log {log.name})", flush=True)
             env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
             running.append((spec, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))

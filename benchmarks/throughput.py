@@ -102,12 +102,18 @@ def floor_update_ms(obs_dim: int, act_dim: int, batch_size: int, net: list[int],
     return best
 
 
-def frpo_update_ms(
-    env_id: str, batch_size: int, net: list[int], device: str, n: int = 200, gradient_steps: int = 1
-) -> float:
+def frpo_update_ms(env_id: str, batch_size: int, net: list[int], device: str, n: int = 200, gradient_steps: int = 1) -> float:
     """FRPO's own ``train(gradient_steps)`` (sampling included) per gradient step, best of 3."""
-    model = FRPO("MlpPolicy", env_id, learning_starts=1000, batch_size=batch_size, buffer_size=2000,
-                 policy_kwargs=dict(net_arch=net), device=device, seed=0)
+    model = FRPO(
+        "MlpPolicy",
+        env_id,
+        learning_starts=1000,
+        batch_size=batch_size,
+        buffer_size=2000,
+        policy_kwargs=dict(net_arch=net),
+        device=device,
+        seed=0,
+    )
     model.learn(1001)
     calls = max(1, n // 3 // gradient_steps)
     best = float("inf")
@@ -129,8 +135,8 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
     import glob
 
     import d3rlpy
-
     from _common import d3rlpy_fit, d3rlpy_iql
+
     from sb3_frpo import OfflineFRPO
     from sb3_frpo.datasets import collect, load_dataset
 
@@ -140,8 +146,7 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
     rates: dict[str, list[float]] = {"OfflineFRPO": [], "OfflineFRPO(compile_update=True)": [], "d3rlpy IQL": []}
     for round_ in range(repeats):
         for name, compile_update in (("OfflineFRPO", False), ("OfflineFRPO(compile_update=True)", True)):
-            model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device,
-                                compile_update=compile_update)
+            model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device, compile_update=compile_update)
             model.learn(50)  # warm-up (and compilation), not timed
             start = time.perf_counter()
             model.learn(steps, reset_num_timesteps=False)
@@ -155,8 +160,10 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
         start = time.perf_counter()
         d3rlpy_fit(iql, mdp, steps)
         rates["d3rlpy IQL"].append(steps / (time.perf_counter() - start))
-        print(f"round {round_}: " + ", ".join(f"{name} {rate[-1]:.1f}" for name, rate in rates.items())
-              + " gradient steps/s", flush=True)
+        print(
+            f"round {round_}: " + ", ".join(f"{name} {rate[-1]:.1f}" for name, rate in rates.items()) + " gradient steps/s",
+            flush=True,
+        )
     return rates
 
 
@@ -176,8 +183,16 @@ def update_times(env_id: str, net: list[int], device: str, rounds: int = 5, n: i
     }
     models = {}
     for name, (cls, extra_policy, extra) in learners.items():
-        models[name] = cls("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
-                           policy_kwargs={"net_arch": net, **extra_policy}, **extra)
+        models[name] = cls(
+            "MlpPolicy",
+            env_id,
+            learning_starts=1000,
+            buffer_size=2000,
+            seed=0,
+            device=device,
+            policy_kwargs={"net_arch": net, **extra_policy},
+            **extra,
+        )
         models[name].learn(1001)  # the first gradient step (and compile_update's compilation) is not timed
     times: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(rounds):
@@ -194,8 +209,16 @@ def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile
     """torch.profiler's table (self time, top 15 ops) of ``n`` FRPO gradient steps."""
     from torch.profiler import ProfilerActivity, profile
 
-    model = FRPO("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
-                 policy_kwargs={"net_arch": net}, compile_update=compile_update)
+    model = FRPO(
+        "MlpPolicy",
+        env_id,
+        learning_starts=1000,
+        buffer_size=2000,
+        seed=0,
+        device=device,
+        policy_kwargs={"net_arch": net},
+        compile_update=compile_update,
+    )
     model.learn(1001)
     model.train(20, 256)
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.startswith("cuda") else [])
@@ -233,7 +256,14 @@ def learner_class(algo: str):
 
 
 def measure(
-    algo: str, env_id: str, steps: int, learning_starts: int, batch_size: int, net: list[int], seed: int, device: str,
+    algo: str,
+    env_id: str,
+    steps: int,
+    learning_starts: int,
+    batch_size: int,
+    net: list[int],
+    seed: int,
+    device: str,
     gradient_steps: int = 1,
 ) -> float | None:
     cls = learner_class(algo)
@@ -262,18 +292,31 @@ def measure(
     return (model.num_timesteps - timer.steps_at_t0) / elapsed
 
 
-def policy_mode_costs(env_id: str, net: list[int], device: str, samples: list[int], rounds: int = 3, n: int = 50
-                      ) -> dict[str, list[float]]:
+def policy_mode_costs(
+    env_id: str, net: list[int], device: str, samples: list[int], rounds: int = 3, n: int = 50
+) -> dict[str, list[float]]:
     """ms per gradient step of FRPO's own ``train`` in the replay mode and with ``policy_actions="policy"`` at each
     ``n_policy_samples``, float32 and bf16, rounds alternating."""
     learners = {"replay": {}, "replay bf16": {"precision": "bf16"}}
     for n_samples in samples:
         learners[f"policy N={n_samples}"] = {"policy_actions": "policy", "n_policy_samples": n_samples}
-        learners[f"policy N={n_samples} bf16"] = {"policy_actions": "policy", "n_policy_samples": n_samples, "precision": "bf16"}
+        learners[f"policy N={n_samples} bf16"] = {
+            "policy_actions": "policy",
+            "n_policy_samples": n_samples,
+            "precision": "bf16",
+        }
     models = {}
     for name, extra in learners.items():
-        models[name] = FRPO("MlpPolicy", env_id, learning_starts=1000, buffer_size=2000, seed=0, device=device,
-                            policy_kwargs={"net_arch": list(net)}, **extra)
+        models[name] = FRPO(
+            "MlpPolicy",
+            env_id,
+            learning_starts=1000,
+            buffer_size=2000,
+            seed=0,
+            device=device,
+            policy_kwargs={"net_arch": list(net)},
+            **extra,
+        )
         models[name].learn(1001)
     times: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(rounds):
@@ -292,32 +335,49 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--net", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--algos", nargs="+", default=["frpo", "frpo+compile", "sac", "td3", "sbx-sac", "sbx-td3"],
-                        choices=[*FRPO_VARIANTS, *BASELINES],
-                        help="frpo+compile is FRPO(compile_update=True), +bf16 precision='bf16', +policy "
-                             "policy_actions='policy'; sbx-* are SBX's JAX learners (skipped without sbx-rl)")
-    parser.add_argument("--policy-samples", type=int, nargs="*", default=[],
-                        help="also time the policy-actions mode per gradient step with these n_policy_samples")
+    parser.add_argument(
+        "--algos",
+        nargs="+",
+        default=["frpo", "frpo+compile", "sac", "td3", "sbx-sac", "sbx-td3"],
+        choices=[*FRPO_VARIANTS, *BASELINES],
+        help="frpo+compile is FRPO(compile_update=True), +bf16 precision='bf16', +policy "
+        "policy_actions='policy'; sbx-* are SBX's JAX learners (skipped without sbx-rl)",
+    )
+    parser.add_argument(
+        "--policy-samples",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also time the policy-actions mode per gradient step with these n_policy_samples",
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--gradient-steps", type=int, default=1)
-    parser.add_argument("--scaling", action="store_true",
-                        help="also time FRPO's update and the floor at batch 256/1024/4096 and gradient_steps 1/8")
+    parser.add_argument(
+        "--scaling",
+        action="store_true",
+        help="also time FRPO's update and the floor at batch 256/1024/4096 and gradient_steps 1/8",
+    )
     parser.add_argument("--offline", action="store_true", help="also OfflineFRPO against d3rlpy IQL (gradient steps/s)")
     parser.add_argument("--offline-steps", type=int, default=1000)
     parser.add_argument("--data-dir", default="benchmarks/data")
     parser.add_argument("--memory", action="store_true", help="also run benchmarks/memory.py")
-    parser.add_argument("--profile", action="store_true",
-                        help="only: ms per gradient step of FRPO (fused and separate critics, compile_update), SAC and "
-                             "TD3 side by side, and torch.profiler's tables of FRPO's step, eager and compiled")
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="only: ms per gradient step of FRPO (fused and separate critics, compile_update), SAC and "
+        "TD3 side by side, and torch.profiler's tables of FRPO's step, eager and compiled",
+    )
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
         if args.threads == 1:  # JAX (SBX): one XLA CPU thread as well
             os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     if args.profile:
-        print(f"# {args.env}, net {args.net}, batch 256, device {args.device}, torch {th.__version__} "
-              f"({th.get_num_threads()} threads)")
+        print(
+            f"# {args.env}, net {args.net}, batch 256, device {args.device}, torch {th.__version__} "
+            f"({th.get_num_threads()} threads)"
+        )
         times = update_times(args.env, args.net, args.device)
         print("\n| learner | ms per gradient step (median) | rounds |")
         print("|---|---|---|")
@@ -338,7 +398,15 @@ def main() -> None:
     for round_ in range(args.repeats):
         for algo in algos:
             sps = measure(
-                algo, args.env, args.steps, args.learning_starts, args.batch_size, args.net, round_, args.device, args.gradient_steps
+                algo,
+                args.env,
+                args.steps,
+                args.learning_starts,
+                args.batch_size,
+                args.net,
+                round_,
+                args.device,
+                args.gradient_steps,
             )
             results[algo].append(sps)
             print(f"round {round_}: {algo:5s} {sps:7.1f} env steps/s", flush=True)
@@ -359,8 +427,11 @@ def main() -> None:
         print("|---|---|---|---|")
         replay = statistics.median(times["replay"])
         for name, values in times.items():
-            print(f"| {name} | {statistics.median(values):.2f} | {statistics.median(values) / replay:.2f} | "
-                  f"{', '.join(f'{v:.2f}' for v in values)} |", flush=True)
+            print(
+                f"| {name} | {statistics.median(values):.2f} | {statistics.median(values) / replay:.2f} | "
+                f"{', '.join(f'{v:.2f}' for v in values)} |",
+                flush=True,
+            )
 
     import gymnasium as gym
 

@@ -13,6 +13,7 @@ def budget(full: int, tiny: int) -> int:
     """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
     return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
+
 eval_callback = EvalCallback(
     Monitor(gym.make("Pendulum-v1")),
     eval_freq=budget(2_000, 100),
@@ -23,5 +24,7 @@ eval_callback = EvalCallback(
 checkpoint_callback = CheckpointCallback(save_freq=budget(5_000, 200), save_path="./runs/checkpoints", save_replay_buffer=True)
 
 model = FRPO("MlpPolicy", "Pendulum-v1", tensorboard_log="./runs/tensorboard", seed=0)
-model.learn(budget(20_000, 300), callback=CallbackList([eval_callback, checkpoint_callback]), progress_bar=True, log_interval=1)
+model.learn(
+    budget(20_000, 300), callback=CallbackList([eval_callback, checkpoint_callback]), progress_bar=True, log_interval=1
+)
 print("tensorboard --logdir ./runs/tensorboard")

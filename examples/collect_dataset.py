@@ -1,6 +1,5 @@
 """Collect D4RL-style datasets (random, medium, medium-replay, medium-expert) and write them as HDF5 and Minari."""
 
-
 import os
 
 from sb3_frpo import FRPO
@@ -10,6 +9,7 @@ from sb3_frpo.datasets import collect, medium_expert, medium_replay, save_hdf5, 
 def budget(full: int, tiny: int) -> int:
     """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
     return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
+
 
 env_id = "Pendulum-v1"
 random_data = collect(env_id, "random", budget(20_000, 300), seed=0, kind="random")

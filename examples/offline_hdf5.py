@@ -10,6 +10,7 @@ def budget(full: int, tiny: int) -> int:
     """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
     return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
+
 if not os.path.exists("pendulum-medium.hdf5"):
     save_hdf5(collect("Pendulum-v1", "random", budget(20_000, 500), seed=0), "pendulum-medium.hdf5")
 

@@ -1,6 +1,5 @@
 """OfflineFRPO from a local Minari dataset: the env is recovered from the dataset, so none is passed."""
 
-
 import os
 
 from sb3_frpo import OfflineFRPO
@@ -10,6 +9,7 @@ from sb3_frpo.datasets import collect, save_minari
 def budget(full: int, tiny: int) -> int:
     """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
     return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
+
 
 dataset_id = "frpo-examples/pendulum-random-v0"
 try:

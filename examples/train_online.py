@@ -12,6 +12,7 @@ def budget(full: int, tiny: int) -> int:
     """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
     return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
+
 env = gym.make("Pendulum-v1")
 model = FRPO("MlpPolicy", env, divergence="pearson", verbose=1, seed=0)
 model.learn(total_timesteps=budget(20_000, 300), log_interval=10)

@@ -19,11 +19,52 @@ def budget(full: int, tiny: int) -> int:
 
 steps = str(budget(20_000, 200))
 run = [sys.executable, "-m", "sb3_frpo.zoo"]
-subprocess.run([*run, "train", "--algo", "frpo", "--env", "Pendulum-v1", "-f", "logs", "-n", steps,
-                "--eval-freq", steps, "--eval-episodes", "1", "-params", "learning_starts:100"], check=True)
+subprocess.run(
+    [
+        *run,
+        "train",
+        "--algo",
+        "frpo",
+        "--env",
+        "Pendulum-v1",
+        "-f",
+        "logs",
+        "-n",
+        steps,
+        "--eval-freq",
+        steps,
+        "--eval-episodes",
+        "1",
+        "-params",
+        "learning_starts:100",
+    ],
+    check=True,
+)
 subprocess.run([*run, "enjoy", "--algo", "frpo", "--env", "Pendulum-v1", "-f", "logs", "-n", "200", "--no-render"], check=True)
-tune = [*run, "train", "--algo", "frpo", "--env", "Pendulum-v1", "-optimize", "--n-trials", str(budget(10, 1)),
-        "--storage", "logs/frpo_pendulum.log", "--study-name", "frpo-pendulum", "-n", steps, "--n-evaluations", "1",
-        "--eval-episodes", "1", "-f", "logs", "-params", "learning_starts:50"]
+tune = [
+    *run,
+    "train",
+    "--algo",
+    "frpo",
+    "--env",
+    "Pendulum-v1",
+    "-optimize",
+    "--n-trials",
+    str(budget(10, 1)),
+    "--storage",
+    "logs/frpo_pendulum.log",
+    "--study-name",
+    "frpo-pendulum",
+    "-n",
+    steps,
+    "--n-evaluations",
+    "1",
+    "--eval-episodes",
+    "1",
+    "-f",
+    "logs",
+    "-params",
+    "learning_starts:50",
+]
 workers = [subprocess.Popen([*tune, "--seed", str(seed)]) for seed in (1, 2)]
 assert all(w.wait() == 0 for w in workers)

@@ -73,7 +73,10 @@ def _train(args: argparse.Namespace) -> int:
             )
         )
     remaining = max(args.timesteps - model.num_timesteps, 0)
-    print(f"Training FRPO ({model.divergence.name or repr(model.divergence)}) on {args.env} for {remaining} steps; logs in {run_dir}", flush=True)
+    print(
+        f"Training FRPO ({model.divergence.name or repr(model.divergence)}) on {args.env} for {remaining} steps; logs in {run_dir}",
+        flush=True,
+    )
     model.learn(
         remaining,
         callback=callbacks,
@@ -127,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--name", default=None, help="run name (default: <env>_<divergence>_seed<seed>)")
     train.add_argument("--eval-freq", type=int, default=5_000, help="evaluate every N steps (0: never)")
     train.add_argument("--eval-episodes", type=int, default=10)
-    train.add_argument("--hyperparams", default=None, help='FRPO arguments as JSON, e.g. \'{"temperature": 0.5}\'')
+    train.add_argument("--hyperparams", default=None, help="FRPO arguments as JSON, e.g. '{\"temperature\": 0.5}'")
     train.add_argument("--device", default="auto")
     train.add_argument("--verbose", type=int, default=0)
     train.add_argument("--no-progress-bar", action="store_true")

@@ -298,7 +298,8 @@ class Hellinger(AlphaDivergence):
 
 #: Registered divergences by canonical name.
 DIVERGENCES: dict[str, type[Divergence]] = {
-    cls.name: cls for cls in (KL, ReverseKL, Pearson, Neyman, Hellinger)  # type: ignore[misc]
+    cls.name: cls
+    for cls in (KL, ReverseKL, Pearson, Neyman, Hellinger)  # type: ignore[misc]
 }
 
 #: Other spellings accepted by :func:`get_divergence`.

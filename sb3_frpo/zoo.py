@@ -192,12 +192,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             interval = float(heartbeat) if heartbeat is not None else OPTUNA_HEARTBEAT_INTERVAL
             grace_period = float(grace) if grace is not None else 2 * interval
         except ValueError:
-            print(f"error: --optuna-heartbeat and --optuna-grace take seconds, got {heartbeat!r} and {grace!r}",
-                  file=sys.stderr)
+            print(
+                f"error: --optuna-heartbeat and --optuna-grace take seconds, got {heartbeat!r} and {grace!r}", file=sys.stderr
+            )
             return 2
         if not (interval > 0 and grace_period > interval):
-            print(f"error: need --optuna-heartbeat > 0 and --optuna-grace above it, got {interval:g} and {grace_period:g}",
-                  file=sys.stderr)
+            print(
+                f"error: need --optuna-heartbeat > 0 and --optuna-grace above it, got {interval:g} and {grace_period:g}",
+                file=sys.stderr,
+            )
             return 2
         use_heartbeat_storage(interval, grace_period)
     elif heartbeat is not None or grace is not None:

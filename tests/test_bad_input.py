@@ -53,7 +53,8 @@ def test_unsupported_action_space():
     from stable_baselines3.common.envs import IdentityEnvMultiDiscrete
 
     with pytest.raises(
-        TypeError, match=r"FRPO supports only gymnasium.spaces.Box and gymnasium.spaces.Discrete action spaces, got MultiDiscrete"
+        TypeError,
+        match=r"FRPO supports only gymnasium.spaces.Box and gymnasium.spaces.Discrete action spaces, got MultiDiscrete",
     ):
         FRPO("MlpPolicy", IdentityEnvMultiDiscrete(dim=2))
 

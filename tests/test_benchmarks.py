@@ -41,9 +41,30 @@ def read_csv(path: str) -> list[dict]:
 def test_learning_then_offline_with_its_model_as_expert(tmp_path):
     curves, sanity, models = tmp_path / "learning.csv", tmp_path / "sanity.csv", tmp_path / "models"
     run_script(
-        "learning.py", "--envs", "Hopper-v5", "--algos", "frpo", "sac", "--divergences", "pearson", "--seeds", "0",
-        "--steps", "300", "--eval-freq", "150", "--eval-episodes", "1", "--learning-starts", "100",
-        "--csv", str(curves), "--sanity-csv", str(sanity), "--save-dir", str(models),
+        "learning.py",
+        "--envs",
+        "Hopper-v5",
+        "--algos",
+        "frpo",
+        "sac",
+        "--divergences",
+        "pearson",
+        "--seeds",
+        "0",
+        "--steps",
+        "300",
+        "--eval-freq",
+        "150",
+        "--eval-episodes",
+        "1",
+        "--learning-starts",
+        "100",
+        "--csv",
+        str(curves),
+        "--sanity-csv",
+        str(sanity),
+        "--save-dir",
+        str(models),
     )
     rows = read_csv(curves)
     assert sorted((r["algo"], int(r["step"])) for r in rows) == [("frpo", 150), ("frpo", 300), ("sac", 150), ("sac", 300)]
@@ -56,10 +77,31 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
 
     out_csv = tmp_path / "offline.csv"
     out = run_script(
-        "offline.py", "--behaviour-steps", "300", "--dataset-steps", "300", "--gradient-steps", "20",
-        "--eval-episodes", "1", "--seeds", "0", "1", "--divergences", "pearson", "--no-d3rlpy",
-        "--datasets", "medium", "medium-replay", "medium-expert", "--expert", str(expert),
-        "--data-dir", str(tmp_path / "data"), "--csv", str(out_csv),
+        "offline.py",
+        "--behaviour-steps",
+        "300",
+        "--dataset-steps",
+        "300",
+        "--gradient-steps",
+        "20",
+        "--eval-episodes",
+        "1",
+        "--seeds",
+        "0",
+        "1",
+        "--divergences",
+        "pearson",
+        "--no-d3rlpy",
+        "--datasets",
+        "medium",
+        "medium-replay",
+        "medium-expert",
+        "--expert",
+        str(expert),
+        "--data-dir",
+        str(tmp_path / "data"),
+        "--csv",
+        str(out_csv),
     )
     assert "| medium-expert | OfflineFRPO pearson |" in out
     assert not [line for line in out.splitlines() if line.startswith("#")]  # its output is included in the docs
@@ -94,8 +136,11 @@ def test_offline_curves_and_table(tmp_path):
         w_final, w_curves = csv.writer(f_final), csv.writer(f_curves)
         w_final.writerow(fields + ["gradient_steps_per_s"])
         w_curves.writerow(fields)
-        for learner, kwargs in (("OfflineFRPO hellinger", '{"compile_update": true}'),
-                                ("OfflineFRPO hellinger", '{"clip_margin": "auto"}'), ("d3rlpy IQL", "")):
+        for learner, kwargs in (
+            ("OfflineFRPO hellinger", '{"compile_update": true}'),
+            ("OfflineFRPO hellinger", '{"clip_margin": "auto"}'),
+            ("d3rlpy IQL", ""),
+        ):
             for seed in (0, 1):
                 for step, score in ((10, 20.0), (20, 40.0 + seed), (30, 50.0), (40, 60.0 + 10 * seed)):
                     row = ["abc", "Hopper-v5", "medium", learner, seed, step, score, 1.0, kwargs]
@@ -125,8 +170,9 @@ def test_offline_provenance_is_no_markdown_heading(monkeypatch):
 
     monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
     from offline import provenance_lines
-    from sb3_frpo.datasets import collect
     from test_docs import markdown_headings
+
+    from sb3_frpo.datasets import collect
 
     args = argparse.Namespace(env="Hopper-v5", behaviour_steps=300, gradient_steps=20, seeds=[0], datasets=["medium"])
     lines = provenance_lines(args, {"medium": collect("Hopper-v5", "random", 60, seed=0)})
@@ -136,16 +182,44 @@ def test_offline_provenance_is_no_markdown_heading(monkeypatch):
 
 def test_offline_refuses_medium_expert_without_an_expert(tmp_path):
     proc = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "benchmarks", "offline.py"), "--behaviour-steps", "200", "--dataset-steps", "100",
-         "--datasets", "medium-expert", "--no-d3rlpy", "--data-dir", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
+        [
+            sys.executable,
+            os.path.join(ROOT, "benchmarks", "offline.py"),
+            "--behaviour-steps",
+            "200",
+            "--dataset-steps",
+            "100",
+            "--datasets",
+            "medium-expert",
+            "--no-d3rlpy",
+            "--data-dir",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
     )
     assert proc.returncode == 2 and "medium-expert need --expert" in proc.stderr
 
 
 def test_throughput_prints_the_ratios():
-    out = run_script("throughput.py", "--env", "Pendulum-v1", "--steps", "30", "--learning-starts", "100", "--repeats", "1",
-                     "--algos", "frpo", "sac", "td3")
+    out = run_script(
+        "throughput.py",
+        "--env",
+        "Pendulum-v1",
+        "--steps",
+        "30",
+        "--learning-starts",
+        "100",
+        "--repeats",
+        "1",
+        "--algos",
+        "frpo",
+        "sac",
+        "td3",
+    )
     assert "FRPO/SAC = " in out and "FRPO/TD3 = " in out and "| 256 |" in out
 
 

@@ -16,7 +16,10 @@ SMALL = dict(learning_starts=50, batch_size=32, buffer_size=2000, policy_kwargs=
 
 def test_eval_and_checkpoint_callbacks(tmp_path):
     eval_cb = EvalCallback(
-        gym.make("Pendulum-v1"), eval_freq=200, n_eval_episodes=2, best_model_save_path=str(tmp_path / "best"),
+        gym.make("Pendulum-v1"),
+        eval_freq=200,
+        n_eval_episodes=2,
+        best_model_save_path=str(tmp_path / "best"),
         log_path=str(tmp_path / "eval"),
     )
     ckpt_cb = CheckpointCallback(save_freq=200, save_path=str(tmp_path / "ckpt"), save_replay_buffer=True)

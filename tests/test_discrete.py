@@ -107,8 +107,17 @@ def closed_form_target(probs: th.Tensor, adv: th.Tensor, tau: float, divergence:
 @pytest.mark.parametrize("divergence", ["kl", "pearson"])
 def test_bandit_step_fits_the_closed_form_target_and_training_reaches_the_best_arm(divergence):
     model = FRPO(
-        "MlpPolicy", Bandit(), divergence=divergence, policy_actions="policy", temperature=0.2, max_weight=None,
-        advantage_normalization="none", learning_starts=100, batch_size=64, gamma=0.0, seed=0,
+        "MlpPolicy",
+        Bandit(),
+        divergence=divergence,
+        policy_actions="policy",
+        temperature=0.2,
+        max_weight=None,
+        advantage_normalization="none",
+        learning_starts=100,
+        batch_size=64,
+        gamma=0.0,
+        seed=0,
         policy_kwargs=dict(net_arch=[32]),
     )
     model.learn(800)

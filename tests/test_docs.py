@@ -105,8 +105,11 @@ class _Links(HTMLParser):
 @pytest.mark.slow
 def test_docs_build_lists_only_real_pages_and_bundle_mathjax(tmp_path):
     out = tmp_path / "html"
-    build = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", DOCS, str(out)],
-                           capture_output=True, text=True)
+    build = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", DOCS, str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert build.returncode == 0, build.stdout + build.stderr
     parser = _Links()
     parser.feed((out / "index.html").read_text())

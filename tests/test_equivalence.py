@@ -71,7 +71,9 @@ class PlainReference:
         with th.no_grad():
             adv = advantage(self.qs(self.q_target, data.observations, data.actions), values)
             self.var, self.count = update_running_variance(self.var, self.count, adv, ADVANTAGE_EMA_RATE)
-            w = regression_weights(adv / th.sqrt(self.var + 1e-8), self.lam, m.temperature, m.divergence, m.clip_margin, m.max_weight)
+            w = regression_weights(
+                adv / th.sqrt(self.var + 1e-8), self.lam, m.temperature, m.divergence, m.clip_margin, m.max_weight
+            )
             self.lam = lambda_update(self.lam, w.clip_ratio, m.target_clip_ratio, m.lambda_lr, m.divergence.lambda_sign)
             next_v = self.v_target(data.next_observations)
             returns = data.returns.clone()
@@ -88,7 +90,9 @@ class PlainReference:
         c_loss.backward()
         self.opt_q.step()
 
-        polyak_update([p for net in self.q for p in net.parameters()], [p for net in self.q_target for p in net.parameters()], m.tau)
+        polyak_update(
+            [p for net in self.q for p in net.parameters()], [p for net in self.q_target for p in net.parameters()], m.tau
+        )
         polyak_update(self.v.parameters(), self.v_target.parameters(), m.tau)
 
         a_loss = weighted_log_likelihood_loss(self.actor.log_prob(data.observations, data.actions), w.weights)
@@ -119,8 +123,14 @@ def flat(params):
 )
 def test_fast_update_equals_plain_reference(divergence, compile_update):
     model = FRPO(
-        "MlpPolicy", "Pendulum-v1", divergence=divergence, learning_starts=200, batch_size=64, buffer_size=1000,
-        policy_kwargs=dict(net_arch=[64, 64]), seed=0,
+        "MlpPolicy",
+        "Pendulum-v1",
+        divergence=divergence,
+        learning_starts=200,
+        batch_size=64,
+        buffer_size=1000,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
     )
     model.learn(300)  # fills the buffer and moves every network away from its initialization
     model.compile_update = compile_update  # the gradient steps below go through torch.compile
@@ -161,8 +171,14 @@ def test_bf16_steps_stay_within_tolerance_of_float32(policy_actions):
 
     if not native_bf16(th.device("cpu")):
         pytest.skip("this CPU has no native bfloat16 (precision='bf16' falls back to float32 here)")
-    kwargs = dict(learning_starts=200, batch_size=64, buffer_size=1000, policy_kwargs=dict(net_arch=[64, 64]), seed=0,
-                  policy_actions=policy_actions)
+    kwargs = dict(
+        learning_starts=200,
+        batch_size=64,
+        buffer_size=1000,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
+        policy_actions=policy_actions,
+    )
     fp32 = FRPO("MlpPolicy", "Pendulum-v1", **kwargs)
     fp32.learn(300)
     bf16 = copy.deepcopy(fp32)

@@ -19,9 +19,15 @@ GAMMA = 0.9
 def her_model(policy_actions="replay", **kwargs):
     env = BitFlippingEnv(n_bits=4, continuous=True, max_steps=6)
     return FRPO(
-        "MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, gamma=GAMMA, policy_actions=policy_actions,
-        replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"), seed=0,
-        policy_kwargs=dict(net_arch=[32]), **kwargs,
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        gamma=GAMMA,
+        policy_actions=policy_actions,
+        replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
+        seed=0,
+        policy_kwargs=dict(net_arch=[32]),
+        **kwargs,
     )
 
 
@@ -35,8 +41,9 @@ def test_relabelled_returns_match_a_hand_computation():
     np.random.seed(123)
     data = buffer.sample(64)
     np.random.seed(123)  # the same draws, repeated by hand
-    inds, envs = np.unravel_index(np.random.choice(np.flatnonzero(buffer.ep_length > 0), size=64, replace=True),
-                                  buffer.ep_length.shape)
+    inds, envs = np.unravel_index(
+        np.random.choice(np.flatnonzero(buffer.ep_length > 0), size=64, replace=True), buffer.ep_length.shape
+    )
     n_virtual = int(buffer.her_ratio * 64)
     assert 0 < n_virtual < 64
     goals = buffer.observations["desired_goal"][inds, envs].copy()
@@ -85,5 +92,9 @@ def test_a_buffer_without_returns_is_refused_in_the_paper_mode():
 
     with pytest.raises(TypeError, match="gives Monte-Carlo returns"):
         FRPO("MultiInputPolicy", BitFlippingEnv(n_bits=4, continuous=True), replay_buffer_class=DictReplayBuffer)
-    FRPO("MultiInputPolicy", BitFlippingEnv(n_bits=4, continuous=True), replay_buffer_class=DictReplayBuffer,
-         policy_actions="policy")
+    FRPO(
+        "MultiInputPolicy",
+        BitFlippingEnv(n_bits=4, continuous=True),
+        replay_buffer_class=DictReplayBuffer,
+        policy_actions="policy",
+    )

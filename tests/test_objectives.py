@@ -117,8 +117,9 @@ def test_running_variance():
     assert float(var) == pytest.approx(9.0 + 0.5 * (1.0 - 9.0))
 
 
-@pytest.mark.parametrize("name, cap, expected", [("reverse_kl", 20.0, 1 / 20), ("neyman", 20.0, 1 / (2 * 20.0**2)),
-                                                 ("hellinger", 100.0, 2 / 10.0)])
+@pytest.mark.parametrize(
+    "name, cap, expected", [("reverse_kl", 20.0, 1 / 20), ("neyman", 20.0, 1 / (2 * 20.0**2)), ("hellinger", 100.0, 2 / 10.0)]
+)
 def test_matching_clip_margin_puts_the_clip_at_the_cap(name, cap, expected):
     from sb3_frpo.common.objectives import clip_bounds, matching_clip_margin
 

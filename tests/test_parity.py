@@ -69,8 +69,15 @@ def test_features_extractor_target_net(share_features_extractor, fused_critic, d
 
 def test_shared_extractor_is_trained_by_the_actor_only():
     env = FakeImageEnv(screen_height=40, screen_width=40, n_channels=1, discrete=False)
-    model = FRPO("CnnPolicy", env, seed=0, buffer_size=250, learning_starts=50, batch_size=16,
-                 policy_kwargs=dict(share_features_extractor=True, features_extractor_kwargs=dict(features_dim=32)))
+    model = FRPO(
+        "CnnPolicy",
+        env,
+        seed=0,
+        buffer_size=250,
+        learning_starts=50,
+        batch_size=16,
+        policy_kwargs=dict(share_features_extractor=True, features_extractor_kwargs=dict(features_dim=32)),
+    )
     model.learn(60)
     data = model.replay_buffer.sample(16)
     model.policy.optimizer.zero_grad(set_to_none=True)
@@ -85,8 +92,14 @@ def test_shared_extractor_is_trained_by_the_actor_only():
 @pytest.mark.parametrize("policy_actions", ["replay", "policy"])
 def test_train_records_n_updates_without_an_episode_end(policy_actions):
     """SB3's test_run.py::test_offpolicy_multi_env reads train/n_updates after learn(): train() records it."""
-    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions=policy_actions, learning_starts=100, seed=0,
-                 policy_kwargs=dict(net_arch=[32]))
+    model = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        policy_actions=policy_actions,
+        learning_starts=100,
+        seed=0,
+        policy_kwargs=dict(net_arch=[32]),
+    )
     model.learn(150)  # Pendulum's episodes last 200 steps: no episode ended, so no log dump happened
     values = model.logger.name_to_value
     assert values["train/n_updates"] == model._n_updates > 0

@@ -66,8 +66,15 @@ def test_logs_the_per_state_statistics():
     capture = Capture()
     model.set_logger(Logger(folder=None, output_formats=[capture]))
     model.learn(400, log_interval=1)  # a log dump at each episode end (200 steps)
-    for key in ("train/lambda", "train/clip_ratio", "train/policy_divergence", "train/weight_ess", "train/std",
-                "train/temperature", "train/n_updates"):
+    for key in (
+        "train/lambda",
+        "train/clip_ratio",
+        "train/policy_divergence",
+        "train/weight_ess",
+        "train/std",
+        "train/temperature",
+        "train/n_updates",
+    ):
         assert key in capture.seen, key
     assert 0 < capture.seen["train/weight_ess"] <= 1 and capture.seen["train/std"] > 0
 
@@ -82,8 +89,14 @@ def test_temperature_follows_its_dual_step():
 
 
 def test_std_trust_region_holds_sigma_near_its_lagged_average():
-    common = dict(policy_actions="policy", policy_kwargs=dict(net_arch=[32, 32], min_std=None), batch_size=32,
-                  learning_starts=50, seed=0, learning_rate=0.02)
+    common = dict(
+        policy_actions="policy",
+        policy_kwargs=dict(net_arch=[32, 32], min_std=None),
+        batch_size=32,
+        learning_starts=50,
+        seed=0,
+        learning_rate=0.02,
+    )
     free = FRPO("MlpPolicy", "Pendulum-v1", **common)
     free.learn(400)
     held = FRPO("MlpPolicy", "Pendulum-v1", std_trust_region=1e-4, **common)
@@ -93,8 +106,15 @@ def test_std_trust_region_holds_sigma_near_its_lagged_average():
 
 
 def test_saves_and_loads_with_its_state(tmp_path):
-    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy", target_divergence=0.05, std_trust_region=0.01,
-                 n_policy_samples=4, **SMALL)
+    model = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        policy_actions="policy",
+        target_divergence=0.05,
+        std_trust_region=0.01,
+        n_policy_samples=4,
+        **SMALL,
+    )
     model.learn(120)
     model.save(tmp_path / "m")
     loaded = FRPO.load(tmp_path / "m")

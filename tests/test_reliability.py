@@ -31,8 +31,20 @@ def cli(*args, cwd):
 
 def test_kill_minus_nine_then_resume(tmp_path):
     """A training process killed with SIGKILL resumes from its last checkpoint with the same λ, optimizer and steps."""
-    common = ["train", "--timesteps", "1400", "--checkpoint-freq", "300", "--eval-freq", "0", "--no-progress-bar",
-              "--log-dir", "runs", "--hyperparams", '{"learning_starts": 100, "batch_size": 32}']
+    common = [
+        "train",
+        "--timesteps",
+        "1400",
+        "--checkpoint-freq",
+        "300",
+        "--eval-freq",
+        "0",
+        "--no-progress-bar",
+        "--log-dir",
+        "runs",
+        "--hyperparams",
+        '{"learning_starts": 100, "batch_size": 32}',
+    ]
     cmd, kw = cli(*common, cwd=tmp_path)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
     ckpt_dir = tmp_path / "runs" / "Pendulum-v1_pearson_seed0" / "checkpoint"
@@ -55,7 +67,10 @@ def test_kill_minus_nine_then_resume(tmp_path):
     cmd, kw = cli(*common, "--resume", cwd=tmp_path)
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert f"Resuming from {os.path.join('runs', 'Pendulum-v1_pearson_seed0', 'checkpoint')} at step {state['num_timesteps']} (lambda {saved.lambda_:.3f}" in result.stdout
+    assert (
+        f"Resuming from {os.path.join('runs', 'Pendulum-v1_pearson_seed0', 'checkpoint')} at step {state['num_timesteps']} (lambda {saved.lambda_:.3f}"
+        in result.stdout
+    )
     final = FRPO.load(tmp_path / "runs" / "Pendulum-v1_pearson_seed0" / "model.zip")
     assert final.num_timesteps == 1400
     assert final._n_updates == saved._n_updates + (1400 - saved.num_timesteps)
@@ -127,8 +142,15 @@ def test_huge_rewards_keep_parameters_finite():
 
 
 def test_near_zero_policy_std():
-    model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=50, batch_size=64, buffer_size=2000, seed=0,
-                 policy_kwargs=dict(log_std_init=-20.0))
+    model = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=50,
+        batch_size=64,
+        buffer_size=2000,
+        seed=0,
+        policy_kwargs=dict(log_std_init=-20.0),
+    )
     model.learn(300)
     assert float(model.actor.get_std().min()) == pytest.approx(math.exp(-5.0), rel=1e-5)  # IQL's clip
     assert all(th.isfinite(p).all() for p in model.policy.parameters())

@@ -17,8 +17,18 @@ sys.path.insert(0, BENCH)
 
 from runner import FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_one  # noqa: E402
 
-SPEC = RunSpec(algo="frpo", env="Pendulum-v1", seed=3, steps=800, eval_freq=100, eval_episodes=1, checkpoint_freq=200,
-               divergence="pearson", variant="test", kwargs={"learning_starts": 50, "batch_size": 32})
+SPEC = RunSpec(
+    algo="frpo",
+    env="Pendulum-v1",
+    seed=3,
+    steps=800,
+    eval_freq=100,
+    eval_episodes=1,
+    checkpoint_freq=200,
+    divergence="pearson",
+    variant="test",
+    kwargs={"learning_starts": 50, "batch_size": 32},
+)
 
 
 def rows_of(path: str) -> list[tuple[int, str]]:
@@ -47,8 +57,22 @@ def test_run_id_changes_with_any_argument():
 
 def test_drop_rows_keeps_other_runs_and_earlier_steps(tmp_path):
     path = str(tmp_path / "rows.csv")
-    rows = [dict(commit="c", algo="frpo", divergence="pearson", variant="test", env="Pendulum-v1", seed=seed, step=step,
-                 mean_return=1, std_return=0, wall_s=0) for seed in (3, 4) for step in (100, 200, 300)]
+    rows = [
+        dict(
+            commit="c",
+            algo="frpo",
+            divergence="pearson",
+            variant="test",
+            env="Pendulum-v1",
+            seed=seed,
+            step=step,
+            mean_return=1,
+            std_return=0,
+            wall_s=0,
+        )
+        for seed in (3, 4)
+        for step in (100, 200, 300)
+    ]
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
         writer.writeheader()
@@ -64,8 +88,18 @@ def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path)
     the rows past it are measured again, each step appears once, and a finished run is skipped.
     """
     csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
-    cmd = [sys.executable, os.path.join(BENCH, "runner.py"), "--spec", SPEC.to_json(), "--csv", csv_path,
-           "--diag-csv", diag_path, "--checkpoint-root", root]
+    cmd = [
+        sys.executable,
+        os.path.join(BENCH, "runner.py"),
+        "--spec",
+        SPEC.to_json(),
+        "--csv",
+        csv_path,
+        "--diag-csv",
+        diag_path,
+        "--checkpoint-root",
+        root,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     run_dir = os.path.join(root, SPEC.run_id)
     deadline = time.time() + 240
@@ -102,8 +136,18 @@ def test_a_lost_checkpoint_costs_a_restart_not_a_wrong_row(tmp_path):
     """With the checkpoint gone, the run's rows are removed and it starts again: no row of the lost trajectory stays."""
     csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
     short = RunSpec(**{**SPEC.__dict__, "steps": 400})
-    row = dict(commit="old", algo="frpo", divergence="pearson", variant="test", env="Pendulum-v1", seed=3, step=100,
-               mean_return=12345, std_return=0, wall_s=0)
+    row = dict(
+        commit="old",
+        algo="frpo",
+        divergence="pearson",
+        variant="test",
+        env="Pendulum-v1",
+        seed=3,
+        step=100,
+        mean_return=12345,
+        std_return=0,
+        wall_s=0,
+    )
     with open(csv_path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
         writer.writeheader()
@@ -125,16 +169,29 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
         writer.writeheader()
         for seed, last in ((1, 100), (2, 100), (3, 60)):
             for step in range(10, last + 1, 10):  # returns: seed 1 = step, seed 2 = 2 * step
-                writer.writerow(dict(commit="c", algo="frpo", divergence="pearson", variant="paper", env="Hopper-v5",
-                                     seed=seed, step=step, mean_return=step * (2 if seed == 2 else 1), std_return=0,
-                                     wall_s=0))
+                writer.writerow(
+                    dict(
+                        commit="c",
+                        algo="frpo",
+                        divergence="pearson",
+                        variant="paper",
+                        env="Hopper-v5",
+                        seed=seed,
+                        step=step,
+                        mean_return=step * (2 if seed == 2 else 1),
+                        std_return=0,
+                        wall_s=0,
+                    )
+                )
     from runner import DIAG_FIELDS
 
     with open(diag_path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=DIAG_FIELDS, lineterminator="\n")
         writer.writeheader()
-        writer.writerow({k: "" for k in DIAG_FIELDS} | dict(env="Hopper-v5", variant="paper", seed=1, step=10,
-                                                            rss_mb=500, **{"lambda": 0.1}))
+        writer.writerow(
+            {k: "" for k in DIAG_FIELDS}
+            | dict(env="Hopper-v5", variant="paper", seed=1, step=10, rss_mb=500, **{"lambda": 0.1})
+        )
     written = write_report(csv_path, diag_path, str(tmp_path), budget=100)
     text = (tmp_path / "table.md").read_text()
     # seed 1: mean(60..100) = 80, seed 2: 160 -> 120 ± 40; seed 3 stopped at 60 and is not scored

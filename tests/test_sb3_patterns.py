@@ -167,8 +167,14 @@ class _Record(BaseCallback):
 @pytest.mark.parametrize("train_freq,gradient_steps", [((1, "episode"), 1), (4, -1), (2, 3)])
 def test_train_freq_and_gradient_steps(train_freq, gradient_steps):
     model = FRPO(
-        "MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, train_freq=train_freq,
-        gradient_steps=gradient_steps, seed=0, **SMALL,
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=50,
+        buffer_size=1000,
+        train_freq=train_freq,
+        gradient_steps=gradient_steps,
+        seed=0,
+        **SMALL,
     )
     model.learn(400)
     assert model._n_updates > 0
@@ -176,8 +182,13 @@ def test_train_freq_and_gradient_steps(train_freq, gradient_steps):
 
 def test_action_noise_and_float_learning_rate_schedule():
     model = FRPO(
-        "MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, seed=0,
-        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)), learning_rate=lambda progress: 1e-3 * progress,
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=50,
+        buffer_size=1000,
+        seed=0,
+        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+        learning_rate=lambda progress: 1e-3 * progress,
         **SMALL,
     )
     model.learn(200)

@@ -50,7 +50,7 @@ NOT_APPLICABLE = {
     "test_run.py::test_offpolicy_multi_env[FRPO]": "passes use_sde=True and sde_sample_freq to SAC",
 }
 
-CONFTEST = '''
+CONFTEST = """
 import inspect
 
 import stable_baselines3
@@ -72,7 +72,7 @@ def pytest_collection_modifyitems(config, items):
         (keep if uses_sac and name not in NOT_APPLICABLE else drop).append(item)
     items[:] = keep
     config.hook.pytest_deselected(items=drop)
-'''
+"""
 
 
 @pytest.fixture(scope="module")
@@ -80,11 +80,26 @@ def sb3_tests(tmp_path_factory) -> pathlib.Path:
     root = tmp_path_factory.mktemp("sb3")
     installed = version("stable-baselines3")
     download = subprocess.run(
-        [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--no-binary", ":all:",
-         f"stable-baselines3=={installed}", "-d", str(root)],
-        capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "download",
+            "--quiet",
+            "--no-deps",
+            "--no-binary",
+            ":all:",
+            f"stable-baselines3=={installed}",
+            "-d",
+            str(root),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
-    assert download.returncode == 0, f"could not download the sdist of stable-baselines3 {installed}: {download.stderr[-2000:]}"
+    assert download.returncode == 0, (
+        f"could not download the sdist of stable-baselines3 {installed}: {download.stderr[-2000:]}"
+    )
     (sdist,) = root.glob("stable_baselines3-*.tar.gz")
     with tarfile.open(sdist) as tar:
         members = [m for m in tar.getmembers() if "/tests/" in m.name]
@@ -100,11 +115,26 @@ def test_sb3_test_files_pass_with_frpo_in_sacs_place(sb3_tests):
     report = sb3_tests / "report.xml"
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH="")
     result = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={report}", *(f"tests/{f}" for f in SB3_TEST_FILES)],
-        cwd=sb3_tests.parent, env=env, capture_output=True, text=True, timeout=3000,
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            f"--junitxml={report}",
+            *(f"tests/{f}" for f in SB3_TEST_FILES),
+        ],
+        cwd=sb3_tests.parent,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=3000,
     )
     cases = ET.parse(report).getroot().iter("testcase")
-    failed = [f"{c.get('classname')}::{c.get('name')}" for c in cases if c.find("failure") is not None or c.find("error") is not None]
+    failed = [
+        f"{c.get('classname')}::{c.get('name')}" for c in cases if c.find("failure") is not None or c.find("error") is not None
+    ]
     assert result.returncode in (0, 1), result.stdout[-3000:] + result.stderr[-3000:]
     assert not failed, f"SB3 tests failing with FRPO in SAC's place: {failed}\n{result.stdout[-4000:]}"
     ran = sum(1 for _ in ET.parse(report).getroot().iter("testcase"))

@@ -26,7 +26,15 @@ def test_yaml_ships_with_the_package_and_reads_numbers():
     path = os.path.join(HYPERPARAMS_DIR, "frpo.yml")
     with open(path) as f:
         entries = yaml.safe_load(f)
-    for env_id in ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5", "Pendulum-v1", "InvertedPendulum-v5"]:
+    for env_id in [
+        "Hopper-v5",
+        "HalfCheetah-v5",
+        "Walker2d-v5",
+        "Ant-v5",
+        "Humanoid-v5",
+        "Pendulum-v1",
+        "InvertedPendulum-v5",
+    ]:
         entry = entries[env_id]
         assert entry["divergence"] == "pearson"
         assert entry["temperature"] == 1.0 and entry["target_clip_ratio"] == 0.15 and entry["lambda_lr"] == 0.1
@@ -37,9 +45,30 @@ def test_yaml_ships_with_the_package_and_reads_numbers():
 
 def test_train_params_enjoy(tmp_path):
     result = zoo(
-        "train", "--algo", "frpo", "--env", "Pendulum-v1", "-f", "logs", "-n", "300", "--eval-freq", "150",
-        "--eval-episodes", "1", "--seed", "3", "--tensorboard-log", "tb", "--save-freq", "150",
-        "-params", "learning_starts:50", "batch_size:32", "temperature:0.5", "divergence:'neyman'",
+        "train",
+        "--algo",
+        "frpo",
+        "--env",
+        "Pendulum-v1",
+        "-f",
+        "logs",
+        "-n",
+        "300",
+        "--eval-freq",
+        "150",
+        "--eval-episodes",
+        "1",
+        "--seed",
+        "3",
+        "--tensorboard-log",
+        "tb",
+        "--save-freq",
+        "150",
+        "-params",
+        "learning_starts:50",
+        "batch_size:32",
+        "temperature:0.5",
+        "divergence:'neyman'",
         cwd=tmp_path,
     )
     assert result.returncode == 0, result.stderr[-3000:]
@@ -63,8 +92,22 @@ def test_train_params_enjoy(tmp_path):
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1"])
 def test_train_discrete_entries(env_id, tmp_path):
     """The zoo's discrete entries (a categorical policy, the per-state mode) train, save and load as the zoo does."""
-    result = zoo("train", "--algo", "frpo", "--env", env_id, "-f", "logs", "-n", "300", "--eval-freq", "-1",
-                 "-params", "learning_starts:100", cwd=tmp_path)
+    result = zoo(
+        "train",
+        "--algo",
+        "frpo",
+        "--env",
+        env_id,
+        "-f",
+        "logs",
+        "-n",
+        "300",
+        "--eval-freq",
+        "-1",
+        "-params",
+        "learning_starts:100",
+        cwd=tmp_path,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     model = FRPO.load(tmp_path / "logs" / "frpo" / f"{env_id}_1" / f"{env_id}.zip")
     with open(os.path.join(HYPERPARAMS_DIR, "frpo.yml")) as f:
@@ -90,15 +133,42 @@ def test_two_workers_share_one_study(tmp_path):
     """Distributed tuning is the zoo's own: two processes, one journal storage, one study holding both."""
     storage = str(tmp_path / "frpo_study.log")
     args = [
-        "train", "--algo", "frpo", "--env", "Pendulum-v1", "-optimize", "--n-trials", "1", "--storage", storage,
-        "--study-name", "frpo-pendulum", "-n", "150", "--sampler", "random", "--pruner", "none",
-        "--n-evaluations", "1", "--eval-episodes", "1", "-f", "logs", "-params", "learning_starts:50",
+        "train",
+        "--algo",
+        "frpo",
+        "--env",
+        "Pendulum-v1",
+        "-optimize",
+        "--n-trials",
+        "1",
+        "--storage",
+        storage,
+        "--study-name",
+        "frpo-pendulum",
+        "-n",
+        "150",
+        "--sampler",
+        "random",
+        "--pruner",
+        "none",
+        "--n-evaluations",
+        "1",
+        "--eval-episodes",
+        "1",
+        "-f",
+        "logs",
+        "-params",
+        "learning_starts:50",
     ]
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
     workers = [
         subprocess.Popen(
             [sys.executable, "-m", "sb3_frpo.zoo", *args, "--seed", str(seed)],
-            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         for seed in (1, 2)
     ]

@@ -71,14 +71,48 @@ def postgres_url():
 
 def zoo_worker(cwd, storage: str, seed: int, steps: int = 150) -> subprocess.Popen:
     args = [
-        "train", "--algo", "frpo", "--env", "Pendulum-v1", "-optimize", "--n-trials", "1", "--storage", storage,
-        "--study-name", "frpo-pendulum", "-n", str(steps), "--sampler", "random", "--pruner", "none",
-        "--n-evaluations", "1", "--eval-episodes", "1", "-f", "logs", "-params", "learning_starts:50",
-        "--optuna-heartbeat", "1", "--optuna-grace", "3", "--seed", str(seed),
+        "train",
+        "--algo",
+        "frpo",
+        "--env",
+        "Pendulum-v1",
+        "-optimize",
+        "--n-trials",
+        "1",
+        "--storage",
+        storage,
+        "--study-name",
+        "frpo-pendulum",
+        "-n",
+        str(steps),
+        "--sampler",
+        "random",
+        "--pruner",
+        "none",
+        "--n-evaluations",
+        "1",
+        "--eval-episodes",
+        "1",
+        "-f",
+        "logs",
+        "-params",
+        "learning_starts:50",
+        "--optuna-heartbeat",
+        "1",
+        "--optuna-grace",
+        "3",
+        "--seed",
+        str(seed),
     ]
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
-    return subprocess.Popen([sys.executable, "-m", "sb3_frpo.zoo", *args], cwd=cwd, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "sb3_frpo.zoo", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def trials(storage: str):

@@ -400,8 +400,7 @@ class HerMonteCarloReplayBuffer(HerReplayBuffer):
         is_valid = self.ep_length > 0
         if not np.any(is_valid):
             raise RuntimeError(
-                "Unable to sample before the end of the first episode: choose learning_starts above the env's "
-                "episode length"
+                "Unable to sample before the end of the first episode: choose learning_starts above the env's episode length"
             )
         flat = np.random.choice(np.flatnonzero(is_valid), size=batch_size, replace=True)
         batch_inds, env_inds = np.unravel_index(flat, is_valid.shape)
@@ -438,9 +437,7 @@ class HerMonteCarloReplayBuffer(HerReplayBuffer):
             returns_mask=self.to_torch(np.ones((batch_size, 1), dtype=np.float32)),
         )
 
-    def goal_returns(
-        self, batch_inds: np.ndarray, env_inds: np.ndarray, goals: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def goal_returns(self, batch_inds: np.ndarray, env_inds: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
         The rewards and the Monte-Carlo returns (reward sums to the episode's end, before any bootstrap) of the
         stored transitions ``(batch_inds, env_inds)`` when their episode pursues ``goals``, every reward from
@@ -468,9 +465,7 @@ class HerMonteCarloReplayBuffer(HerReplayBuffer):
         step_rewards = self.rewards[pos, env_of].astype(np.float64)
         recompute = relabelled[row]
         if recompute.any():
-            infos = (
-                list(self.infos[pos[recompute], env_of[recompute]]) if self.copy_info_dict else [{}] * int(recompute.sum())
-            )
+            infos = list(self.infos[pos[recompute], env_of[recompute]]) if self.copy_info_dict else [{}] * int(recompute.sum())
             assert self.env is not None, "HerMonteCarloReplayBuffer needs the VecEnv to compute rewards for new goals"
             new = self.env.env_method(
                 "compute_reward",

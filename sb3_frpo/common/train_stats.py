@@ -70,7 +70,8 @@ class TrainStats:
         keys = self._keys + (self._max_keys if self._max is not None else ())
         bad = [k for k, v in zip(keys, values.cpu().tolist()) if not math.isfinite(v)]
         raise NonFiniteTrainingError(
-            f"training stopped at gradient step {step}: non-finite " + ", ".join(f"train/{k}" for k in bad)
+            f"training stopped at gradient step {step}: non-finite "
+            + ", ".join(f"train/{k}" for k in bad)
             + "; the model was not updated further (lower the learning rate, check the rewards' scale, or set max_weight)"
         )
 

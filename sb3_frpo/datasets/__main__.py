@@ -31,7 +31,9 @@ def _info(args: argparse.Namespace) -> None:
     returns = ds.episode_returns()
     print(f"source: {args.source}")
     print(f"env: {ds.env_id}")
-    print(f"transitions: {len(ds)}  episodes: {len(returns)}  terminals: {int(ds.terminals.sum())}  timeouts: {int(ds.timeouts.sum())}")
+    print(
+        f"transitions: {len(ds)}  episodes: {len(returns)}  terminals: {int(ds.terminals.sum())}  timeouts: {int(ds.timeouts.sum())}"
+    )
     print(f"observation shape: {ds.observations.shape[1:]}  action shape: {ds.actions.shape[1:]}")
     print(f"episode return: mean {returns.mean():.2f}  min {returns.min():.2f}  max {returns.max():.2f}")
     if ds.env_id:
@@ -57,7 +59,9 @@ def _collect(args: argparse.Namespace) -> None:
         args.env, policy, args.steps, deterministic=args.deterministic, noise_std=args.noise, seed=args.seed, kind=args.kind
     )
     save_dataset(ds, args.out)
-    print(f"collected {len(ds)} transitions ({ds.metadata['episodes']} episodes, mean return {ds.metadata['episode_return_mean']}) into {args.out}")
+    print(
+        f"collected {len(ds)} transitions ({ds.metadata['episodes']} episodes, mean return {ds.metadata['episode_return_mean']}) into {args.out}"
+    )
 
 
 def _mix(args: argparse.Namespace) -> None:
@@ -73,7 +77,9 @@ def _score(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_frpo.datasets", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_frpo.datasets", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="summarize a dataset")
     p.add_argument("source")

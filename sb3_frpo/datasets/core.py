@@ -129,7 +129,9 @@ class Dataset:
             empty dataset, naming the key and row
         """
         if not isinstance(data, dict) and not hasattr(data, "keys"):
-            raise DatasetError(f"{source}: expected a mapping of arrays with keys {list(REQUIRED_KEYS)}, got {type(data).__name__}")
+            raise DatasetError(
+                f"{source}: expected a mapping of arrays with keys {list(REQUIRED_KEYS)}, got {type(data).__name__}"
+            )
         missing = [k for k in REQUIRED_KEYS if k not in data]
         if missing:
             raise DatasetError(
@@ -140,9 +142,15 @@ class Dataset:
         arrays = {
             "observations": obs,
             "actions": np.asarray(data["actions"]),
-            "rewards": np.asarray(data["rewards"]).reshape(-1) if np.ndim(data["rewards"]) > 1 else np.asarray(data["rewards"]),
-            "terminals": np.asarray(data["terminals"]).reshape(-1) if np.ndim(data["terminals"]) > 1 else np.asarray(data["terminals"]),
-            "timeouts": np.asarray(data["timeouts"]).reshape(-1) if np.ndim(data["timeouts"]) > 1 else np.asarray(data["timeouts"]),
+            "rewards": np.asarray(data["rewards"]).reshape(-1)
+            if np.ndim(data["rewards"]) > 1
+            else np.asarray(data["rewards"]),
+            "terminals": np.asarray(data["terminals"]).reshape(-1)
+            if np.ndim(data["terminals"]) > 1
+            else np.asarray(data["terminals"]),
+            "timeouts": np.asarray(data["timeouts"]).reshape(-1)
+            if np.ndim(data["timeouts"]) > 1
+            else np.asarray(data["timeouts"]),
         }
         has_next = "next_observations" in data and data["next_observations"] is not None
         if has_next:
@@ -311,7 +319,10 @@ class Dataset:
         """This dataset followed by ``others`` (e.g. medium + expert = medium-expert)."""
         parts = [self, *others]
         for other in others:
-            if other.observations.shape[1:] != self.observations.shape[1:] or other.actions.shape[1:] != self.actions.shape[1:]:
+            if (
+                other.observations.shape[1:] != self.observations.shape[1:]
+                or other.actions.shape[1:] != self.actions.shape[1:]
+            ):
                 raise DatasetError("cannot concatenate datasets whose observation or action shapes differ")
         # The last episode of each part ends where the part ends.
         arrays = {key: np.concatenate([p.as_dict()[key] for p in parts]) for key in self.as_dict()}
@@ -327,8 +338,6 @@ class Dataset:
             env_id=self.env_id,
             metadata={"parts": [p.metadata for p in parts]},
         )
-
-
 
 
 def save_hdf5(dataset: Dataset, path: str | os.PathLike) -> str:
@@ -568,7 +577,9 @@ def _load_hdf5(path: str) -> Dataset:
         data,
         observation_space=_space_from_json(attrs.get("observation_space")),
         action_space=_space_from_json(attrs.get("action_space")),
-        env_id=(attrs.get("env_id") or None) if not isinstance(attrs.get("env_id"), bytes) else attrs["env_id"].decode() or None,
+        env_id=(attrs.get("env_id") or None)
+        if not isinstance(attrs.get("env_id"), bytes)
+        else attrs["env_id"].decode() or None,
         metadata=json.loads(meta) if meta else {},
         source=path,
     )

@@ -270,9 +270,7 @@ class FRPO(FRPOBase):
             progress_bar=progress_bar,
         )
 
-    def load_replay_buffer(
-        self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
-    ) -> None:
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
         with_returns = (MonteCarloReturnsMixin, HerMonteCarloReplayBuffer)
         if self.policy_actions == "replay" and not isinstance(self.replay_buffer, with_returns):
