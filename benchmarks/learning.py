@@ -118,17 +118,10 @@ class EvalRecorder(BaseCallback):
 
         model: FRPO = self.model
         data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
-        extra = dict(weight_ess="", temperature="")
-        with th.no_grad():  # the weights FRPO's state gives on a fresh batch; neither λ, τ nor the advantage scale moves
-            if model.policy_actions == "policy":
-                _, _, _, w = model._policy_candidates(data.observations, update=False)
-                lam, weight_mean = float(w.lambdas.mean()), float(w.weights.mean())
-                extra = dict(weight_ess=round(float(w.ess), 4), temperature=round(float(th.exp(model.log_temperature)), 4))
-            else:
-                _, w = model._policy_weights(
-                    model._target_q_values(data.observations, data.actions), model.value_net(data.observations), update=False
-                )
-                lam, weight_mean = model.lambda_, float(w.weights.mean())
+        # the weights FRPO's state gives on a fresh batch; neither λ, τ nor the advantage scale moves
+        read = model.policy_step.diagnostics(model, data.observations, data.actions)
+        per_state = "weight_ess" in read  # the per-state step's effective sample size and τ (its dual variable)
+        extra = {k: round(read[k], 4) if per_state else "" for k in ("weight_ess", "temperature")}
         div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
         self.old_actor = copy.deepcopy(model.actor)
         append_csv(
@@ -141,10 +134,10 @@ class EvalRecorder(BaseCallback):
                 env=self.env_id,
                 seed=self.seed,
                 step=self.num_timesteps,
-                **{"lambda": round(lam, 4)},
-                clip_ratio=round(float(w.clip_ratio), 4),
-                weight_capped_ratio=round(float(w.capped_ratio), 4),
-                weight_mean=round(weight_mean, 4),
+                **{"lambda": round(read["lambda"], 4)},
+                clip_ratio=round(read["clip_ratio"], 4),
+                weight_capped_ratio=round(read["weight_capped_ratio"], 4),
+                weight_mean=round(read["weight_mean"], 4),
                 policy_divergence=round(div, 6),
                 policy_std=round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else "",
                 **extra,
@@ -171,7 +164,7 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
         raise SystemExit(f"the RL Zoo has no {algo} hyperparameters for {env_id}")
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_ONLY_KEYS}
     if isinstance(kwargs.get("policy_kwargs"), str):
-        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])  # noqa: S307  (the zoo's own format)
+        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])
     return zoo_schedules(kwargs)
 
 
@@ -288,7 +281,9 @@ def plot(csv_path: str, sanity_path: str) -> None:
     for env_id in sorted({r["env"] for r in rows}):
         fig, axes = plt.subplots(1, 6, figsize=(21, 3.4))
         for key, ax in zip(
-            ["lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "policy_divergence", "policy_std"], axes
+            ["lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "policy_divergence", "policy_std"],
+            axes,
+            strict=False,
         ):
             for div, variant in sorted({(r["divergence"], r.get("variant") or "") for r in rows if r["env"] == env_id}):
                 sel = [
@@ -296,7 +291,7 @@ def plot(csv_path: str, sanity_path: str) -> None:
                 ]
                 for seed in sorted({r["seed"] for r in sel}):
                     pts = [(int(r["step"]), float(r[key])) for r in sel if r["seed"] == seed and r.get(key)]
-                    xs, ys = zip(*pts) if pts else ((), ())  # plot even when empty, to keep one colour per run
+                    xs, ys = zip(*pts, strict=False) if pts else ((), ())  # plot even when empty, to keep one colour per run
                     ax.plot(xs, ys, label=f"{div}{' [' + variant + ']' if variant else ''} s{seed}", alpha=0.8)
             ax.set_title(key)
             ax.set_xlabel("env steps")

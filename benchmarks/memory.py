@@ -64,13 +64,16 @@ def main() -> None:
     print("| buffer | array bytes | peak RSS |")
     print("|---|---|---|")
     print(
-        f"| SB3 ReplayBuffer(optimize_memory_usage=True) | {sb3['total'] / 2**20:.1f} MiB | {sb3['peak_rss'] / 2**20:.1f} MiB |"
+        "| SB3 ReplayBuffer(optimize_memory_usage=True) | "
+        f"{sb3['total'] / 2**20:.1f} MiB | {sb3['peak_rss'] / 2**20:.1f} MiB |"
     )
     print(
-        f"| FRPO MonteCarloReplayBuffer(optimize_memory_usage=True) | {frpo['total'] / 2**20:.1f} MiB | {frpo['peak_rss'] / 2**20:.1f} MiB |"
+        "| FRPO MonteCarloReplayBuffer(optimize_memory_usage=True) | "
+        f"{frpo['total'] / 2**20:.1f} MiB | {frpo['peak_rss'] / 2**20:.1f} MiB |"
     )
     print(
-        f"target: FRPO <= SB3 + return column ({return_column / 2**20:.1f} MiB) = {(sb3['total'] + return_column) / 2**20:.1f} MiB "
+        f"target: FRPO <= SB3 + return column ({return_column / 2**20:.1f} MiB) = "
+        f"{(sb3['total'] + return_column) / 2**20:.1f} MiB "
         f"-> {'met' if frpo['total'] <= sb3['total'] + return_column else 'missed'}; "
         f"FRPO arrays {frpo['arrays']}"
     )

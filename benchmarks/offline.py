@@ -269,7 +269,8 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
                     tails.append(np.mean([score for _, score in run[-3:]]))
             cell = f" {np.mean(tails):.1f} ± {np.std(tails):.1f} |" if tails else " – |"
         lines.append(
-            f"| {env} | {kind} | {learner} | {scores.mean():.1f} ± {scores.std():.1f} |{cell} {', '.join(r['seed'] for r in rs)} | "
+            f"| {env} | {kind} | {learner} | {scores.mean():.1f} ± {scores.std():.1f} |{cell} "
+            f"{', '.join(r['seed'] for r in rs)} | "
             f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {np.nanmean(walls):.0f} | "
             f"{', '.join(sorted({r['commit'] for r in rs}))} |"
         )

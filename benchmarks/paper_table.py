@@ -94,7 +94,7 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
-    parser.add_argument("--per-state-kwargs", default="{}", help="JSON: the per-state mode's arguments")
+    parser.add_argument("--per-state-kwargs", default="{}", help="JSON: the per-state step's arguments")
     parser.add_argument("--table-only", action="store_true")
     args = parser.parse_args()
     csv_path, diag_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "diagnostics.csv")

@@ -140,7 +140,7 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
         if not sel:
             continue
         fig, axes = plt.subplots(1, len(DIAG_KEYS), figsize=(5 * len(DIAG_KEYS), 3.6))
-        for key, ax in zip(DIAG_KEYS, axes):
+        for key, ax in zip(DIAG_KEYS, axes, strict=False):
             for variant in sorted({r.get("variant") or "" for r in sel}):
                 for seed in sorted({int(r["seed"]) for r in sel}):
                     pts = [
@@ -149,7 +149,7 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
                         if (r.get("variant") or "") == variant and int(r["seed"]) == seed and r.get(key)
                     ]
                     if pts:
-                        ax.plot(*zip(*sorted(pts)), label=f"{variant} s{seed}", alpha=0.8)
+                        ax.plot(*zip(*sorted(pts), strict=False), label=f"{variant} s{seed}", alpha=0.8)
             ax.set_title(key)
             ax.set_xlabel("env steps")
         axes[1].axhline(0.15, color="k", ls="--", lw=0.8)
@@ -168,7 +168,7 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
                     for r in sel
                     if (r.get("variant") or "") == variant and int(r["seed"]) == seed
                 ]
-                ax.plot(*zip(*sorted(pts)), label=f"{variant} s{seed}")
+                ax.plot(*zip(*sorted(pts), strict=False), label=f"{variant} s{seed}")
         ax.set_xlabel("env steps")
         ax.set_ylabel("resident memory (MiB)")
         ax.set_title(f"{env}: the run's process at each evaluation")

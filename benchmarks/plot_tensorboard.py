@@ -12,8 +12,8 @@ import os
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
+import matplotlib.pyplot as plt
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 KEYS = ["train/lambda", "train/clip_ratio", "train/weight_mean", "rollout/ep_rew_mean"]
 
@@ -27,7 +27,7 @@ def main() -> None:
     acc.Reload()
     tags = set(acc.Tags()["scalars"])
     fig, axes = plt.subplots(1, len(KEYS), figsize=(16, 3.4))
-    for key, ax in zip(KEYS, axes):
+    for key, ax in zip(KEYS, axes, strict=False):
         if key in tags:
             events = acc.Scalars(key)
             ax.plot([e.step for e in events], [e.value for e in events], color="#f57c00")

@@ -6,7 +6,10 @@ tree, and every parameter, λ and the advantage scale must be identical (``torch
     python benchmarks/replay_identity.py --against 2892970
 
 (2892970 is the last commit before the redesign of issue 14: this script proves the redesign and the modes added
-after it left Algorithm 1's arithmetic alone.)
+after it left Algorithm 1's arithmetic alone.) ``--policy-actions policy`` runs the same check on the per-state step
+(Pendulum-v1 and CartPole-v1, its τ dual and σ trust region on), against a commit that has that step:
+
+    python benchmarks/replay_identity.py --policy-actions policy --against c1c91c3
 """
 
 from __future__ import annotations
@@ -34,15 +37,33 @@ for divergence in ("pearson", "neyman", "kl"):
 th.save(states, sys.argv[1])
 """
 
+RUN_POLICY = r"""
+import sys, torch as th
+th.set_num_threads(1)
+from sb3_frpo import FRPO
+states = {}
+for env_id, extra in (("Pendulum-v1", dict(target_divergence=0.05, std_trust_region=0.01)), ("CartPole-v1", {})):
+    for divergence in ("pearson", "kl"):
+        model = FRPO("MlpPolicy", env_id, divergence=divergence, learning_starts=100, buffer_size=3000, seed=0,
+                     policy_actions="policy", policy_kwargs=dict(net_arch=[64, 64]), **extra)
+        model.learn(600)
+        state = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        for name in ("adv_running_var", "log_temperature", "log_std_reference", "log_std_multiplier"):
+            state[name] = getattr(model, name).clone()
+        states[f"{env_id}, {divergence}, per-state"] = state
+th.save(states, sys.argv[1])
+"""
 
-def train(tree: str, out: str) -> None:
+
+def train(tree: str, out: str, script: str = RUN) -> None:
     env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS="1")
-    subprocess.run([sys.executable, "-c", RUN, out], cwd=tree, env=env, check=True, capture_output=True, text=True)
+    subprocess.run([sys.executable, "-c", script, out], cwd=tree, env=env, check=True, capture_output=True, text=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--against", default="2892970", help="the reference commit")
+    parser.add_argument("--policy-actions", default="replay", choices=["replay", "policy"], help="the step to check")
     args = parser.parse_args()
     import torch as th
 
@@ -53,8 +74,9 @@ def main() -> None:
             ["git", "worktree", "add", "--detach", reference, args.against], cwd=root, check=True, capture_output=True
         )
         try:
-            train(reference, os.path.join(tmp, "reference.pt"))
-            train(root, os.path.join(tmp, "here.pt"))
+            script = RUN if args.policy_actions == "replay" else RUN_POLICY
+            train(reference, os.path.join(tmp, "reference.pt"), script)
+            train(root, os.path.join(tmp, "here.pt"), script)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", reference], cwd=root, check=False, capture_output=True)
         before, after = th.load(os.path.join(tmp, "reference.pt")), th.load(os.path.join(tmp, "here.pt"))

@@ -43,8 +43,9 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -217,31 +218,16 @@ def resident_memory_mb() -> float:
 
 def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
     """
-    λ, C, the capped share, the mean weight, σ, the advantage scale and τ that FRPO's current state gives on a fresh
-    replay batch, read without moving λ, τ or the advantage scale (``update=False``).
+    λ, C, the capped share, the mean weight, τ (the policy step's ``diagnostics``), σ and the advantage scale that
+    FRPO's current state gives on a fresh replay batch, read without moving any state.
     """
     import torch as th
 
     if model.replay_buffer.size() <= model.batch_size:
         return {}
     data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
-    out: dict[str, Any] = {}
-    with th.no_grad():
-        if model.policy_actions == "policy":
-            _, _, _, w = model._policy_candidates(data.observations, update=False)
-            out["lambda"] = round(float(w.lambdas.mean()), 4)
-            out["temperature"] = round(float(th.exp(model.log_temperature)), 4)
-        else:
-            _, w = model._policy_weights(
-                model._target_q_values(data.observations, data.actions), model.value_net(data.observations), update=False
-            )
-            out["lambda"] = round(float(model.lambda_), 4)
-            out["temperature"] = model.temperature
-        out.update(
-            clip_ratio=round(float(w.clip_ratio), 4),
-            weight_capped_ratio=round(float(w.capped_ratio), 4),
-            weight_mean=round(float(w.weights.mean()), 4),
-        )
+    read = model.policy_step.diagnostics(model, data.observations, data.actions)
+    out: dict[str, Any] = {k: round(float(read[k]), 4) for k in DIAG_FIELDS if k in read}
     if hasattr(model.actor, "get_std"):
         out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4)
     if model.advantage_normalization == "running_std":
@@ -258,12 +244,23 @@ def zoo_schedule(value: Any) -> Any:
 
 
 def make_model(spec: RunSpec) -> Any:
-    """The learner of ``spec``, new (the zoo's ``lin_`` schedules read as the zoo reads them)."""
+    """
+    The learner of ``spec``, new (the zoo's ``lin_`` schedules read as the zoo reads them; ``action_noise_std``:
+    Gaussian action noise of that std, the zoo's ``noise_type: normal``).
+    """
+    import numpy as np
     from stable_baselines3 import SAC, TD3
 
     from sb3_frpo import FRPO
 
     kwargs = {k: zoo_schedule(v) for k, v in spec.kwargs.items()}
+    noise_std = kwargs.pop("action_noise_std", None)
+    if noise_std is not None:  # the zoo's noise_type 'normal' with noise_std, as a JSON-able argument
+        import gymnasium as gym
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n_actions = gym.make(spec.env).action_space.shape[-1]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), noise_std * np.ones(n_actions))
     common = dict(seed=spec.seed, verbose=0)
     if spec.algo == "frpo":
         return FRPO("MlpPolicy", spec.env, divergence=spec.divergence, **common, **kwargs)
@@ -420,7 +417,7 @@ def run_all(
         while todo and len(running) < jobs:
             spec = todo.pop(0)
             os.makedirs(os.path.join(root, spec.run_id), exist_ok=True)
-            log = open(os.path.join(root, spec.run_id, "log.txt"), "a")  # noqa: SIM115  (closed when the run ends)
+            log = open(os.path.join(root, spec.run_id, "log.txt"), "a")
             cmd = [
                 sys.executable,
                 os.path.abspath(__file__),

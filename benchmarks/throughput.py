@@ -20,6 +20,7 @@ machine noise hits all of them alike; the median is reported.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import platform
 import statistics
@@ -58,7 +59,7 @@ def floor_update_ms(obs_dim: int, act_dim: int, batch_size: int, net: list[int],
 
     def mlp(i, o):
         sizes = [i, *net]
-        layers = [m for a, b in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(a, b), nn.ReLU())]
+        layers = [m for a, b in itertools.pairwise(sizes) for m in (nn.Linear(a, b), nn.ReLU())]
         return nn.Sequential(*layers, nn.Linear(sizes[-1], o)).to(device)
 
     actor, v, v_t = mlp(obs_dim, act_dim), mlp(obs_dim, 1), mlp(obs_dim, 1)
@@ -292,7 +293,7 @@ def measure(
     return (model.num_timesteps - timer.steps_at_t0) / elapsed
 
 
-def policy_mode_costs(
+def per_state_step_costs(
     env_id: str, net: list[int], device: str, samples: list[int], rounds: int = 3, n: int = 50
 ) -> dict[str, list[float]]:
     """ms per gradient step of FRPO's own ``train`` in the replay mode and with ``policy_actions="policy"`` at each
@@ -327,7 +328,7 @@ def policy_mode_costs(
     return times
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--steps", type=int, default=2000, help="timed env steps per algorithm and round")
@@ -368,26 +369,27 @@ def main() -> None:
         help="only: ms per gradient step of FRPO (fused and separate critics, compile_update), SAC and "
         "TD3 side by side, and torch.profiler's tables of FRPO's step, eager and compiled",
     )
-    args = parser.parse_args()
-    if args.threads:
-        th.set_num_threads(args.threads)
-        if args.threads == 1:  # JAX (SBX): one XLA CPU thread as well
-            os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
-    if args.profile:
-        print(
-            f"# {args.env}, net {args.net}, batch 256, device {args.device}, torch {th.__version__} "
-            f"({th.get_num_threads()} threads)"
-        )
-        times = update_times(args.env, args.net, args.device)
-        print("\n| learner | ms per gradient step (median) | rounds |")
-        print("|---|---|---|")
-        for name, values in times.items():
-            print(f"| {name} | {statistics.median(values):.2f} | {', '.join(f'{v:.2f}' for v in values)} |")
-        for compile_update in (False, True):
-            print(f"\ntorch.profiler, FRPO(compile_update={compile_update}), 100 gradient steps:")
-            print(profile_frpo(args.env, args.net, args.device, compile_update=compile_update))
-        return
+    return parser
 
+
+def print_profile(args: argparse.Namespace) -> None:
+    """``--profile``: ms per gradient step side by side, and torch.profiler's tables of FRPO's step."""
+    print(
+        f"# {args.env}, net {args.net}, batch 256, device {args.device}, torch {th.__version__} "
+        f"({th.get_num_threads()} threads)"
+    )
+    times = update_times(args.env, args.net, args.device)
+    print("\n| learner | ms per gradient step (median) | rounds |")
+    print("|---|---|---|")
+    for name, values in times.items():
+        print(f"| {name} | {statistics.median(values):.2f} | {', '.join(f'{v:.2f}' for v in values)} |")
+    for compile_update in (False, True):
+        print(f"\ntorch.profiler, FRPO(compile_update={compile_update}), 100 gradient steps:")
+        print(profile_frpo(args.env, args.net, args.device, compile_update=compile_update))
+
+
+def print_env_steps(args: argparse.Namespace) -> None:
+    """Env steps per second of each learner, ``--repeats`` alternating rounds, and FRPO's ratios to the others."""
     print(
         f"# {args.env}, net {args.net}, batch {args.batch_size}, train_freq 1, gradient_steps {args.gradient_steps}, "
         f"{args.steps} timed steps after {args.learning_starts}, {args.repeats} rounds, device {args.device}, "
@@ -421,18 +423,24 @@ def main() -> None:
     for frpo in (a for a in med if a in FRPO_VARIANTS):
         label = labels.get(frpo, frpo)
         print(", ".join(f"{label}/{other.upper()} = {med[frpo] / med[other]:.2f}" for other in BASELINES if other in med))
-    if args.policy_samples:
-        times = policy_mode_costs(args.env, args.net, args.device, args.policy_samples)
-        print("\n| FRPO gradient step | ms (median) | / replay mode | rounds |")
-        print("|---|---|---|---|")
-        replay = statistics.median(times["replay"])
-        for name, values in times.items():
-            print(
-                f"| {name} | {statistics.median(values):.2f} | {statistics.median(values) / replay:.2f} | "
-                f"{', '.join(f'{v:.2f}' for v in values)} |",
-                flush=True,
-            )
 
+
+def print_per_state_costs(args: argparse.Namespace) -> None:
+    """``--policy-samples``: ms per gradient step of the per-state step at each N, against the replay step."""
+    times = per_state_step_costs(args.env, args.net, args.device, args.policy_samples)
+    print("\n| FRPO gradient step | ms (median) | / replay mode | rounds |")
+    print("|---|---|---|---|")
+    replay = statistics.median(times["replay"])
+    for name, values in times.items():
+        print(
+            f"| {name} | {statistics.median(values):.2f} | {statistics.median(values) / replay:.2f} | "
+            f"{', '.join(f'{v:.2f}' for v in values)} |",
+            flush=True,
+        )
+
+
+def print_update_scaling(args: argparse.Namespace) -> None:
+    """FRPO's update against the plain-torch floor (at three batch sizes and two gradient_steps with ``--scaling``)."""
     import gymnasium as gym
 
     probe = gym.make(args.env)
@@ -451,16 +459,34 @@ def main() -> None:
             ms = frpo_update_ms(args.env, 256, args.net, args.device, n=240, gradient_steps=gradient_steps)
             print(f"| {gradient_steps} | {ms:.2f} |", flush=True)
 
-    if args.offline:
-        rates = offline_rates(args.env, args.offline_steps, args.repeats, args.device, args.data_dir)
-        med = {name: statistics.median(v) for name, v in rates.items()}
-        print("\n| learner | gradient steps/s (median) | rounds |")
-        print("|---|---|---|")
-        for name, value in med.items():
-            print(f"| {name} | {value:.1f} | {', '.join(f'{v:.1f}' for v in rates[name])} |")
-        for name in ("OfflineFRPO", "OfflineFRPO(compile_update=True)"):
-            print(f"{name}/d3rlpy IQL = {med[name] / med['d3rlpy IQL']:.2f}")
 
+def print_offline(args: argparse.Namespace) -> None:
+    """``--offline``: OfflineFRPO's gradient steps per second against d3rlpy's IQL."""
+    rates = offline_rates(args.env, args.offline_steps, args.repeats, args.device, args.data_dir)
+    med = {name: statistics.median(v) for name, v in rates.items()}
+    print("\n| learner | gradient steps/s (median) | rounds |")
+    print("|---|---|---|")
+    for name, value in med.items():
+        print(f"| {name} | {value:.1f} | {', '.join(f'{v:.1f}' for v in rates[name])} |")
+    for name in ("OfflineFRPO", "OfflineFRPO(compile_update=True)"):
+        print(f"{name}/d3rlpy IQL = {med[name] / med['d3rlpy IQL']:.2f}")
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    if args.threads:
+        th.set_num_threads(args.threads)
+        if args.threads == 1:  # JAX (SBX): one XLA CPU thread as well
+            os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    if args.profile:
+        print_profile(args)
+        return
+    print_env_steps(args)
+    if args.policy_samples:
+        print_per_state_costs(args)
+    print_update_scaling(args)
+    if args.offline:
+        print_offline(args)
     if args.memory:
         import subprocess
         import sys

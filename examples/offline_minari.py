@@ -16,7 +16,7 @@ try:
     import minari
 
     minari.load_dataset(dataset_id)
-except Exception:  # noqa: BLE001  (not made yet)
+except Exception:
     save_minari(collect("Pendulum-v1", "random", budget(20_000, 500), seed=0), dataset_id, author="sb3-frpo examples")
 
 model = OfflineFRPO("MlpPolicy", None, dataset=dataset_id, divergence="neyman", verbose=1)

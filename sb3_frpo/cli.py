@@ -16,7 +16,7 @@ from sb3_frpo.divergences import available_divergences
 
 def _train(args: argparse.Namespace) -> int:
     import gymnasium as gym
-    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
@@ -57,11 +57,11 @@ def _train(args: argparse.Namespace) -> int:
             tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
             **hyperparams,
         )
-    callbacks = []
+    callbacks: list[BaseCallback] = []
     if args.checkpoint_freq > 0:
         callbacks.append(ResumableCheckpointCallback(max(args.checkpoint_freq // args.n_envs, 1), checkpoint_dir))
     if args.eval_freq > 0:
-        eval_env = Monitor(gym.make(args.env))
+        eval_env: Monitor = Monitor(gym.make(args.env))
         callbacks.append(
             EvalCallback(
                 eval_env,
@@ -74,7 +74,8 @@ def _train(args: argparse.Namespace) -> int:
         )
     remaining = max(args.timesteps - model.num_timesteps, 0)
     print(
-        f"Training FRPO ({model.divergence.name or repr(model.divergence)}) on {args.env} for {remaining} steps; logs in {run_dir}",
+        f"Training FRPO ({model.divergence.name or repr(model.divergence)}) on {args.env} for {remaining} steps; "
+        f"logs in {run_dir}",
         flush=True,
     )
     model.learn(
@@ -109,7 +110,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if not os.path.exists(args.model):
         raise SystemExit(f"no model file at {args.model!r}")
     model = FRPO.load(args.model, device=args.device)
-    env = Monitor(gym.make(args.env))
+    env: Monitor = Monitor(gym.make(args.env))
     env.reset(seed=args.seed)
     mean, std = evaluate_policy(model, env, n_eval_episodes=args.eval_episodes, deterministic=True)
     print(f"{args.model} on {args.env}: mean return {mean:.1f} +/- {std:.1f} over {args.eval_episodes} episodes")

@@ -26,10 +26,10 @@ import torch as th
 __all__ = [
     "ALIASES",
     "DIVERGENCES",
+    "KL",
     "AlphaDivergence",
     "Divergence",
     "Hellinger",
-    "KL",
     "Neyman",
     "Pearson",
     "ReverseKL",
@@ -183,8 +183,9 @@ class AlphaDivergence(Divergence):
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # Saved models carry a plain name for the registered divergences.
-        if type(self).name is not None and DIVERGENCES.get(type(self).name) is type(self):
-            return (get_divergence, (type(self).name,))
+        name = type(self).name
+        if name is not None and DIVERGENCES.get(name) is type(self):
+            return (get_divergence, (name,))
         return (AlphaDivergence, (self.alpha,))
 
 

@@ -133,7 +133,7 @@ def use_heartbeat_storage(interval: float, grace_period: float, max_retry: int =
         return original(*args, storage=storage, **kwargs)
 
     create_study._sb3_frpo_heartbeat = True  # type: ignore[attr-defined]
-    optuna.create_study = create_study
+    optuna.create_study = create_study  # type: ignore[attr-defined]  # the heartbeat wrapper in optuna's place
 
 
 def _flag_value(argv: Sequence[str], *names: str) -> str | None:

@@ -134,7 +134,7 @@ def test_offline_curves_and_table(tmp_path):
     final, curves = tmp_path / "offline.csv", tmp_path / "curves.csv"
     with open(final, "w", newline="") as f_final, open(curves, "w", newline="") as f_curves:
         w_final, w_curves = csv.writer(f_final), csv.writer(f_curves)
-        w_final.writerow(fields + ["gradient_steps_per_s"])
+        w_final.writerow([*fields, "gradient_steps_per_s"])
         w_curves.writerow(fields)
         for learner, kwargs in (
             ("OfflineFRPO hellinger", '{"compile_update": true}'),
@@ -145,11 +145,12 @@ def test_offline_curves_and_table(tmp_path):
                 for step, score in ((10, 20.0), (20, 40.0 + seed), (30, 50.0), (40, 60.0 + 10 * seed)):
                     row = ["abc", "Hopper-v5", "medium", learner, seed, step, score, 1.0, kwargs]
                     w_curves.writerow(row)
-                w_final.writerow(row + [100.0])
+                w_final.writerow([*row, 100.0])
     out = run_script("offline.py", "--curve-csv", str(curves), "--plot-only")
     assert (tmp_path / "offline_Hopper-v5-medium.png").stat().st_size > 1000 and "offline_Hopper-v5-medium.png" in out
     table = run_script("offline.py", "--csv", str(final), "--curve-csv", str(curves), "--table-only")
-    # compile_update alone is the same learner; another argument is a row of its own; last three: (40 + s, 50, 60 + 10 s), means 50 and 53.7
+    # compile_update alone is the same learner; another argument is a row of its own;
+    # last three: (40 + s, 50, 60 + 10 s), means 50 and 53.7
     assert "| Hopper-v5 | medium | OfflineFRPO hellinger | 65.0 ± 5.0 | 51.8 ± 1.8 | 0, 1 |" in table
     assert '| OfflineFRPO hellinger {"clip_margin": "auto"} | 65.0 ± 5.0 |' in table and "| d3rlpy IQL |" in table
 

@@ -55,7 +55,7 @@ def test_truncation_bootstraps_from_the_state_it_stopped_in():
     buf = make()
     for t, (r, done, trunc) in enumerate([(1, 0, 0), (2, 0, 0), (4, 1, 1)]):
         add(buf, t, [r], [done], [trunc])
-    ret, disc, boot, mask = columns(buf, [0, 1, 2])
+    ret, disc, boot, _mask = columns(buf, [0, 1, 2])
     assert np.allclose(ret, [3.0, 4.0, 4.0])
     assert np.allclose(disc, [0.125, 0.25, 0.5])  # γ^(T-t+1)
     assert np.all(boot == 2)  # the episode's last transition, whose next_obs is s_{T+1}
@@ -145,7 +145,7 @@ def test_both_layouts_give_the_same_samples(optimize):
         current = np.where(dones[:, None], -100.0 - t, next_obs).astype(np.float32)  # reset after an episode end
     # slot `pos` of the memory-saving layout holds no complete transition (as in SB3)
     inds = np.array([i for i in range(7) if not (optimize and i == compact.pos)])
-    for env_idx in (0, 1):
+    for _env_idx in (0, 1):
         np.random.seed(1)
         a = plain._get_samples(inds)
         np.random.seed(1)

@@ -44,7 +44,7 @@ def test_offline_compiled_steps_equal_eager_steps(tmp_path):
 
 
 @pytest.mark.parametrize("env_id", ["Pendulum-v1", "CartPole-v1"])
-def test_policy_mode_compiles_into_one_graph_and_equals_eager(env_id):
+def test_per_state_step_compiles_into_one_graph_and_equals_eager(env_id):
     """The per-state step (bisection included) compiles without a graph break and does the eager arithmetic (with
     inductor drawing its random numbers as eager does: by default its own generator samples other actions)."""
     from torch._dynamo.utils import counters

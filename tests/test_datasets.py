@@ -206,7 +206,7 @@ def test_existing_file_survives_a_failed_write(tmp_path, pendulum_data):
     path = save_hdf5(pendulum_data, tmp_path / "keep.hdf5")
     before = open(path, "rb").read()
     bad = Dataset(**{**pendulum_data.as_dict(), "observations": object()}, env_id=None)  # cannot be written
-    with pytest.raises(Exception):
+    with pytest.raises(TypeError):
         save_hdf5(bad, path)
     assert open(path, "rb").read() == before
 

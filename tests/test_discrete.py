@@ -86,7 +86,8 @@ def test_normalization_over_all_actions_for_every_divergence(divergence_name):
     model = FRPO("MlpPolicy", "CartPole-v1", divergence=divergence_name, policy_actions="policy", seed=0, **SMALL)
     model.learn(200)
     obs = model.replay_buffer.sample(64).observations
-    _, probs, _, weights = model._policy_candidates(obs, update=False)
+    candidates, _, weights, _ = model.policy_step.candidate_weights(model, obs, model._get_step_state(), update=False)
+    probs = candidates.probs
     assert th.allclose((probs * weights.weights).sum(-1), th.ones(64), atol=1e-5)
     assert (weights.weights >= 0).all()
 
@@ -126,7 +127,7 @@ def test_bandit_step_fits_the_closed_form_target_and_training_reaches_the_best_a
     # One step's actor gradient on the (single) state: d loss / d logits = π_k - π*, with π* in closed form
     obs = th.ones(64, 1)
     model.actor.zero_grad()
-    loss, _ = model._policy_samples_step(obs)
+    loss, _, _ = model.policy_step.losses(model, obs, None, None, model._get_step_state())
     loss.backward()
     probs = th.softmax(model.actor.logits(obs[:1]), dim=-1).detach()
     q = model.critic_target.q_all(obs[:1]).min(dim=1).values.detach()

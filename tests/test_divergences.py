@@ -142,7 +142,7 @@ def test_registry_names_and_aliases():
 
 
 def test_unknown_divergence_lists_names():
-    with pytest.raises(ValueError, match="unknown divergence 'bregman'.*hellinger.*kl.*neyman.*pearson.*reverse_kl"):
+    with pytest.raises(ValueError, match=r"unknown divergence 'bregman'.*hellinger.*kl.*neyman.*pearson.*reverse_kl"):
         get_divergence("bregman")
     with pytest.raises(ValueError, match="alpha"):
         get_divergence("alpha:abc")

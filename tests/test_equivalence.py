@@ -139,7 +139,7 @@ def test_fast_update_equals_plain_reference(divergence, compile_update):
     for step in range(5):
         data, fast_losses = train_step(model, 64)
         ref_losses = ref.step(data)
-        for fast, plain in zip(fast_losses, ref_losses):
+        for fast, plain in zip(fast_losses, ref_losses, strict=False):
             assert th.allclose(fast, plain, rtol=1e-5, atol=1e-6), (step, fast, plain)
     assert th.allclose(model.lambda_controller.lambda_, ref.lam, atol=1e-6)
     assert th.allclose(flat(model.actor.parameters()), flat(ref.actor.parameters()), atol=1e-5)
@@ -190,6 +190,6 @@ def test_bf16_steps_stay_within_tolerance_of_float32(policy_actions):
         loss32, loss16 = step_losses(fp32, 64, rng), step_losses(bf16, 64, rng)
         for key in keys:
             assert loss16[key] == pytest.approx(loss32[key], rel=BF16_LOSS_RTOL, abs=1e-3), (step, key)
-    for p32, p16 in zip(fp32.policy.parameters(), bf16.policy.parameters()):
+    for p32, p16 in zip(fp32.policy.parameters(), bf16.policy.parameters(), strict=False):
         assert th.allclose(p32, p16, atol=BF16_PARAM_ATOL)
     assert not th.equal(flat(fp32.actor.parameters()), flat(bf16.actor.parameters()))  # bf16 did run

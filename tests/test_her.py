@@ -1,7 +1,7 @@
 """
 Goal-conditioned tasks with SB3's HerReplayBuffer: in the paper's mode every sampled transition's Monte-Carlo return is
 the one of the goal it is trained on (recomputed with compute_reward after relabelling), checked by hand; in the
-per-state mode SB3's buffer works as it is.
+per-state step SB3's buffer works as it is.
 """
 
 import numpy as np
@@ -50,7 +50,7 @@ def test_relabelled_returns_match_a_hand_computation():
     goals[:n_virtual] = buffer._sample_goals(inds[:n_virtual], envs[:n_virtual])
 
     bootstrap_rows = []
-    for i, (t, e) in enumerate(zip(inds, envs)):
+    for i, (t, e) in enumerate(zip(inds, envs, strict=False)):
         start, length = buffer.ep_start[t, e], buffer.ep_length[t, e]
         steps = [(start + k) % buffer.buffer_size for k in range((t - start) % buffer.buffer_size, length)]
         rewards = [

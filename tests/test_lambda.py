@@ -126,8 +126,8 @@ def test_user_controller_subclass():
 
 
 def test_reading_the_weights_moves_no_state():
-    """``_policy_weights(update=False)`` (the benchmarks' diagnostic read) gives the weights of the current λ and
-    advantage scale and moves neither; the training path (``update=True``) moves both."""
+    """``policy_step.weights(update=False)`` (the benchmarks' diagnostic read) gives the weights of the current λ and
+    advantage scale and moves neither; the training path (``update=True``, its new state applied) moves both."""
     from sb3_frpo import FRPO
     from sb3_frpo.common.objectives import advantage
 
@@ -136,10 +136,10 @@ def test_reading_the_weights_moves_no_state():
     data = model.replay_buffer.sample(256)
     q_targets, values = model._target_q_values(data.observations, data.actions), model.value_net(data.observations)
     lam, var = model.lambda_controller.lambda_.clone(), model.adv_running_var.clone()
-    _, read = model._policy_weights(q_targets, values, update=False)
+    _, read, _ = model.policy_step.weights(model, q_targets, values, model._get_step_state(), update=False)
     assert th.equal(model.lambda_controller.lambda_, lam) and th.equal(model.adv_running_var, var)
     scaled = advantage(q_targets, values.detach()) / th.sqrt(var + 1e-8)
     expected = regression_weights(scaled, lam, model.temperature, model.divergence, model.clip_margin, model.max_weight)
     assert th.allclose(read.weights, expected.weights)
-    model._policy_weights(q_targets, values)
+    model._set_step_state(model.policy_step.weights(model, q_targets, values, model._get_step_state())[2])
     assert not th.equal(model.lambda_controller.lambda_, lam) and not th.equal(model.adv_running_var, var)

@@ -89,7 +89,7 @@ def test_iql_special_case_weights(data):
     batch = model._sampler.sample(64)
     values = model.value_net(batch.observations)
     q = model._target_q_values(batch.observations, batch.actions)
-    adv, weights = model._policy_weights(q, values)
+    adv, weights, _ = model.policy_step.weights(model, q, values, model._get_step_state())
     assert th.allclose(weights.weights, th.clamp(th.exp(3 * adv), max=100.0), rtol=1e-5)
     assert model.lambda_ == 0.0
 

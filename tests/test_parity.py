@@ -10,12 +10,12 @@ from sb3_frpo import FRPO
 
 
 def params_should_match(params, other_params):
-    for param, other_param in zip(params, other_params):
+    for param, other_param in zip(params, other_params, strict=False):
         assert th.allclose(param, other_param)
 
 
 def params_should_differ(params, other_params):
-    for param, other_param in zip(params, other_params):
+    for param, other_param in zip(params, other_params, strict=False):
         assert not th.allclose(param, other_param)
 
 

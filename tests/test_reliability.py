@@ -68,8 +68,8 @@ def test_kill_minus_nine_then_resume(tmp_path):
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
     assert result.returncode == 0, result.stderr[-3000:]
     assert (
-        f"Resuming from {os.path.join('runs', 'Pendulum-v1_pearson_seed0', 'checkpoint')} at step {state['num_timesteps']} (lambda {saved.lambda_:.3f}"
-        in result.stdout
+        f"Resuming from {os.path.join('runs', 'Pendulum-v1_pearson_seed0', 'checkpoint')} "
+        f"at step {state['num_timesteps']} (lambda {saved.lambda_:.3f}" in result.stdout
     )
     final = FRPO.load(tmp_path / "runs" / "Pendulum-v1_pearson_seed0" / "model.zip")
     assert final.num_timesteps == 1400
@@ -84,7 +84,7 @@ def test_resumed_state_is_the_saved_state(tmp_path):
     loaded = FRPO.load(tmp_path / "m")
     assert loaded.lambda_ == model.lambda_ and loaded._n_updates == model._n_updates
     assert float(loaded.adv_running_var) == float(model.adv_running_var)
-    for (k1, s1), (k2, s2) in zip(model.policy.optimizer.state.items(), loaded.policy.optimizer.state.items()):
+    for (_k1, s1), (_k2, s2) in zip(model.policy.optimizer.state.items(), loaded.policy.optimizer.state.items(), strict=False):
         assert th.equal(s1["exp_avg"], s2["exp_avg"]) and th.equal(s1["exp_avg_sq"], s2["exp_avg_sq"])
 
 
@@ -222,7 +222,7 @@ def test_bad_files_and_calls(tmp_path):
         model.learn("many")
     from stable_baselines3.common.envs import IdentityEnvMultiBinary
 
-    with pytest.raises(TypeError, match="supports only gymnasium.spaces.Box and gymnasium.spaces.Discrete"):
+    with pytest.raises(TypeError, match=r"supports only gymnasium\.spaces\.Box and gymnasium\.spaces\.Discrete"):
         model.set_env(IdentityEnvMultiBinary(dim=2))
 
 

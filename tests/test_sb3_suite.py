@@ -66,7 +66,8 @@ def pytest_collection_modifyitems(config, items):
     keep, drop = [], []
     for item in items:
         callspec = getattr(item, "callspec", None)
-        classes = [v for v in (callspec.params.values() if callspec else []) if isinstance(v, type) and issubclass(v, BaseAlgorithm)]
+        params = callspec.params.values() if callspec else []
+        classes = [v for v in params if isinstance(v, type) and issubclass(v, BaseAlgorithm)]
         uses_sac = FRPO in classes if classes else "SAC" in inspect.getsource(item.function)
         name = item.nodeid.split("/")[-1]
         (keep if uses_sac and name not in NOT_APPLICABLE else drop).append(item)

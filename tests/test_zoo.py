@@ -91,7 +91,7 @@ def test_train_params_enjoy(tmp_path):
 
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1"])
 def test_train_discrete_entries(env_id, tmp_path):
-    """The zoo's discrete entries (a categorical policy, the per-state mode) train, save and load as the zoo does."""
+    """The zoo's discrete entries (a categorical policy, the per-state step) train, save and load as the zoo does."""
     result = zoo(
         "train",
         "--algo",
@@ -173,7 +173,7 @@ def test_two_workers_share_one_study(tmp_path):
         for seed in (1, 2)
     ]
     outputs = [w.communicate(timeout=400) for w in workers]
-    for w, (out, err) in zip(workers, outputs):
+    for w, (_out, err) in zip(workers, outputs, strict=False):
         assert w.returncode == 0, err[-3000:]
     study = optuna.load_study(
         study_name="frpo-pendulum",

@@ -125,7 +125,7 @@ def test_workers_share_a_postgresql_study_and_a_killed_workers_trial_fails(postg
     optuna.create_study(study_name="frpo-pendulum", storage=postgres_url, direction="maximize")
     workers = [zoo_worker(tmp_path, postgres_url, seed) for seed in (1, 2)]
     for w in workers:
-        out, err = w.communicate(timeout=400)
+        _out, err = w.communicate(timeout=400)
         assert w.returncode == 0, err[-3000:]
     complete = [t for t in trials(postgres_url) if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2 and all("divergence" in t.params for t in complete)
@@ -140,7 +140,7 @@ def test_workers_share_a_postgresql_study_and_a_killed_workers_trial_fails(postg
     victim.wait()
     time.sleep(4)  # longer than the grace period: its heartbeat has stopped
     survivor = zoo_worker(tmp_path, postgres_url, seed=4)
-    out, err = survivor.communicate(timeout=400)
+    _out, err = survivor.communicate(timeout=400)
     assert survivor.returncode == 0, err[-3000:]
 
     states = [t.state for t in trials(postgres_url)]

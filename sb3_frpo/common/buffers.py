@@ -115,6 +115,11 @@ class MonteCarloReturnsMixin:
     full: bool
     rewards: np.ndarray
     handle_timeout_termination: bool
+    optimize_memory_usage: bool
+    observations: Any
+    dones: np.ndarray
+    timeouts: np.ndarray
+    terminal_observations: dict[tuple[int, int], np.ndarray]
 
     def _init_returns(self, gamma: float, truncations_bootstrap: bool) -> None:
         if not 0.0 <= gamma <= 1.0:
@@ -266,8 +271,8 @@ class MonteCarloReplayBuffer(MonteCarloReturnsMixin, ReplayBuffer):
                 self.terminal_observations.pop((written_pos, env_idx), None)
             # dones is rewritten to 1 or 2 when the episode is closed below
             super().add(obs, next_obs, action, reward, np.zeros_like(done, dtype=np.float32), infos)
-            for env_idx in np.flatnonzero(done):
-                self.terminal_observations[(written_pos, int(env_idx))] = np.array(next_obs[env_idx])
+            for done_env in np.flatnonzero(done):
+                self.terminal_observations[(written_pos, int(done_env))] = np.array(next_obs[done_env])
         self._record_step(written_pos, done, infos)
 
     def next_observations_at(self, inds: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
@@ -311,7 +316,7 @@ class MonteCarloReplayBuffer(MonteCarloReturnsMixin, ReplayBuffer):
             self._normalize_obs(self.next_observations_at(bootstrap_inds, env_indices[rows]), env),
             mask,
         )
-        return MonteCarloReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        return MonteCarloReplayBufferSamples(*(self.to_torch(x) for x in data))  # type: ignore[arg-type]  # arrays only
 
 
 class DictMonteCarloReplayBuffer(MonteCarloReturnsMixin, DictReplayBuffer):

@@ -56,10 +56,11 @@ class ResumableCheckpointCallback(BaseCallback):
         """Write a checkpoint of the current state."""
         model = self.model
         atomic_write(os.path.join(self.save_path, MODEL_FILE), model.save)
-        if self.save_replay_buffer and getattr(model, "replay_buffer", None) is not None:
+        buffer = getattr(model, "replay_buffer", None)
+        if self.save_replay_buffer and buffer is not None:
             atomic_write(
                 os.path.join(self.save_path, BUFFER_FILE),
-                lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL),
+                lambda f: pickle.dump(buffer, f, protocol=pickle.HIGHEST_PROTOCOL),
             )
         vec_normalize = model.get_vec_normalize_env()
         if vec_normalize is not None:

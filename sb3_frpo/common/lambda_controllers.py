@@ -15,7 +15,6 @@ and saves it the way SB3 saves a policy: the class and constructor arguments
 from __future__ import annotations
 
 import inspect
-from abc import ABC, abstractmethod
 from typing import Any
 
 import torch as th
@@ -27,13 +26,14 @@ from sb3_frpo.divergences import Divergence, lambda_sign
 __all__ = ["ClipRatioController", "FixedLambda", "LambdaController"]
 
 
-class LambdaController(ABC):
+class LambdaController:
     """
     Base class of a λ controller.
 
     The model calls :meth:`setup` once when it is built (and again after ``load``), reads :attr:`lambda_` to form
-    ``y = (A - λ)/τ``, then calls :meth:`update` with the batch's clipping ratio at every gradient step. λ is a 0-dim
-    tensor on the model's device, so the update never synchronizes with the host.
+    ``y = (A - λ)/τ``, then at every gradient step asks :meth:`next_lambda` for the λ the batch's clipping ratio
+    gives and applies it after the step (:meth:`update` does both). λ is a 0-dim tensor on the model's device, so the
+    update never synchronizes with the host.
 
     :param lambda_init: initial λ
     """
@@ -54,14 +54,35 @@ class LambdaController(ABC):
         self.sign = lambda_sign(divergence.domain)
         self.lambda_ = self.lambda_.to(device)
 
-    @abstractmethod
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.next_lambda is LambdaController.next_lambda and cls.update is LambdaController.update:
+            raise TypeError(f"{cls.__name__} must implement next_lambda (or update, the older hook)")
+
+    def next_lambda(self, clip_ratio: th.Tensor) -> th.Tensor:
+        """
+        The λ of the next gradient step given the mini-batch's clipping ratio (Algorithm 1, line 11), *without*
+        changing this controller: the model applies it after the step (its losses are pure). Override this; a
+        controller written for the older hook, :meth:`update` alone, is called on a saved λ, which is then restored.
+
+        :param clip_ratio: C of the mini-batch, a 0-dim tensor
+        :return: the new λ
+        """
+        saved = self.lambda_
+        try:
+            return self.update(clip_ratio)
+        finally:
+            self.lambda_ = saved
+
     def update(self, clip_ratio: th.Tensor) -> th.Tensor:
         """
-        Called at every gradient step (Algorithm 1, line 11).
+        Move λ: :meth:`next_lambda`, kept in :attr:`lambda_`.
 
         :param clip_ratio: C of the mini-batch, a 0-dim tensor
         :return: the new λ (also kept in :attr:`lambda_`)
         """
+        self.lambda_ = self.next_lambda(clip_ratio)
+        return self.lambda_
 
     def get_constructor_parameters(self) -> dict[str, Any]:
         """
@@ -118,9 +139,8 @@ class ClipRatioController(LambdaController):
         self.target_clip_ratio = float(target_clip_ratio)
         self.lambda_lr = float(lambda_lr)
 
-    def update(self, clip_ratio: th.Tensor) -> th.Tensor:
-        self.lambda_ = lambda_update(self.lambda_, clip_ratio, self.target_clip_ratio, self.lambda_lr, self.sign)  # Eq. (31)
-        return self.lambda_
+    def next_lambda(self, clip_ratio: th.Tensor) -> th.Tensor:
+        return lambda_update(self.lambda_, clip_ratio, self.target_clip_ratio, self.lambda_lr, self.sign)  # Eq. (31)
 
     def __repr__(self) -> str:
         return (
@@ -142,5 +162,5 @@ class FixedLambda(LambdaController):
     def get_constructor_parameters(self) -> dict[str, Any]:
         return {"value": self.lambda_init}
 
-    def update(self, clip_ratio: th.Tensor) -> th.Tensor:
+    def next_lambda(self, clip_ratio: th.Tensor) -> th.Tensor:
         return self.lambda_

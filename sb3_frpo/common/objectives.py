@@ -283,11 +283,25 @@ class PerStateWeights(NamedTuple):
     extras: PerStateDiagnostics
 
     # The diagnostics as attributes too (properties: torch.compile traces them, it does not trace a __getattr__)
-    lambdas = property(lambda self: self.extras.lambdas)
-    clip_ratio = property(lambda self: self.extras.clip_ratio)
-    capped_ratio = property(lambda self: self.extras.capped_ratio)
-    divergence = property(lambda self: self.extras.divergence)
-    ess = property(lambda self: self.extras.ess)
+    @property
+    def lambdas(self) -> th.Tensor:
+        return self.extras.lambdas
+
+    @property
+    def clip_ratio(self) -> th.Tensor:
+        return self.extras.clip_ratio
+
+    @property
+    def capped_ratio(self) -> th.Tensor:
+        return self.extras.capped_ratio
+
+    @property
+    def divergence(self) -> th.Tensor:
+        return self.extras.divergence
+
+    @property
+    def ess(self) -> th.Tensor:
+        return self.extras.ess
 
 
 def per_state_weights(
@@ -311,8 +325,8 @@ def per_state_weights(
     divergence but KL is solved here by the same batched bisection (no sort, one code path): the sum is monotone in λ,
     searched on ``[min_i A_i, max_i A_i] - τ·f'(1)`` (``n_iterations``
     halvings, in the advantages' dtype), after which each state's weights are divided by their ``Σ_i p_i w_i``
-    so the constraint holds to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the bound itself below) is
-    the same as in :func:`regression_weights`. No step synchronizes with the host.
+    so the constraint holds to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the
+    bound itself below) is the same as in :func:`regression_weights`. No step synchronizes with the host.
 
     :param advantages: ``A(s, a_i)``, shape ``(B, N)`` (detached inside; any per-state shift cancels in λ(s))
     :param divergence: the f-divergence (a :class:`~sb3_frpo.divergences.Divergence`, or a name or α as
@@ -376,3 +390,129 @@ def per_state_weights(
             ess=(1.0 / (n * (pw * pw).sum(dim=-1))).mean(),
         )
         return PerStateWeights(weights=w, extras=extras)
+
+
+# --- the state-update rules of the policy steps (returned, not written: FRPOBase.train applies them) --------------
+
+#: Rate of the running advantage variance (an exponential average over ~1/rate gradient steps, a stand-in for AWR's
+#: normalization over its 50k-sample buffer).
+ADVANTAGE_EMA_RATE = 1e-3
+#: How advantages are put on the scale where τ = 1 means what it means in AWR.
+ADVANTAGE_NORMALIZATIONS = ("none", "batch_std", "running_std")
+#: Step of the dual update of log τ in the constrained form of Eq. (19) (``target_divergence``): log τ moves by this
+#: times the relative excess ``D_f / ε - 1`` per gradient step (τ doubles in ~70 steps when D_f = 2ε).
+TEMPERATURE_DUAL_LR = 1e-2
+#: log τ stays in [log 1e-3, log 1e3] under the dual update.
+LOG_TEMPERATURE_BOUNDS = (-6.907755278982137, 6.907755278982137)
+#: ``std_trust_region``: rate of the exponential average of log σ that the fit's σ is held near (the lagged π_old of
+#: MPO's M-step; MPO copies its target policy every ~100 steps, this average lags by ~1/rate = 200 steps) ...
+STD_REFERENCE_RATE = 5e-3
+#: ... and the step of the dual update of the penalty's log multiplier (as for τ: log α moves by this times KL/ε - 1).
+STD_TRUST_DUAL_LR = 1e-2
+_EPS = 1e-8
+
+
+def scale_advantages(
+    advantages: th.Tensor,
+    normalization: str,
+    running_var: th.Tensor,
+    count: th.Tensor,
+    update: bool = True,
+    rate: float = ADVANTAGE_EMA_RATE,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """
+    Advantage scaling before ``y = (A - λ)/τ`` (ours where the paper is silent, after AWR's z-scored advantages;
+    the mean is not subtracted, λ shifts y): ``"running_std"`` divides by the running std, first moved by this batch
+    (:func:`update_running_variance`; ``update=False`` reads it unmoved), ``"batch_std"`` by the batch's std,
+    ``"none"`` leaves A as it is.
+
+    :param advantages: any shape
+    :param normalization: one of ``ADVANTAGE_NORMALIZATIONS``
+    :param running_var: the running variance (0-dim)
+    :param count: its number of updates (0-dim)
+    :param update: move the running variance by this batch
+    :param rate: the running variance's EMA rate
+    :return: ``(scaled advantages, new running variance, new count)``
+    """
+    if normalization == "running_std":
+        if update:
+            running_var, count = update_running_variance(running_var, count, advantages, rate)
+        return advantages / th.sqrt(running_var + _EPS), running_var, count
+    if normalization == "batch_std":
+        return advantages / (advantages.std(unbiased=False) + _EPS), running_var, count
+    return advantages, running_var, count
+
+
+def candidate_advantages(q: th.Tensor, probs: th.Tensor | None) -> th.Tensor:
+    """
+    (P1), ours: the advantage of each candidate action within its state, ``A(s, a_i) = Q̂(s, a_i) - V^{π_k}(s)``,
+    with ``V^{π_k}(s)`` the mean of the N sampled actions' ``Q̂`` (``probs=None``) or the exact
+    ``Σ_a π_k(a|s) Q̂(s, a)`` over every action.
+
+    :param q: ``min_i Q̂_i(s, a_i)``, shape ``(B, N)``
+    :param probs: ``π_k(a_i|s)``, shape ``(B, N)``, or None for samples
+    :return: shape ``(B, N)``
+    """
+    if probs is None:
+        return q - q.mean(dim=-1, keepdim=True)  # (P1) on samples
+    return q - (probs * q).sum(dim=-1, keepdim=True)  # (P1) over every action
+
+
+def per_state_actor_loss(log_prob: th.Tensor, weights: th.Tensor, probs: th.Tensor | None) -> th.Tensor:
+    """
+    (P3), ours: Eq. (27) on the candidate actions, ``-E_s Σ_i p_i w_i log π_θ(a_i|s)``, with ``p_i = 1/N`` for N
+    samples and ``p_i = π_k(a_i|s)`` over every action (the fit of π* by cross-entropy).
+
+    :param log_prob: ``log π_θ(a_i|s)``, ``(B, N)``, with gradient
+    :param weights: the per-state weights ``w_i``, ``(B, N)``
+    :param probs: ``π_k(a_i|s)``, ``(B, N)``, or None for samples
+    :return: a scalar
+    """
+    p = 1.0 / log_prob.shape[-1] if probs is None else probs
+    return -(p * weights * log_prob).sum(dim=-1).mean()  # (P3)
+
+
+def temperature_dual_update(
+    log_temperature: th.Tensor,
+    divergence: th.Tensor,
+    target_divergence: float,
+    lr: float = TEMPERATURE_DUAL_LR,
+    bounds: tuple[float, float] = LOG_TEMPERATURE_BOUNDS,
+) -> th.Tensor:
+    """
+    (P5), ours: one dual step on log τ toward ``D_f(π*‖π_k) = ε`` (Eq. 19 in its constrained form, MPO's E-step for
+    any f): ``log τ ← clip(log τ + lr·(D_f/ε - 1), bounds)``; τ grows when the step's target moves too far.
+
+    :param log_temperature: log τ (0-dim)
+    :param divergence: the batch's ``D_f(π*‖π_k)`` (0-dim)
+    :param target_divergence: ε > 0
+    :return: the new log τ
+    """
+    excess = divergence / target_divergence - 1.0  # (P5)
+    return th.clamp(log_temperature + lr * excess, *bounds)
+
+
+def std_trust_region_penalty(
+    log_std: th.Tensor,
+    reference: th.Tensor,
+    log_multiplier: th.Tensor,
+    epsilon: float,
+    dual_lr: float = STD_TRUST_DUAL_LR,
+    reference_rate: float = STD_REFERENCE_RATE,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """
+    (P6), ours after MPO's decoupled covariance bound: ``α·KL(N(0, σ_ref²) ‖ N(0, σ_θ²))`` summed over action
+    dimensions, with α = exp(log α) after its dual step toward ``KL = ε`` and σ_ref an exponential average of σ.
+
+    :param log_std: log σ_θ, ``(d,)``, with gradient
+    :param reference: log σ_ref, ``(d,)``
+    :param log_multiplier: log α (0-dim)
+    :param epsilon: the bound ε > 0
+    :return: ``(penalty, new log σ_ref, new log α)``
+    """
+    kl = (log_std - reference + 0.5 * th.exp(2 * (reference - log_std)) - 0.5).sum()  # (P6): KL(N(0,σ_ref²)‖N(0,σ²))
+    with th.no_grad():
+        excess = kl.detach() / epsilon - 1.0  # (P6): α's dual step
+        log_multiplier = th.clamp(log_multiplier + dual_lr * excess, -10.0, 10.0)
+        reference = reference + reference_rate * (log_std.detach() - reference)
+    return th.exp(log_multiplier) * kl, reference, log_multiplier

@@ -55,7 +55,7 @@ class TrainStats:
             return {}
         parts = [self._sum / self.count] + ([self._max] if self._max is not None else [])
         values = th.cat(parts).cpu().tolist()
-        return dict(zip(self._keys + (self._max_keys if self._max is not None else ()), values))
+        return dict(zip(self._keys + (self._max_keys if self._max is not None else ()), values, strict=False))
 
     def check_finite(self, step: int) -> None:
         """
@@ -68,7 +68,7 @@ class TrainStats:
         if bool(th.isfinite(values).all()):
             return
         keys = self._keys + (self._max_keys if self._max is not None else ())
-        bad = [k for k, v in zip(keys, values.cpu().tolist()) if not math.isfinite(v)]
+        bad = [k for k, v in zip(keys, values.cpu().tolist(), strict=False) if not math.isfinite(v)]
         raise NonFiniteTrainingError(
             f"training stopped at gradient step {step}: non-finite "
             + ", ".join(f"train/{k}" for k in bad)

@@ -4,10 +4,8 @@ datasets with D4RL's recipes; normalized scores. Command line: ``python -m sb3_f
 """
 
 from sb3_frpo.datasets.collect import collect, load_policy, medium_expert, medium_replay
-from sb3_frpo.datasets.core import (
-    REQUIRED_KEYS,
-    Dataset,
-    DatasetError,
+from sb3_frpo.datasets.core import REQUIRED_KEYS, Dataset, DatasetError
+from sb3_frpo.datasets.formats import (
     from_minari,
     from_replay_buffer,
     load_dataset,

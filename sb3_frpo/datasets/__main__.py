@@ -4,7 +4,8 @@ Command line for offline datasets.
     python -m sb3_frpo.datasets info SOURCE
     python -m sb3_frpo.datasets convert SOURCE DESTINATION
     python -m sb3_frpo.datasets collect --env Hopper-v5 --policy random --steps 100000 --out hopper-random.hdf5
-    python -m sb3_frpo.datasets collect --env Hopper-v5 --policy model.zip --algo sac --steps 100000 --out frpo/hopper-medium-v0
+    python -m sb3_frpo.datasets collect --env Hopper-v5 --policy model.zip --algo sac --steps 100000 \\
+        --out frpo/hopper-medium-v0
     python -m sb3_frpo.datasets mix medium.hdf5 expert.hdf5 --out medium-expert.hdf5
     python -m sb3_frpo.datasets score --env Hopper-v5 1500
 
@@ -22,7 +23,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from sb3_frpo.datasets.collect import ALGOS, collect, load_policy, medium_expert
-from sb3_frpo.datasets.core import DatasetError, load_dataset, save_dataset
+from sb3_frpo.datasets.core import DatasetError
+from sb3_frpo.datasets.formats import load_dataset, save_dataset
 from sb3_frpo.datasets.scores import normalized_score
 
 
@@ -32,7 +34,8 @@ def _info(args: argparse.Namespace) -> None:
     print(f"source: {args.source}")
     print(f"env: {ds.env_id}")
     print(
-        f"transitions: {len(ds)}  episodes: {len(returns)}  terminals: {int(ds.terminals.sum())}  timeouts: {int(ds.timeouts.sum())}"
+        f"transitions: {len(ds)}  episodes: {len(returns)}  terminals: {int(ds.terminals.sum())}  "
+        f"timeouts: {int(ds.timeouts.sum())}"
     )
     print(f"observation shape: {ds.observations.shape[1:]}  action shape: {ds.actions.shape[1:]}")
     print(f"episode return: mean {returns.mean():.2f}  min {returns.min():.2f}  max {returns.max():.2f}")
@@ -60,7 +63,8 @@ def _collect(args: argparse.Namespace) -> None:
     )
     save_dataset(ds, args.out)
     print(
-        f"collected {len(ds)} transitions ({ds.metadata['episodes']} episodes, mean return {ds.metadata['episode_return_mean']}) into {args.out}"
+        f"collected {len(ds)} transitions ({ds.metadata['episodes']} episodes, "
+        f"mean return {ds.metadata['episode_return_mean']}) into {args.out}"
     )
 
 

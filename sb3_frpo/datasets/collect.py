@@ -17,7 +17,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_frpo.datasets.core import Dataset, from_replay_buffer
+from sb3_frpo.datasets.core import Dataset
+from sb3_frpo.datasets.formats import from_replay_buffer
 
 __all__ = ["collect", "load_policy", "medium_expert", "medium_replay"]
 
@@ -27,8 +28,11 @@ ALGOS = ("frpo", "sac", "td3", "ddpg", "ppo", "a2c")
 def load_policy(path: str, algo: str = "frpo", device: str = "cpu") -> Any:
     """Load an SB3 model (``algo`` names its class: frpo, sac, td3, ddpg, ppo, a2c)."""
     algo = algo.lower()
+    cls: Any
     if algo == "frpo":
-        from sb3_frpo import FRPO as cls
+        from sb3_frpo.frpo import FRPO
+
+        cls = FRPO
     elif algo in ALGOS:
         import stable_baselines3
 
@@ -61,7 +65,7 @@ def collect(
     """
     if n_steps <= 0:
         raise ValueError(f"n_steps must be positive, got {n_steps}")
-    env = gym.make(env_id)
+    env: Any = gym.make(env_id)  # its spaces are checked below
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     if not (discrete or isinstance(env.action_space, gym.spaces.Box)):
         raise ValueError(f"collect supports Box and Discrete action spaces, {env_id} has {env.action_space!r}")
@@ -94,14 +98,15 @@ def collect(
     obs, _ = env.reset(seed=seed)
     returns, episode_return = [], 0.0
     for t in range(n_steps):
+        action: int | np.ndarray
         if discrete:
             action = int(np.asarray(act(obs)).reshape(()))
         else:
             low, high = env.action_space.low, env.action_space.high
-            action = np.asarray(act(obs), dtype=np.float32).reshape(env.action_space.shape)
+            box_action = np.asarray(act(obs), dtype=np.float32).reshape(env.action_space.shape)
             if noise_std > 0:
-                action = action + rng.normal(0.0, noise_std, size=action.shape) * (high - low) / 2
-            action = np.clip(action, low, high).astype(np.float32)
+                box_action = box_action + rng.normal(0.0, noise_std, size=box_action.shape) * (high - low) / 2
+            action = np.clip(box_action, low, high).astype(np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         data["observations"][t] = obs
         data["next_observations"][t] = next_obs

@@ -19,16 +19,18 @@ from sb3_frpo.common.buffers import (
     MonteCarloReplayBuffer,
     MonteCarloReturnsMixin,
 )
-from sb3_frpo.common.frpo_base import FRPOBase, Targets, base_arguments
+from sb3_frpo.common.frpo_base import FRPOBase, base_arguments
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN, monte_carlo_value_loss
+from sb3_frpo.common.policies import FRPOPolicy
+from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PolicyStep, Targets
 from sb3_frpo.common.utils import concat_obs
 from sb3_frpo.divergences import Divergence
-from sb3_frpo.frpo.policies import FRPOPolicy
 
-#: The floor on σ that ``policy_actions="policy"`` puts on a Box action space's Gaussian unless ``policy_kwargs`` sets
-#: ``min_std`` (``None``: no floor) or ``fixed_std`` (ours; chosen by the exploration study of docs/results.md).
-POLICY_MODE_MIN_STD = 0.1
+__all__ = ["FRPO", "PER_STATE_MIN_STD"]
+
+#: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).
+POLICY_MODE_MIN_STD = PER_STATE_MIN_STD
 
 SelfFRPO = TypeVar("SelfFRPO", bound="FRPO")
 
@@ -118,7 +120,7 @@ class FRPO(FRPOBase):
         with λ(s) solved exactly per state (no scalar λ, no Eq. 31), the policy fitted by Eq. (27) on them, and the
         critics evaluating the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no
         Monte-Carlo return, so any SB3 replay buffer works (``HerReplayBuffer`` too). With Box actions this mode
-        floors the learned σ at ``POLICY_MODE_MIN_STD`` = 0.1 unless ``policy_kwargs`` sets ``min_std`` (``None``
+        floors the learned σ at ``PER_STATE_MIN_STD`` = 0.1 unless ``policy_kwargs`` sets ``min_std`` (``None``
         for no floor) or ``fixed_std``
     :param n_policy_samples: actions sampled per state with ``policy_actions="policy"`` (Box actions), at least 2
     :param target_divergence: with ``policy_actions="policy"``, read Eq. (19) in its constrained form: τ (starting at
@@ -169,7 +171,7 @@ class FRPO(FRPOBase):
         seed: int | None = None,
         device: th.device | str = "auto",
         compile_update: bool = False,
-        policy_actions: str = "replay",
+        policy_actions: str | PolicyStep = "replay",
         n_policy_samples: int = 8,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
@@ -179,12 +181,9 @@ class FRPO(FRPOBase):
         super().__init__(**base_arguments(locals()))
 
     def _setup_model(self) -> None:
-        if self.policy_actions == "policy":
-            # No V and no Monte-Carlo returns in this mode: any SB3 replay buffer works (HerReplayBuffer too).
-            self.policy_kwargs = {"value_network": False, **self.policy_kwargs}  # a copy: the user's dict is left alone
-            if isinstance(self.action_space, spaces.Box) and "fixed_std" not in self.policy_kwargs:
-                # Without a floor the fit shrinks σ to 0.015 by 40k Hopper-v5 steps (docs/results.md, "Exploration")
-                self.policy_kwargs.setdefault("min_std", POLICY_MODE_MIN_STD)
+        self._resolve_policy_step()
+        self.policy_kwargs = self.policy_step.configure_policy_kwargs(self.policy_kwargs, self.action_space)
+        if not self.policy_step.uses_value_network:  # no V, no Monte-Carlo returns: any SB3 replay buffer works
             if self.replay_buffer_class is None and self.optimize_memory_usage:
                 # SB3's ReplayBuffer refuses its memory-saving layout with time-limit handling; this one keeps both
                 self.replay_buffer_class = MonteCarloReplayBuffer
@@ -207,14 +206,13 @@ class FRPO(FRPOBase):
         self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
         super()._setup_model()
 
-    def _targets(self, data: Any) -> Targets:
+    def _replay_targets(self, data: Any) -> Targets:
         """
         ``V̂(s')`` for the critics (Eq. 34) and the Monte-Carlo return ``G(s)`` for V (Eq. 33): the stored reward sum,
         plus ``γ^(T-t+1)·V̂(s_{T+1})`` where the episode was truncated, with one forward of V̂ for the B rows of s' and
-        the K truncated rows' s_{T+1}. With ``policy_actions="policy"``: the base's (no V).
+        the K truncated rows' s_{T+1}.
         """
-        if self.policy_actions == "policy":
-            return super()._targets(data)
+        assert self.value_target is not None
         with th.no_grad():
             all_values = self.value_target(concat_obs(data.next_observations, data.bootstrap_observations))
             n = data.rewards.shape[0]
@@ -224,6 +222,7 @@ class FRPO(FRPOBase):
 
     def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
         """Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33)."""
+        assert targets.value_targets is not None
         return monte_carlo_value_loss(values, targets.value_targets, targets.value_mask)  # Eq. (33)
 
     def _setup_learn(
@@ -273,7 +272,7 @@ class FRPO(FRPOBase):
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
         with_returns = (MonteCarloReturnsMixin, HerMonteCarloReplayBuffer)
-        if self.policy_actions == "replay" and not isinstance(self.replay_buffer, with_returns):
+        if self.policy_step.uses_value_network and not isinstance(self.replay_buffer, with_returns):
             raise TypeError(
                 f"{path!r} holds a {type(self.replay_buffer).__name__}, but FRPO needs a MonteCarloReplayBuffer "
                 "(saved by FRPO.save_replay_buffer); convert an SB3 buffer with sb3_frpo's dataset tools"

@@ -18,10 +18,11 @@ from stable_baselines3.common.utils import configure_logger
 from sb3_frpo.common.frpo_base import FRPOBase, Targets, base_arguments
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import DEFAULT_CLIP_MARGIN, IQL_MAX_WEIGHT, advantage, expectile_loss
+from sb3_frpo.common.policies import FRPOPolicy
 from sb3_frpo.common.utils import check_action_space, check_finite_scalar
-from sb3_frpo.datasets.core import Dataset, DatasetError, load_dataset
+from sb3_frpo.datasets.core import Dataset, DatasetError
+from sb3_frpo.datasets.formats import load_dataset
 from sb3_frpo.divergences import KL, Divergence, get_divergence
-from sb3_frpo.frpo.policies import FRPOPolicy
 
 SelfOfflineFRPO = TypeVar("SelfOfflineFRPO", bound="OfflineFRPO")
 
@@ -255,7 +256,7 @@ class OfflineFRPO(FRPOBase):
 
         try:
             env = gym.make(env_id)
-        except Exception as e:  # noqa: BLE001  (gymnasium raises several types for a missing env)
+        except Exception as e:
             warnings.warn(f"could not make the dataset's env {env_id!r} ({e}); pass env= to use callbacks", stacklevel=3)
             return
         if getattr(self, "n_envs", None) is None:

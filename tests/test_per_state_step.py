@@ -12,7 +12,7 @@ import torch as th
 from stable_baselines3.common.logger import KVWriter, Logger
 
 from sb3_frpo import FRPO
-from sb3_frpo.frpo.frpo import POLICY_MODE_MIN_STD
+from sb3_frpo.frpo.frpo import PER_STATE_MIN_STD
 
 SMALL = dict(batch_size=32, learning_starts=50, seed=0, policy_kwargs=dict(net_arch=[32, 32]))
 
@@ -36,8 +36,8 @@ def test_bad_arguments_are_refused_by_name(kwargs, message):
 
 def test_sigma_floor_is_the_modes_default_and_can_be_lifted():
     model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy")
-    assert model.policy_kwargs["min_std"] == POLICY_MODE_MIN_STD
-    assert model.actor.log_std_min == pytest.approx(math.log(POLICY_MODE_MIN_STD))
+    assert model.policy_kwargs["min_std"] == PER_STATE_MIN_STD
+    assert model.actor.log_std_min == pytest.approx(math.log(PER_STATE_MIN_STD))
     lifted = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy", policy_kwargs=dict(min_std=None))
     assert lifted.actor.log_std_min == pytest.approx(-5.0)
     replay = FRPO("MlpPolicy", "Pendulum-v1")
@@ -48,7 +48,7 @@ def test_sigma_floor_is_the_modes_default_and_can_be_lifted():
     # the floor holds while training pulls σ down
     floored = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy", **{**SMALL, "learning_rate": 0.05})
     floored.learn(300)
-    assert float(floored.actor.get_std().min()) >= POLICY_MODE_MIN_STD * (1 - 1e-6)
+    assert float(floored.actor.get_std().min()) >= PER_STATE_MIN_STD * (1 - 1e-6)
 
 
 class Capture(KVWriter):
@@ -119,7 +119,7 @@ def test_saves_and_loads_with_its_state(tmp_path):
     model.save(tmp_path / "m")
     loaded = FRPO.load(tmp_path / "m")
     assert loaded.policy_actions == "policy" and loaded.n_policy_samples == 4
-    assert loaded.policy_kwargs["min_std"] == POLICY_MODE_MIN_STD
+    assert loaded.policy_kwargs["min_std"] == PER_STATE_MIN_STD
     assert th.equal(loaded.log_temperature, model.log_temperature)
     assert th.equal(loaded.log_std_reference, model.log_std_reference)
     obs = np.zeros((3, 3), dtype=np.float32)

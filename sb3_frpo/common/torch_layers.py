@@ -1,0 +1,227 @@
+"""
+The critics of FRPO and OfflineFRPO and the batched layers they are built from.
+
+Every critic answers the same questions, whatever the action space, so the algorithms never test which kind they
+hold:
+
+- :meth:`q_values` ``(obs, actions) -> (B, n_critics)``: each critic's ``Q(s, a)`` at the given actions (Eq. 34's
+  regression, Eq. 32's ``min_i Q̂_i(s, a)``);
+- :meth:`candidate_q_values` ``(obs, candidates) -> (B, N, n_critics)``: ``Q(s, a_i)`` at the N candidate actions of
+  each state that the actor proposes (:meth:`~sb3_frpo.common.policies.GaussianActor.candidates`): N sampled actions
+  for Box actions, every action for Discrete ones.
+
+The twin critics are one batched MLP (:class:`BatchedMLP`: one ``baddbmm`` per layer for all of them), each member
+initialized as ``nn.Linear`` layers would be: the arithmetic of ``n_critics`` separate MLPs.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import NamedTuple
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BaseModel, ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
+
+__all__ = [
+    "BatchedLinear",
+    "BatchedMLP",
+    "Candidates",
+    "FusedContinuousCritic",
+    "FusedDiscreteCritic",
+    "SB3ContinuousCritic",
+]
+
+
+class Candidates(NamedTuple):
+    """
+    The actions of the per-state policy step at each state, from the current policy π_k (the actor's
+    ``candidates``): ``B`` states, ``N`` actions each.
+    """
+
+    #: ``log π_θ(a_i|s)``, ``(B, N)``, with gradient (θ = θ_k at this step: π_θ and π_k coincide in value)
+    log_prob: th.Tensor
+    #: ``π_k(a_i|s)`` when the candidates are every action of a Discrete space, ``(B, N)``; ``None`` for N samples
+    #: (each then weighs 1/N)
+    probs: th.Tensor | None
+    #: the sampled actions, ``(B, N, d)``, as drawn (unclipped); ``None`` for every action of a Discrete space
+    actions: th.Tensor | None
+
+
+class BatchedLinear(nn.Module):
+    """
+    ``n`` independent linear layers applied to ``n`` stacked inputs in one ``baddbmm``; member ``i`` is initialized
+    exactly as ``nn.Linear(in_features, out_features)`` would be.
+
+    :param n: number of members
+    :param in_features: input size
+    :param out_features: output size
+    """
+
+    def __init__(self, n: int, in_features: int, out_features: int):
+        super().__init__()
+        self.n, self.in_features, self.out_features = n, in_features, out_features
+        weights, biases = [], []
+        for _ in range(n):
+            layer = nn.Linear(in_features, out_features)
+            weights.append(layer.weight.detach().t())
+            biases.append(layer.bias.detach().unsqueeze(0))
+        self.weight = nn.Parameter(th.stack(weights).contiguous())  # (n, in, out)
+        self.bias = nn.Parameter(th.stack(biases).contiguous())  # (n, 1, out)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``(n, B, in)``  :return: ``(n, B, out)``"""
+        return th.baddbmm(self.bias, x, self.weight)
+
+    def extra_repr(self) -> str:
+        return f"n={self.n}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+class BatchedMLP(BaseModel):
+    """
+    The base of the fused critics: ``n_critics`` MLPs of the same shape over the features extractor's output, as
+    one stack of :class:`BatchedLinear` layers (``self.layers``) with ``activation_fn`` between them. A subclass says
+    what the MLPs take and give (:meth:`mlp_sizes`).
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param net_arch: hidden layer sizes
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param activation_fn: Activation function
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param n_critics: Number of critic networks
+    :param share_features_extractor: the features extractor is the actor's: the critic loss does not train it (as
+        SB3's ContinuousCritic)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+    ):
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
+        self.share_features_extractor = share_features_extractor
+        self.n_critics = n_critics
+        input_dim, output_dim = self.mlp_sizes(features_dim, action_space)
+        sizes = [input_dim, *net_arch, output_dim]
+        self.layers = nn.ModuleList(BatchedLinear(n_critics, a, b) for a, b in itertools.pairwise(sizes))
+        self.activation = activation_fn()
+
+    @staticmethod
+    def mlp_sizes(features_dim: int, action_space: spaces.Space) -> tuple[int, int]:
+        """The MLPs' input and output sizes."""
+        raise NotImplementedError
+
+    def features(self, obs: PyTorchObs) -> th.Tensor:
+        """The features of ``obs`` (no gradient into a shared extractor)."""
+        assert self.features_extractor is not None
+        with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
+            return self.extract_features(obs, self.features_extractor)
+
+    def mlp(self, x: th.Tensor) -> th.Tensor:
+        """:param x: the input of every member, ``(B, input_dim)``  :return: ``(n_critics, B, output_dim)``"""
+        h = x.unsqueeze(0).expand(self.n_critics, *x.shape)
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.layers) - 1:
+                h = self.activation(h)
+        return h
+
+
+class FusedContinuousCritic(BatchedMLP):
+    """
+    ``n_critics`` Q networks on Box actions evaluated as one batched MLP over features and action, a drop-in for
+    SB3's :class:`~stable_baselines3.common.policies.ContinuousCritic`: ``forward`` returns a tuple of ``(B, 1)``
+    tensors, :meth:`q_values` the ``(B, n_critics)`` matrix without splitting it. Arguments as :class:`BatchedMLP`.
+    """
+
+    @staticmethod
+    def mlp_sizes(features_dim: int, action_space: spaces.Space) -> tuple[int, int]:
+        return features_dim + get_action_dim(action_space), 1
+
+    def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
+        return self.q_values_of_input(th.cat([self.features(obs), actions], dim=1))
+
+    def q_values_of_input(self, x: th.Tensor) -> th.Tensor:
+        """:param x: features and actions, concatenated, ``(B, F + d)``  :return: ``(B, n_critics)``"""
+        return self.mlp(x).squeeze(-1).t().float()
+
+    def candidate_q_values(self, obs: PyTorchObs, candidates: Candidates) -> th.Tensor:
+        """
+        ``Q(s, a_i)`` of the N sampled actions of each state, clipped to ``[-1, 1]`` as the env sees them, each
+        state's features extracted once: shape ``(B, N, n_critics)``.
+        """
+        assert candidates.actions is not None
+        actions = candidates.actions.clamp(-1.0, 1.0)
+        b, n = actions.shape[:2]
+        x = th.cat([self.features(obs).repeat_interleave(n, dim=0), actions.reshape(b * n, -1)], dim=1)
+        return self.q_values_of_input(x).reshape(b, n, -1)
+
+    def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        return tuple(self.q_values(obs, actions).split(1, dim=1))
+
+    def q1_forward(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        return self.q_values(obs, actions)[:, :1]
+
+
+class FusedDiscreteCritic(BatchedMLP):
+    """
+    ``n_critics`` Q networks over a Discrete action space, each with one output per action (``Q(s, ·)``), evaluated
+    as one batched MLP. Arguments as :class:`BatchedMLP`.
+    """
+
+    @staticmethod
+    def mlp_sizes(features_dim: int, action_space: spaces.Space) -> tuple[int, int]:
+        assert isinstance(action_space, spaces.Discrete)
+        return features_dim, int(action_space.n)
+
+    def q_all(self, obs: PyTorchObs) -> th.Tensor:
+        """:return: every critic's ``Q(s, a)`` for every action, shape ``(B, n_critics, n_actions)``"""
+        return self.mlp(self.features(obs)).transpose(0, 1).float()
+
+    def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """:param actions: indices ``(B, 1)``  :return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
+        q = self.q_all(obs)
+        return q.gather(2, actions.long().reshape(-1, 1, 1).expand(-1, self.n_critics, 1)).squeeze(-1)
+
+    def candidate_q_values(self, obs: PyTorchObs, candidates: Candidates) -> th.Tensor:
+        """``Q(s, a)`` of every action (the candidates of a Discrete space): shape ``(B, n_actions, n_critics)``."""
+        return self.q_all(obs).transpose(1, 2)
+
+    def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        return tuple(self.q_values(obs, actions).split(1, dim=1))
+
+
+class SB3ContinuousCritic(ContinuousCritic):
+    """
+    SB3's :class:`~stable_baselines3.common.policies.ContinuousCritic` (``policy_kwargs=dict(fused_critic=False)``:
+    one MLP per critic, the same parameters and state dict), with the critics' common questions.
+    """
+
+    def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
+        return th.cat(self(obs, actions), dim=1).float()
+
+    def candidate_q_values(self, obs: PyTorchObs, candidates: Candidates) -> th.Tensor:
+        """``Q(s, a_i)`` of the N sampled actions (clipped to ``[-1, 1]``), shape ``(B, N, n_critics)``."""
+        assert candidates.actions is not None
+        actions = candidates.actions.clamp(-1.0, 1.0)
+        b, n = actions.shape[:2]
+        features = self.extract_features(obs, self.features_extractor)
+        x = th.cat([features.repeat_interleave(n, dim=0), actions.reshape(b * n, -1)], dim=1)
+        return th.cat([q_net(x) for q_net in self.q_networks], dim=1).float().reshape(b, n, -1)
