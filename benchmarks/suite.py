@@ -1,0 +1,326 @@
+"""
+A benchmark suite in one command: every learner × env × seed of a suite as resumable runs (benchmarks/runner.py:
+one process per run, checkpoints outside the repository, rows as they come), a random policy's return per env, and
+the aggregates a reviewer reads, computed from the CSVs with rliable.
+
+Suite ``mujoco-100k``: Hopper-v5, Walker2d-v5, HalfCheetah-v5 (``--envs`` adds Ant-v5), 100k env steps, learning
+starts 10k for every learner (the RL Zoo's SAC MuJoCo setting), evaluation every 5k steps with 10 deterministic
+episodes on a separate env, seeds 0-4 (TD3, as context, seeds 0-1). Learners:
+
+- ``frpo``: FRPO in the setting the docs recommend online (``--frpo-kwargs``, named by ``--variant``);
+- ``sac``: SB3's SAC with the zoo's MuJoCo hyperparameters (SB3's defaults, learning starts 10k);
+- ``td3``: SB3's TD3 with the zoo's MuJoCo hyperparameters (learning rate 1e-3, net [400, 300], Gaussian action
+  noise 0.1, learning starts 10k).
+
+Scores: a run's score is the mean of its last 5 evaluations (the paper's protocol); per env it is normalized as
+(score - random) / (reference - random), the reference being the RL Zoo's SAC at 1M steps (REFERENCES.md: Hopper
+2326, Walker2d 3863, HalfCheetah 9536, Ant 4616). ``summary.md`` gives the IQM and the mean over the suite with
+stratified-bootstrap 95% intervals, P(FRPO > SAC) with its interval, per-env scores, a performance profile and
+per-env curves (mean and min..max band over seeds).
+
+    python benchmarks/suite.py --suite mujoco-100k --jobs 2          # runs what is missing, then the summary
+    python benchmarks/suite.py --summary-only                        # the summary from the CSVs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from _common import append_csv, git_commit, plot_seed_band  # noqa: E402
+from runner import RunSpec, read_rows, run_all  # noqa: E402
+
+OUT = os.path.join("docs", "results", "suite")
+#: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md): the normalization's 1.0.
+ZOO_SAC_1M = {"Hopper-v5": 2326.0, "Walker2d-v5": 3863.0, "HalfCheetah-v5": 9536.0, "Ant-v5": 4616.0}
+SUITES = {
+    "mujoco-100k": dict(
+        envs=["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"],
+        steps=100_000,
+        eval_freq=5_000,
+        learning_starts=10_000,
+        seeds=[0, 1, 2, 3, 4],
+        context_seeds=[0, 1],
+    ),
+}
+#: The zoo's TD3 MuJoCo entry (rl_zoo3/hyperparams/td3.yml, Hopper-v4 and the others): beside learning starts.
+ZOO_TD3 = {"learning_rate": 1e-3, "batch_size": 256, "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1}
+#: The setting the docs recommend online (the per-state step with its defaults, bf16 where the CPU has it).
+RECOMMENDED = {"policy_actions": "policy", "precision": "bf16"}
+RANDOM_FIELDS = ["commit", "env", "episodes", "mean_return", "std_return"]
+LAST_N = 5
+
+
+def suite_specs(
+    suite: str,
+    learners: list[str],
+    envs: list[str] | None,
+    seeds: list[int] | None,
+    frpo_kwargs: dict,
+    variant: str,
+    divergence: str = "pearson",
+) -> list[RunSpec]:
+    """The runs of ``suite``: each env, learner and seed (TD3 on the suite's context seeds)."""
+    if suite not in SUITES:
+        raise SystemExit(f"unknown suite {suite!r}; choose one of {sorted(SUITES)}")
+    cfg = SUITES[suite]
+    specs = []
+    for env_id in envs or cfg["envs"]:
+        for algo in learners:
+            run_seeds = seeds if seeds is not None else (cfg["context_seeds"] if algo == "td3" else cfg["seeds"])
+            base = dict(
+                algo=algo, env=env_id, steps=cfg["steps"], eval_freq=cfg["eval_freq"], eval_episodes=10, checkpoint_freq=50_000
+            )
+            kwargs: dict = {"learning_starts": cfg["learning_starts"]}
+            if algo == "frpo":
+                kwargs.update(frpo_kwargs)
+                base.update(divergence=divergence, variant=variant)
+            elif algo == "td3":
+                kwargs.update(ZOO_TD3)
+            elif algo != "sac":
+                raise SystemExit(f"unknown learner {algo!r}; choose among frpo, sac, td3")
+            specs += [RunSpec(seed=seed, kwargs=kwargs, **base) for seed in run_seeds]
+    return specs
+
+
+def measure_random(envs: list[str], path: str, episodes: int = 10) -> None:
+    """A uniformly random policy's return per env (``episodes`` episodes, seeded), unless ``path`` has the env."""
+    import gymnasium as gym
+
+    done = {r["env"] for r in read_rows(path)}
+    for env_id in envs:
+        if env_id in done:
+            continue
+        env = gym.make(env_id)
+        env.action_space.seed(0)
+        returns = []
+        for episode in range(episodes):
+            env.reset(seed=episode)
+            total, finished = 0.0, False
+            while not finished:
+                _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+                total += float(reward)
+                finished = terminated or truncated
+            returns.append(total)
+        append_csv(
+            path,
+            RANDOM_FIELDS,
+            dict(
+                commit=git_commit(),
+                env=env_id,
+                episodes=episodes,
+                mean_return=round(float(np.mean(returns)), 2),
+                std_return=round(float(np.std(returns)), 2),
+            ),
+            echo=True,
+        )
+
+
+# --- the aggregates ------------------------------------------------------------------------------------------------
+
+
+def learner_label(algo: str, divergence: str, variant: str) -> str:
+    return f"FRPO [{variant}]" if algo == "frpo" else algo.upper()
+
+
+def run_scores(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, float]]]:
+    """``learner -> env -> seed -> score`` (the mean of the last ``last_n`` evaluations) of the runs that finished."""
+    curves: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in rows:
+        curves[learner_label(r["algo"], r["divergence"], r.get("variant") or "")][r["env"]][int(r["seed"])].append(
+            (int(r["step"]), float(r["mean_return"]))
+        )
+    scores: dict = defaultdict(lambda: defaultdict(dict))
+    for learner, envs in curves.items():
+        for env_id, seeds in envs.items():
+            for seed, points in seeds.items():
+                points.sort()
+                if points[-1][0] >= budget:
+                    scores[learner][env_id][seed] = float(np.mean([v for _, v in points[-last_n:]]))
+    return scores
+
+
+def normalized(score: float, env_id: str, random_returns: dict[str, float]) -> float:
+    """(score - random) / (the zoo's SAC at 1M - random)."""
+    return (score - random_returns[env_id]) / (ZOO_SAC_1M[env_id] - random_returns[env_id])
+
+
+def score_matrices(scores: dict, random_returns: dict[str, float], envs: list[str]) -> dict[str, np.ndarray]:
+    """``learner -> (runs, envs)`` normalized scores (rliable's layout), for learners with the same number of
+    finished seeds on every env (the i-th run of each env is the i-th seed in order)."""
+    out = {}
+    for learner, per_env in scores.items():
+        counts = {len(per_env.get(env_id, {})) for env_id in envs}
+        if len(counts) != 1 or 0 in counts:
+            continue
+        seeds = {env_id: sorted(per_env[env_id]) for env_id in envs}  # run i of an env: its i-th seed
+        n_runs = counts.pop()
+        out[learner] = np.array(
+            [[normalized(per_env[env_id][seeds[env_id][i]], env_id, random_returns) for env_id in envs] for i in range(n_runs)]
+        )
+    return out
+
+
+def aggregates(matrices: dict[str, np.ndarray], reps: int = 2000, seed: int = 0) -> tuple[dict, dict, dict]:
+    """
+    IQM and mean over runs × envs with stratified-bootstrap 95% intervals (rliable), and P(X > SAC) for every other
+    learner X with its interval.
+
+    :return: ``(points, intervals, improvement)``: ``learner -> (iqm, mean)``, ``learner -> ((lo, hi), (lo, hi))``,
+        ``"X > SAC" -> (p, (lo, hi))``
+    """
+    from rliable import library as rly
+    from rliable import metrics
+
+    np.random.seed(seed)  # rliable's bootstrap draws from numpy's global generator
+
+    def iqm_and_mean(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+
+    points, intervals = rly.get_interval_estimates(matrices, iqm_and_mean, reps=reps)
+    improvement = {}
+    if "SAC" in matrices:
+        pairs = {f"{name} > SAC": (m, matrices["SAC"]) for name, m in matrices.items() if name != "SAC"}
+        pairs = {k: v for k, v in pairs.items() if v[0].shape == v[1].shape}  # the same seeds per env
+        if pairs:
+            p_points, p_intervals = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+            improvement = {k: (float(p_points[k]), tuple(float(x) for x in p_intervals[k][:, 0])) for k in pairs}
+    return (
+        {k: tuple(float(x) for x in v) for k, v in points.items()},
+        {k: (tuple(float(x) for x in v[:, 0]), tuple(float(x) for x in v[:, 1])) for k, v in intervals.items()},
+        improvement,
+    )
+
+
+def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000) -> str:
+    """``summary.md`` and the plots in ``out``, from the CSVs alone; returns the Markdown."""
+    rows, random_rows = read_rows(csv_path), read_rows(random_path)
+    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
+    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
+    scores = run_scores(rows, budget)
+    matrices = score_matrices(scores, random_returns, envs)
+    lines = [
+        f"Each run's score is the mean of its last {LAST_N} evaluations; per env it is normalized as (score − random) "
+        "/ (the RL Zoo's SAC at 1M steps − random), with the zoo's SAC at 1M (Hopper 2326, Walker2d 3863, "
+        "HalfCheetah 9536, Ant 4616; rl-baselines3-zoo's benchmark, REFERENCES.md) and a random policy's return "
+        f"measured here ({', '.join(f'{e} {random_returns[e]:.0f}' for e in envs)}). Intervals: rliable's "
+        f"stratified bootstrap, 95%, {reps} resamples. Envs: {', '.join(envs)}.",
+        "",
+    ]
+    if matrices:
+        points, intervals, improvement = aggregates(matrices, reps=reps)
+        lines += ["| learner | runs per env | IQM (95% CI) | mean (95% CI) |", "|---|---|---|---|"]
+        for learner in sorted(matrices):
+            (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]
+            lines.append(
+                f"| {learner} | {matrices[learner].shape[0]} | **{iqm:.3f}** ({iqm_ci[0]:.3f}, {iqm_ci[1]:.3f}) | "
+                f"{mean:.3f} ({mean_ci[0]:.3f}, {mean_ci[1]:.3f}) |"
+            )
+        for pair, (p, (lo, hi)) in sorted(improvement.items()):
+            lines += ["", f"P({pair}) = **{p:.3f}** (95% CI {lo:.3f}, {hi:.3f})"]
+        plot_profiles(matrices, os.path.join(out, "performance_profile.png"))
+    else:
+        lines.append("No learner has finished runs on every env yet: no aggregate.")
+    lines += [
+        "",
+        "| env | learner | finished seeds | score per seed | mean ± std | normalized mean |",
+        "|---|---|---|---|---|---|",
+    ]
+    for env_id in envs:
+        for learner in sorted(scores):
+            per_seed = scores[learner].get(env_id, {})
+            if not per_seed:
+                continue
+            values = np.array(list(per_seed.values()))
+            each = ", ".join(f"{s}: {v:.0f}" for s, v in sorted(per_seed.items()))
+            lines.append(
+                f"| {env_id} | {learner} | {len(per_seed)} | {each} | "
+                f"{values.mean():.0f} ± {values.std():.0f} | {normalized(values.mean(), env_id, random_returns):.3f} |"
+            )
+    plot_curves(rows, out)
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "summary.md"), "w") as f:
+        f.write(text)
+    return text
+
+
+def plot_profiles(matrices: dict[str, np.ndarray], path: str) -> None:
+    """rliable's performance profile: the share of runs whose normalized score exceeds τ, with 95% bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    taus = np.linspace(0.0, 1.5, 61)
+    distributions, cis = rly.create_performance_profile(matrices, taus, reps=500)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    plot_utils.plot_performance_profiles(
+        distributions, taus, performance_profile_cis=cis, ax=ax, xlabel=r"normalized score $\tau$ (1 = the zoo's SAC at 1M)"
+    )
+    ax.legend(list(distributions), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_curves(rows: list[dict], out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for env_id in sorted({r["env"] for r in rows}):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for key in sorted({(r["algo"], r["divergence"], r.get("variant") or "") for r in rows if r["env"] == env_id}):
+            points = [
+                (int(r["step"]), float(r["mean_return"]))
+                for r in rows
+                if r["env"] == env_id and (r["algo"], r["divergence"], r.get("variant") or "") == key
+            ]
+            plot_seed_band(ax, points, learner_label(*key))
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("mean evaluation return")
+        ax.set_title(f"{env_id}: mean over seeds, band = min..max")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"curves_{env_id}.png"), dpi=110)
+        plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--suite", default="mujoco-100k")
+    parser.add_argument("--learners", nargs="+", default=["frpo", "sac", "td3"])
+    parser.add_argument("--envs", nargs="+", default=None, help="replace the suite's envs (e.g. add Ant-v5)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="replace the suite's seeds")
+    parser.add_argument("--frpo-kwargs", default=json.dumps(RECOMMENDED), help="JSON: FRPO's setting")
+    parser.add_argument("--variant", default="recommended", help="the FRPO setting's name in the rows")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", default=OUT)
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument("--summary-only", action="store_true")
+    args = parser.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    csv_path, random_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "random.csv")
+    cfg = SUITES.get(args.suite) or parser.error(f"unknown suite {args.suite!r}; choose one of {sorted(SUITES)}")
+    if not args.summary_only:
+        measure_random(args.envs or cfg["envs"], random_path)
+        specs = suite_specs(args.suite, args.learners, args.envs, args.seeds, json.loads(args.frpo_kwargs), args.variant)
+        codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs)
+        if any(codes.values()):
+            raise SystemExit(f"runs failed: {codes}")
+    print(write_summary(csv_path, random_path, args.out, cfg["steps"], reps=args.reps))
+
+
+if __name__ == "__main__":
+    main()

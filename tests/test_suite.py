@@ -1,0 +1,88 @@
+"""The suite runner's aggregates (benchmarks/suite.py): normalized last-5 scores, rliable's IQM and P(X > SAC)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+
+import pytest
+
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+sys.path.insert(0, BENCH)
+
+pytest.importorskip("rliable")
+from runner import FIELDS, read_rows  # noqa: E402
+from suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, suite_specs, write_summary  # noqa: E402
+
+ENVS = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
+RANDOM = {"Hopper-v5": 20.0, "Walker2d-v5": 0.0, "HalfCheetah-v5": -300.0}
+
+
+def write_rows(path: str, normalized_of: dict[str, float], seeds=range(5), budget: int = 100) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for (algo, variant), level in normalized_of.items():
+            for env_id in ENVS:
+                target = RANDOM[env_id] + level * (ZOO_SAC_1M[env_id] - RANDOM[env_id])
+                for seed in seeds:
+                    for step in range(10, budget + 1, 10):  # the last five evaluations average to the target
+                        value = target + (step - 80) if step > 50 else 0.0
+                        writer.writerow(
+                            dict(
+                                commit="c",
+                                algo=algo,
+                                divergence="pearson" if algo == "frpo" else "-",
+                                variant=variant,
+                                env=env_id,
+                                seed=seed,
+                                step=step,
+                                mean_return=value,
+                                std_return=0,
+                                wall_s=0,
+                            )
+                        )
+
+
+def test_summary_normalizes_last_five_means_and_reports_iqm_and_improvement(tmp_path):
+    csv_path, random_path = str(tmp_path / "learning.csv"), str(tmp_path / "random.csv")
+    write_rows(csv_path, {("frpo", "recommended"): 0.8, ("sac", ""): 0.5})
+    with open(random_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=RANDOM_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(dict(commit="c", env=e, episodes=10, mean_return=r, std_return=0) for e, r in RANDOM.items())
+    text = write_summary(csv_path, random_path, str(tmp_path), budget=100, reps=200)
+    assert "| FRPO [recommended] | 5 | **0.800** (0.800, 0.800) | 0.800 (0.800, 0.800) |" in text
+    assert "| SAC | 5 | **0.500** (0.500, 0.500) |" in text
+    assert "P(FRPO [recommended] > SAC) = **1.000** (95% CI 1.000, 1.000)" in text
+    assert "| Hopper-v5 | SAC | 5 | 0: 1173, 1: 1173, 2: 1173, 3: 1173, 4: 1173 | 1173 ± 0 | 0.500 |" in text
+    assert not [line for line in text.splitlines() if line.startswith("#")]  # the results page includes it
+    assert all((tmp_path / name).exists() for name in ("summary.md", "performance_profile.png", "curves_Hopper-v5.png"))
+
+
+def test_unfinished_runs_are_not_scored(tmp_path):
+    csv_path, random_path = str(tmp_path / "learning.csv"), str(tmp_path / "random.csv")
+    write_rows(csv_path, {("sac", ""): 0.5}, budget=60)  # stopped at 60 of 100 steps
+    with open(random_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=RANDOM_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(dict(commit="c", env=e, episodes=10, mean_return=r, std_return=0) for e, r in RANDOM.items())
+    text = write_summary(csv_path, random_path, str(tmp_path), budget=100, reps=50)
+    assert "No learner has finished runs on every env yet" in text
+
+
+def test_the_suite_s_runs_and_the_random_policy(tmp_path):
+    specs = suite_specs("mujoco-100k", ["frpo", "sac", "td3"], None, None, {"policy_actions": "policy"}, "recommended")
+    assert len(specs) == 3 * (5 + 5 + 2)  # TD3 on two seeds as context
+    frpo = [s for s in specs if s.algo == "frpo"]
+    assert all(s.steps == 100_000 and s.eval_freq == 5_000 and s.eval_episodes == 10 for s in specs)
+    assert all(s.kwargs["learning_starts"] == 10_000 for s in specs) and frpo[0].kwargs["policy_actions"] == "policy"
+    assert {s.kwargs.get("action_noise_std") for s in specs if s.algo == "td3"} == {0.1}
+    with pytest.raises(SystemExit, match="unknown suite 'atari'"):
+        suite_specs("atari", ["sac"], None, None, {}, "")
+    path = str(tmp_path / "random.csv")
+    measure_random(["Pendulum-v1"], path, episodes=2)
+    measure_random(["Pendulum-v1"], path, episodes=2)  # measured once
+    rows = read_rows(path)
+    assert len(rows) == 1 and float(rows[0]["mean_return"]) < -500  # a random pendulum stays down
