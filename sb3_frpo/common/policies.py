@@ -299,6 +299,8 @@ class ValueNetwork(BaseModel):
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     :param share_features_extractor: the features extractor is the actor's: V's loss does not train it (as SAC's
         critic with a shared extractor)
+    :param layer_norm: a LayerNorm after each hidden layer, before its activation (as the critics with
+        ``critic_layer_norm``)
     """
 
     def __init__(
@@ -311,12 +313,14 @@ class ValueNetwork(BaseModel):
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
         share_features_extractor: bool = False,
+        layer_norm: bool = False,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
         self.share_features_extractor = share_features_extractor
-        self.v_net = nn.Sequential(*create_mlp(features_dim, 1, net_arch, activation_fn))
+        post: list[type[nn.Module]] | None = [nn.LayerNorm] if layer_norm else None
+        self.v_net = nn.Sequential(*create_mlp(features_dim, 1, net_arch, activation_fn, post_linear_modules=post))
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
         """:return: ``V(s)``, shape ``(B, 1)``"""
@@ -369,6 +373,9 @@ class FRPOPolicy(BasePolicy):
     :param min_std: a floor on the learned ``σ`` (``None``: IQL's clip of ``log σ`` at -5)
     :param value_network: build V and its target (``False`` where the algorithm needs no V: FRPO with
         ``policy_actions="policy"``; then ``value_net`` and ``value_target`` are None)
+    :param critic_layer_norm: a LayerNorm after each hidden layer of the critics and of V, before the activation
+        (RLPD: "LayerNorm layers in the critic prevent exploding values"; SimBa, BRO; IDQL's IQL; ours to offer,
+        off by default)
 
     All parameters are trained by one optimizer (``policy.optimizer``) with three parameter groups, ``actor``,
     ``critic`` and ``value`` (when V is built) in that order: Adam is per-parameter, so this is the arithmetic of
@@ -401,6 +408,7 @@ class FRPOPolicy(BasePolicy):
         share_features_extractor: bool = False,
         min_std: float | None = None,
         value_network: bool = True,
+        critic_layer_norm: bool = False,
     ):
         if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
             optimizer_kwargs = {"fused": True}
@@ -429,6 +437,9 @@ class FRPOPolicy(BasePolicy):
             raise ValueError(f"min_std must be a positive number below exp({LOG_STD_MAX:g}) or None, got {min_std!r}")
         self.min_std = min_std
         self.value_network = value_network
+        if not isinstance(critic_layer_norm, bool):
+            raise TypeError(f"critic_layer_norm must be True or False, got {critic_layer_norm!r}")
+        self.critic_layer_norm = critic_layer_norm
         common = dict(
             observation_space=self.observation_space,
             action_space=self.action_space,
@@ -451,9 +462,15 @@ class FRPOPolicy(BasePolicy):
             self.actor_kwargs["log_std_min"] = math.log(min_std)
         self.share_features_extractor = share_features_extractor
         self.critic_kwargs = dict(
-            common, net_arch=critic_arch, n_critics=n_critics, share_features_extractor=share_features_extractor
+            common,
+            net_arch=critic_arch,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+            layer_norm=critic_layer_norm,
         )
-        self.value_kwargs = dict(common, net_arch=value_arch, share_features_extractor=share_features_extractor)
+        self.value_kwargs = dict(
+            common, net_arch=value_arch, share_features_extractor=share_features_extractor, layer_norm=critic_layer_norm
+        )
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -502,6 +519,7 @@ class FRPOPolicy(BasePolicy):
                 fused_critic=self.fused_critic,
                 share_features_extractor=self.share_features_extractor,
                 min_std=self.min_std,
+                critic_layer_norm=self.critic_layer_norm,
                 value_network=self.value_network,
                 lr_schedule=self._dummy_schedule,
                 optimizer_class=self.optimizer_class,

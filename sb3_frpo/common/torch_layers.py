@@ -17,17 +17,18 @@ initialized as ``nn.Linear`` layers would be: the arithmetic of ``n_critics`` se
 from __future__ import annotations
 
 import itertools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BaseModel, ContinuousCritic
 from stable_baselines3.common.preprocessing import get_action_dim
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 __all__ = [
+    "BatchedLayerNorm",
     "BatchedLinear",
     "BatchedMLP",
     "Candidates",
@@ -81,6 +82,30 @@ class BatchedLinear(nn.Module):
         return f"n={self.n}, in_features={self.in_features}, out_features={self.out_features}"
 
 
+class BatchedLayerNorm(nn.Module):
+    """
+    ``n`` independent ``nn.LayerNorm(dim)`` on ``n`` stacked inputs: each member normalized over its last axis, with
+    its own gain and bias (initialized at 1 and 0, as ``nn.LayerNorm``).
+
+    :param n: number of members
+    :param dim: the normalized size
+    :param eps: as ``nn.LayerNorm``
+    """
+
+    def __init__(self, n: int, dim: int, eps: float = 1e-5):
+        super().__init__()
+        self.n, self.dim, self.eps = n, dim, eps
+        self.weight = nn.Parameter(th.ones(n, 1, dim))
+        self.bias = nn.Parameter(th.zeros(n, 1, dim))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``(n, B, dim)``  :return: ``(n, B, dim)``"""
+        return th.nn.functional.layer_norm(x, (self.dim,), eps=self.eps) * self.weight + self.bias
+
+    def extra_repr(self) -> str:
+        return f"n={self.n}, dim={self.dim}, eps={self.eps}"
+
+
 class BatchedMLP(BaseModel):
     """
     The base of the fused critics: ``n_critics`` MLPs of the same shape over the features extractor's output, as
@@ -97,6 +122,8 @@ class BatchedMLP(BaseModel):
     :param n_critics: Number of critic networks
     :param share_features_extractor: the features extractor is the actor's: the critic loss does not train it (as
         SB3's ContinuousCritic)
+    :param layer_norm: a LayerNorm after each hidden layer, before its activation (RLPD's critic; ours to offer,
+        ``policy_kwargs=dict(critic_layer_norm=True)``)
     """
 
     def __init__(
@@ -110,6 +137,7 @@ class BatchedMLP(BaseModel):
         normalize_images: bool = True,
         n_critics: int = 2,
         share_features_extractor: bool = False,
+        layer_norm: bool = False,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -120,6 +148,9 @@ class BatchedMLP(BaseModel):
         sizes = [input_dim, *net_arch, output_dim]
         self.layers = nn.ModuleList(BatchedLinear(n_critics, a, b) for a, b in itertools.pairwise(sizes))
         self.activation = activation_fn()
+        self.layer_norm = layer_norm
+        if layer_norm:  # only then: the state dict of a critic without it is as it always was
+            self.norms = nn.ModuleList(BatchedLayerNorm(n_critics, size) for size in net_arch)
 
     @staticmethod
     def mlp_sizes(features_dim: int, action_space: spaces.Space) -> tuple[int, int]:
@@ -138,6 +169,8 @@ class BatchedMLP(BaseModel):
         for i, layer in enumerate(self.layers):
             h = layer(h)
             if i < len(self.layers) - 1:
+                if self.layer_norm:
+                    h = self.norms[i](h)
                 h = self.activation(h)
         return h
 
@@ -210,8 +243,22 @@ class FusedDiscreteCritic(BatchedMLP):
 class SB3ContinuousCritic(ContinuousCritic):
     """
     SB3's :class:`~stable_baselines3.common.policies.ContinuousCritic` (``policy_kwargs=dict(fused_critic=False)``:
-    one MLP per critic, the same parameters and state dict), with the critics' common questions.
+    one MLP per critic, the same parameters and state dict), with the critics' common questions; ``layer_norm``
+    rebuilds each MLP with a LayerNorm after each hidden layer (SB3's ``create_mlp(post_linear_modules=...)``).
     """
+
+    def __init__(self, layer_norm: bool = False, **kwargs: Any):  # SB3's arguments, by keyword as FRPOPolicy passes them
+        super().__init__(**kwargs)
+        self.layer_norm = layer_norm
+        if layer_norm:
+            input_dim = kwargs["features_dim"] + get_action_dim(self.action_space)
+            activation_fn = kwargs.get("activation_fn", nn.ReLU)
+            self.q_networks = []
+            for idx in range(self.n_critics):
+                layers = create_mlp(input_dim, 1, kwargs["net_arch"], activation_fn, post_linear_modules=[nn.LayerNorm])
+                q_net = nn.Sequential(*layers)
+                self.add_module(f"qf{idx}", q_net)
+                self.q_networks.append(q_net)
 
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
