@@ -33,6 +33,7 @@ from sb3_frpo.common.objectives import (
     ADVANTAGE_EMA_RATE,
     ADVANTAGE_NORMALIZATIONS,
     DEFAULT_CLIP_MARGIN,
+    MEAN_TRUST_INIT_LOG_MULTIPLIER,
     clip_bounds,
     critic_loss,
     matching_clip_margin,
@@ -60,6 +61,45 @@ POLICY_ACTIONS = tuple(POLICY_STEPS)
 #: The training statistics are checked for NaN/inf every this many gradient steps (one host read each time) and at
 #: every log dump, so no gradient step waits for the host.
 NONFINITE_CHECK_INTERVAL = 100
+
+
+def check_policy_step_arguments(
+    n_policy_samples: int,
+    target_divergence: float | None,
+    std_trust_region: float | None,
+    mean_trust_region: float | None,
+    target_policy_interval: int | None,
+    target_policy_tau: float | None,
+    act_with_target_policy: bool,
+) -> None:
+    """The per-state step's arguments, each on its own (which step may take them is the step's to check)."""
+    if type(n_policy_samples) is not int or n_policy_samples < 2:
+        raise ValueError(f"n_policy_samples must be an integer of at least 2, got {n_policy_samples!r}")
+    for name, value in (
+        ("target_divergence", target_divergence),
+        ("std_trust_region", std_trust_region),
+        ("mean_trust_region", mean_trust_region),
+    ):
+        if value is not None:
+            check_finite_scalar(name, value, 0.0)
+    if target_policy_interval is not None and (type(target_policy_interval) is not int or target_policy_interval < 1):
+        raise ValueError(f"target_policy_interval must be a positive integer or None, got {target_policy_interval!r}")
+    if target_policy_tau is not None:
+        check_finite_scalar("target_policy_tau", target_policy_tau, 0.0, 1.0 + 1e-12)
+    if target_policy_interval is not None and target_policy_tau is not None:
+        raise ValueError(
+            f"target_policy_interval ({target_policy_interval!r}) copies the target policy, target_policy_tau "
+            f"({target_policy_tau!r}) averages it: choose one"
+        )
+    target_policy = target_policy_interval is not None or target_policy_tau is not None
+    if not isinstance(act_with_target_policy, bool):
+        raise TypeError(f"act_with_target_policy must be True or False, got {act_with_target_policy!r}")
+    for name, value in (
+        ("act_with_target_policy", act_with_target_policy or None),
+        ("mean_trust_region", mean_trust_region),
+    ):
+        if value is not None and not target_policy:
+            raise ValueError(f"{name} needs a target policy: set target_policy_interval or target_policy_tau")
 
 
 def base_arguments(arguments: dict[str, Any], **overrides: Any) -> dict[str, Any]:
@@ -98,6 +138,8 @@ class FRPOBase(OffPolicyAlgorithm):
     policy_step: PolicyStep
     _online_params: list[th.Tensor]
     _target_params: list[th.Tensor]
+    _actor_params: list[th.Tensor]
+    _actor_target_params: list[th.Tensor]
 
     def __init__(
         self,
@@ -120,6 +162,10 @@ class FRPOBase(OffPolicyAlgorithm):
         n_policy_samples: int = 8,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
+        target_policy_interval: int | None = None,
+        target_policy_tau: float | None = None,
+        act_with_target_policy: bool = False,
+        mean_trust_region: float | None = None,
         precision: str = "float32",
         **off_policy_kwargs: Any,
     ):
@@ -159,18 +205,31 @@ class FRPOBase(OffPolicyAlgorithm):
         self.policy_step = get_policy_step(policy_actions)
         # What rebuilds the step on load (its class; the step's arguments are the algorithm's)
         self.policy_step_class = type(self.policy_step)
-        if type(n_policy_samples) is not int or n_policy_samples < 2:
-            raise ValueError(f"n_policy_samples must be an integer of at least 2, got {n_policy_samples!r}")
-        for name, value in (("target_divergence", target_divergence), ("std_trust_region", std_trust_region)):
-            if value is not None:
-                check_finite_scalar(name, value, 0.0)
+        check_policy_step_arguments(
+            n_policy_samples,
+            target_divergence,
+            std_trust_region,
+            mean_trust_region,
+            target_policy_interval,
+            target_policy_tau,
+            act_with_target_policy,
+        )
         self.policy_step.check_arguments(
-            target_divergence=target_divergence, std_trust_region=std_trust_region, max_weight=max_weight
+            target_divergence=target_divergence,
+            std_trust_region=std_trust_region,
+            max_weight=max_weight,
+            target_policy_interval=target_policy_interval,
+            target_policy_tau=target_policy_tau,
+            mean_trust_region=mean_trust_region,
         )
         self.policy_actions = self.policy_step.name
         self.n_policy_samples = n_policy_samples
         self.target_divergence = target_divergence
         self.std_trust_region = std_trust_region
+        self.target_policy_interval = target_policy_interval
+        self.target_policy_tau = target_policy_tau
+        self.act_with_target_policy = act_with_target_policy
+        self.mean_trust_region = mean_trust_region
         if precision not in PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; choose one of {list(PRECISIONS)}")
         self.precision = precision
@@ -191,6 +250,15 @@ class FRPOBase(OffPolicyAlgorithm):
         check_action_space(self.action_space, type(self).__name__, self.supported_action_spaces)
         if isinstance(self.action_space, spaces.Discrete) and self.std_trust_region is not None:
             raise ValueError("std_trust_region holds the Gaussian policy's σ: it does not apply to Discrete actions")
+        if isinstance(self.action_space, spaces.Discrete) and getattr(self, "mean_trust_region", None) is not None:
+            raise ValueError("mean_trust_region holds the Gaussian policy's mean: it does not apply to Discrete actions")
+        if getattr(self, "target_policy_interval", None) is not None or getattr(self, "target_policy_tau", None) is not None:
+            # π̂: a lagged copy of the actor (MPO as acme implements it), built by the policy
+            self.policy_kwargs = {
+                **self.policy_kwargs,
+                "target_actor": True,
+                "act_with_target_actor": self.act_with_target_policy,
+            }
         super()._setup_model()
         self.actor = self.policy.actor
         self.critic = self.policy.critic
@@ -216,6 +284,12 @@ class FRPOBase(OffPolicyAlgorithm):
             reference = get_std().detach().log() if get_std is not None else th.zeros(1)
             self.log_std_reference = reference.clone().to(self.device)
             self.log_std_multiplier = th.zeros((), device=self.device)
+        if getattr(self, "log_mean_multiplier", None) is None:  # mean_trust_region: log α_μ per action dimension
+            shape = self.action_space.shape if isinstance(self.action_space, spaces.Box) else (1,)
+            self.log_mean_multiplier = th.full(shape, MEAN_TRUST_INIT_LOG_MULTIPLIER, device=self.device)
+        self.actor_target = getattr(self.policy, "actor_target", None)
+        self._actor_params = list(self.actor.parameters()) if self.actor_target is not None else []
+        self._actor_target_params = list(self.actor_target.parameters()) if self.actor_target is not None else []
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
         # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
@@ -283,6 +357,12 @@ class FRPOBase(OffPolicyAlgorithm):
             self.policy.optimizer.step()
             self._set_step_state(state)  # λ (line 11), the advantage scale, τ and σ's reference: the step's new state
             self._n_updates += 1
+            if self._actor_target_params:  # π̂ (ours, after acme's MPO): Polyak-averaged, or copied every K steps
+                with th.no_grad():
+                    if self.target_policy_tau is not None:
+                        th._foreach_lerp_(self._actor_target_params, self._actor_params, self.target_policy_tau)
+                    elif self.target_policy_interval and self._n_updates % self.target_policy_interval == 0:
+                        th._foreach_copy_(self._actor_target_params, self._actor_params)
             if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
                 with th.no_grad():
                     th._foreach_lerp_(self._target_params, self._online_params, self.tau)
@@ -381,6 +461,9 @@ class FRPOBase(OffPolicyAlgorithm):
             "_train_stats",
             "_online_params",
             "_target_params",
+            "_actor_params",
+            "_actor_target_params",
+            "actor_target",
             "_compiled_losses",
             "_autocast_dtype",
             "policy_step",
@@ -389,5 +472,12 @@ class FRPOBase(OffPolicyAlgorithm):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
         state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
-        torch_variables = ["adv_running_var", "adv_update_count", "log_temperature", "log_std_reference", "log_std_multiplier"]
+        torch_variables = [
+            "adv_running_var",
+            "adv_update_count",
+            "log_temperature",
+            "log_std_reference",
+            "log_std_multiplier",
+            "log_mean_multiplier",
+        ]
         return state_dicts, torch_variables

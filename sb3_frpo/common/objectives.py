@@ -409,6 +409,10 @@ LOG_TEMPERATURE_BOUNDS = (-6.907755278982137, 6.907755278982137)
 STD_REFERENCE_RATE = 5e-3
 #: ... and the step of the dual update of the penalty's log multiplier (as for τ: log α moves by this times KL/ε - 1).
 STD_TRUST_DUAL_LR = 1e-2
+#: ``mean_trust_region``: log α_μ starts at log 10 (acme's MPO: α_μ = softplus(10) ≈ 10) and moves by this times
+#: KL/ε - 1 per gradient step (as τ's and σ's duals here; acme takes Adam steps of 1e-2 on its softplus parameter).
+MEAN_TRUST_INIT_LOG_MULTIPLIER = 2.302585092994046
+MEAN_TRUST_DUAL_LR = 1e-2
 _EPS = 1e-8
 
 
@@ -516,3 +520,29 @@ def std_trust_region_penalty(
         log_multiplier = th.clamp(log_multiplier + dual_lr * excess, -10.0, 10.0)
         reference = reference + reference_rate * (log_std.detach() - reference)
     return th.exp(log_multiplier) * kl, reference, log_multiplier
+
+
+def mean_trust_region_penalty(
+    mean: th.Tensor,
+    prior_mean: th.Tensor,
+    prior_log_std: th.Tensor,
+    log_multiplier: th.Tensor,
+    epsilon: float,
+    dual_lr: float = MEAN_TRUST_DUAL_LR,
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    (P7), ours after MPO's decoupled bound on the mean (acme): per action dimension d,
+    ``KL_d = E_s[(μ_θ,d(s) - μ̂_d(s))² / (2 σ̂_d²)] = E_s KL(N(μ̂_d, σ̂_d²) ‖ N(μ_θ,d, σ̂_d²))``, with π̂ = N(μ̂, σ̂²)
+    the target policy; the penalty is ``Σ_d α_d KL_d`` with each α_d after its dual step toward ``KL_d = ε``.
+
+    :param mean: μ_θ(s), ``(B, d)``, with gradient
+    :param prior_mean: μ̂(s), ``(B, d)``
+    :param prior_log_std: log σ̂, ``(d,)``
+    :param log_multiplier: log α, ``(d,)``
+    :param epsilon: the bound ε_μ > 0 per dimension
+    :return: ``(penalty, new log α)``
+    """
+    kl = ((mean - prior_mean.detach()) ** 2 / (2 * th.exp(2 * prior_log_std.detach()))).mean(dim=0)  # (P7), (d,)
+    with th.no_grad():
+        log_multiplier = th.clamp(log_multiplier + dual_lr * (kl.detach() / epsilon - 1.0), -18.0, 18.0)  # (P7)
+    return (th.exp(log_multiplier) * kl).sum(), log_multiplier

@@ -188,16 +188,18 @@ class GaussianActor(BasePolicy):
         log_std = self.log_std if self.fixed_std is not None else self.log_std.clamp(self.log_std_min, self.log_std_max)
         return th.exp(log_std)
 
-    def candidates(self, obs: PyTorchObs, n: int) -> Candidates:
+    def candidates(self, obs: PyTorchObs, n: int, sampler: GaussianActor | None = None) -> Candidates:
         """
         The per-state step's actions (ours, docs/objective.md): ``n`` samples ``a_i ~ π_k(·|s)`` per state (no
-        gradient), each weighing 1/n, and ``log π_θ(a_i|s)`` with gradient (θ = θ_k at this step).
+        gradient), each weighing 1/n, and ``log π_θ(a_i|s)`` with gradient (θ = θ_k at this step); with ``sampler``
+        (a target policy π̂) the actions are drawn from it instead.
         """
         mean, log_std = self.mean_log_std(obs)
         with th.no_grad():
-            sampled = self.sample(mean.detach(), log_std.detach(), n)  # a_i ~ π_k(·|s)
+            prior_mean, prior_log_std = (mean.detach(), log_std.detach()) if sampler is None else sampler.mean_log_std(obs)
+            sampled = self.sample(prior_mean, prior_log_std, n)  # a_i ~ π_k(·|s), or π̂(·|s)
         log_prob = gaussian_log_prob(mean.unsqueeze(1), log_std, sampled).squeeze(-1)  # (B, n), unclipped samples
-        return Candidates(log_prob, None, sampled)
+        return Candidates(log_prob, None, sampled, mean, prior_mean, prior_log_std)
 
     def policy_value(self, critic: Critic, obs: PyTorchObs) -> th.Tensor:
         """
@@ -268,13 +270,17 @@ class CategoricalActor(BasePolicy):
             return logits.argmax(dim=-1)
         return th.distributions.Categorical(logits=logits).sample()
 
-    def candidates(self, obs: PyTorchObs, n: int | None = None) -> Candidates:
+    def candidates(self, obs: PyTorchObs, n: int | None = None, sampler: CategoricalActor | None = None) -> Candidates:
         """
-        The per-state step's actions: every action, with its probability ``π_k(a|s)`` (no gradient) and
-        ``log π_θ(a|s)`` with gradient, shape ``(B, n_actions)`` each (``n`` is not used).
+        The per-state step's actions: every action, with its probability ``π_k(a|s)`` (no gradient; ``π̂(a|s)`` of
+        a target policy ``sampler``) and ``log π_θ(a|s)`` with gradient, shape ``(B, n_actions)`` each (``n`` is not
+        used).
         """
         log_prob = th.log_softmax(self.logits(obs), dim=-1)  # θ = θ_k at this step
-        return Candidates(log_prob, th.exp(log_prob.detach()), None)
+        if sampler is None:
+            return Candidates(log_prob, th.exp(log_prob.detach()), None)
+        with th.no_grad():
+            return Candidates(log_prob, th.softmax(sampler.logits(obs), dim=-1), None)
 
     def policy_value(self, critic: Critic, obs: PyTorchObs) -> th.Tensor:
         """``Σ_a π_θ(a|s) min_i Q̂_i(s, a)`` over every action, shape ``(B, 1)`` ((P4), exact)."""
@@ -376,6 +382,9 @@ class FRPOPolicy(BasePolicy):
     :param critic_layer_norm: a LayerNorm after each hidden layer of the critics and of V, before the activation
         (RLPD: "LayerNorm layers in the critic prevent exploding values"; SimBa, BRO; IDQL's IQL; ours to offer,
         off by default)
+    :param target_actor: build ``actor_target``, a lagged copy of the actor (the target policy π̂ of FRPO's
+        ``target_policy_interval``/``target_policy_tau``, which set it)
+    :param act_with_target_actor: ``predict`` (and so the rollouts) use ``actor_target``
 
     All parameters are trained by one optimizer (``policy.optimizer``) with three parameter groups, ``actor``,
     ``critic`` and ``value`` (when V is built) in that order: Adam is per-parameter, so this is the arithmetic of
@@ -388,6 +397,7 @@ class FRPOPolicy(BasePolicy):
     critic_target: Critic
     value_net: ValueNetwork | None
     value_target: ValueNetwork | None
+    actor_target: GaussianActor | CategoricalActor | None
 
     def __init__(
         self,
@@ -409,6 +419,8 @@ class FRPOPolicy(BasePolicy):
         min_std: float | None = None,
         value_network: bool = True,
         critic_layer_norm: bool = False,
+        target_actor: bool = False,
+        act_with_target_actor: bool = False,
     ):
         if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
             optimizer_kwargs = {"fused": True}
@@ -440,6 +452,10 @@ class FRPOPolicy(BasePolicy):
         if not isinstance(critic_layer_norm, bool):
             raise TypeError(f"critic_layer_norm must be True or False, got {critic_layer_norm!r}")
         self.critic_layer_norm = critic_layer_norm
+        if act_with_target_actor and not target_actor:
+            raise ValueError("act_with_target_actor needs target_actor=True")
+        self.target_actor = target_actor
+        self.act_with_target_actor = act_with_target_actor
         common = dict(
             observation_space=self.observation_space,
             action_space=self.action_space,
@@ -481,6 +497,9 @@ class FRPOPolicy(BasePolicy):
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.value_net = self.make_value(features_extractor=shared) if self.value_network else None
         self.value_target = self.make_value(features_extractor=None) if self.value_network else None
+        self.actor_target = self.make_actor(features_extractor=None) if self.target_actor else None
+        if self.actor_target is not None:  # π̂ starts as the actor, with its own extractor, and is never trained
+            self.actor_target.load_state_dict(self.actor.state_dict())
 
         def own(net: nn.Module) -> list[nn.Parameter]:  # a shared extractor is the actor's to train (as SAC)
             return [p for name, p in net.named_parameters() if not (shared is not None and "features_extractor" in name)]
@@ -502,7 +521,7 @@ class FRPOPolicy(BasePolicy):
             self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
         # Target networks are never trained directly
-        for target in (self.critic_target, self.value_target):
+        for target in (self.critic_target, self.value_target, self.actor_target):
             if target is not None:
                 target.set_training_mode(False)
                 target.requires_grad_(False)
@@ -520,6 +539,8 @@ class FRPOPolicy(BasePolicy):
                 share_features_extractor=self.share_features_extractor,
                 min_std=self.min_std,
                 critic_layer_norm=self.critic_layer_norm,
+                target_actor=self.target_actor,
+                act_with_target_actor=self.act_with_target_actor,
                 value_network=self.value_network,
                 lr_schedule=self._dummy_schedule,
                 optimizer_class=self.optimizer_class,
@@ -549,7 +570,8 @@ class FRPOPolicy(BasePolicy):
         return self._predict(obs, deterministic=deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        return self.actor(observation, deterministic)
+        actor = self.actor_target if self.act_with_target_actor and self.actor_target is not None else self.actor
+        return actor(observation, deterministic)
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3's BasePolicy.set_training_mode walks self.modules(), which includes the target networks: those stay in

@@ -30,6 +30,7 @@ from sb3_frpo.common.objectives import (
     Weights,
     advantage,
     candidate_advantages,
+    mean_trust_region_penalty,
     per_state_actor_loss,
     per_state_weights,
     regression_weights,
@@ -75,6 +76,8 @@ class StepAlgorithm(Protocol):
     n_policy_samples: int
     target_divergence: float | None
     std_trust_region: float | None
+    mean_trust_region: float | None
+    actor_target: GaussianActor | CategoricalActor | None
     log_temperature: th.Tensor
     _clip_bounds: tuple[float | None, float | None]
 
@@ -160,7 +163,13 @@ class ReplayPolicyStep(PolicyStep):
     state_names = ("lambda", "adv_running_var", "adv_update_count")
 
     def check_arguments(self, **arguments: Any) -> None:
-        for key in ("target_divergence", "std_trust_region"):
+        for key in (
+            "target_divergence",
+            "std_trust_region",
+            "target_policy_interval",
+            "target_policy_tau",
+            "mean_trust_region",
+        ):
             if arguments.get(key) is not None:
                 raise ValueError(f"{key} controls the per-state policy step: it needs policy_actions='policy'")
 
@@ -240,7 +249,14 @@ class PerStatePolicyStep(PolicyStep):
 
     name = "policy"
     uses_value_network = False
-    state_names = ("adv_running_var", "adv_update_count", "log_temperature", "log_std_reference", "log_std_multiplier")
+    state_names = (
+        "adv_running_var",
+        "adv_update_count",
+        "log_temperature",
+        "log_std_reference",
+        "log_std_multiplier",
+        "log_mean_multiplier",
+    )
 
     def check_arguments(self, **arguments: Any) -> None:
         max_weight = arguments.get("max_weight")
@@ -270,7 +286,8 @@ class PerStatePolicyStep(PolicyStep):
 
         :return: the candidates (``log π_θ`` with gradient), the advantages ``(B, N)``, the weights, the new state
         """
-        candidates = algo.actor.candidates(observations, algo.n_policy_samples)
+        # the actions of π_k, or of the target policy π̂ where there is one (MPO as acme implements it)
+        candidates = algo.actor.candidates(observations, algo.n_policy_samples, algo.actor_target)  # type: ignore[arg-type]
         with th.no_grad():
             q = algo.critic_target.candidate_q_values(observations, candidates).min(dim=-1).values  # min_i Q̂_i(s, a_i)
             advantages = candidate_advantages(q, candidates.probs)  # (P1): A = Q̂ - V^{π_k} within the state
@@ -311,6 +328,18 @@ class PerStatePolicyStep(PolicyStep):
             )
             actor_loss = actor_loss + penalty
             new_state.update(log_std_reference=reference, log_std_multiplier=multiplier)
+        if algo.mean_trust_region is not None:  # (P7): the mean held near the target policy's, per action dimension
+            assert candidates.mean is not None and candidates.prior_mean is not None
+            assert candidates.prior_log_std is not None
+            penalty, mean_multiplier = mean_trust_region_penalty(
+                candidates.mean,
+                candidates.prior_mean,
+                candidates.prior_log_std,
+                state["log_mean_multiplier"],
+                algo.mean_trust_region,
+            )
+            actor_loss = actor_loss + penalty
+            new_state["log_mean_multiplier"] = mean_multiplier
         stats = {
             "actor_loss": actor_loss.detach(),
             "lambda": weights.extras.lambdas.mean(),

@@ -51,6 +51,11 @@ class Candidates(NamedTuple):
     probs: th.Tensor | None
     #: the sampled actions, ``(B, N, d)``, as drawn (unclipped); ``None`` for every action of a Discrete space
     actions: th.Tensor | None
+    #: a Gaussian's μ_θ(s), ``(B, d)``, with gradient (for the mean's trust region); None otherwise
+    mean: th.Tensor | None = None
+    #: the mean and log σ of the policy the actions were drawn from (π̂ where there is a target policy, else π_k)
+    prior_mean: th.Tensor | None = None
+    prior_log_std: th.Tensor | None = None
 
 
 class BatchedLinear(nn.Module):

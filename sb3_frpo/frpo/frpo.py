@@ -129,6 +129,14 @@ class FRPO(FRPOBase):
     :param std_trust_region: with ``policy_actions="policy"``, hold the learned σ within this KL of its lagged
         average (MPO's decoupled covariance bound, with a dual multiplier). ``None``: no trust region. A floor on σ is
         ``policy_kwargs=dict(min_std=...)``
+    :param target_policy_interval: with ``policy_actions="policy"``, a target policy π̂ (ours, after MPO as acme
+        implements it): the N actions are drawn from π̂ and the fit is held against it (the weights are relative to
+        π̂), and π̂ is a hard copy of the actor every this many gradient steps (acme: 100). ``None``: no π̂
+    :param target_policy_tau: instead, π̂ a Polyak average of the actor with this rate per gradient step
+    :param act_with_target_policy: act (``predict``, rollouts) with π̂, as acme's actors do
+    :param mean_trust_region: with a target policy and Box actions, MPO's decoupled bound on the mean: the actor loss
+        gains ``Σ_d α_d KL(π̂_d ‖ N(μ_θ,d, σ̂_d))`` per action dimension, each α_d by a dual step toward this ε_μ
+        (acme: 2.5e-3). ``None``: no bound
     :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's matrix products in bfloat16
         (``torch.autocast``; weights, optimizer state and losses stay float32), where the CPU (AVX512-BF16/AMX) or GPU
         has native bfloat16; elsewhere float32, with a warning
@@ -175,6 +183,10 @@ class FRPO(FRPOBase):
         n_policy_samples: int = 8,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
+        target_policy_interval: int | None = None,
+        target_policy_tau: float | None = None,
+        act_with_target_policy: bool = False,
+        mean_trust_region: float | None = None,
         precision: str = "float32",
         _init_setup_model: bool = True,
     ):
