@@ -169,13 +169,15 @@ def score_matrices(scores: dict, random_returns: dict[str, float], envs: list[st
     return out
 
 
-def aggregates(matrices: dict[str, np.ndarray], reps: int = 2000, seed: int = 0) -> tuple[dict, dict, dict]:
+def aggregates(
+    matrices: dict[str, np.ndarray], reps: int = 2000, seed: int = 0, baseline: str = "SAC"
+) -> tuple[dict, dict, dict]:
     """
-    IQM and mean over runs × envs with stratified-bootstrap 95% intervals (rliable), and P(X > SAC) for every other
-    learner X with its interval.
+    IQM and mean over runs × envs with stratified-bootstrap 95% intervals (rliable), and P(X > baseline) for every
+    other learner X with its interval.
 
     :return: ``(points, intervals, improvement)``: ``learner -> (iqm, mean)``, ``learner -> ((lo, hi), (lo, hi))``,
-        ``"X > SAC" -> (p, (lo, hi))``
+        ``"X > baseline" -> (p, (lo, hi))``
     """
     from rliable import library as rly
     from rliable import metrics
@@ -187,8 +189,8 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int = 2000, seed: int = 0)
 
     points, intervals = rly.get_interval_estimates(matrices, iqm_and_mean, reps=reps)
     improvement = {}
-    if "SAC" in matrices:
-        pairs = {f"{name} > SAC": (m, matrices["SAC"]) for name, m in matrices.items() if name != "SAC"}
+    if baseline in matrices:
+        pairs = {f"{name} > {baseline}": (m, matrices[baseline]) for name, m in matrices.items() if name != baseline}
         pairs = {k: v for k, v in pairs.items() if v[0].shape == v[1].shape}  # the same seeds per env
         if pairs:
             p_points, p_intervals = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
@@ -200,7 +202,7 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int = 2000, seed: int = 0)
     )
 
 
-def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000) -> str:
+def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000, baseline: str = "SAC") -> str:
     """``summary.md`` and the plots in ``out``, from the CSVs alone; returns the Markdown."""
     rows, random_rows = read_rows(csv_path), read_rows(random_path)
     random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
@@ -216,7 +218,7 @@ def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: 
         "",
     ]
     if matrices:
-        points, intervals, improvement = aggregates(matrices, reps=reps)
+        points, intervals, improvement = aggregates(matrices, reps=reps, baseline=baseline)
         lines += ["| learner | runs per env | IQM (95% CI) | mean (95% CI) |", "|---|---|---|---|"]
         for learner in sorted(matrices):
             (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]

@@ -86,3 +86,22 @@ def test_the_suite_s_runs_and_the_random_policy(tmp_path):
     measure_random(["Pendulum-v1"], path, episodes=2)  # measured once
     rows = read_rows(path)
     assert len(rows) == 1 and float(rows[0]["mean_return"]) < -500  # a random pendulum stays down
+
+
+def test_the_stability_study_s_runs():
+    from stability import BASELINE, study_specs
+
+    specs = study_specs("Hopper-v5", [0, 1, 2], ["base", "target+mean1e-2", "layernorm"])
+    assert len(specs) == 9 and {s.variant for s in specs} == {
+        "per-state+base",
+        "per-state+target+mean1e-2",
+        "per-state+layernorm",
+    }
+    by = {s.variant: s.kwargs for s in specs}
+    assert by["per-state+base"]["policy_actions"] == "policy" and by["per-state+base"]["precision"] == "bf16"
+    assert by["per-state+target+mean1e-2"]["target_policy_interval"] == 100
+    assert by["per-state+target+mean1e-2"]["mean_trust_region"] == 1e-2
+    assert by["per-state+layernorm"]["policy_kwargs"] == {"critic_layer_norm": True}
+    assert BASELINE == "FRPO [per-state+base]"
+    with pytest.raises(SystemExit, match="unknown variants"):
+        study_specs("Hopper-v5", [0], ["nope"])
