@@ -11,7 +11,7 @@ import pytest
 BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
 sys.path.insert(0, BENCH)
 
-pytest.importorskip("rliable")
+pytest.importorskip("rliable")  # the tests extra has it; CI runs these
 from runner import FIELDS, read_rows  # noqa: E402
 from suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, suite_specs, write_summary  # noqa: E402
 
