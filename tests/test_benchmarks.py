@@ -232,3 +232,19 @@ def test_replay_mode_is_bit_for_bit_the_pre_redesign_one():
         pytest.skip("this checkout has no git history with commit 2892970")
     out = run_script("replay_identity.py", "--against", "2892970")
     assert out.count("identical") == 6 and "DIFFERENT" not in out
+
+
+def test_per_state_profile_names_every_stage():
+    out = run_script("profile_per_state.py", "--repeats", "2", "--warmup", "1", "--net", "16", timeout=300)
+    for stage in (
+        "env step",
+        "SB3 action selection",
+        "target critics on B·N",
+        "λ(s) solve",
+        "backward",
+        "optimizer step",
+        "Polyak",
+        "paper mode, gradient step",
+        "plain-torch floor, gradient step",
+    ):
+        assert f"| {stage}" in out, stage
