@@ -15,6 +15,11 @@ skips the finished ones. Two at a time, one torch thread each:
     python benchmarks/paper_table.py --mode paper --seeds 1 2 3 --jobs 2
     python benchmarks/paper_table.py --table-only     # the table, curves and diagnostics from the CSVs
 
+An investigation's run (one choice where the paper is silent, one seed, 300k steps, rows of its own):
+
+    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label fixed-std \\
+        --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out docs/results/paper_table_investigation
+
 Rows: ``docs/results/paper_table/learning.csv`` (the columns of docs/results/learning.csv) and ``diagnostics.csv``
 (resident memory, λ, C, σ, the advantage scale at each evaluation).
 """
@@ -56,7 +61,14 @@ def specs(
     eval_freq: int,
     eval_episodes: int,
     per_state_kwargs: dict | None = None,
+    extra_kwargs: dict | None = None,
+    label: str = "",
 ) -> list[RunSpec]:
+    """
+    The runs of ``mode`` on ``env_id``: the zoo entry's arguments, the mode's, then ``extra_kwargs`` (an
+    investigation's choice, e.g. AWR's fixed σ ``{"policy_kwargs": {"fixed_std": 0.4}}``), its ``label`` appended
+    to the variant's name.
+    """
     kwargs = zoo_entry(env_id)
     divergence = kwargs.pop("divergence", "pearson")
     if mode == "paper":
@@ -67,6 +79,9 @@ def specs(
         variant = "policy+compile+bf16"
     else:
         raise SystemExit(f"--mode must be 'paper' or 'per-state', got {mode!r}")
+    kwargs.update(extra_kwargs or {})
+    if label:
+        variant = f"{variant}+{label}"
     return [
         RunSpec(
             algo="frpo",
@@ -95,6 +110,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
     parser.add_argument("--per-state-kwargs", default="{}", help="JSON: the per-state step's arguments")
+    parser.add_argument("--extra-kwargs", default="{}", help="JSON: more arguments, for an investigation (with --label)")
+    parser.add_argument("--label", default="", help="appended to the variant's name in the rows")
     parser.add_argument("--table-only", action="store_true")
     args = parser.parse_args()
     csv_path, diag_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "diagnostics.csv")
@@ -102,7 +119,15 @@ def main() -> None:
         import json
 
         todo = specs(
-            args.mode, args.env, args.seeds, args.steps, args.eval_freq, args.eval_episodes, json.loads(args.per_state_kwargs)
+            args.mode,
+            args.env,
+            args.seeds,
+            args.steps,
+            args.eval_freq,
+            args.eval_episodes,
+            json.loads(args.per_state_kwargs),
+            json.loads(args.extra_kwargs),
+            args.label,
         )
         codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):

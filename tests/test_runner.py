@@ -198,3 +198,13 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
     assert "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 40** | 1: 80, 2: 160 | seed 3 at 0k (last 5 so far 40) |" in text
     assert "2862 ± 854" in text and not [line for line in text.splitlines() if line.startswith("#")]
     assert all(os.path.exists(p) for p in written) and len(written) == 4
+
+
+def test_the_paper_table_runs_keep_their_ids():
+    """The 1M-step runs resume by their id: the paper mode's specs must not change under them."""
+    from paper_table import specs
+
+    (seed1,) = specs("paper", "Hopper-v5", [1], 1_000_000, 10_000, 10)
+    assert seed1.run_id == "frpo-pearson-paper+compile+bf16-Hopper-v5-s1-1000000-afe253d5e7"
+    (fixed,) = specs("paper", "Hopper-v5", [1], 300_000, 10_000, 10, None, {"policy_kwargs": {"fixed_std": 0.4}}, "fixed-std")
+    assert fixed.variant == "paper+compile+bf16+fixed-std" and fixed.kwargs["policy_kwargs"] == {"fixed_std": 0.4}
