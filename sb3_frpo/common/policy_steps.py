@@ -240,11 +240,12 @@ class ReplayPolicyStep(PolicyStep):
 
 class PerStatePolicyStep(PolicyStep):
     """
-    The per-state step (ours, docs/objective.md, (P1)-(P6)): Eq. (22) at actions of the current policy π_k —
+    The per-state step (ours, docs/objective.md, (P1)-(P7)): Eq. (22) at actions of the current policy π_k —
     ``n_policy_samples`` samples for Box actions, every action for Discrete ones (the actor's ``candidates``) — with
     λ(s) solved exactly per state, fitted by Eq. (27) on those actions; the critics evaluate the current policy,
     ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``. Its arguments on the algorithm: ``n_policy_samples``,
-    ``target_divergence`` (τ's dual step, (P5)), ``std_trust_region`` (σ's trust region, (P6)).
+    ``target_divergence`` (τ's dual step, (P5)), ``std_trust_region`` (σ's trust region, (P6)), a target policy π̂
+    in π_k's place (``target_policy_interval`` or ``target_policy_tau``) and ``mean_trust_region`` ((P7)).
     """
 
     name = "policy"
