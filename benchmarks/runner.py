@@ -200,6 +200,21 @@ def drop_rows(path: str, fields: list[str], key: tuple, after_step: int) -> int:
     return len(rows) - len(keep)
 
 
+def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_step: int) -> int:
+    """
+    Append to ``path`` the rows of run ``key`` up to ``up_to_step`` that its own copy (``own_copy``, written beside
+    the checkpoint) has and ``path`` lacks: rows written before a stop but not committed, when the repository's work
+    tree is laid anew. How many were restored.
+    """
+    have = {int(r["step"]) for r in read_rows(path) if row_key(r) == key}
+    missing = [
+        r for r in read_rows(own_copy) if row_key(r) == key and int(r["step"]) <= up_to_step and int(r["step"]) not in have
+    ]
+    for r in sorted(missing, key=lambda r: int(r["step"])):
+        append_row(path, fields, {k: r.get(k, "") for k in fields})
+    return len(missing)
+
+
 def is_finished(spec: RunSpec, csv_path: str) -> bool:
     return any(row_key(r) == spec.key and int(r["step"]) == spec.steps for r in read_rows(csv_path))
 
@@ -334,11 +349,17 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
     start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
     wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
     for path, fields in ((csv_path, FIELDS), (diag_csv_path, DIAG_FIELDS)):
-        dropped = drop_rows(path, fields, spec.key, start_step)
-        if dropped:
-            print(
-                f"{spec.run_id}: removed {dropped} rows of {path} past step {start_step} (the lost continuation)", flush=True
-            )
+        own = os.path.join(run_dir, os.path.basename(path))
+        for target in (path, own):
+            dropped = drop_rows(target, fields, spec.key, start_step)
+            if dropped:
+                print(
+                    f"{spec.run_id}: removed {dropped} rows of {target} past step {start_step} (the lost continuation)",
+                    flush=True,
+                )
+        restored = restore_rows(path, fields, own, spec.key, start_step)
+        if restored:
+            print(f"{spec.run_id}: restored {restored} rows of {path} from the run's own copy", flush=True)
 
     if checkpoint is None:
         model = make_model(spec)
@@ -367,13 +388,13 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
             wall = round(wall_before + time.perf_counter() - start, 1)
             algo, divergence, variant, env_id, seed = spec.key
             ids = dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
-            append_row(
-                csv_path, FIELDS, dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
-            )
+            row = dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
             diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
-            append_row(
-                diag_csv_path, DIAG_FIELDS, {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
-            )
+            diag_row = {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
+            for path, fields, values in ((csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)):
+                append_row(path, fields, values)
+                # the run's own copy, beside its checkpoint: a work tree laid anew (rows not committed) loses none
+                append_row(os.path.join(run_dir, os.path.basename(path)), fields, values)
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
                 save_checkpoint(run_dir, self.model, step, wall)
             return True

@@ -208,3 +208,39 @@ def test_the_paper_table_runs_keep_their_ids():
     assert seed1.run_id == "frpo-pearson-paper+compile+bf16-Hopper-v5-s1-1000000-afe253d5e7"
     (fixed,) = specs("paper", "Hopper-v5", [1], 300_000, 10_000, 10, None, {"policy_kwargs": {"fixed_std": 0.4}}, "fixed-std")
     assert fixed.variant == "paper+compile+bf16+fixed-std" and fixed.kwargs["policy_kwargs"] == {"fixed_std": 0.4}
+
+
+def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
+    """A work tree laid anew loses the uncommitted rows; the resumed run restores those up to its checkpoint."""
+    csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
+    spec = RunSpec(**{**SPEC.__dict__, "seed": 4})
+    cmd = [
+        sys.executable,
+        os.path.join(BENCH, "runner.py"),
+        "--spec",
+        spec.to_json(),
+        "--csv",
+        csv_path,
+        "--diag-csv",
+        diag_path,
+        "--checkpoint-root",
+        root,
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run_dir = os.path.join(root, spec.run_id)
+    deadline = time.time() + 240
+    while time.time() < deadline and not (load_checkpoint(run_dir) or {}).get("num_timesteps", 0) >= 400:
+        assert proc.poll() is None
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    ckpt_step = load_checkpoint(run_dir)["num_timesteps"]
+    before = [r for r in rows_of(csv_path) if r[0] <= ckpt_step]
+    os.remove(csv_path)  # the repository's copy of the rows is gone; the run's own copy is not
+    os.remove(diag_path)
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "restored" in out.stdout, out.stdout + out.stderr
+    rows = rows_of(csv_path)
+    assert [step for step, _ in rows] == list(range(100, spec.steps + 1, 100))
+    assert rows[: len(before)] == before
+    assert [int(r["step"]) for r in read_rows(diag_path)] == list(range(100, spec.steps + 1, 100))
