@@ -9,6 +9,9 @@ from typing import Any
 
 import numpy as np
 
+#: RL Zoo entry keys that are not constructor arguments (learning.py and paper_table.py read zoo entries).
+ZOO_ONLY_KEYS = frozenset({"n_timesteps", "policy", "n_envs", "env_wrapper", "frame_stack", "normalize", "callback"})
+
 
 def git_commit() -> str:
     """

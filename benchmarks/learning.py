@@ -39,7 +39,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
-from _common import append_csv, git_commit, plot_seed_band
+from _common import ZOO_ONLY_KEYS, append_csv, git_commit, plot_seed_band
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -147,8 +147,6 @@ class EvalRecorder(BaseCallback):
 
 #: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
 ZOO_BASELINES = ("dqn", "qrdqn")
-#: Zoo entry keys that are not constructor arguments.
-ZOO_ONLY_KEYS = {"n_timesteps", "policy", "n_envs", "env_wrapper", "frame_stack", "normalize", "callback"}
 
 
 def zoo_hyperparameters(algo: str, env_id: str) -> dict:
@@ -170,9 +168,9 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
 
 def zoo_schedules(kwargs: dict) -> dict:
     """``"lin_<x>"`` values made linear schedules from x to 0, as the RL Zoo reads them (also in ``--frpo-kwargs``)."""
-    from rl_zoo3.utils import linear_schedule
+    from runner import zoo_schedule
 
-    return {k: linear_schedule(float(v[4:])) if isinstance(v, str) and v.startswith("lin_") else v for k, v in kwargs.items()}
+    return {k: zoo_schedule(v) for k, v in kwargs.items()}
 
 
 def is_atari(env_id: str) -> bool:

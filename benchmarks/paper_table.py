@@ -35,12 +35,11 @@ import yaml
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
+from _common import ZOO_ONLY_KEYS  # noqa: E402
 from runner import RunSpec, read_rows, run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "paper_table")
 ZOO_YAML = os.path.join(os.path.dirname(HERE), "hyperparams", "frpo.yml")
-#: Not constructor arguments of the zoo entry.
-ZOO_ONLY_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "env_wrapper", "callback", "frame_stack"}
 SPEED = {"compile_update": True, "precision": "bf16"}
 
 
