@@ -31,6 +31,19 @@ SPEC = RunSpec(
 )
 
 
+def kill_when(cmd: list[str], ready, run_dir: str, timeout: float = 240) -> int:
+    """Start ``cmd``, SIGKILL it once ``ready(latest checkpoint or None)``; the checkpoint's step after the kill."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + timeout
+    while time.time() < deadline and not ready(load_checkpoint(run_dir)):
+        assert proc.poll() is None, proc.stdout.read().decode()
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    return load_checkpoint(run_dir)["num_timesteps"]
+
+
 def rows_of(path: str) -> list[tuple[int, str]]:
     return [(int(r["step"]), r["mean_return"]) for r in read_rows(path)]
 
@@ -100,19 +113,9 @@ def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path)
         "--checkpoint-root",
         root,
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     run_dir = os.path.join(root, SPEC.run_id)
-    deadline = time.time() + 240
-    while time.time() < deadline:  # kill once a checkpoint exists and a row past it was written
-        ckpt = load_checkpoint(run_dir)
-        if ckpt and any(step > ckpt["num_timesteps"] for step, _ in rows_of(csv_path)):
-            break
-        assert proc.poll() is None, proc.stdout.read().decode()
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL
-    ckpt_step = load_checkpoint(run_dir)["num_timesteps"]
+    # kill once a checkpoint exists and a row past it was written
+    ckpt_step = kill_when(cmd, lambda c: bool(c) and any(step > c["num_timesteps"] for step, _ in rows_of(csv_path)), run_dir)
     kept = [r for r in rows_of(csv_path) if r[0] <= ckpt_step]
     assert 200 <= ckpt_step < SPEC.steps and kept
 
@@ -226,15 +229,8 @@ def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
         "--checkpoint-root",
         root,
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     run_dir = os.path.join(root, spec.run_id)
-    deadline = time.time() + 240
-    while time.time() < deadline and not (load_checkpoint(run_dir) or {}).get("num_timesteps", 0) >= 400:
-        assert proc.poll() is None
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    ckpt_step = load_checkpoint(run_dir)["num_timesteps"]
+    ckpt_step = kill_when(cmd, lambda c: (c or {}).get("num_timesteps", 0) >= 400, run_dir)
     before = [r for r in rows_of(csv_path) if r[0] <= ckpt_step]
     os.remove(csv_path)  # the repository's copy of the rows is gone; the run's own copy is not
     os.remove(diag_path)
