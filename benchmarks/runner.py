@@ -168,8 +168,8 @@ def row_key(row: dict) -> tuple[str, str, str, str, str]:
     return row["algo"], row["divergence"], row.get("variant") or "", row["env"], str(row["seed"])
 
 
-def append_row(path: str, fields: list[str], row: dict) -> None:
-    """Append ``row`` under the lock (the header first when the file is new)."""
+def append_row(path: str, fields: list[str], row: dict, echo: bool = True) -> None:
+    """Append ``row`` under the lock (the header first when the file is new); ``echo``: print it too."""
     with locked(path):
         new = not os.path.exists(path) or os.path.getsize(path) == 0
         with open(path, "a", newline="") as f:
@@ -179,7 +179,8 @@ def append_row(path: str, fields: list[str], row: dict) -> None:
             writer.writerow(row)
             f.flush()
             os.fsync(f.fileno())
-    print(row, flush=True)
+    if echo:
+        print(row, flush=True)
 
 
 def drop_rows(path: str, fields: list[str], key: tuple, after_step: int) -> int:
@@ -211,12 +212,31 @@ def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_
         r for r in read_rows(own_copy) if row_key(r) == key and int(r["step"]) <= up_to_step and int(r["step"]) not in have
     ]
     for r in sorted(missing, key=lambda r: int(r["step"])):
-        append_row(path, fields, {k: r.get(k, "") for k in fields})
+        append_row(path, fields, {k: r.get(k, "") for k in fields}, echo=False)
     return len(missing)
 
 
 def is_finished(spec: RunSpec, csv_path: str) -> bool:
     return any(row_key(r) == spec.key and int(r["step"]) == spec.steps for r in read_rows(csv_path))
+
+
+def adopt_rows(spec: RunSpec, pairs: list[tuple[str, str, list[str]]]) -> bool:
+    """
+    Copy a finished run's rows from another result set instead of running it again: ``pairs`` is
+    ``[(from_csv, to_csv, fields), ...]`` (the learning rows first, then the diagnostics). Only a run whose final row
+    is in the first ``from_csv`` is adopted, and only where ``to_csv`` has no row of it yet; the caller vouches that
+    the two result sets name the same spec by the same key (the same label for the same arguments). Whether it was
+    adopted.
+    """
+    source, target, _ = pairs[0]
+    if not is_finished(spec, source) or any(row_key(r) == spec.key for r in read_rows(target)):
+        return False
+    for from_csv, to_csv, fields in pairs:
+        rows = sorted((r for r in read_rows(from_csv) if row_key(r) == spec.key), key=lambda r: int(r["step"]))
+        for r in rows:
+            if int(r["step"]) <= spec.steps:
+                append_row(to_csv, fields, {k: r.get(k, "") for k in fields}, echo=False)
+    return True
 
 
 # --- one run ------------------------------------------------------------------------------------------------------
@@ -394,7 +414,7 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
             for path, fields, values in ((csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)):
                 append_row(path, fields, values)
                 # the run's own copy, beside its checkpoint: a work tree laid anew (rows not committed) loses none
-                append_row(os.path.join(run_dir, os.path.basename(path)), fields, values)
+                append_row(os.path.join(run_dir, os.path.basename(path)), fields, values, echo=False)
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
                 save_checkpoint(run_dir, self.model, step, wall)
             return True

@@ -49,6 +49,13 @@ VARIANTS: dict[str, dict] = {
 BASELINE = "FRPO [per-state+base]"
 
 
+def setting(name: str) -> tuple[dict, str]:
+    """FRPO's arguments and the rows' label of the study's variant ``name`` (the suite's ``--setting`` reads it)."""
+    if name not in VARIANTS:
+        raise SystemExit(f"unknown variant {name!r}; choose among {sorted(VARIANTS)}")
+    return {**RECOMMENDED, **VARIANTS[name]}, f"per-state+{name}"
+
+
 def study_specs(env_id: str, seeds: list[int], variants: list[str]) -> list:
     """The runs of ``variants`` on ``env_id`` and ``seeds``, each the recommended setting plus its arguments."""
     unknown = [v for v in variants if v not in VARIANTS]
@@ -56,8 +63,8 @@ def study_specs(env_id: str, seeds: list[int], variants: list[str]) -> list:
         raise SystemExit(f"unknown variants {unknown}; choose among {sorted(VARIANTS)}")
     specs = []
     for name in variants:
-        kwargs = {**RECOMMENDED, **VARIANTS[name]}
-        specs += suite_specs("mujoco-100k", ["frpo"], [env_id], seeds, kwargs, f"per-state+{name}")
+        kwargs, label = setting(name)
+        specs += suite_specs("mujoco-100k", ["frpo"], [env_id], seeds, kwargs, label)
     return specs
 
 

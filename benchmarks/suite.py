@@ -36,7 +36,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 from _common import append_csv, git_commit, plot_seed_band  # noqa: E402
-from runner import RunSpec, read_rows, run_all  # noqa: E402
+from runner import DIAG_FIELDS, FIELDS, RunSpec, adopt_rows, read_rows, run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "suite")
 #: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md): the normalization's 1.0.
@@ -307,6 +307,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="replace the suite's seeds")
     parser.add_argument("--frpo-kwargs", default=json.dumps(RECOMMENDED), help="JSON: FRPO's setting")
     parser.add_argument("--variant", default="recommended", help="the FRPO setting's name in the rows")
+    parser.add_argument(
+        "--setting",
+        default=None,
+        help="one of the stability study's variants (benchmarks/stability.py): FRPO's arguments and name from there "
+        "(replaces --frpo-kwargs and --variant), and its finished study runs adopted instead of run again",
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
@@ -317,8 +323,20 @@ def main() -> None:
     cfg = SUITES.get(args.suite) or parser.error(f"unknown suite {args.suite!r}; choose one of {sorted(SUITES)}")
     if not args.summary_only:
         measure_random(args.envs or cfg["envs"], random_path)
-        specs = suite_specs(args.suite, args.learners, args.envs, args.seeds, json.loads(args.frpo_kwargs), args.variant)
-        codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs)
+        frpo_kwargs, variant = json.loads(args.frpo_kwargs), args.variant
+        if args.setting is not None:
+            from stability import OUT as STUDY_OUT
+            from stability import setting
+
+            frpo_kwargs, variant = setting(args.setting)
+        specs = suite_specs(args.suite, args.learners, args.envs, args.seeds, frpo_kwargs, variant)
+        diag_path = os.path.join(args.out, "diagnostics.csv")
+        if args.setting is not None:  # the same label for the same arguments: the study's finished runs are ours
+            study = [os.path.join(STUDY_OUT, name) for name in ("learning.csv", "diagnostics.csv")]
+            for spec in specs:
+                if adopt_rows(spec, [(study[0], csv_path, FIELDS), (study[1], diag_path, DIAG_FIELDS)]):
+                    print(f"{spec.run_id}: adopted from {STUDY_OUT} (the same run)", flush=True)
+        codes = run_all(specs, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):
             raise SystemExit(f"runs failed: {codes}")
     print(write_summary(csv_path, random_path, args.out, cfg["steps"], reps=args.reps))

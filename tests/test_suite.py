@@ -105,3 +105,41 @@ def test_the_stability_study_s_runs():
     assert BASELINE == "FRPO [per-state+base]"
     with pytest.raises(SystemExit, match="unknown variants"):
         study_specs("Hopper-v5", [0], ["nope"])
+
+
+def test_a_suite_setting_is_the_study_s_run_and_its_finished_rows_are_adopted_once(tmp_path):
+    from runner import DIAG_FIELDS, adopt_rows
+    from stability import setting, study_specs
+
+    kwargs, label = setting("target")
+    (suite_spec,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [1], kwargs, label)
+    (study_spec,) = study_specs("Hopper-v5", [1], ["target"])
+    assert suite_spec == study_spec and suite_spec.run_id == study_spec.run_id  # one run, whichever script asks
+    with pytest.raises(SystemExit, match="unknown variant 'nope'"):
+        setting("nope")
+
+    study, suite = tmp_path / "study", tmp_path / "suite"
+    study.mkdir(), suite.mkdir()
+    ids = dict(algo="frpo", divergence="pearson", variant=label, env="Hopper-v5", seed=1, commit="c")
+    for step in range(5_000, 100_001, 5_000):
+        for path, fields, extra in (
+            (study / "learning.csv", FIELDS, dict(mean_return=step / 100, std_return=0, wall_s=1)),
+            (study / "diagnostics.csv", DIAG_FIELDS, dict(rss_mb=1)),
+        ):
+            new = not path.exists()
+            with open(path, "a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n", restval="")
+                if new:
+                    writer.writeheader()
+                writer.writerow(dict(**ids, step=step, **extra))
+    pairs = [
+        (str(study / "learning.csv"), str(suite / "learning.csv"), FIELDS),
+        (str(study / "diagnostics.csv"), str(suite / "diagnostics.csv"), DIAG_FIELDS),
+    ]
+    assert adopt_rows(suite_spec, pairs)
+    assert not adopt_rows(suite_spec, pairs)  # never twice
+    rows = read_rows(str(suite / "learning.csv"))
+    assert [int(r["step"]) for r in rows] == list(range(5_000, 100_001, 5_000)) and rows[-1]["mean_return"] == "1000.0"
+    assert len(read_rows(str(suite / "diagnostics.csv"))) == 20
+    (other,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [2], kwargs, label)
+    assert not adopt_rows(other, pairs)  # seed 2 never ran in the study: it runs
