@@ -44,12 +44,18 @@ SPEED = {"compile_update": True, "precision": "bf16"}
 
 
 def zoo_entry(env_id: str) -> dict:
-    """The constructor arguments of ``env_id``'s entry in hyperparams/frpo.yml (the divergence kept apart)."""
+    """
+    The constructor arguments of ``env_id``'s entry in hyperparams/frpo.yml but those of the recommended online
+    setting (``RECOMMENDED_ONLINE``, which the MuJoCo entries carry): the paper's settings, which each mode then
+    completes with its own (so a change of the recommended setting changes no run of this table).
+    """
+    from sb3_frpo import RECOMMENDED_ONLINE
+
     with open(ZOO_YAML) as f:
         entries = yaml.safe_load(f)
     if env_id not in entries:
         raise SystemExit(f"hyperparams/frpo.yml has no entry for {env_id!r}; it has {sorted(entries)}")
-    return {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS}
+    return {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS and k not in RECOMMENDED_ONLINE}
 
 
 def specs(

@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 from runner import run_all  # noqa: E402
-from suite import RECOMMENDED, SUITES, measure_random, suite_specs, write_summary  # noqa: E402
+from suite import PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary  # noqa: E402
 
 OUT = os.path.join("docs", "results", "stability")
 VARIANTS: dict[str, dict] = {
@@ -53,7 +53,7 @@ def setting(name: str) -> tuple[dict, str]:
     """FRPO's arguments and the rows' label of the study's variant ``name`` (the suite's ``--setting`` reads it)."""
     if name not in VARIANTS:
         raise SystemExit(f"unknown variant {name!r}; choose among {sorted(VARIANTS)}")
-    return {**RECOMMENDED, **VARIANTS[name]}, f"per-state+{name}"
+    return {**PER_STATE_BASE, **VARIANTS[name]}, f"per-state+{name}"
 
 
 def study_specs(env_id: str, seeds: list[int], variants: list[str]) -> list:

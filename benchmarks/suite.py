@@ -7,7 +7,8 @@ Suite ``mujoco-100k``: Hopper-v5, Walker2d-v5, HalfCheetah-v5 (``--envs`` adds A
 starts 10k for every learner (the RL Zoo's SAC MuJoCo setting), evaluation every 5k steps with 10 deterministic
 episodes on a separate env, seeds 0-4 (TD3, as context, seeds 0-1). Learners:
 
-- ``frpo``: FRPO in the setting the docs recommend online (``--frpo-kwargs``, named by ``--variant``);
+- ``frpo``: FRPO in the setting the docs recommend online, a variant of the stability study (``--setting``; its
+  finished runs in docs/results/stability/ are adopted, not run again), or ``--frpo-kwargs`` named by ``--variant``;
 - ``sac``: SB3's SAC with the zoo's MuJoCo hyperparameters (SB3's defaults, learning starts 10k);
 - ``td3``: SB3's TD3 with the zoo's MuJoCo hyperparameters (learning rate 1e-3, net [400, 300], Gaussian action
   noise 0.1, learning starts 10k).
@@ -18,7 +19,7 @@ Scores: a run's score is the mean of its last 5 evaluations (the paper's protoco
 stratified-bootstrap 95% intervals, P(FRPO > SAC) with its interval, per-env scores, a performance profile and
 per-env curves (mean and min..max band over seeds).
 
-    python benchmarks/suite.py --suite mujoco-100k --jobs 2          # runs what is missing, then the summary
+    python benchmarks/suite.py --suite mujoco-100k --setting WINNER --jobs 2   # runs what is missing, then the summary
     python benchmarks/suite.py --summary-only                        # the summary from the CSVs
 """
 
@@ -53,8 +54,10 @@ SUITES = {
 }
 #: The zoo's TD3 MuJoCo entry (rl_zoo3/hyperparams/td3.yml, Hopper-v4 and the others): beside learning starts.
 ZOO_TD3 = {"learning_rate": 1e-3, "batch_size": 256, "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1}
-#: The setting the docs recommend online (the per-state step with its defaults, bf16 where the CPU has it).
-RECOMMENDED = {"policy_actions": "policy", "precision": "bf16"}
+#: The stability study's base (benchmarks/stability.py): the per-state step with the defaults it had before the study,
+#: bf16 (this machine has it natively). Pinned: the runs' ids hash it. The setting the docs recommend online is
+#: sb3_frpo.RECOMMENDED_ONLINE, decided by the study's rows; the suite runs it as ``--setting <the study's winner>``.
+PER_STATE_BASE = {"policy_actions": "policy", "precision": "bf16"}
 RANDOM_FIELDS = ["commit", "env", "episodes", "mean_return", "std_return"]
 LAST_N = 5
 
@@ -305,14 +308,14 @@ def main() -> None:
     parser.add_argument("--learners", nargs="+", default=["frpo", "sac", "td3"])
     parser.add_argument("--envs", nargs="+", default=None, help="replace the suite's envs (e.g. add Ant-v5)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="replace the suite's seeds")
-    parser.add_argument("--frpo-kwargs", default=json.dumps(RECOMMENDED), help="JSON: FRPO's setting")
-    parser.add_argument("--variant", default="recommended", help="the FRPO setting's name in the rows")
     parser.add_argument(
         "--setting",
-        default=None,
-        help="one of the stability study's variants (benchmarks/stability.py): FRPO's arguments and name from there "
-        "(replaces --frpo-kwargs and --variant), and its finished study runs adopted instead of run again",
+        default="base",
+        help="FRPO's setting: one of the stability study's variants (benchmarks/stability.py), its arguments and "
+        "name from there, its finished study runs adopted instead of run again (default: base)",
     )
+    parser.add_argument("--frpo-kwargs", default=None, help="JSON: FRPO's setting instead of --setting (with --variant)")
+    parser.add_argument("--variant", default=None, help="the name in the rows of the --frpo-kwargs setting")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
@@ -323,15 +326,18 @@ def main() -> None:
     cfg = SUITES.get(args.suite) or parser.error(f"unknown suite {args.suite!r}; choose one of {sorted(SUITES)}")
     if not args.summary_only:
         measure_random(args.envs or cfg["envs"], random_path)
-        frpo_kwargs, variant = json.loads(args.frpo_kwargs), args.variant
-        if args.setting is not None:
-            from stability import OUT as STUDY_OUT
-            from stability import setting
+        from stability import OUT as STUDY_OUT
+        from stability import setting
 
+        if args.frpo_kwargs is not None:
+            if not args.variant:
+                parser.error("--frpo-kwargs needs --variant NAME (the setting's name in the rows)")
+            frpo_kwargs, variant = json.loads(args.frpo_kwargs), args.variant
+        else:
             frpo_kwargs, variant = setting(args.setting)
         specs = suite_specs(args.suite, args.learners, args.envs, args.seeds, frpo_kwargs, variant)
         diag_path = os.path.join(args.out, "diagnostics.csv")
-        if args.setting is not None:  # the same label for the same arguments: the study's finished runs are ours
+        if args.frpo_kwargs is None:  # the same label for the same arguments: the study's finished runs are ours
             study = [os.path.join(STUDY_OUT, name) for name in ("learning.csv", "diagnostics.csv")]
             for spec in specs:
                 if adopt_rows(spec, [(study[0], csv_path, FIELDS), (study[1], diag_path, DIAG_FIELDS)]):

@@ -16,7 +16,7 @@ from sb3_frpo.divergences import (
     available_divergences,
     get_divergence,
 )
-from sb3_frpo.frpo import FRPO
+from sb3_frpo.frpo import FRPO, RECOMMENDED_ONLINE
 from sb3_frpo.offline import OfflineFRPO
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
@@ -25,6 +25,7 @@ with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handle
 __all__ = [
     "FRPO",
     "KL",
+    "RECOMMENDED_ONLINE",
     "AlphaDivergence",
     "ClipRatioController",
     "DictMonteCarloReplayBuffer",

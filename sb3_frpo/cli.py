@@ -13,6 +13,9 @@ from collections.abc import Sequence
 
 from sb3_frpo.divergences import available_divergences
 
+#: ``sb3-frpo train --policy-actions``: the recommended online setting, or the paper's Algorithm 1.
+POLICY_ACTIONS = ("policy", "replay")
+
 
 def _train(args: argparse.Namespace) -> int:
     import gymnasium as gym
@@ -29,6 +32,8 @@ def _train(args: argparse.Namespace) -> int:
     hyperparams = json.loads(args.hyperparams) if args.hyperparams else {}
     if not isinstance(hyperparams, dict):
         raise SystemExit(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
+    setting = setting_of(args.policy_actions, hyperparams)
+    print(describe_setting(args.policy_actions, setting, args.device), flush=True)
 
     from sb3_frpo.common.checkpoints import ResumableCheckpointCallback, latest_checkpoint
 
@@ -55,7 +60,7 @@ def _train(args: argparse.Namespace) -> int:
             device=args.device,
             verbose=args.verbose,
             tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
-            **hyperparams,
+            **setting,
         )
     callbacks: list[BaseCallback] = []
     if args.checkpoint_freq > 0:
@@ -93,11 +98,47 @@ def _train(args: argparse.Namespace) -> int:
     mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
     print(f"Saved model to {model_path}")
     print(f"Tensorboard logs in {os.path.join(args.log_dir, 'tensorboard')} (tensorboard --logdir {args.log_dir})")
+    # the per-state step solves λ(s) for each state: only Algorithm 1 has one λ to report
+    scalar_lambda = f"; lambda {model.lambda_:.3f}" if model.policy_actions == "replay" else ""
     print(
-        f"Final evaluation over {args.eval_episodes} episodes (deterministic): mean return {mean:.1f} +/- {std:.1f}; "
-        f"lambda {model.lambda_:.3f}"
+        f"Final evaluation over {args.eval_episodes} episodes (deterministic): mean return {mean:.1f} +/- {std:.1f}"
+        f"{scalar_lambda}"
     )
     return 0
+
+
+def setting_of(policy_actions: str, hyperparams: dict) -> dict:
+    """
+    FRPO's arguments for ``sb3-frpo train``: ``"policy"``, the setting the docs recommend online
+    (:data:`~sb3_frpo.frpo.frpo.RECOMMENDED_ONLINE`), or ``"replay"``, the paper's Algorithm 1 (FRPO's own defaults);
+    ``hyperparams`` on top of either.
+    """
+    from sb3_frpo.frpo.frpo import RECOMMENDED_ONLINE
+
+    if policy_actions not in POLICY_ACTIONS:
+        raise SystemExit(f"--policy-actions must be one of {list(POLICY_ACTIONS)}, got {policy_actions!r}")
+    base = dict(RECOMMENDED_ONLINE) if policy_actions == "policy" else {"policy_actions": "replay"}
+    return {**base, **hyperparams}
+
+
+def describe_setting(policy_actions: str, setting: dict, device: str = "auto") -> str:
+    """The first line ``sb3-frpo train`` prints: which setting it trains (``precision="auto"`` resolved on ``device``),
+    and how to get the other."""
+    from stable_baselines3.common.utils import get_device
+
+    from sb3_frpo.common.utils import resolve_precision
+
+    shown = dict(setting)
+    if shown.get("precision") == "auto":
+        where = get_device(device)
+        shown["precision"] = f"auto: {resolve_precision('auto', where, 'FRPO')} on {where}"
+    arguments = ", ".join(f"{k}={v!r}" for k, v in shown.items())
+    if policy_actions == "policy":
+        return (
+            f"Setting: the recommended online setting, the per-state policy step ({arguments}); "
+            "--policy-actions replay trains the paper's Algorithm 1"
+        )
+    return f"Setting: the paper's Algorithm 1 ({arguments}); --policy-actions policy trains the recommended setting"
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -131,6 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--name", default=None, help="run name (default: <env>_<divergence>_seed<seed>)")
     train.add_argument("--eval-freq", type=int, default=5_000, help="evaluate every N steps (0: never)")
     train.add_argument("--eval-episodes", type=int, default=10)
+    train.add_argument(
+        "--policy-actions",
+        default="policy",
+        choices=POLICY_ACTIONS,
+        help="policy (default): the setting the docs recommend online (the per-state policy step, bf16 where the CPU "
+        "has it); replay: the paper's Algorithm 1, FRPO's own defaults",
+    )
     train.add_argument("--hyperparams", default=None, help="FRPO arguments as JSON, e.g. '{\"temperature\": 0.5}'")
     train.add_argument("--device", default="auto")
     train.add_argument("--verbose", type=int, default=0)

@@ -295,6 +295,8 @@ class FRPOBase(OffPolicyAlgorithm):
         # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
         bf16 = resolve_precision(self.precision, self.device, type(self).__name__) == "bf16"
         self._autocast_dtype = th.bfloat16 if bf16 else None
+        if self.precision == "auto" and self.verbose >= 1:
+            print(f"precision='auto': {'bf16' if bf16 else 'float32'} on {self.device}")
         online = [net for net in (self.critic, self.value_net) if net is not None]
         targets = [net for net in (self.critic_target, self.value_target) if net is not None]
         self._online_params = [p for net in online for p in net.parameters()]

@@ -13,8 +13,9 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 
 __all__ = ["PRECISIONS", "check_action_space", "check_finite_scalar", "concat_obs", "optional_import", "resolve_precision"]
 
-#: ``precision`` values: float32 everywhere, or bfloat16 matrix products (float32 weights, optimizer state and losses).
-PRECISIONS = ("float32", "bf16")
+#: ``precision`` values: float32 everywhere, bfloat16 matrix products (float32 weights, optimizer state and losses),
+#: or ``"auto"``: bf16 where the device has native bfloat16, float32 elsewhere (resolved on the machine that runs it).
+PRECISIONS = ("float32", "bf16", "auto")
 
 
 def optional_import(module: str, extra: str) -> ModuleType:
@@ -94,10 +95,13 @@ def native_bf16(device: th.device) -> bool:
 def resolve_precision(precision: str, device: th.device, algo: str) -> str:
     """
     Check ``precision`` and fall back to float32, with a warning that says why, where ``device`` has no native
-    bfloat16 (emulated bfloat16 would be slower than float32, not faster).
+    bfloat16 (emulated bfloat16 would be slower than float32, not faster); ``"auto"`` picks bf16 where it is native
+    and float32 elsewhere, without a warning. Returns what is used: ``"float32"`` or ``"bf16"``.
     """
     if precision not in PRECISIONS:
         raise ValueError(f"unknown precision {precision!r} for {algo}; choose one of {list(PRECISIONS)}")
+    if precision == "auto":
+        return "bf16" if native_bf16(device) else "float32"
     if precision == "bf16" and not native_bf16(device):
         import warnings
 

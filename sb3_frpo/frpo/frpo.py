@@ -27,7 +27,13 @@ from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PolicyStep, Targets
 from sb3_frpo.common.utils import concat_obs
 from sb3_frpo.divergences import Divergence
 
-__all__ = ["FRPO", "PER_STATE_MIN_STD"]
+__all__ = ["FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE"]
+
+#: The setting the docs recommend for online use, on the evidence of the online suite (docs/results.md, "FRPO
+#: against SAC"): the per-state policy step with its defaults, bf16 where the device has it natively. ``sb3-frpo
+#: train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it; ``FRPO(...)``'s own defaults stay the
+#: paper's Algorithm 1 (``policy_actions="replay"``).
+RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "auto"}
 
 #: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).
 POLICY_MODE_MIN_STD = PER_STATE_MIN_STD
@@ -139,7 +145,8 @@ class FRPO(FRPOBase):
         (acme: 2.5e-3). ``None``: no bound
     :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's matrix products in bfloat16
         (``torch.autocast``; weights, optimizer state and losses stay float32), where the CPU (AVX512-BF16/AMX) or GPU
-        has native bfloat16; elsewhere float32, with a warning
+        has native bfloat16; elsewhere float32, with a warning. ``"auto"``: bf16 where it is native, float32
+        elsewhere, no warning (resolved on the machine that runs the model, loaded ones too)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 

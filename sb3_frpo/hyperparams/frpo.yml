@@ -75,7 +75,11 @@ InvertedDoublePendulum-v5:
   lambda_lr: 0.1
   learning_starts: 1000
 
-# MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries
+# MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries. These entries train the
+# setting the docs recommend online (sb3_frpo.RECOMMENDED_ONLINE: the per-state policy step, bf16 where the CPU or
+# GPU has it natively; the online suite's rows on docs/results.md back it). The paper's Algorithm 1 is one -params
+# away: -params policy_actions:"'replay'" precision:"'float32'" (temperature, target_clip_ratio and lambda_lr are
+# the paper's; the per-state step uses the temperature and solves lambda per state).
 HalfCheetah-v5: &mujoco-defaults
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
@@ -86,6 +90,8 @@ HalfCheetah-v5: &mujoco-defaults
   learning_starts: 10000
   batch_size: 256
   learning_rate: !!float 3e-4
+  policy_actions: 'policy'
+  precision: 'auto'
 
 Hopper-v5:
   <<: *mujoco-defaults

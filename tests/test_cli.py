@@ -1,0 +1,67 @@
+"""``sb3-frpo train``: the recommended online setting by default, the paper's Algorithm 1 one flag away."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from sb3_frpo import FRPO, RECOMMENDED_ONLINE
+from sb3_frpo.cli import describe_setting, setting_of
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_the_train_command_s_settings():
+    assert setting_of("policy", {}) == RECOMMENDED_ONLINE and RECOMMENDED_ONLINE["policy_actions"] == "policy"
+    assert setting_of("replay", {}) == {"policy_actions": "replay"}  # FRPO's own defaults: Algorithm 1
+    assert setting_of("policy", {"temperature": 0.5, "precision": "float32"})["precision"] == "float32"  # user's wins
+    with pytest.raises(SystemExit, match="--policy-actions must be one of \\['policy', 'replay'\\], got 'nope'"):
+        setting_of("nope", {})
+    line = describe_setting("policy", setting_of("policy", {}), "cpu")
+    assert line.startswith("Setting: the recommended online setting") and "precision='auto: " in line
+    assert "--policy-actions replay trains the paper's Algorithm 1" in line
+    assert describe_setting("replay", setting_of("replay", {}), "cpu").startswith("Setting: the paper's Algorithm 1")
+
+
+@pytest.mark.parametrize("flag, mode", [([], "policy"), (["--policy-actions", "replay"], "replay")])
+def test_train_says_its_setting_first_and_trains_it(tmp_path, flag, mode):
+    cmd = [sys.executable, "-m", "sb3_frpo", "train", "--timesteps", "300", "--eval-freq", "0", "--eval-episodes", "1"]
+    cmd += ["--no-progress-bar", "--log-dir", "runs", "--checkpoint-freq", "0"]
+    cmd += ["--hyperparams", '{"learning_starts": 100, "batch_size": 32}', *flag]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    result = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    first = result.stdout.splitlines()[0]
+    assert first.startswith("Setting: " + ("the recommended online setting" if mode == "policy" else "the paper's"))
+    model = FRPO.load(tmp_path / "runs" / "Pendulum-v1_pearson_seed0" / "model.zip")
+    assert model.policy_actions == mode
+    assert model.precision == ("auto" if mode == "policy" else "float32")
+    assert ("lambda" in result.stdout.splitlines()[-1]) == (mode == "replay")  # per-state: no single λ
+
+
+def test_zoo_mujoco_entries_carry_the_recommended_setting_and_the_paper_s_is_one_params_away():
+    with open(os.path.join(ROOT, "hyperparams", "frpo.yml")) as f:
+        entries = yaml.safe_load(f)
+    for env_id in ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"):
+        assert {k: entries[env_id][k] for k in RECOMMENDED_ONLINE} == RECOMMENDED_ONLINE, env_id
+        paper = {**entries[env_id], "policy_actions": "replay", "precision": "float32"}  # the documented -params
+        assert paper["temperature"] == 1.0 and paper["target_clip_ratio"] == 0.15 and paper["lambda_lr"] == 0.1
+    with open(os.path.join(ROOT, "hyperparams", "frpo.yml")) as f:
+        assert "-params policy_actions:\"'replay'\" precision:\"'float32'\"" in f.read()
+
+
+def test_precision_auto_resolves_to_what_the_device_has():
+    import torch as th
+
+    from sb3_frpo.common.utils import native_bf16, resolve_precision
+
+    expected = "bf16" if native_bf16(th.device("cpu")) else "float32"
+    assert resolve_precision("auto", th.device("cpu"), "FRPO") == expected
+    model = FRPO("MlpPolicy", "Pendulum-v1", precision="auto", policy_actions="policy", learning_starts=10)
+    assert (model._autocast_dtype is th.bfloat16) == (expected == "bf16")
+    with pytest.raises(ValueError, match=r"unknown precision 'fp8'.*'float32', 'bf16', 'auto'"):
+        FRPO("MlpPolicy", "Pendulum-v1", precision="fp8")
