@@ -90,6 +90,24 @@ def d3rlpy_iql(dataset: Any, steps: int, device: str = "cpu") -> tuple[Any, Any]
     return iql, mdp
 
 
+def d3rlpy_learner(name: str, dataset: Any, steps: int, device: str = "cpu") -> tuple[Any, Any]:
+    """
+    d3rlpy's ``iql`` (:func:`d3rlpy_iql`) or ``td3bc`` (TD3+BC as its paper: α = 2.5, observations standardized;
+    256x256, batch 256) and the dataset as its ``MDPDataset``.
+    """
+    import d3rlpy
+
+    if name not in ("iql", "td3bc"):
+        raise ValueError(f"unknown d3rlpy learner {name!r}; choose 'iql' or 'td3bc'")
+    iql, mdp = d3rlpy_iql(dataset, steps, device)
+    if name == "iql":
+        return iql, mdp
+    td3bc = d3rlpy.algos.TD3PlusBCConfig(
+        batch_size=256, alpha=2.5, observation_scaler=d3rlpy.preprocessing.StandardObservationScaler()
+    ).create(device="cuda:0" if device.startswith("cuda") else "cpu:0")
+    return td3bc, mdp
+
+
 def d3rlpy_fit(iql: Any, mdp: Any, steps: int) -> None:
     """``steps`` gradient steps, quietly (no progress bar, no logs, no model files)."""
     import d3rlpy

@@ -22,6 +22,13 @@ every ``--eval-every`` gradient steps into ``--curve-csv`` and the final one, wi
         --learners frpo:reverse_kl --seeds 0 --gradient-steps 100000 --eval-every 10000 --eval-episodes 10 \
         --csv docs/results/offline_d4rl.csv --curve-csv docs/results/offline_d4rl_curves.csv
 
+The paper's protocol (Table 3: three seeds, an evaluation every 5k gradient steps, each run scored by the mean of
+its last 10 evaluations, rliable's intervals; resumable runs) is benchmarks/offline_protocol.py, which
+``python benchmarks/offline.py --protocol ...`` also runs:
+
+    python benchmarks/offline.py --protocol --datasets medium medium-expert \
+        --learners frpo:reverse_kl frpo:kl iql --seeds 1 2 3 --jobs 2
+
 The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/3 of expert):
 
     python benchmarks/offline.py --behaviour-steps 300000 --dataset-steps 1000000 --gradient-steps 1000000 \\
@@ -33,11 +40,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import numpy as np
 import torch as th
-from _common import append_csv, d3rlpy_iql, git_commit, plot_seed_band
+from _common import append_csv, d3rlpy_learner, git_commit, plot_seed_band
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -194,13 +202,7 @@ def run_d3rlpy(
     import d3rlpy
 
     d3rlpy.seed(seed)
-    if name == "iql":
-        algo, mdp = d3rlpy_iql(dataset, steps)
-    else:
-        _, mdp = d3rlpy_iql(dataset, steps)  # the same MDPDataset
-        algo = d3rlpy.algos.TD3PlusBCConfig(
-            batch_size=256, alpha=2.5, observation_scaler=d3rlpy.preprocessing.StandardObservationScaler()
-        ).create(device="cpu:0")
+    algo, mdp = d3rlpy_learner(name, dataset, steps)
     callback = None
     if curve is not None and every:
 
@@ -337,7 +339,18 @@ def provenance_lines(args: argparse.Namespace, datasets: dict) -> list[str]:
 
 
 def main() -> None:
+    if "--protocol" in sys.argv[1:]:  # the paper's protocol: benchmarks/offline_protocol.py's arguments
+        import offline_protocol
+
+        sys.argv.remove("--protocol")
+        offline_protocol.main()
+    else:
+        run_comparison()
+
+
+def run_comparison() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--protocol", action="store_true", help="run benchmarks/offline_protocol.py (its arguments)")
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--behaviour-steps", type=int, default=20_000)
     parser.add_argument("--dataset-steps", type=int, default=20_000)

@@ -43,7 +43,7 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -72,9 +72,63 @@ DIAG_FIELDS = [
     "advantage_scale",
     "temperature",
 ]
-#: Names the run's last complete checkpoint (its step, the wall time so far, its directory).
+#: Names the run's last complete checkpoint (its step, the wall time so far, its directory, its files).
 LATEST_FILE = "latest.json"
 LEARNERS = ("frpo", "sac", "td3")
+#: The offline rows (docs/results/offline_protocol/): D4RL normalized scores against gradient steps.
+OFFLINE_FIELDS = [
+    "commit",
+    "learner",
+    "divergence",
+    "variant",
+    "env",
+    "dataset",
+    "seed",
+    "gradient_steps",
+    "normalized_score",
+    "normalized_std",
+    "return_mean",
+    "wall_s",
+]
+OFFLINE_DIAG_FIELDS = [
+    "commit",
+    "learner",
+    "divergence",
+    "variant",
+    "env",
+    "dataset",
+    "seed",
+    "gradient_steps",
+    "rss_mb",
+    "lambda",
+    "clip_ratio",
+    "weight_capped_ratio",
+    "weight_mean",
+    "temperature",
+]
+OFFLINE_LEARNERS = ("frpo", "iql", "td3bc")
+
+
+@dataclasses.dataclass(frozen=True)
+class RowFormat:
+    """How a kind of run writes its rows: the columns, the columns that identify a run, the column of its step."""
+
+    fields: tuple[str, ...]
+    diag_fields: tuple[str, ...]
+    key_fields: tuple[str, ...]
+    step_field: str
+
+    def key_of(self, row: dict) -> tuple[str, ...]:
+        return tuple(str(row.get(k) or "") for k in self.key_fields)
+
+
+ONLINE = RowFormat(tuple(FIELDS), tuple(DIAG_FIELDS), ("algo", "divergence", "variant", "env", "seed"), "step")
+OFFLINE = RowFormat(
+    tuple(OFFLINE_FIELDS),
+    tuple(OFFLINE_DIAG_FIELDS),
+    ("learner", "divergence", "variant", "env", "dataset", "seed"),
+    "gradient_steps",
+)
 
 
 def default_checkpoint_root() -> str:
@@ -134,12 +188,98 @@ class RunSpec:
         name = "-".join(p for p in (self.algo, self.divergence if self.algo == "frpo" else "", self.variant) if p)
         return f"{name}-{self.env}-s{self.seed}-{self.steps}-{digest}".replace("/", "_").replace(" ", "_")
 
+    @property
+    def budget(self) -> int:
+        """The step of the run's final row (env steps)."""
+        return self.steps
+
+    rows = ONLINE  # a class attribute, not a field: the run id hashes the fields alone
+
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> RunSpec:
         return cls(**json.loads(text))
+
+
+@dataclasses.dataclass(frozen=True)
+class OfflineRunSpec:
+    """
+    One offline run: a learner trained for ``gradient_steps`` on a fixed dataset, evaluated every ``eval_freq``
+    gradient steps (``eval_episodes`` deterministic episodes, D4RL normalized), checkpointed every
+    ``checkpoint_freq`` (the model and its optimizers; the dataset is read again on resume).
+
+    :param learner: ``"frpo"`` (OfflineFRPO), ``"iql"`` or ``"td3bc"`` (d3rlpy's, as benchmarks/_common.py configures
+        them)
+    :param env: the gymnasium env id of the dataset (the evaluation env)
+    :param dataset: the dataset's kind (``medium``, ``medium-expert``, ...): the file ``<data dir>/<env>-<kind>.hdf5``
+    :param seed: the run's seed
+    :param divergence: OfflineFRPO's divergence (``"-"`` for d3rlpy's learners)
+    :param variant: the label of the OfflineFRPO setting in the CSVs (``kwargs``)
+    :param kwargs: OfflineFRPO's constructor arguments (JSON values)
+    """
+
+    learner: str
+    env: str
+    dataset: str
+    seed: int
+    gradient_steps: int
+    eval_freq: int = 5_000
+    eval_episodes: int = 10
+    checkpoint_freq: int = 10_000
+    divergence: str = "-"
+    variant: str = ""
+    kwargs: dict = dataclasses.field(default_factory=dict)
+
+    rows = OFFLINE
+
+    def __post_init__(self) -> None:
+        if self.learner not in OFFLINE_LEARNERS:
+            raise ValueError(f"learner must be one of {OFFLINE_LEARNERS}, got {self.learner!r}")
+        for name in ("gradient_steps", "eval_freq", "eval_episodes", "checkpoint_freq"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.checkpoint_freq % self.eval_freq or self.gradient_steps % self.eval_freq:
+            raise ValueError(
+                f"checkpoint_freq ({self.checkpoint_freq}) and gradient_steps ({self.gradient_steps}) must be multiples "
+                f"of eval_freq ({self.eval_freq})"
+            )
+        if self.learner != "frpo" and (self.divergence != "-" or self.variant or self.kwargs):
+            raise ValueError(
+                f"divergence, variant and kwargs name OfflineFRPO settings; {self.learner} takes divergence='-', "
+                "variant='', kwargs={}"
+            )
+        if self.learner == "frpo" and self.divergence == "-":
+            raise ValueError("OfflineFRPO needs a divergence (e.g. 'reverse_kl'), got '-'")
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        return self.learner, self.divergence, self.variant, self.env, self.dataset, str(self.seed)
+
+    @property
+    def budget(self) -> int:
+        return self.gradient_steps
+
+    @property
+    def run_id(self) -> str:
+        digest = hashlib.sha256(self.to_json().encode()).hexdigest()[:10]
+        divergence = self.divergence if self.learner == "frpo" else ""
+        name = "-".join(p for p in ("offline", self.learner, divergence, self.variant) if p)
+        run = f"{name}-{self.env}-{self.dataset}-s{self.seed}-{self.gradient_steps}-{digest}"
+        return run.replace("/", "_").replace(" ", "_")
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> OfflineRunSpec:
+        return cls(**json.loads(text))
+
+
+def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
+    """An online or an offline spec (an offline one names its dataset)."""
+    return OfflineRunSpec.from_json(text) if "dataset" in json.loads(text) else RunSpec.from_json(text)
 
 
 # --- the result CSVs, shared by runs that write at the same time ---------------------------------------------------
@@ -164,8 +304,9 @@ def read_rows(path: str) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def row_key(row: dict) -> tuple[str, str, str, str, str]:
-    return row["algo"], row["divergence"], row.get("variant") or "", row["env"], str(row["seed"])
+def row_key(row: dict) -> tuple[str, ...]:
+    """The online run a row belongs to: (algo, divergence, variant, env, seed)."""
+    return ONLINE.key_of(row)
 
 
 def append_row(path: str, fields: list[str], row: dict, echo: bool = True) -> None:
@@ -183,11 +324,11 @@ def append_row(path: str, fields: list[str], row: dict, echo: bool = True) -> No
         print(row, flush=True)
 
 
-def drop_rows(path: str, fields: list[str], key: tuple, after_step: int) -> int:
+def drop_rows(path: str, fields: list[str], key: tuple, after_step: int, fmt: RowFormat = ONLINE) -> int:
     """Remove the rows of run ``key`` with ``step > after_step`` (atomically, under the lock); how many went."""
     with locked(path):
         rows = read_rows(path)
-        keep = [r for r in rows if not (row_key(r) == key and int(r["step"]) > after_step)]
+        keep = [r for r in rows if not (fmt.key_of(r) == key and int(r[fmt.step_field]) > after_step)]
         if len(keep) == len(rows):
             return 0
         tmp = path + ".tmp"
@@ -201,23 +342,25 @@ def drop_rows(path: str, fields: list[str], key: tuple, after_step: int) -> int:
     return len(rows) - len(keep)
 
 
-def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_step: int) -> int:
+def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_step: int, fmt: RowFormat = ONLINE) -> int:
     """
     Append to ``path`` the rows of run ``key`` up to ``up_to_step`` that its own copy (``own_copy``, written beside
     the checkpoint) has and ``path`` lacks: rows written before a stop but not committed, when the repository's work
     tree is laid anew. How many were restored.
     """
-    have = {int(r["step"]) for r in read_rows(path) if row_key(r) == key}
+    step = fmt.step_field
+    have = {int(r[step]) for r in read_rows(path) if fmt.key_of(r) == key}
     missing = [
-        r for r in read_rows(own_copy) if row_key(r) == key and int(r["step"]) <= up_to_step and int(r["step"]) not in have
+        r for r in read_rows(own_copy) if fmt.key_of(r) == key and int(r[step]) <= up_to_step and int(r[step]) not in have
     ]
-    for r in sorted(missing, key=lambda r: int(r["step"])):
+    for r in sorted(missing, key=lambda r: int(r[step])):
         append_row(path, fields, {k: r.get(k, "") for k in fields}, echo=False)
     return len(missing)
 
 
-def is_finished(spec: RunSpec, csv_path: str) -> bool:
-    return any(row_key(r) == spec.key and int(r["step"]) == spec.steps for r in read_rows(csv_path))
+def is_finished(spec: RunSpec | OfflineRunSpec, csv_path: str) -> bool:
+    fmt = spec.rows
+    return any(fmt.key_of(r) == spec.key and int(r[fmt.step_field]) == spec.budget for r in read_rows(csv_path))
 
 
 def adopt_rows(spec: RunSpec, pairs: list[tuple[str, str, list[str]]]) -> bool:
@@ -310,28 +453,37 @@ def algo_class(algo: str) -> Any:
     return {"frpo": FRPO, "sac": SAC, "td3": TD3}[algo]
 
 
-def save_checkpoint(run_dir: str, model: Any, step: int, wall_s: float) -> None:
+#: The files of an online checkpoint (a latest.json without a "files" list names these).
+ONLINE_FILES = ("model.zip", "replay_buffer.pkl")
+
+
+def save_checkpoint(
+    run_dir: str, model: Any, step: int, wall_s: float, writers: dict[str, Callable[[Any], Any]] | None = None
+) -> None:
     """
-    The model, its replay buffer and the run's progress in ``ckpt-<step>/`` (each file written atomically), then
-    ``latest.json`` pointing at it (atomically too), then the older checkpoints removed: a kill at any point leaves
-    one complete checkpoint that ``latest.json`` names.
+    The run's files in ``ckpt-<step>/`` (each written atomically), then ``latest.json`` naming them (atomically
+    too), then the older checkpoints removed: a kill at any point leaves one complete checkpoint that ``latest.json``
+    names. ``writers``: file name -> a function writing it to a binary file; by default the model and its replay
+    buffer (an online run).
     """
     import pickle
     import shutil
 
     from sb3_frpo.common.checkpoints import atomic_write
 
+    if writers is None:
+        writers = {
+            "model.zip": model.save,
+            "replay_buffer.pkl": lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL),
+        }
     ckpt = os.path.join(run_dir, f"ckpt-{step}")
     os.makedirs(ckpt, exist_ok=True)
-    atomic_write(os.path.join(ckpt, "model.zip"), model.save)
-    atomic_write(
-        os.path.join(ckpt, "replay_buffer.pkl"),
-        lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL),
-    )
-    atomic_write(
-        os.path.join(run_dir, LATEST_FILE),
-        lambda f: f.write(json.dumps({"num_timesteps": step, "wall_s": wall_s, "dir": ckpt}).encode()),
-    )
+    for name, write in writers.items():
+        atomic_write(os.path.join(ckpt, name), write)
+    latest = {"num_timesteps": step, "wall_s": wall_s, "dir": ckpt}
+    if tuple(writers) != ONLINE_FILES:
+        latest["files"] = list(writers)
+    atomic_write(os.path.join(run_dir, LATEST_FILE), lambda f: f.write(json.dumps(latest).encode()))
     for name in os.listdir(run_dir):
         if name.startswith("ckpt-") and os.path.join(run_dir, name) != ckpt:
             shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
@@ -344,8 +496,61 @@ def load_checkpoint(run_dir: str) -> dict | None:
         return None
     with open(path) as f:
         latest = json.load(f)
-    files = [os.path.join(latest["dir"], name) for name in ("model.zip", "replay_buffer.pkl")]
+    files = [os.path.join(latest["dir"], name) for name in latest.get("files", ONLINE_FILES)]
     return latest if all(os.path.exists(p) for p in files) else None
+
+
+def prepare_run(spec: RunSpec | OfflineRunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: str | None) -> tuple:
+    """
+    The run's directory (with its spec), its last checkpoint (or ``None``), the step and wall time it continues
+    from, with the rows past that step removed from the CSVs and the run's own copies, and the rows up to it that the
+    CSVs lack restored from the copies.
+    """
+    fmt = spec.rows
+    run_dir = os.path.join(checkpoint_root or default_checkpoint_root(), spec.run_id)
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "spec.json"), "w") as f:
+        f.write(spec.to_json())
+    checkpoint = load_checkpoint(run_dir)
+    start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
+    wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
+    for path, fields in ((csv_path, list(fmt.fields)), (diag_csv_path, list(fmt.diag_fields))):
+        own = os.path.join(run_dir, os.path.basename(path))
+        for target in (path, own):
+            dropped = drop_rows(target, fields, spec.key, start_step, fmt)
+            if dropped:
+                print(
+                    f"{spec.run_id}: removed {dropped} rows of {target} past step {start_step} (the lost continuation)",
+                    flush=True,
+                )
+        restored = restore_rows(path, fields, own, spec.key, start_step, fmt)
+        if restored:
+            print(f"{spec.run_id}: restored {restored} rows of {path} from the run's own copy", flush=True)
+    return run_dir, checkpoint, start_step, wall_before
+
+
+def write_rows(run_dir: str, pairs: list[tuple[str, list[str], dict]]) -> None:
+    """Append each ``(csv, fields, row)`` to its CSV and to the run's own copy beside its checkpoint."""
+    for path, fields, values in pairs:
+        append_row(path, fields, values)
+        # the run's own copy: a work tree laid anew (rows not committed) loses none
+        append_row(os.path.join(run_dir, os.path.basename(path)), fields, values, echo=False)
+
+
+def finish_run(run_dir: str) -> None:
+    """The final row is written: the checkpoint's large files are no longer needed."""
+    import shutil
+
+    if os.path.exists(os.path.join(run_dir, LATEST_FILE)):
+        os.remove(os.path.join(run_dir, LATEST_FILE))
+    for name in os.listdir(run_dir):
+        if name.startswith("ckpt-"):
+            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
+
+
+def resume_seed(seed: int, start_step: int, eval_freq: int) -> int:
+    """The seed of a continuation from ``start_step``: fresh generators, reproducible from the run's seed and step."""
+    return seed + 1_000_003 * (start_step // eval_freq)
 
 
 def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: str | None = None) -> str:
@@ -361,35 +566,17 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
 
     if is_finished(spec, csv_path):
         return "finished"
-    run_dir = os.path.join(checkpoint_root or default_checkpoint_root(), spec.run_id)
-    os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "spec.json"), "w") as f:
-        f.write(spec.to_json())
-    checkpoint = load_checkpoint(run_dir)
-    start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
-    wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
-    for path, fields in ((csv_path, FIELDS), (diag_csv_path, DIAG_FIELDS)):
-        own = os.path.join(run_dir, os.path.basename(path))
-        for target in (path, own):
-            dropped = drop_rows(target, fields, spec.key, start_step)
-            if dropped:
-                print(
-                    f"{spec.run_id}: removed {dropped} rows of {target} past step {start_step} (the lost continuation)",
-                    flush=True,
-                )
-        restored = restore_rows(path, fields, own, spec.key, start_step)
-        if restored:
-            print(f"{spec.run_id}: restored {restored} rows of {path} from the run's own copy", flush=True)
+    run_dir, checkpoint, start_step, wall_before = prepare_run(spec, csv_path, diag_csv_path, checkpoint_root)
 
     if checkpoint is None:
         model = make_model(spec)
         status = "started"
     else:
         # A fresh env and generators seeded from the run's seed and the step: the continuation is reproducible.
-        resume_seed = spec.seed + 1_000_003 * (start_step // spec.eval_freq)
-        env = make_vec_env(spec.env, n_envs=1, seed=resume_seed)
+        seed = resume_seed(spec.seed, start_step, spec.eval_freq)
+        env = make_vec_env(spec.env, n_envs=1, seed=seed)
         model = algo_class(spec.algo).load(os.path.join(checkpoint["dir"], "model.zip"), env=env, device="cpu")
-        model.set_random_seed(resume_seed)
+        model.set_random_seed(seed)
         model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
         status = "resumed"
         print(f"{spec.run_id}: resumed at step {start_step} from {checkpoint['dir']}", flush=True)
@@ -411,35 +598,157 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
             row = dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
             diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
             diag_row = {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
-            for path, fields, values in ((csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)):
-                append_row(path, fields, values)
-                # the run's own copy, beside its checkpoint: a work tree laid anew (rows not committed) loses none
-                append_row(os.path.join(run_dir, os.path.basename(path)), fields, values, echo=False)
+            write_rows(run_dir, [(csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)])
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
                 save_checkpoint(run_dir, self.model, step, wall)
             return True
 
     model.learn(spec.steps - start_step, callback=Evaluate(), reset_num_timesteps=checkpoint is None)
-    # Finished (the final row is written): the checkpoint's large files are no longer needed.
-    import shutil
-
-    os.remove(os.path.join(run_dir, LATEST_FILE)) if os.path.exists(os.path.join(run_dir, LATEST_FILE)) else None
-    for name in os.listdir(run_dir):
-        if name.startswith("ckpt-"):
-            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
+    finish_run(run_dir)
     return status
+
+
+# --- one offline run ----------------------------------------------------------------------------------------------
+
+
+def default_data_dir() -> str:
+    """Where the offline datasets lie (benchmarks/offline_datasets.py's files): ``$SB3_FRPO_DATA`` or the cache."""
+    return os.environ.get("SB3_FRPO_DATA") or os.path.join(os.path.expanduser("~"), ".cache", "sb3-frpo", "data", "d4rl")
+
+
+def dataset_path(spec: OfflineRunSpec, data_dir: str | None = None) -> str:
+    return os.path.join(data_dir or default_data_dir(), f"{spec.env}-{spec.dataset}.hdf5")
+
+
+class _Greedy:
+    """A d3rlpy learner with SB3's ``predict``, for the evaluations."""
+
+    def __init__(self, algo: Any):
+        self.algo = algo
+
+    def predict(self, obs: Any, deterministic: bool = True) -> tuple[Any, None]:
+        import numpy as np
+
+        return self.algo.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
+
+
+def offline_frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
+    """λ, C, the capped share, the mean weight and τ on a fresh batch of the dataset, read without moving any state."""
+    data = model.replay_buffer.sample(min(n, model.replay_buffer.size))
+    read = model.policy_step.diagnostics(model, data.observations, data.actions)
+    return {k: round(float(read[k]), 4) for k in OFFLINE_DIAG_FIELDS if k in read}
+
+
+def run_one_offline(
+    spec: OfflineRunSpec,
+    csv_path: str,
+    diag_csv_path: str,
+    checkpoint_root: str | None = None,
+    data_dir: str | None = None,
+) -> str:
+    """
+    Run the offline ``spec`` to its end, from its checkpoint if there is one (``"finished"``, ``"resumed"`` or
+    ``"started"``). The evaluation env is reseeded from the run's seed and the step, so an evaluation depends on the
+    model alone; a continuation reseeds every generator from the run's seed and its step.
+    """
+    from sb3_frpo.datasets import evaluate_normalized, load_dataset
+
+    if is_finished(spec, csv_path):
+        return "finished"
+    path = dataset_path(spec, data_dir)
+    if not os.path.exists(path):
+        raise SystemExit(
+            f"{spec.run_id}: no dataset at {path}; build it with benchmarks/offline_datasets.py (--out "
+            f"{os.path.dirname(path)}) or point $SB3_FRPO_DATA / --data-dir at it"
+        )
+    run_dir, checkpoint, start_step, wall_before = prepare_run(spec, csv_path, diag_csv_path, checkpoint_root)
+    dataset = load_dataset(path)
+    seed = spec.seed if checkpoint is None else resume_seed(spec.seed, start_step, spec.eval_freq)
+    commit, start = git_commit(), time.perf_counter()
+    ids = dict(
+        commit=commit,
+        learner=spec.learner,
+        divergence=spec.divergence,
+        variant=spec.variant,
+        env=spec.env,
+        dataset=spec.dataset,
+        seed=spec.seed,
+    )
+
+    def evaluate(policy: Any, step: int, diag: dict, writers: dict[str, Callable[[Any], Any]]) -> None:
+        result = evaluate_normalized(policy, spec.env, n_episodes=spec.eval_episodes, seed=10_000 + spec.seed * 100_003 + step)
+        wall = round(wall_before + time.perf_counter() - start, 1)
+        row = dict(
+            **ids,
+            gradient_steps=step,
+            normalized_score=round(result["normalized_mean"], 2),
+            normalized_std=round(result["normalized_std"], 2),
+            return_mean=round(result["return_mean"], 2),
+            wall_s=wall,
+        )
+        diag_row = {**{k: "" for k in OFFLINE_DIAG_FIELDS}, **ids, "gradient_steps": step, "rss_mb": resident_memory_mb()}
+        write_rows(run_dir, [(csv_path, OFFLINE_FIELDS, row), (diag_csv_path, OFFLINE_DIAG_FIELDS, {**diag_row, **diag})])
+        if step % spec.checkpoint_freq == 0 and step < spec.gradient_steps:
+            save_checkpoint(run_dir, None, step, wall, writers)
+
+    if spec.learner == "frpo":
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        from sb3_frpo import OfflineFRPO
+
+        if checkpoint is None:
+            model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=spec.divergence, seed=seed, **spec.kwargs)
+        else:
+            model = OfflineFRPO.load(os.path.join(checkpoint["dir"], "model.zip"), dataset=dataset, device="cpu")
+            model.set_random_seed(seed)
+
+        class Evaluate(BaseCallback):
+            def _on_step(self) -> bool:
+                if self.num_timesteps % spec.eval_freq == 0:
+                    evaluate(self.model, self.num_timesteps, offline_frpo_diagnostics(self.model), {"model.zip": model.save})
+                return True
+
+        model.learn(spec.gradient_steps - start_step, callback=Evaluate(), reset_num_timesteps=checkpoint is None)
+    else:
+        import d3rlpy
+        from _common import d3rlpy_learner
+        from d3rlpy.algos.utility import build_scalers_with_transition_picker
+
+        d3rlpy.seed(seed)
+        algo, mdp = d3rlpy_learner(spec.learner, dataset, spec.gradient_steps)
+        if checkpoint is not None:  # the networks, optimizers and learning-rate schedules; the scalers from the data
+            build_scalers_with_transition_picker(algo, mdp)
+            algo.build_with_dataset(mdp)
+            algo.load_model(os.path.join(checkpoint["dir"], "model.pt"))
+            algo.set_grad_step(start_step)
+
+        def on_epoch(algo_: Any, epoch: int, total_step: int) -> None:
+            evaluate(_Greedy(algo_), start_step + total_step, {}, {"model.pt": algo_._impl.save_model})
+
+        algo.fit(
+            mdp,
+            n_steps=spec.gradient_steps - start_step,
+            n_steps_per_epoch=spec.eval_freq,
+            show_progress=False,
+            save_interval=10**9,
+            logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
+            epoch_callback=on_epoch,
+        )
+    finish_run(run_dir)
+    return "started" if checkpoint is None else "resumed"
 
 
 # --- many runs, a few processes at a time --------------------------------------------------------------------------
 
 
 def run_all(
-    specs: list[RunSpec],
+    specs: list[RunSpec] | list[OfflineRunSpec],
     csv_path: str,
     diag_csv_path: str,
     jobs: int = 2,
     checkpoint_root: str | None = None,
     threads: int = 1,
+    data_dir: str | None = None,
 ) -> dict[str, int]:
     """
     Run every unfinished spec, each in its own process (its log in ``<checkpoint_root>/<run id>/log.txt``), at most
@@ -452,7 +761,7 @@ def run_all(
     codes = {s.run_id: 0 for s in specs if s not in todo}
     for s in specs:
         if s not in todo:
-            print(f"{s.run_id}: finished (its step-{s.steps} row is in {csv_path})", flush=True)
+            print(f"{s.run_id}: finished (its step-{s.budget} row is in {csv_path})", flush=True)
     running: list[tuple[RunSpec, subprocess.Popen, Any]] = []
     while todo or running:
         while todo and len(running) < jobs:
@@ -473,6 +782,8 @@ def run_all(
                 "--threads",
                 str(threads),
             ]
+            if data_dir:
+                cmd += ["--data-dir", data_dir]
             print(f"{spec.run_id}: running (log {log.name})", flush=True)
             env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
             running.append((spec, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
@@ -494,12 +805,17 @@ def main() -> None:
     parser.add_argument("--diag-csv", required=True)
     parser.add_argument("--checkpoint-root", default=None)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--data-dir", default=None, help="offline runs: where <env>-<dataset>.hdf5 lie")
     args = parser.parse_args()
-    spec = RunSpec.from_json(args.spec)
+    spec = spec_from_json(args.spec)
     import torch as th
 
     th.set_num_threads(args.threads)
-    print(f"{spec.run_id}: {run_one(spec, args.csv, args.diag_csv, args.checkpoint_root)}", flush=True)
+    if isinstance(spec, OfflineRunSpec):
+        status = run_one_offline(spec, args.csv, args.diag_csv, args.checkpoint_root, args.data_dir)
+    else:
+        status = run_one(spec, args.csv, args.diag_csv, args.checkpoint_root)
+    print(f"{spec.run_id}: {status}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,261 @@
+"""
+The offline table with the paper's protocol (Table 3): every learner × dataset × seed as a resumable run
+(benchmarks/runner.py's offline runs: checkpoints outside the repository, rows as they come, never duplicated), an
+evaluation every 5k gradient steps (10 deterministic episodes, D4RL normalized), a run scored by the **mean of its
+last 10 evaluations** (55k-100k of 100k) beside its final one, and the aggregates computed from the CSV with rliable.
+
+Learners: ``frpo:<divergence>`` (OfflineFRPO with its defaults: τ = 1/3 for KL, IQL's β = 3 inside FRPO, 1/15
+otherwise), ``frpo:<divergence>+<variant>`` (one of ``VARIANTS``: LayerNorm critics, weight schemes), ``iql`` and
+``td3bc`` (d3rlpy's, configured as benchmarks/_common.py says). Datasets: ``<data dir>/<env>-<kind>.hdf5`` built by
+benchmarks/offline_datasets.py (D4RL's recipes; the committed checksums are in docs/results/offline_datasets.md),
+the data dir ``--data-dir``, ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``.
+
+    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \\
+        --seeds 1 2 3 --jobs 2
+    python benchmarks/offline_protocol.py --datasets medium-expert --learners frpo:reverse_kl+layernorm --seeds 1 2 3
+    python benchmarks/offline_protocol.py --summary-only
+
+Rows in ``docs/results/offline_protocol/`` (``learning.csv``, ``diagnostics.csv``); ``summary.md`` and the curves are
+written from them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from runner import OfflineRunSpec, read_rows, run_all  # noqa: E402
+
+OUT = os.path.join("docs", "results", "offline_protocol")
+LAST_N = 10
+#: OfflineFRPO settings measured beside its defaults (the offline issue, item 3), by name.
+VARIANTS: dict[str, dict] = {
+    # LayerNorm in Q and V (IDQL's IQL, ReBRAC's critic; the argument the online suite's issue added)
+    "layernorm": {"policy_kwargs": {"critic_layer_norm": True}},
+    # a weight scheme that does not put the top C_target of each batch at the cap of 100: AWR's cap of 20 ...
+    "cap20": {"max_weight": 20.0},
+    # ... and the clip at the upper bound meeting that cap (clip_margin="auto"): C counts the capped samples
+    "auto-margin+cap20": {"clip_margin": "auto", "max_weight": 20.0},
+}
+#: The paper's Table 3 (Hopper-v2; mean ± std over seeds 1-3 of the last-10 means) for the datasets built here.
+PAPER_TABLE3 = {
+    "medium": {"IQL (KL)": "55.8 ± 4.5", "reverse KL": "57.5 ± 4.5", "Pearson": "54.5 ± 5.0"},
+    "medium-expert": {"IQL (KL)": "64.4 ± 34.2", "reverse KL": "102.1 ± 8.7", "Pearson": "107.0 ± 5.8"},
+    "medium-replay": {"IQL (KL)": "64.4 ± 7.2", "reverse KL": "87.9 ± 7.4", "Pearson": "55.3 ± 6.4"},
+}
+D3RLPY_NAMES = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
+
+
+def parse_learner(learner: str) -> tuple[str, str, str, dict]:
+    """``frpo:<divergence>[+<variant>]``, ``iql`` or ``td3bc`` -> (learner, divergence, variant, kwargs)."""
+    if learner in D3RLPY_NAMES:
+        return learner, "-", "", {}
+    if not learner.startswith("frpo:") or not learner[5:]:
+        raise SystemExit(f"unknown learner {learner!r}; choose frpo:<divergence>[+<variant>], iql or td3bc")
+    divergence, _, variant = learner[5:].partition("+")
+    if variant and variant not in VARIANTS:
+        raise SystemExit(f"unknown OfflineFRPO variant {variant!r}; choose among {sorted(VARIANTS)}")
+    return "frpo", divergence, variant, dict(VARIANTS.get(variant, {}))
+
+
+def protocol_specs(
+    env_id: str, datasets: list[str], learners: list[str], seeds: list[int], gradient_steps: int = 100_000
+) -> list[OfflineRunSpec]:
+    """The runs: each dataset, learner and seed, evaluated every 5k gradient steps (10 episodes)."""
+    specs = []
+    for kind in datasets:
+        for learner in learners:
+            name, divergence, variant, kwargs = parse_learner(learner)
+            specs += [
+                OfflineRunSpec(
+                    learner=name,
+                    env=env_id,
+                    dataset=kind,
+                    seed=seed,
+                    gradient_steps=gradient_steps,
+                    eval_freq=5_000,
+                    eval_episodes=10,
+                    checkpoint_freq=10_000,
+                    divergence=divergence,
+                    variant=variant,
+                    kwargs=kwargs,
+                )
+                for seed in seeds
+            ]
+    return specs
+
+
+# --- the aggregates ------------------------------------------------------------------------------------------------
+
+
+def learner_label(row: dict) -> str:
+    if row["learner"] in D3RLPY_NAMES:
+        return D3RLPY_NAMES[row["learner"]]
+    return f"OfflineFRPO {row['divergence']}" + (f" +{row['variant']}" if row.get("variant") else "")
+
+
+def run_scores(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, tuple[float, float]]]]:
+    """
+    ``learner -> "env dataset" -> seed -> (mean of the last ``last_n`` evaluations, the final one)`` for the runs
+    whose final evaluation (at ``budget``) is in.
+    """
+    curves: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in rows:
+        curves[learner_label(r)][f"{r['env']} {r['dataset']}"][int(r["seed"])].append(
+            (int(r["gradient_steps"]), float(r["normalized_score"]))
+        )
+    scores: dict = defaultdict(lambda: defaultdict(dict))
+    for learner, tasks in curves.items():
+        for task, seeds in tasks.items():
+            for seed, points in seeds.items():
+                points.sort()
+                if points[-1][0] >= budget and len(points) >= last_n:
+                    scores[learner][task][seed] = (float(np.mean([v for _, v in points[-last_n:]])), points[-1][1])
+    return scores
+
+
+def score_matrices(scores: dict, tasks: list[str]) -> dict[str, np.ndarray]:
+    """``learner -> (seeds, tasks)`` of last-10 means / 100 (rliable's layout), for learners finished on every task
+    with the same seeds."""
+    out = {}
+    for learner, per_task in scores.items():
+        seed_sets = {tuple(sorted(per_task.get(t, {}))) for t in tasks}
+        if len(seed_sets) != 1 or not next(iter(seed_sets)):
+            continue
+        seeds = next(iter(seed_sets))
+        out[learner] = np.array([[per_task[t][s][0] / 100.0 for t in tasks] for s in seeds])
+    return out
+
+
+def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 2000, baseline: str = "d3rlpy IQL") -> str:
+    """``summary.md`` and the curves in ``out``, from the CSV alone; returns the Markdown."""
+    sys.path.insert(0, HERE)
+    from suite import aggregates
+
+    rows = read_rows(csv_path)
+    scores = run_scores(rows, budget)
+    tasks = sorted({t for per_task in scores.values() for t in per_task})
+    lines = [
+        f"Each run is scored by the mean of its last {LAST_N} evaluations (every 5k gradient steps, 10 deterministic "
+        f"episodes; {budget - (LAST_N - 1) * 5_000}-{budget} of {budget}), beside its final evaluation; scores are "
+        "D4RL normalized (D4RL's hopper references). Table 3's form: mean ± std over seeds of the last-10 means.",
+        "",
+        "| dataset | learner | seeds | last-10 mean (mean ± std) | per seed | final evaluation (mean ± std) "
+        "| paper (Table 3) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task in tasks:
+        kind = task.split(" ", 1)[1]
+        for learner in sorted(scores):
+            per_seed = scores[learner].get(task, {})
+            if not per_seed:
+                continue
+            last = np.array([v[0] for v in per_seed.values()])
+            final = np.array([v[1] for v in per_seed.values()])
+            paper = PAPER_TABLE3.get(kind, {})
+            ref = ""
+            if learner == "d3rlpy IQL" or learner == "OfflineFRPO kl":
+                ref = paper.get("IQL (KL)", "")
+            elif learner == "OfflineFRPO reverse_kl":
+                ref = paper.get("reverse KL", "")
+            elif learner == "OfflineFRPO pearson":
+                ref = paper.get("Pearson", "")
+            each = ", ".join(f"{s}: {v[0]:.1f}" for s, v in sorted(per_seed.items()))
+            lines.append(
+                f"| {task} | {learner} | {len(per_seed)} | **{last.mean():.1f} ± {last.std():.1f}** | {each} | "
+                f"{final.mean():.1f} ± {final.std():.1f} | {ref or '–'} |"
+            )
+    matrices = score_matrices(scores, tasks)
+    if matrices and tasks:
+        points, intervals, improvement = aggregates(matrices, reps=reps, baseline=baseline)
+        lines += [
+            "",
+            f"Over {', '.join(tasks)} (rliable, stratified bootstrap over seeds, 95%, {reps} resamples; normalized "
+            "score / 100):",
+            "",
+            "| learner | seeds | IQM (95% CI) | mean (95% CI) |",
+            "|---|---|---|---|",
+        ]
+        for learner in sorted(matrices):
+            (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]
+            lines.append(
+                f"| {learner} | {matrices[learner].shape[0]} | **{iqm:.3f}** ({iqm_ci[0]:.3f}, {iqm_ci[1]:.3f}) | "
+                f"{mean:.3f} ({mean_ci[0]:.3f}, {mean_ci[1]:.3f}) |"
+            )
+        for pair, (p, (lo, hi)) in sorted(improvement.items()):
+            lines += ["", f"P({pair}) = **{p:.3f}** (95% CI {lo:.3f}, {hi:.3f})"]
+        # per dataset: P(X > IQL) on that dataset alone (the seeds of one task)
+        per_task = []
+        for task in tasks:
+            single = {k: m[:, [tasks.index(task)]] for k, m in matrices.items()}
+            _, _, imp = aggregates(single, reps=reps, baseline=baseline)
+            per_task += [
+                f"- {task}: P({pair}) = {p:.3f} (95% CI {lo:.3f}, {hi:.3f})" for pair, (p, (lo, hi)) in sorted(imp.items())
+            ]
+        if per_task:
+            lines += ["", "Per dataset:", "", *per_task]
+    else:
+        lines += ["", "No learner has finished runs on every dataset yet: no aggregate."]
+    plot_curves(rows, out)
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "summary.md"), "w") as f:
+        f.write(text)
+    return text
+
+
+def plot_curves(rows: list[dict], out: str) -> None:
+    """One PNG per dataset: each learner's normalized score against gradient steps, mean and min..max over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from _common import plot_seed_band
+
+    for env_id, kind in sorted({(r["env"], r["dataset"]) for r in rows}):
+        sel = [r for r in rows if r["env"] == env_id and r["dataset"] == kind]
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for label in sorted({learner_label(r) for r in sel}):
+            points = [(int(r["gradient_steps"]), float(r["normalized_score"])) for r in sel if learner_label(r) == label]
+            plot_seed_band(ax, points, label, marker="o", ms=2)
+        ax.set_xlabel("gradient steps")
+        ax.set_ylabel("D4RL normalized score")
+        ax.set_title(f"{env_id} {kind}: mean over seeds, band = min..max")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"curves_{env_id}-{kind}.png"), dpi=110)
+        plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--datasets", nargs="+", default=["medium", "medium-expert"])
+    parser.add_argument("--learners", nargs="+", default=["frpo:reverse_kl", "frpo:kl", "iql"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--gradient-steps", type=int, default=100_000)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--data-dir", default=None, help="where <env>-<dataset>.hdf5 lie")
+    parser.add_argument("--out", default=OUT)
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument("--summary-only", action="store_true")
+    args = parser.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    csv_path = os.path.join(args.out, "learning.csv")
+    if not args.summary_only:
+        specs = protocol_specs(args.env, args.datasets, args.learners, args.seeds, args.gradient_steps)
+        codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs, data_dir=args.data_dir)
+        if any(codes.values()):
+            raise SystemExit(f"runs failed: {json.dumps(codes)}")
+    print(write_summary(csv_path, args.out, args.gradient_steps, reps=args.reps))
+
+
+if __name__ == "__main__":
+    main()

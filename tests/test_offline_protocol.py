@@ -1,0 +1,82 @@
+"""The offline table's protocol (benchmarks/offline_protocol.py): last-10 means, Table 3's form, rliable's aggregates."""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+
+import pytest
+
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+sys.path.insert(0, BENCH)
+
+pytest.importorskip("rliable")
+from offline_protocol import VARIANTS, parse_learner, protocol_specs, write_summary  # noqa: E402
+from runner import OFFLINE_FIELDS  # noqa: E402
+
+
+def test_learners_and_their_runs():
+    assert parse_learner("iql") == ("iql", "-", "", {})
+    assert parse_learner("frpo:kl") == ("frpo", "kl", "", {})
+    assert parse_learner("frpo:reverse_kl+layernorm") == ("frpo", "reverse_kl", "layernorm", VARIANTS["layernorm"])
+    with pytest.raises(SystemExit, match="unknown OfflineFRPO variant 'nope'"):
+        parse_learner("frpo:kl+nope")
+    with pytest.raises(SystemExit, match="unknown learner 'cql'"):
+        parse_learner("cql")
+    specs = protocol_specs("Hopper-v5", ["medium", "medium-expert"], ["frpo:reverse_kl", "frpo:kl", "iql"], [1, 2, 3])
+    assert len(specs) == 18 and all(s.eval_freq == 5_000 and s.eval_episodes == 10 for s in specs)
+    assert all(s.gradient_steps == 100_000 for s in specs) and len({s.run_id for s in specs}) == 18
+
+
+def write_rows(path: str, levels: dict[tuple[str, str], float], datasets=("medium", "medium-expert")) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=OFFLINE_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for (learner, divergence), level in levels.items():
+            for kind in datasets:
+                for seed in (1, 2, 3):
+                    for step in range(5_000, 100_001, 5_000):
+                        # the last ten (55k-100k) alternate level - 10 and level + 10: their mean is the level; the
+                        # final one is level + 10
+                        score = 0.0 if step < 55_000 else level + (10 if (step // 5_000) % 2 == 0 else -10)
+                        writer.writerow(
+                            dict(
+                                commit="c",
+                                learner=learner,
+                                divergence=divergence,
+                                variant="",
+                                env="Hopper-v5",
+                                dataset=kind,
+                                seed=seed,
+                                gradient_steps=step,
+                                normalized_score=score + seed,
+                                normalized_std=0,
+                                return_mean=1,
+                                wall_s=1,
+                            )
+                        )
+
+
+def test_summary_scores_the_last_ten_and_reports_iqm_and_improvement(tmp_path):
+    csv_path = str(tmp_path / "learning.csv")
+    write_rows(csv_path, {("frpo", "reverse_kl"): 60.0, ("iql", "-"): 40.0})
+    text = write_summary(csv_path, str(tmp_path), reps=200)
+    # seeds add 1, 2, 3: last-10 means 61, 62, 63 -> 62.0 ± 0.8; finals 71, 72, 73
+    assert (
+        "| Hopper-v5 medium-expert | OfflineFRPO reverse_kl | 3 | **62.0 ± 0.8** | 1: 61.0, 2: 62.0, 3: 63.0 | "
+        "72.0 ± 0.8 | 102.1 ± 8.7 |" in text
+    )
+    assert "| Hopper-v5 medium | d3rlpy IQL | 3 | **42.0 ± 0.8** |" in text and "55.8 ± 4.5 |" in text
+    assert "| OfflineFRPO reverse_kl | 3 | **0.620** (" in text
+    assert "P(OfflineFRPO reverse_kl > d3rlpy IQL) = **1.000**" in text
+    assert "- Hopper-v5 medium: P(OfflineFRPO reverse_kl > d3rlpy IQL) = 1.000" in text
+    assert not [line for line in text.splitlines() if line.startswith("#")]
+    assert (tmp_path / "summary.md").exists() and (tmp_path / "curves_Hopper-v5-medium-expert.png").exists()
+
+
+def test_an_unfinished_run_is_not_scored(tmp_path):
+    csv_path = str(tmp_path / "learning.csv")
+    write_rows(csv_path, {("iql", "-"): 40.0})
+    text = write_summary(csv_path, str(tmp_path), budget=200_000, reps=50)  # none reached 200k
+    assert "No learner has finished runs on every dataset yet" in text
