@@ -5,7 +5,8 @@ same gradient step (the same products in one straight function, no SB3 or FRPO c
 
 Stages (median ms over ``--repeats``, after ``--warmup``): the env step and SB3's action selection, the replay
 sample, the critics' bootstrap value (P4), the actor's N candidate actions, the target critics on the B·N candidates,
-the advantages and their scale (P1), the λ(s) solve (P2; ``PER_STATE_ITERATIONS`` bisection halvings on (B, N)), the
+the advantages and their scale (P1), the λ(s) solve (P2; KL's and Pearson's closed forms, else ``PER_STATE_ITERATIONS``
+bisection halvings on (B, N)), the
 actor loss (P3), the critic forward and loss (Eq. 34), backward, the optimizer step, the Polyak update.
 
 Run it alone on the machine, one thread:
@@ -50,6 +51,15 @@ class Timer:
         return out
 
 
+def solver_name(model: FRPO) -> str:
+    """How :func:`per_state_weights` solves λ(s) for the model's divergence (N samples, the cap not binding)."""
+    alpha = getattr(model.divergence, "alpha", None)
+    cap_can_bind = model.max_weight is not None and model.n_policy_samples > model.max_weight
+    if alpha in (1.0, 2.0) and not cap_can_bind:
+        return "closed form"
+    return f"{PER_STATE_ITERATIONS} halvings"
+
+
 def profile_frpo_step(model: FRPO, timer: Timer, batch_size: int) -> None:
     """One gradient step of the per-state step, stage by stage (the arithmetic of ``FRPOBase.train``)."""
     step = model.policy_step
@@ -73,7 +83,7 @@ def profile_frpo_step(model: FRPO, timer: Timer, batch_size: int) -> None:
                 )[0],
             )
             weights = timer(
-                f"λ(s) solve (P2, {PER_STATE_ITERATIONS} halvings)",
+                f"λ(s) solve (P2, {solver_name(model)})",
                 lambda: per_state_weights(
                     scaled,
                     model.divergence,

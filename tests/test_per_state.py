@@ -78,6 +78,26 @@ def test_pearson_is_the_sparse_closed_form(uniform):
     assert (out.weights == 0).any()  # sparse: the worst actions get no weight
 
 
+@pytest.mark.parametrize("uniform", [True, False])
+def test_pearson_s_closed_form_is_the_bisection_s_root(uniform):
+    """The closed form (the default) and 24 bisection halvings solve the same constraint: the same weights and λ(s)."""
+    gen = th.Generator().manual_seed(11)
+    adv = th.randn(256, 8, generator=gen) * 3
+    adv[0] = 1.5  # ties: every action active, λ(s) at the mean
+    adv[1, :7] = -50.0  # one action carries the whole weight
+    probs = None if uniform else random_probs((256, 8), 12)
+    closed = per_state_weights(adv, get_divergence("pearson"), 0.7, probs=probs)
+    bisected = per_state_weights(adv, get_divergence("pearson"), 0.7, probs=probs, closed_form=False)
+    assert th.allclose(closed.weights, bisected.weights, atol=1e-4)
+    assert th.allclose(closed.lambdas, bisected.lambdas, atol=1e-4)
+    reference = pearson_closed_form(adv, th.full_like(adv, 1 / 8) if uniform else probs, 0.7)
+    assert th.allclose(closed.weights, reference, atol=1e-5)
+    assert th.allclose(closed.weights[0], th.ones(8))
+    assert closed.weights[1, 7] == pytest.approx(8.0 if uniform else 1 / probs[1, 7])
+    for a, b in zip(closed.extras[1:], bisected.extras[1:], strict=True):
+        assert th.allclose(a, b, atol=1e-4)
+
+
 def test_weights_are_monotone_in_the_advantage(divergence_name):
     adv = th.randn(32, 16, generator=th.Generator().manual_seed(8))
     out = per_state_weights(adv, get_divergence(divergence_name), 1.0, max_weight=20.0)

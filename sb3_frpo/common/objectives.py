@@ -304,6 +304,25 @@ class PerStateWeights(NamedTuple):
         return self.extras.ess
 
 
+def pearson_lambda(u: th.Tensor, p: th.Tensor) -> th.Tensor:
+    """
+    Pearson's λ(s)/τ in closed form (ours, (P2) for ``(f*)'(y) = max(0, 1 + y)``, the clip at the bound y = -1): the
+    threshold of sparsemax. With the actions sorted by advantage, the top k active give
+    ``Σ_{i≤k} p_i (1 + u_i - λ) = 1``, so ``λ_k = (Σ_{i≤k} p_i (1 + u_i) - 1) / Σ_{i≤k} p_i``; the support is the
+    largest k whose k-th action keeps a positive weight, ``1 + u_(k) - λ_k > 0`` (k = 1 always does).
+
+    :param u: ``A(s, a_i)/τ``, shape ``(B, N)``
+    :param p: ``π_k(a_i|s)`` (or 1/N), shape ``(B, N)``, rows summing to 1
+    :return: ``λ(s)/τ``, shape ``(B, 1)``
+    """
+    a, order = th.sort(u, dim=-1, descending=True)
+    q = p.gather(-1, order)
+    cp = th.cumsum(q, dim=-1)
+    lam_k = (cp + th.cumsum(q * a, dim=-1) - 1.0) / cp  # λ if the top k are active
+    support = (1.0 + a - lam_k > 0).to(u.dtype).cumprod(dim=-1).sum(dim=-1, keepdim=True)  # the largest consistent k
+    return lam_k.gather(-1, (support.long() - 1).clamp(min=0))
+
+
 def per_state_weights(
     advantages: th.Tensor,
     divergence: Divergence | str | float,
@@ -312,6 +331,7 @@ def per_state_weights(
     probs: th.Tensor | None = None,
     max_weight: float | None = None,
     n_iterations: int = PER_STATE_ITERATIONS,
+    closed_form: bool = True,
 ) -> PerStateWeights:
     """
     Eq. (22) without the paper's scalar-λ relaxation (Sec. 3.5), over N actions per state (ours; docs/objective.md):
@@ -320,13 +340,14 @@ def per_state_weights(
     from π_k).
 
     λ(s) has a closed form for KL, ``λ(s) = τ log Σ_i p_i e^(A_i/τ)``, used when the cap cannot bind (so that
-    ``w = N·softmax(A/τ)`` for samples). Pearson has one too, after sorting the advantages (the sparsemax threshold;
-    ``tests/test_per_state.py`` uses it as the reference), and Neyman, reverse KL and Hellinger have none; every
-    divergence but KL is solved here by the same batched bisection (no sort, one code path): the sum is monotone in λ,
-    searched on ``[min_i A_i, max_i A_i] - τ·f'(1)`` (``n_iterations``
-    halvings, in the advantages' dtype), after which each state's weights are divided by their ``Σ_i p_i w_i``
-    so the constraint holds to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an upper bound, the
-    bound itself below) is the same as in :func:`regression_weights`. No step synchronizes with the host.
+    ``w = N·softmax(A/τ)`` for samples), and for Pearson, the sparsemax threshold after sorting the advantages
+    (:func:`pearson_lambda`), used when the cap cannot bind and the clip is at the domain's bound (``closed_form``:
+    use them; ``False`` bisects for every divergence). Neyman, reverse KL and Hellinger have none: they are solved by
+    a batched bisection, the sum being monotone in λ, searched on ``[min_i A_i, max_i A_i] - τ·f'(1)``
+    (``n_iterations`` halvings, in the advantages' dtype). Then each state's weights are divided by their
+    ``Σ_i p_i w_i`` so the constraint holds to rounding. The clip of Algorithm 1, line 10 (``clip_margin`` below an
+    upper bound, the bound itself below) is the same as in :func:`regression_weights`. No step synchronizes with the
+    host.
 
     :param advantages: ``A(s, a_i)``, shape ``(B, N)`` (detached inside; any per-state shift cancels in λ(s))
     :param divergence: the f-divergence (a :class:`~sb3_frpo.divergences.Divergence`, or a name or α as
@@ -336,6 +357,7 @@ def per_state_weights(
     :param probs: ``π_k(a_i|s)``, shape ``(B, N)``, rows summing to 1; ``None`` for N samples from π_k (uniform)
     :param max_weight: cap on the weight; ``None`` for no cap (it must be ≥ 1 for the constraint to be reachable)
     :param n_iterations: bisection steps
+    :param closed_form: solve KL's and Pearson's λ(s) in closed form where the cap cannot bind (else bisect)
     :return: :class:`PerStateWeights`
     """
     if max_weight is not None and max_weight < 1.0:
@@ -364,8 +386,11 @@ def per_state_weights(
             return w.mean(dim=-1, keepdim=True) if probs is None else (p * w).sum(dim=-1, keepdim=True)
 
         cap_can_bind = max_weight is not None and (probs is not None or n > max_weight)
-        if isinstance(divergence, AlphaDivergence) and divergence.alpha == 1.0 and not cap_can_bind:
+        alpha = divergence.alpha if isinstance(divergence, AlphaDivergence) else None
+        if alpha == 1.0 and not cap_can_bind:
             lam = th.logsumexp(u + th.log(p), dim=-1, keepdim=True)  # (P2), KL's closed form: λ(s)/τ = log Σ_i p_i e^(A_i/τ)
+        elif alpha == 2.0 and not cap_can_bind and bounds == (-1.0, None) and closed_form:
+            lam = pearson_lambda(u, p)  # (P2), Pearson's closed form: the sparsemax threshold
         else:
             lo = u.min(dim=-1, keepdim=True).values - y_one
             hi = u.max(dim=-1, keepdim=True).values - y_one
