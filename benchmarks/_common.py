@@ -64,6 +64,37 @@ def plot_seed_band(ax: Any, points: list[tuple[int, float]], label: str, **plot_
     ax.fill_between(steps, [np.min(v) for v in by_step], [np.max(v) for v in by_step], alpha=0.15)
 
 
+def plot_bands(
+    path: str,
+    curves: dict[str, list[tuple[int, float]]],
+    xlabel: str,
+    ylabel: str,
+    title: str,
+    legend_size: int = 8,
+    **plot_kwargs: Any,
+) -> str:
+    """
+    One PNG at ``path``: each curve of ``curves`` (label -> (step, value) of every seed) as its mean over seeds with
+    a min..max band (:func:`plot_seed_band`), labels sorted; returns ``path``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label in sorted(curves):
+        plot_seed_band(ax, curves[label], label, **plot_kwargs)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=legend_size)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def d3rlpy_iql(dataset: Any, steps: int, device: str = "cpu") -> tuple[Any, Any]:
     """
     d3rlpy's IQL configured as IQL's paper (expectile 0.7, β = 3, weight cap 100, rewards scaled by 1000/return range,

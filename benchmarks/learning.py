@@ -39,7 +39,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
-from _common import ZOO_ONLY_KEYS, append_csv, git_commit, plot_seed_band
+from _common import ZOO_ONLY_KEYS, append_csv, git_commit, plot_bands
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -260,18 +260,12 @@ def plot(csv_path: str, sanity_path: str) -> None:
         rows = list(csv.DictReader(f))
     write_summary(rows, os.path.join(os.path.dirname(csv_path) or ".", "learning_summary.md"))
     for env_id in sorted({r["env"] for r in rows}):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        labels = sorted({learner(r) for r in rows if r["env"] == env_id})
-        for key in labels:
-            points = [(int(r["step"]), float(r["mean_return"])) for r in rows if r["env"] == env_id and learner(r) == key]
-            plot_seed_band(ax, points, learner_name(key))
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("mean evaluation return")
-        ax.set_title(f"{env_id}: mean over seeds, band = min..max")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(os.path.join(os.path.dirname(csv_path) or ".", f"learning_{env_id}.png"), dpi=110)
-        plt.close(fig)
+        curves: dict[str, list[tuple[int, float]]] = {}
+        for r in rows:
+            if r["env"] == env_id:
+                curves.setdefault(learner_name(learner(r)), []).append((int(r["step"]), float(r["mean_return"])))
+        path = os.path.join(os.path.dirname(csv_path) or ".", f"learning_{env_id}.png")
+        plot_bands(path, curves, "env steps", "mean evaluation return", f"{env_id}: mean over seeds, band = min..max")
     if not os.path.exists(sanity_path):
         return
     with open(sanity_path) as f:

@@ -45,7 +45,7 @@ import time
 
 import numpy as np
 import torch as th
-from _common import append_csv, d3rlpy_learner, git_commit, plot_seed_band
+from _common import append_csv, d3rlpy_learner, git_commit, plot_bands
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -293,29 +293,17 @@ def plot_curves(curve_csv: str) -> list[str]:
     """
     import csv
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     with open(curve_csv) as f:
         rows = list(csv.DictReader(f))
     written = []
     for env_id, kind in sorted({(r["env"], r["dataset"]) for r in rows}):
-        sel = [r for r in rows if r["env"] == env_id and r["dataset"] == kind]
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for label in sorted({learner_label(r) for r in sel}):
-            points = [(int(r["gradient_steps"]), float(r["normalized_score"])) for r in sel if learner_label(r) == label]
-            plot_seed_band(ax, points, label, marker="o", ms=3)
-        ax.set_xlabel("gradient steps")
-        ax.set_ylabel("D4RL normalized score")
-        ax.set_title(f"{env_id} {kind}: mean over seeds, band = min..max")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
+        curves: dict[str, list[tuple[int, float]]] = {}
+        for r in rows:
+            if r["env"] == env_id and r["dataset"] == kind:
+                curves.setdefault(learner_label(r), []).append((int(r["gradient_steps"]), float(r["normalized_score"])))
         path = os.path.join(os.path.dirname(curve_csv) or ".", f"offline_{env_id}-{kind}.png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        title = f"{env_id} {kind}: mean over seeds, band = min..max"
+        written.append(plot_bands(path, curves, "gradient steps", "D4RL normalized score", title, 7, marker="o", ms=3))
     return written
 
 

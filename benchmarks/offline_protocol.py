@@ -213,25 +213,16 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
 
 def plot_curves(rows: list[dict], out: str) -> None:
     """One PNG per dataset: each learner's normalized score against gradient steps, mean and min..max over seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from _common import plot_seed_band
+    from _common import plot_bands
 
     for env_id, kind in sorted({(r["env"], r["dataset"]) for r in rows}):
-        sel = [r for r in rows if r["env"] == env_id and r["dataset"] == kind]
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for label in sorted({learner_label(r) for r in sel}):
-            points = [(int(r["gradient_steps"]), float(r["normalized_score"])) for r in sel if learner_label(r) == label]
-            plot_seed_band(ax, points, label, marker="o", ms=2)
-        ax.set_xlabel("gradient steps")
-        ax.set_ylabel("D4RL normalized score")
-        ax.set_title(f"{env_id} {kind}: mean over seeds, band = min..max")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(os.path.join(out, f"curves_{env_id}-{kind}.png"), dpi=110)
-        plt.close(fig)
+        curves: dict[str, list[tuple[int, float]]] = defaultdict(list)
+        for r in rows:
+            if r["env"] == env_id and r["dataset"] == kind:
+                curves[learner_label(r)].append((int(r["gradient_steps"]), float(r["normalized_score"])))
+        title = f"{env_id} {kind}: mean over seeds, band = min..max"
+        path = os.path.join(out, f"curves_{env_id}-{kind}.png")
+        plot_bands(path, curves, "gradient steps", "D4RL normalized score", title, legend_size=7, marker="o", ms=2)
 
 
 def main() -> None:

@@ -135,6 +135,18 @@ def default_checkpoint_root() -> str:
     return os.environ.get("SB3_FRPO_RUNS") or os.path.join(os.path.expanduser("~"), ".cache", "sb3-frpo", "runs")
 
 
+def check_schedule(spec: Any, budget: str) -> None:
+    """A run's budget (the field ``budget``), evaluation and checkpoint periods: positive, the periods dividing it."""
+    for name in (budget, "eval_freq", "eval_episodes", "checkpoint_freq"):
+        if int(getattr(spec, name)) < 1:
+            raise ValueError(f"{name} must be a positive integer, got {getattr(spec, name)!r}")
+    if spec.checkpoint_freq % spec.eval_freq or getattr(spec, budget) % spec.eval_freq:
+        raise ValueError(
+            f"checkpoint_freq ({spec.checkpoint_freq}) and {budget} ({getattr(spec, budget)}) must be multiples of "
+            f"eval_freq ({spec.eval_freq})"
+        )
+
+
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
     """
@@ -166,14 +178,7 @@ class RunSpec:
     def __post_init__(self) -> None:
         if self.algo not in LEARNERS:
             raise ValueError(f"algo must be one of {LEARNERS}, got {self.algo!r}")
-        for name in ("steps", "eval_freq", "eval_episodes", "checkpoint_freq"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
-        if self.checkpoint_freq % self.eval_freq or self.steps % self.eval_freq:
-            raise ValueError(
-                f"checkpoint_freq ({self.checkpoint_freq}) and steps ({self.steps}) must be multiples of eval_freq "
-                f"({self.eval_freq})"
-            )
+        check_schedule(self, "steps")
         if self.algo != "frpo" and (self.divergence != "-" or self.variant):
             raise ValueError(f"divergence and variant name FRPO settings; {self.algo} takes divergence='-', variant=''")
 
@@ -237,14 +242,7 @@ class OfflineRunSpec:
     def __post_init__(self) -> None:
         if self.learner not in OFFLINE_LEARNERS:
             raise ValueError(f"learner must be one of {OFFLINE_LEARNERS}, got {self.learner!r}")
-        for name in ("gradient_steps", "eval_freq", "eval_episodes", "checkpoint_freq"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
-        if self.checkpoint_freq % self.eval_freq or self.gradient_steps % self.eval_freq:
-            raise ValueError(
-                f"checkpoint_freq ({self.checkpoint_freq}) and gradient_steps ({self.gradient_steps}) must be multiples "
-                f"of eval_freq ({self.eval_freq})"
-            )
+        check_schedule(self, "gradient_steps")
         if self.learner != "frpo" and (self.divergence != "-" or self.variant or self.kwargs):
             raise ValueError(
                 f"divergence, variant and kwargs name OfflineFRPO settings; {self.learner} takes divergence='-', "

@@ -36,7 +36,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from _common import append_csv, git_commit, plot_seed_band  # noqa: E402
+from _common import append_csv, git_commit, plot_bands  # noqa: E402
 from runner import DIAG_FIELDS, FIELDS, RunSpec, adopt_rows, read_rows, run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "suite")
@@ -279,27 +279,15 @@ def plot_profiles(matrices: dict[str, np.ndarray], path: str) -> None:
 
 
 def plot_curves(rows: list[dict], out: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """One PNG per env: each learner's evaluation return against env steps, mean and min..max over seeds."""
     for env_id in sorted({r["env"] for r in rows}):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for key in sorted({(r["algo"], r["divergence"], r.get("variant") or "") for r in rows if r["env"] == env_id}):
-            points = [
-                (int(r["step"]), float(r["mean_return"]))
-                for r in rows
-                if r["env"] == env_id and (r["algo"], r["divergence"], r.get("variant") or "") == key
-            ]
-            plot_seed_band(ax, points, learner_label(*key))
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("mean evaluation return")
-        ax.set_title(f"{env_id}: mean over seeds, band = min..max")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(os.path.join(out, f"curves_{env_id}.png"), dpi=110)
-        plt.close(fig)
+        curves: dict[str, list[tuple[int, float]]] = defaultdict(list)
+        for r in rows:
+            if r["env"] == env_id:
+                label = learner_label(r["algo"], r["divergence"], r.get("variant") or "")
+                curves[label].append((int(r["step"]), float(r["mean_return"])))
+        title = f"{env_id}: mean over seeds, band = min..max"
+        plot_bands(os.path.join(out, f"curves_{env_id}.png"), curves, "env steps", "mean evaluation return", title)
 
 
 def main() -> None:
