@@ -138,7 +138,7 @@ def score_matrices(scores: dict, tasks: list[str]) -> dict[str, np.ndarray]:
 def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 2000, baseline: str = "d3rlpy IQL") -> str:
     """``summary.md`` and the curves in ``out``, from the CSV alone; returns the Markdown."""
     sys.path.insert(0, HERE)
-    from suite import aggregates
+    from suite import aggregate_lines, aggregates
 
     rows = read_rows(csv_path)
     scores = run_scores(rows, budget)
@@ -175,23 +175,13 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
             )
     matrices = score_matrices(scores, tasks)
     if matrices and tasks:
-        points, intervals, improvement = aggregates(matrices, reps=reps, baseline=baseline)
         lines += [
             "",
             f"Over {', '.join(tasks)} (rliable, stratified bootstrap over seeds, 95%, {reps} resamples; normalized "
             "score / 100):",
             "",
-            "| learner | seeds | IQM (95% CI) | mean (95% CI) |",
-            "|---|---|---|---|",
+            *aggregate_lines(matrices, reps, baseline, "seeds"),
         ]
-        for learner in sorted(matrices):
-            (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]
-            lines.append(
-                f"| {learner} | {matrices[learner].shape[0]} | **{iqm:.3f}** ({iqm_ci[0]:.3f}, {iqm_ci[1]:.3f}) | "
-                f"{mean:.3f} ({mean_ci[0]:.3f}, {mean_ci[1]:.3f}) |"
-            )
-        for pair, (p, (lo, hi)) in sorted(improvement.items()):
-            lines += ["", f"P({pair}) = **{p:.3f}** (95% CI {lo:.3f}, {hi:.3f})"]
         # per dataset: P(X > IQL) on that dataset alone (the seeds of one task)
         per_task = []
         for task in tasks:

@@ -205,6 +205,21 @@ def aggregates(
     )
 
 
+def aggregate_lines(matrices: dict[str, np.ndarray], reps: int, baseline: str, runs_label: str) -> list[str]:
+    """Markdown: each learner's IQM and mean with their intervals (a table), then each P(X > baseline)."""
+    points, intervals, improvement = aggregates(matrices, reps=reps, baseline=baseline)
+    lines = [f"| learner | {runs_label} | IQM (95% CI) | mean (95% CI) |", "|---|---|---|---|"]
+    for learner in sorted(matrices):
+        (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]
+        lines.append(
+            f"| {learner} | {matrices[learner].shape[0]} | **{iqm:.3f}** ({iqm_ci[0]:.3f}, {iqm_ci[1]:.3f}) | "
+            f"{mean:.3f} ({mean_ci[0]:.3f}, {mean_ci[1]:.3f}) |"
+        )
+    for pair, (p, (lo, hi)) in sorted(improvement.items()):
+        lines += ["", f"P({pair}) = **{p:.3f}** (95% CI {lo:.3f}, {hi:.3f})"]
+    return lines
+
+
 def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000, baseline: str = "SAC") -> str:
     """``summary.md`` and the plots in ``out``, from the CSVs alone; returns the Markdown."""
     rows, random_rows = read_rows(csv_path), read_rows(random_path)
@@ -221,16 +236,7 @@ def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: 
         "",
     ]
     if matrices:
-        points, intervals, improvement = aggregates(matrices, reps=reps, baseline=baseline)
-        lines += ["| learner | runs per env | IQM (95% CI) | mean (95% CI) |", "|---|---|---|---|"]
-        for learner in sorted(matrices):
-            (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]
-            lines.append(
-                f"| {learner} | {matrices[learner].shape[0]} | **{iqm:.3f}** ({iqm_ci[0]:.3f}, {iqm_ci[1]:.3f}) | "
-                f"{mean:.3f} ({mean_ci[0]:.3f}, {mean_ci[1]:.3f}) |"
-            )
-        for pair, (p, (lo, hi)) in sorted(improvement.items()):
-            lines += ["", f"P({pair}) = **{p:.3f}** (95% CI {lo:.3f}, {hi:.3f})"]
+        lines += aggregate_lines(matrices, reps, baseline, "runs per env")
         plot_profiles(matrices, os.path.join(out, "performance_profile.png"))
     else:
         lines.append("No learner has finished runs on every env yet: no aggregate.")
