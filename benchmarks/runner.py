@@ -28,7 +28,12 @@ run. The checkpoint root is ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``.
         --csv rows.csv --diag-csv diag.csv
 
 runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at a time (``paper_table.py``,
-``suite.py``).
+``suite.py``, ``stability.py``).
+
+An :class:`OfflineRunSpec` is the same for a learner on a fixed dataset (OfflineFRPO, or d3rlpy's IQL and TD3+BC):
+its budget, evaluations and checkpoints count gradient steps, its rows are D4RL normalized scores (``OFFLINE_FIELDS``),
+its checkpoint is the model with its optimizers and learning-rate schedules (the dataset is read again from
+``--data-dir``, ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``); ``offline_protocol.py`` runs them.
 """
 
 from __future__ import annotations
