@@ -93,6 +93,19 @@ def profile_frpo_step(model: FRPO, timer: Timer, batch_size: int) -> None:
                     max_weight=model.max_weight,
                 ),
             )
+            if solver_name(model) == "closed form":  # beside it, what the bisection costs on the same advantages
+                timer(
+                    f"  λ(s) by bisection instead ({PER_STATE_ITERATIONS} halvings)",
+                    lambda: per_state_weights(
+                        scaled,
+                        model.divergence,
+                        th.exp(state["log_temperature"]),
+                        model.clip_margin,
+                        probs=cands.probs,
+                        max_weight=model.max_weight,
+                        closed_form=False,
+                    ),
+                )
         actor_loss = timer("actor loss (P3)", lambda: per_state_actor_loss(cands.log_prob, weights.weights, cands.probs))
         critic = timer(
             "critic forward + loss (Eq. 34)",
@@ -107,8 +120,11 @@ def profile_frpo_step(model: FRPO, timer: Timer, batch_size: int) -> None:
         timer("Polyak", lambda: th._foreach_lerp_(model._target_params, model._online_params, model.tau))
 
 
-def floor_step(obs_dim: int, act_dim: int, batch: int, n: int, net: list[int]) -> Callable[[], None]:
-    """The same products in plain torch: twin critics on the batch and on B·N sampled actions, the actor, an Adam step."""
+def floor_step(obs_dim: int, act_dim: int, batch: int, n: int, net: list[int], bf16: bool = False) -> Callable[[], None]:
+    """
+    The same products in plain torch: twin critics on the batch and on B·N sampled actions, the actor, an Adam step
+    (``bf16``: the forward passes under bfloat16 autocast, as ``precision="bf16"``).
+    """
     from torch import nn
 
     def mlp(i: int, o: int) -> nn.Sequential:
@@ -129,6 +145,10 @@ def floor_step(obs_dim: int, act_dim: int, batch: int, n: int, net: list[int]) -
     obs, act, rew = th.randn(batch, obs_dim), th.rand(batch, act_dim) * 2 - 1, th.randn(batch, 1)
 
     def step() -> None:
+        with th.autocast("cpu", dtype=th.bfloat16, enabled=bf16):
+            forward_and_step()
+
+    def forward_and_step() -> None:
         mean = th.tanh(actor(obs))
         with th.no_grad():
             sampled = mean.unsqueeze(1) + th.exp(log_std) * th.randn(batch, n, act_dim)
@@ -195,7 +215,7 @@ def main() -> None:
     )
     paper.learn(2000 + args.warmup)
     space = model.observation_space.shape[0], model.action_space.shape[0]
-    floor = floor_step(space[0], space[1], args.batch_size, args.samples, args.net)
+    floor = floor_step(space[0], space[1], args.batch_size, args.samples, args.net, model._autocast_dtype is not None)
     for i in range(args.warmup + args.repeats):
         (timer if i >= args.warmup else Timer())(
             "paper mode, gradient step (train())", lambda: paper.train(gradient_steps=1, batch_size=args.batch_size)
