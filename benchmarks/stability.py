@@ -17,7 +17,12 @@ Variants (each beside today's defaults, ``base``: the per-state step with bf16):
     python benchmarks/stability.py --summary-only
 
 Rows in ``docs/results/stability/`` (``learning.csv``, ``diagnostics.csv``, ``random.csv``); ``summary.md`` is
-benchmarks/suite.py's summary of them.
+benchmarks/suite.py's summary of them (IQM and mean with their intervals, P(variant > base), and whether each run
+kept its gains: the drop from its best evaluation to its last-5 mean, the std of its last 5).
+
+The rule that picks the default, fixed before the rows came: a variant replaces the base when, on Hopper-v5's three
+seeds, its IQM (normalized) is above the base's and P(variant > base) ≥ 2/3, and on Walker2d-v5's three seeds
+P(variant > base) ≥ 1/2; of several such variants, the one with the highest Hopper-v5 IQM. Otherwise the base stays.
 """
 
 from __future__ import annotations

@@ -151,6 +151,27 @@ def run_scores(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str,
     return scores
 
 
+def run_swings(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, tuple[float, float]]]]:
+    """
+    Whether a finished run kept its gains: ``learner -> env -> seed -> (best evaluation - mean of the last
+    ``last_n``, std of the last ``last_n``)``.
+    """
+    curves: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in rows:
+        curves[learner_label(r["algo"], r["divergence"], r.get("variant") or "")][r["env"]][int(r["seed"])].append(
+            (int(r["step"]), float(r["mean_return"]))
+        )
+    out: dict = defaultdict(lambda: defaultdict(dict))
+    for learner, envs in curves.items():
+        for env_id, seeds in envs.items():
+            for seed, points in seeds.items():
+                points.sort()
+                if points[-1][0] >= budget:
+                    tail = [v for _, v in points[-last_n:]]
+                    out[learner][env_id][seed] = (max(v for _, v in points) - float(np.mean(tail)), float(np.std(tail)))
+    return out
+
+
 def normalized(score: float, env_id: str, random_returns: dict[str, float]) -> float:
     """(score - random) / (the zoo's SAC at 1M - random)."""
     return (score - random_returns[env_id]) / (ZOO_SAC_1M[env_id] - random_returns[env_id])
@@ -240,10 +261,15 @@ def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: 
         plot_profiles(matrices, os.path.join(out, "performance_profile.png"))
     else:
         lines.append("No learner has finished runs on every env yet: no aggregate.")
+    swings = run_swings(rows, budget)
     lines += [
         "",
-        "| env | learner | finished seeds | score per seed | mean ± std | normalized mean |",
-        "|---|---|---|---|---|---|",
+        f"Whether a run keeps its gains: the drop from its best evaluation to its last-{LAST_N} mean, and the std of its "
+        f"last {LAST_N} evaluations (means over seeds).",
+        "",
+        "| env | learner | finished seeds | score per seed | mean ± std | normalized mean | drop from best | "
+        f"std of last {LAST_N} |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for env_id in envs:
         for learner in sorted(scores):
@@ -252,9 +278,11 @@ def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: 
                 continue
             values = np.array(list(per_seed.values()))
             each = ", ".join(f"{s}: {v:.0f}" for s, v in sorted(per_seed.items()))
+            drop, spread = np.mean([list(v) for v in swings[learner][env_id].values()], axis=0)
             lines.append(
                 f"| {env_id} | {learner} | {len(per_seed)} | {each} | "
-                f"{values.mean():.0f} ± {values.std():.0f} | {normalized(values.mean(), env_id, random_returns):.3f} |"
+                f"{values.mean():.0f} ± {values.std():.0f} | {normalized(values.mean(), env_id, random_returns):.3f} | "
+                f"{drop:.0f} | {spread:.0f} |"
             )
     plot_curves(rows, out)
     text = "\n".join(lines) + "\n"

@@ -56,7 +56,8 @@ def test_summary_normalizes_last_five_means_and_reports_iqm_and_improvement(tmp_
     assert "| FRPO [recommended] | 5 | **0.800** (0.800, 0.800) | 0.800 (0.800, 0.800) |" in text
     assert "| SAC | 5 | **0.500** (0.500, 0.500) |" in text
     assert "P(FRPO [recommended] > SAC) = **1.000** (95% CI 1.000, 1.000)" in text
-    assert "| Hopper-v5 | SAC | 5 | 0: 1173, 1: 1173, 2: 1173, 3: 1173, 4: 1173 | 1173 ± 0 | 0.500 |" in text
+    # the last five are target - 20, -10, 0, +10, +20: the best is 20 above their mean, their std is √200 ≈ 14
+    assert "| Hopper-v5 | SAC | 5 | 0: 1173, 1: 1173, 2: 1173, 3: 1173, 4: 1173 | 1173 ± 0 | 0.500 | 20 | 14 |" in text
     assert not [line for line in text.splitlines() if line.startswith("#")]  # the results page includes it
     assert all((tmp_path / name).exists() for name in ("summary.md", "performance_profile.png", "curves_Hopper-v5.png"))
 
