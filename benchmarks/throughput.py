@@ -339,10 +339,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--algos",
         nargs="+",
-        default=["frpo", "frpo+compile", "sac", "td3", "sbx-sac", "sbx-td3"],
+        default=[
+            "frpo",
+            "frpo+compile",
+            "frpo+policy",
+            "frpo+policy+bf16",
+            "frpo+policy+compile+bf16",
+            "sac",
+            "td3",
+            "sbx-sac",
+            "sbx-td3",
+        ],
         choices=[*FRPO_VARIANTS, *BASELINES],
         help="frpo+compile is FRPO(compile_update=True), +bf16 precision='bf16', +policy "
-        "policy_actions='policy'; sbx-* are SBX's JAX learners (skipped without sbx-rl)",
+        "policy_actions='policy'; sbx-* are SBX's JAX learners (skipped without sbx-rl). The default: both modes "
+        "(the per-state step as recommended, bf16, and compiled), SB3's SAC and TD3, SBX's SAC and TD3, in one run",
     )
     parser.add_argument(
         "--policy-samples",
