@@ -33,7 +33,7 @@ def _train(args: argparse.Namespace) -> int:
     if not isinstance(hyperparams, dict):
         raise SystemExit(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
     setting = setting_of(args.policy_actions, hyperparams)
-    print(describe_setting(args.policy_actions, setting, args.device), flush=True)
+    print(describe_setting(str(setting["policy_actions"]), setting, args.device), flush=True)
 
     from sb3_frpo.common.checkpoints import ResumableCheckpointCallback, latest_checkpoint
 
@@ -133,7 +133,7 @@ def describe_setting(policy_actions: str, setting: dict, device: str = "auto") -
         where = get_device(device)
         shown["precision"] = f"auto: {resolve_precision('auto', where, 'FRPO')} on {where}"
     arguments = ", ".join(f"{k}={v!r}" for k, v in shown.items())
-    if policy_actions == "policy":
+    if policy_actions != "replay":
         return (
             f"Setting: the recommended online setting, the per-state policy step ({arguments}); "
             "--policy-actions replay trains the paper's Algorithm 1"

@@ -25,6 +25,9 @@ def test_the_train_command_s_settings():
     assert line.startswith("Setting: the recommended online setting") and "precision='auto: " in line
     assert "--policy-actions replay trains the paper's Algorithm 1" in line
     assert describe_setting("replay", setting_of("replay", {}), "cpu").startswith("Setting: the paper's Algorithm 1")
+    # --hyperparams may name the mode too: the line says what is trained
+    chosen = setting_of("policy", {"policy_actions": "replay"})
+    assert describe_setting(chosen["policy_actions"], chosen, "cpu").startswith("Setting: the paper's Algorithm 1")
 
 
 @pytest.mark.parametrize("flag, mode", [([], "policy"), (["--policy-actions", "replay"], "replay")])

@@ -318,7 +318,7 @@ def pearson_lambda(u: th.Tensor, p: th.Tensor) -> th.Tensor:
     a, order = th.sort(u, dim=-1, descending=True)
     q = p.gather(-1, order)
     cp = th.cumsum(q, dim=-1)
-    lam_k = (cp + th.cumsum(q * a, dim=-1) - 1.0) / cp  # λ if the top k are active
+    lam_k = (cp + th.cumsum(q * a, dim=-1) - 1.0) / cp  # (P2) with the top k active: λ_k/τ
     support = (1.0 + a - lam_k > 0).to(u.dtype).cumprod(dim=-1).sum(dim=-1, keepdim=True)  # the largest consistent k
     return lam_k.gather(-1, (support.long() - 1).clamp(min=0))
 
