@@ -29,10 +29,10 @@ from sb3_frpo.divergences import Divergence
 
 __all__ = ["FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE"]
 
-#: The setting the docs recommend for online use, on the evidence of the online suite (docs/results.md, "FRPO
-#: against SAC"): the per-state policy step with its defaults, bf16 where the device has it natively. ``sb3-frpo
-#: train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it; ``FRPO(...)``'s own defaults stay the
-#: paper's Algorithm 1 (``policy_actions="replay"``).
+#: The setting the docs recommend for online use: the per-state policy step with its defaults, bf16 where the device
+#: has it natively (the per-state step's rows on docs/results.md; the online suite and its stability study there
+#: settle the step's defaults). ``sb3-frpo train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it;
+#: ``FRPO(...)``'s own defaults stay the paper's Algorithm 1 (``policy_actions="replay"``).
 RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "auto"}
 
 #: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).

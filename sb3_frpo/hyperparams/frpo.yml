@@ -77,9 +77,10 @@ InvertedDoublePendulum-v5:
 
 # MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries. These entries train the
 # setting the docs recommend online (sb3_frpo.RECOMMENDED_ONLINE: the per-state policy step, bf16 where the CPU or
-# GPU has it natively; the online suite's rows on docs/results.md back it). The paper's Algorithm 1 is one -params
-# away: -params policy_actions:"'replay'" precision:"'float32'" (temperature, target_clip_ratio and lambda_lr are
-# the paper's; the per-state step uses the temperature and solves lambda per state).
+# GPU has it natively; the per-state step's rows on docs/results.md, whose online suite settles its defaults).
+# The paper's Algorithm 1 is one -params away: -params policy_actions:"'replay'" precision:"'float32'"
+# (temperature, target_clip_ratio and lambda_lr are the paper's; the per-state step uses the temperature and
+# solves lambda per state).
 HalfCheetah-v5: &mujoco-defaults
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
