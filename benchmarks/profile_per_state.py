@@ -82,30 +82,21 @@ def profile_frpo_step(model: FRPO, timer: Timer, batch_size: int) -> None:
                     state["adv_update_count"],
                 )[0],
             )
-            weights = timer(
-                f"λ(s) solve (P2, {solver_name(model)})",
-                lambda: per_state_weights(
+
+            def solve(closed_form: bool = True) -> Any:
+                return per_state_weights(
                     scaled,
                     model.divergence,
                     th.exp(state["log_temperature"]),
                     model.clip_margin,
                     probs=cands.probs,
                     max_weight=model.max_weight,
-                ),
-            )
-            if solver_name(model) == "closed form":  # beside it, what the bisection costs on the same advantages
-                timer(
-                    f"  λ(s) by bisection instead ({PER_STATE_ITERATIONS} halvings)",
-                    lambda: per_state_weights(
-                        scaled,
-                        model.divergence,
-                        th.exp(state["log_temperature"]),
-                        model.clip_margin,
-                        probs=cands.probs,
-                        max_weight=model.max_weight,
-                        closed_form=False,
-                    ),
+                    closed_form=closed_form,
                 )
+
+            weights = timer(f"λ(s) solve (P2, {solver_name(model)})", solve)
+            if solver_name(model) == "closed form":  # beside it, what the bisection costs on the same advantages
+                timer(f"  λ(s) by bisection instead ({PER_STATE_ITERATIONS} halvings)", lambda: solve(closed_form=False))
         actor_loss = timer("actor loss (P3)", lambda: per_state_actor_loss(cands.log_prob, weights.weights, cands.probs))
         critic = timer(
             "critic forward + loss (Eq. 34)",

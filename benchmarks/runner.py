@@ -81,36 +81,10 @@ DIAG_FIELDS = [
 LATEST_FILE = "latest.json"
 LEARNERS = ("frpo", "sac", "td3")
 #: The offline rows (docs/results/offline_protocol/): D4RL normalized scores against gradient steps.
-OFFLINE_FIELDS = [
-    "commit",
-    "learner",
-    "divergence",
-    "variant",
-    "env",
-    "dataset",
-    "seed",
-    "gradient_steps",
-    "normalized_score",
-    "normalized_std",
-    "return_mean",
-    "wall_s",
-]
-OFFLINE_DIAG_FIELDS = [
-    "commit",
-    "learner",
-    "divergence",
-    "variant",
-    "env",
-    "dataset",
-    "seed",
-    "gradient_steps",
-    "rss_mb",
-    "lambda",
-    "clip_ratio",
-    "weight_capped_ratio",
-    "weight_mean",
-    "temperature",
-]
+#: What identifies an offline row: the run and the gradient step it was measured at.
+OFFLINE_IDS = ["commit", "learner", "divergence", "variant", "env", "dataset", "seed", "gradient_steps"]
+OFFLINE_FIELDS = [*OFFLINE_IDS, "normalized_score", "normalized_std", "return_mean", "wall_s"]
+OFFLINE_DIAG_FIELDS = [*OFFLINE_IDS, "rss_mb", "lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "temperature"]
 OFFLINE_LEARNERS = ("frpo", "iql", "td3bc")
 
 

@@ -134,28 +134,8 @@ def learner_label(algo: str, divergence: str, variant: str) -> str:
     return f"FRPO [{variant}]" if algo == "frpo" else algo.upper()
 
 
-def run_scores(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, float]]]:
-    """``learner -> env -> seed -> score`` (the mean of the last ``last_n`` evaluations) of the runs that finished."""
-    curves: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
-    for r in rows:
-        curves[learner_label(r["algo"], r["divergence"], r.get("variant") or "")][r["env"]][int(r["seed"])].append(
-            (int(r["step"]), float(r["mean_return"]))
-        )
-    scores: dict = defaultdict(lambda: defaultdict(dict))
-    for learner, envs in curves.items():
-        for env_id, seeds in envs.items():
-            for seed, points in seeds.items():
-                points.sort()
-                if points[-1][0] >= budget:
-                    scores[learner][env_id][seed] = float(np.mean([v for _, v in points[-last_n:]]))
-    return scores
-
-
-def run_swings(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, tuple[float, float]]]]:
-    """
-    Whether a finished run kept its gains: ``learner -> env -> seed -> (best evaluation - mean of the last
-    ``last_n``, std of the last ``last_n``)``.
-    """
+def finished_runs(rows: list[dict], budget: int) -> dict[str, dict[str, dict[int, list[float]]]]:
+    """``learner -> env -> seed -> evaluation returns in step order`` of the runs whose final evaluation is in."""
     curves: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     for r in rows:
         curves[learner_label(r["algo"], r["divergence"], r.get("variant") or "")][r["env"]][int(r["seed"])].append(
@@ -167,9 +147,32 @@ def run_swings(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str,
             for seed, points in seeds.items():
                 points.sort()
                 if points[-1][0] >= budget:
-                    tail = [v for _, v in points[-last_n:]]
-                    out[learner][env_id][seed] = (max(v for _, v in points) - float(np.mean(tail)), float(np.std(tail)))
+                    out[learner][env_id][seed] = [v for _, v in points]
     return out
+
+
+def run_scores(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, float]]]:
+    """``learner -> env -> seed -> score`` (the mean of the last ``last_n`` evaluations) of the runs that finished."""
+    runs = finished_runs(rows, budget)
+    return {
+        learner: {env_id: {seed: float(np.mean(v[-last_n:])) for seed, v in seeds.items()} for env_id, seeds in envs.items()}
+        for learner, envs in runs.items()
+    }
+
+
+def run_swings(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str, dict[str, dict[int, tuple[float, float]]]]:
+    """
+    Whether a finished run kept its gains: ``learner -> env -> seed -> (best evaluation - mean of the last
+    ``last_n``, std of the last ``last_n``)``.
+    """
+    runs = finished_runs(rows, budget)
+    return {
+        learner: {
+            env_id: {seed: (max(v) - float(np.mean(v[-last_n:])), float(np.std(v[-last_n:]))) for seed, v in seeds.items()}
+            for env_id, seeds in envs.items()
+        }
+        for learner, envs in runs.items()
+    }
 
 
 def normalized(score: float, env_id: str, random_returns: dict[str, float]) -> float:
