@@ -17,8 +17,9 @@ Variants (each beside today's defaults, ``base``: the per-state step with bf16):
     python benchmarks/stability.py --summary-only
 
 Rows in ``docs/results/stability/`` (``learning.csv``, ``diagnostics.csv``, ``random.csv``); ``summary.md`` is
-benchmarks/suite.py's summary of them (IQM and mean with their intervals, P(variant > base), and whether each run
-kept its gains: the drop from its best evaluation to its last-5 mean, the std of its last 5).
+written from them (:func:`write_study_summary`): per env the IQM and mean of each variant with their intervals and
+P(variant > base) (benchmarks/suite.py's aggregates), the rule's reading of them (:func:`pick_default`), and whether
+each run kept its gains (the drop from its best evaluation to its last-5 mean, the std of its last 5).
 
 The rule that picks the default, fixed before the rows came: a variant replaces the base when, on Hopper-v5's three
 seeds, its IQM (normalized) is above the base's and P(variant > base) ≥ 2/3, and on Walker2d-v5's three seeds
@@ -35,8 +36,21 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from runner import run_all  # noqa: E402
-from suite import PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary  # noqa: E402
+from runner import read_rows, run_all  # noqa: E402
+from suite import (  # noqa: E402
+    PER_STATE_BASE,
+    SUITES,
+    ZOO_SAC_1M,
+    aggregate_lines,
+    aggregates,
+    measure_random,
+    plot_curves,
+    protocol_line,
+    run_scores,
+    score_matrices,
+    suite_specs,
+    swing_lines,
+)
 
 OUT = os.path.join("docs", "results", "stability")
 VARIANTS: dict[str, dict] = {
@@ -52,6 +66,11 @@ VARIANTS: dict[str, dict] = {
 
 #: What every variant is compared with (P(variant > base)).
 BASELINE = "FRPO [per-state+base]"
+#: The rule that picks the default (the module docstring), fixed before the rows came: the study's env and the
+#: confirming one, the least P(variant > base) on each, and the number of seeds each comparison needs.
+STUDY_ENV, CONFIRM_ENV = "Hopper-v5", "Walker2d-v5"
+MIN_P = {STUDY_ENV: 2 / 3, CONFIRM_ENV: 1 / 2}
+SEEDS = 3
 
 
 def setting(name: str) -> tuple[dict, str]:
@@ -73,6 +92,112 @@ def study_specs(env_id: str, seeds: list[int], variants: list[str]) -> list:
     return specs
 
 
+def label_of(variant: str) -> str:
+    """The learner's name in the aggregates of the study's variant ``variant``."""
+    return f"FRPO [per-state+{variant}]"
+
+
+def pick_default(
+    iqm: dict[str, float], p_study: dict[str, float], p_confirm: dict[str, float], variants: list[str]
+) -> tuple[str | None, dict[str, str]]:
+    """
+    The study's rule on its aggregates: a variant replaces the base when on the study's env (Hopper-v5) its IQM is
+    above the base's and P(variant > base) ≥ 2/3, and on the confirming env (Walker2d-v5) P(variant > base) ≥ 1/2;
+    of several, the one with the highest IQM on the study's env.
+
+    :param iqm: variant -> its normalized IQM on the study's env (``"base"`` included), for the variants whose runs
+        there have all finished
+    :param p_study: variant -> P(variant > base) on the study's env
+    :param p_confirm: variant -> P(variant > base) on the confirming env, for the variants run there
+    :param variants: every variant of the study, ``"base"`` included
+    :return: ``(default, reading)``: the variant that is the default (``"base"`` when none passes), or ``None`` while
+        the rows cannot decide yet; and each variant's reading of the rule
+    """
+    reading: dict[str, str] = {}
+    if "base" not in iqm:
+        return None, {v: "waits for the base's runs on the study's env" for v in variants if v != "base"}
+    eps = 1e-9  # P is a share of seed pairs (k/9 with three seeds): 6/9 passes 2/3
+    passed = []
+    for v in variants:
+        if v == "base":
+            continue
+        if v not in iqm or v not in p_study:
+            reading[v] = "waits for its runs on the study's env"
+        elif not iqm[v] > iqm["base"]:
+            reading[v] = f"fails on the study's env: IQM {iqm[v]:.3f} not above the base's {iqm['base']:.3f}"
+        elif p_study[v] < MIN_P[STUDY_ENV] - eps:
+            reading[v] = f"fails on the study's env: P(> base) {p_study[v]:.3f} < {MIN_P[STUDY_ENV]:.3f}"
+        elif v not in p_confirm:
+            passed.append(v)
+            reading[v] = "passes on the study's env; waits for the confirming env"
+        elif p_confirm[v] < MIN_P[CONFIRM_ENV] - eps:
+            reading[v] = f"passes on the study's env, fails on the confirming env: P(> base) {p_confirm[v]:.3f} < 0.5"
+        else:
+            passed.append(v)
+            reading[v] = "passes on both envs"
+    if any(r.startswith("waits") for r in reading.values()):
+        return None, reading  # a variant still running could pass with the highest IQM
+    for v in sorted(passed, key=lambda v: -iqm[v]):
+        if v not in p_confirm:
+            return None, reading  # the best of those passing the study's env decides on the confirming env
+        return v, reading
+    return "base", reading
+
+
+def write_study_summary(
+    csv_path: str,
+    random_path: str,
+    out: str,
+    reps: int = 2000,
+    variants: list[str] | None = None,
+    budget: int = SUITES["mujoco-100k"]["steps"],
+) -> str:
+    """``summary.md`` and the curves in ``out`` from the CSVs alone: per env, the IQM and mean of each variant with
+    their intervals and P(variant > base); the rule's reading over ``variants`` (default: all of ``VARIANTS``);
+    whether each run kept its gains."""
+    variants = list(VARIANTS) if variants is None else variants
+    rows, random_rows = read_rows(csv_path), read_rows(random_path)
+    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
+    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
+    scores = run_scores(rows, budget)
+    lines = [protocol_line(random_returns, envs, reps), ""]
+    iqm, p_by_env = {}, {env_id: {} for env_id in (STUDY_ENV, CONFIRM_ENV)}
+    names = {label_of(v): v for v in VARIANTS}
+    for env_id in envs:
+        per_env = {k: v for k, v in scores.items() if len(v.get(env_id, {})) == SEEDS}
+        matrices = score_matrices(per_env, random_returns, [env_id])
+        if not matrices:
+            continue
+        results = aggregates(matrices, reps=reps, baseline=BASELINE)
+        lines += [f"**{env_id}** (the runs of every variant with {SEEDS} finished seeds):", ""]
+        lines += [*aggregate_lines(matrices, reps, BASELINE, "seeds", results), ""]
+        points, _, improvement = results
+        if env_id == STUDY_ENV:
+            iqm = {names[k]: v[0] for k, v in points.items() if k in names}
+        if env_id in p_by_env:
+            for pair, (p, _) in improvement.items():
+                if pair.split(" > ")[0] in names:
+                    p_by_env[env_id][names[pair.split(" > ")[0]]] = p
+    default, reading = pick_default(iqm, p_by_env[STUDY_ENV], p_by_env[CONFIRM_ENV], variants)
+    lines += [
+        f"The rule (fixed before the rows; benchmarks/stability.py): a variant replaces the base when on {STUDY_ENV} "
+        f"its IQM is above the base's and P(variant > base) ≥ 2/3, and on {CONFIRM_ENV} P(variant > base) ≥ 1/2; "
+        f"of several, the one with the highest {STUDY_ENV} IQM. "
+        + (f"**Its reading: `{default}`**" if default else "**Not decided yet**")
+        + (" (no variant passes: the base stays)." if default == "base" else "."),
+        "",
+        "| variant | the rule |",
+        "|---|---|",
+        *(f"| {v} | {r} |" for v, r in reading.items()),
+    ]
+    lines += swing_lines(rows, scores, envs, random_returns, budget)
+    plot_curves(rows, out)
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "summary.md"), "w") as f:
+        f.write(text)
+    return text
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5")
@@ -80,6 +205,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=["base", "target", "target+mean1e-2", "layernorm"])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--summary-only", action="store_true")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -94,8 +220,7 @@ def main() -> None:
         )
         if any(codes.values()):
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
-    summary = write_summary(csv_path, random_path, args.out, SUITES["mujoco-100k"]["steps"], baseline=BASELINE)
-    print(summary)
+    print(write_study_summary(csv_path, random_path, args.out, reps=args.reps))
 
 
 if __name__ == "__main__":

@@ -229,9 +229,12 @@ def aggregates(
     )
 
 
-def aggregate_lines(matrices: dict[str, np.ndarray], reps: int, baseline: str, runs_label: str) -> list[str]:
-    """Markdown: each learner's IQM and mean with their intervals (a table), then each P(X > baseline)."""
-    points, intervals, improvement = aggregates(matrices, reps=reps, baseline=baseline)
+def aggregate_lines(
+    matrices: dict[str, np.ndarray], reps: int, baseline: str, runs_label: str, results: tuple | None = None
+) -> list[str]:
+    """Markdown: each learner's IQM and mean with their intervals (a table), then each P(X > baseline); ``results``:
+    what :func:`aggregates` returned for these matrices, if already computed."""
+    points, intervals, improvement = results or aggregates(matrices, reps=reps, baseline=baseline)
     lines = [f"| learner | {runs_label} | IQM (95% CI) | mean (95% CI) |", "|---|---|---|---|"]
     for learner in sorted(matrices):
         (iqm, mean), (iqm_ci, mean_ci) = points[learner], intervals[learner]
@@ -244,28 +247,22 @@ def aggregate_lines(matrices: dict[str, np.ndarray], reps: int, baseline: str, r
     return lines
 
 
-def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000, baseline: str = "SAC") -> str:
-    """``summary.md`` and the plots in ``out``, from the CSVs alone; returns the Markdown."""
-    rows, random_rows = read_rows(csv_path), read_rows(random_path)
-    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
-    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
-    scores = run_scores(rows, budget)
-    matrices = score_matrices(scores, random_returns, envs)
-    lines = [
+def protocol_line(random_returns: dict[str, float], envs: list[str], reps: int) -> str:
+    """The summary's first paragraph: how a run is scored and normalized, and the intervals."""
+    return (
         f"Each run's score is the mean of its last {LAST_N} evaluations; per env it is normalized as (score − random) "
         "/ (the RL Zoo's SAC at 1M steps − random), with the zoo's SAC at 1M (Hopper 2326, Walker2d 3863, "
         "HalfCheetah 9536, Ant 4616; rl-baselines3-zoo's benchmark, REFERENCES.md) and a random policy's return "
         f"measured here ({', '.join(f'{e} {random_returns[e]:.0f}' for e in envs)}). Intervals: rliable's "
-        f"stratified bootstrap, 95%, {reps} resamples. Envs: {', '.join(envs)}.",
-        "",
-    ]
-    if matrices:
-        lines += aggregate_lines(matrices, reps, baseline, "runs per env")
-        plot_profiles(matrices, os.path.join(out, "performance_profile.png"))
-    else:
-        lines.append("No learner has finished runs on every env yet: no aggregate.")
+        f"stratified bootstrap, 95%, {reps} resamples. Envs: {', '.join(envs)}."
+    )
+
+
+def swing_lines(rows: list[dict], scores: dict, envs: list[str], random_returns: dict[str, float], budget: int) -> list[str]:
+    """Markdown: per env and learner, each finished seed's score, their mean ± std, and whether the runs kept their
+    gains (the drop from the best evaluation to the last-5 mean, the std of the last 5; means over seeds)."""
     swings = run_swings(rows, budget)
-    lines += [
+    lines = [
         "",
         f"Whether a run keeps its gains: the drop from its best evaluation to its last-{LAST_N} mean, and the std of its "
         f"last {LAST_N} evaluations (means over seeds).",
@@ -287,6 +284,23 @@ def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: 
                 f"{values.mean():.0f} ± {values.std():.0f} | {normalized(values.mean(), env_id, random_returns):.3f} | "
                 f"{drop:.0f} | {spread:.0f} |"
             )
+    return lines
+
+
+def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000, baseline: str = "SAC") -> str:
+    """``summary.md`` and the plots in ``out``, from the CSVs alone; returns the Markdown."""
+    rows, random_rows = read_rows(csv_path), read_rows(random_path)
+    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
+    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
+    scores = run_scores(rows, budget)
+    matrices = score_matrices(scores, random_returns, envs)
+    lines = [protocol_line(random_returns, envs, reps), ""]
+    if matrices:
+        lines += aggregate_lines(matrices, reps, baseline, "runs per env")
+        plot_profiles(matrices, os.path.join(out, "performance_profile.png"))
+    else:
+        lines.append("No learner has finished runs on every env yet: no aggregate.")
+    lines += swing_lines(rows, scores, envs, random_returns, budget)
     plot_curves(rows, out)
     text = "\n".join(lines) + "\n"
     with open(os.path.join(out, "summary.md"), "w") as f:

@@ -144,3 +144,62 @@ def test_a_suite_setting_is_the_study_s_run_and_its_finished_rows_are_adopted_on
     assert len(read_rows(str(suite / "diagnostics.csv"))) == 20
     (other,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [2], kwargs, label)
     assert not adopt_rows(other, pairs)  # seed 2 never ran in the study: it runs
+
+
+def test_the_study_s_rule_picks_the_best_variant_that_passes_both_envs():
+    from stability import pick_default
+
+    variants = ["base", "a", "b", "c"]
+    iqm = {"base": 0.20, "a": 0.25, "b": 0.30, "c": 0.10}
+    p_hopper = {"a": 6 / 9, "b": 5 / 9, "c": 1.0}  # a: exactly 2/3 passes; b: above in IQM, not in P; c: below in IQM
+    default, reading = pick_default(iqm, p_hopper, {"a": 0.5}, variants)
+    assert default == "a" and reading["a"] == "passes on both envs"
+    assert reading["b"].startswith("fails on the study's env: P(> base) 0.556")
+    assert reading["c"].startswith("fails on the study's env: IQM 0.100 not above the base's 0.200")
+    # the confirming env not run yet for the best passer: undecided; failing there: the base stays
+    assert pick_default(iqm, p_hopper, {}, variants)[0] is None
+    default, reading = pick_default(iqm, p_hopper, {"a": 4 / 9}, variants)
+    assert default == "base" and "fails on the confirming env" in reading["a"]
+    # a variant whose runs are still going could pass with a higher IQM: undecided
+    assert pick_default({k: v for k, v in iqm.items() if k != "b"}, p_hopper, {"a": 0.5}, variants)[0] is None
+    # of two passers, the higher IQM; it decides even while the lower one has no confirming rows
+    iqm2, p2 = {"base": 0.2, "a": 0.25, "b": 0.3}, {"a": 1.0, "b": 1.0}
+    assert pick_default(iqm2, p2, {"b": 0.5}, ["base", "a", "b"])[0] == "b"
+    assert pick_default(iqm2, p2, {"b": 0.0, "a": 0.6}, ["base", "a", "b"])[0] == "a"
+
+
+def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
+    from stability import write_study_summary
+
+    random_path, csv_path = str(tmp_path / "random.csv"), str(tmp_path / "learning.csv")
+    with open(random_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=RANDOM_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(dict(commit="c", env=e, episodes=10, mean_return=r, std_return=0) for e, r in RANDOM.items())
+    levels = {  # (variant, env) -> each seed's normalized score
+        ("base", "Hopper-v5"): [0.1, 0.2, 0.3],
+        ("target", "Hopper-v5"): [0.15, 0.25, 0.35],  # above in IQM, P = 6/9
+        ("layernorm", "Hopper-v5"): [0.5, 0.05, 0.06],  # above in IQM, P = 3/9
+        ("base", "Walker2d-v5"): [0.1, 0.2, 0.3],
+        ("target", "Walker2d-v5"): [0.1, 0.2, 0.3],  # the same: P = 1/2
+    }
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for (variant, env_id), per_seed in levels.items():
+            for seed, level in enumerate(per_seed):
+                value = RANDOM[env_id] + level * (ZOO_SAC_1M[env_id] - RANDOM[env_id])
+                for step in range(10, 101, 10):
+                    writer.writerow(
+                        dict(commit="c", algo="frpo", divergence="pearson", variant=f"per-state+{variant}", env=env_id,
+                             seed=seed, step=step, mean_return=value, std_return=0, wall_s=0)
+                    )  # fmt: skip
+    text = write_study_summary(
+        csv_path, random_path, str(tmp_path), reps=50, variants=["base", "target", "layernorm"], budget=100
+    )
+    assert "**Its reading: `target`**" in text
+    assert "| target | passes on both envs |" in text and "| layernorm | fails on the study's env: P(> base) 0.333" in text
+    assert "P(FRPO [per-state+target] > FRPO [per-state+base]) = **0.667**" in text
+    assert text.index("**Hopper-v5**") < text.index("**Walker2d-v5**")
+    text = write_study_summary(csv_path, random_path, str(tmp_path), reps=50, budget=100)  # every variant of the study
+    assert "**Not decided yet**" in text and "| polyak | waits for its runs on the study's env |" in text
