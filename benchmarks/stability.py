@@ -36,20 +36,18 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from runner import read_rows, run_all  # noqa: E402
+from runner import run_all  # noqa: E402
 from suite import (  # noqa: E402
     PER_STATE_BASE,
     SUITES,
-    ZOO_SAC_1M,
     aggregate_lines,
     aggregates,
+    finish_summary,
     measure_random,
-    plot_curves,
     protocol_line,
-    run_scores,
     score_matrices,
     suite_specs,
-    swing_lines,
+    summary_inputs,
 )
 
 OUT = os.path.join("docs", "results", "stability")
@@ -156,10 +154,7 @@ def write_study_summary(
     their intervals and P(variant > base); the rule's reading over ``variants`` (default: all of ``VARIANTS``);
     whether each run kept its gains."""
     variants = list(VARIANTS) if variants is None else variants
-    rows, random_rows = read_rows(csv_path), read_rows(random_path)
-    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
-    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
-    scores = run_scores(rows, budget)
+    rows, random_returns, envs, scores = summary_inputs(csv_path, random_path, budget)
     lines = [protocol_line(random_returns, envs, reps), ""]
     iqm, p_by_env = {}, {env_id: {} for env_id in (STUDY_ENV, CONFIRM_ENV)}
     names = {label_of(v): v for v in VARIANTS}
@@ -190,12 +185,7 @@ def write_study_summary(
         "|---|---|",
         *(f"| {v} | {r} |" for v, r in reading.items()),
     ]
-    lines += swing_lines(rows, scores, envs, random_returns, budget)
-    plot_curves(rows, out)
-    text = "\n".join(lines) + "\n"
-    with open(os.path.join(out, "summary.md"), "w") as f:
-        f.write(text)
-    return text
+    return finish_summary(lines, rows, scores, envs, random_returns, budget, out)
 
 
 def main() -> None:

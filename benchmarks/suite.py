@@ -289,10 +289,7 @@ def swing_lines(rows: list[dict], scores: dict, envs: list[str], random_returns:
 
 def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: int = 2000, baseline: str = "SAC") -> str:
     """``summary.md`` and the plots in ``out``, from the CSVs alone; returns the Markdown."""
-    rows, random_rows = read_rows(csv_path), read_rows(random_path)
-    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
-    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
-    scores = run_scores(rows, budget)
+    rows, random_returns, envs, scores = summary_inputs(csv_path, random_path, budget)
     matrices = score_matrices(scores, random_returns, envs)
     lines = [protocol_line(random_returns, envs, reps), ""]
     if matrices:
@@ -300,7 +297,23 @@ def write_summary(csv_path: str, random_path: str, out: str, budget: int, reps: 
         plot_profiles(matrices, os.path.join(out, "performance_profile.png"))
     else:
         lines.append("No learner has finished runs on every env yet: no aggregate.")
-    lines += swing_lines(rows, scores, envs, random_returns, budget)
+    return finish_summary(lines, rows, scores, envs, random_returns, budget, out)
+
+
+def summary_inputs(csv_path: str, random_path: str, budget: int) -> tuple[list[dict], dict[str, float], list[str], dict]:
+    """The rows, each env's random return, the envs with both (in the suite's order) and the finished runs' scores."""
+    rows, random_rows = read_rows(csv_path), read_rows(random_path)
+    random_returns = {r["env"]: float(r["mean_return"]) for r in random_rows}
+    envs = [e for e in ZOO_SAC_1M if e in {r["env"] for r in rows} and e in random_returns]
+    return rows, random_returns, envs, run_scores(rows, budget)
+
+
+def finish_summary(
+    lines: list[str], rows: list[dict], scores: dict, envs: list[str], random_returns: dict[str, float], budget: int, out: str
+) -> str:
+    """``lines`` and the per-run table of :func:`swing_lines` written to ``out``/summary.md, with the curves; returns
+    the Markdown."""
+    lines = [*lines, *swing_lines(rows, scores, envs, random_returns, budget)]
     plot_curves(rows, out)
     text = "\n".join(lines) + "\n"
     with open(os.path.join(out, "summary.md"), "w") as f:
