@@ -140,7 +140,8 @@ def main() -> None:
     if read_rows(csv_path):
         from paper_table_report import write_report
 
-        write_report(csv_path, diag_path, args.out, budget=args.steps)
+        reference = None if os.path.abspath(args.out) == os.path.abspath(OUT) else os.path.join(OUT, "learning.csv")
+        write_report(csv_path, diag_path, args.out, budget=args.steps, reference_csv=reference)
 
 
 if __name__ == "__main__":

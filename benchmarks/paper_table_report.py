@@ -181,8 +181,21 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
     return written
 
 
-def write_report(csv_path: str, diag_path: str, out: str, budget: int = 1_000_000) -> list[str]:
+def cut_at(rows: list[dict], budget: int) -> list[dict]:
+    """The rows of the longer runs up to ``budget`` steps, their variant named so (an investigation's comparison:
+    the same seeds with the table's settings, scored by their last 5 evaluations up to ``budget``)."""
+    to = f"{budget // 1000}k" if budget % 1000 == 0 else f"{budget} steps"
+    return [{**r, "variant": f"{r.get('variant') or ''}, to {to}"} for r in rows if int(r["step"]) <= budget]
+
+
+def write_report(
+    csv_path: str, diag_path: str, out: str, budget: int = 1_000_000, reference_csv: str | None = None
+) -> list[str]:
+    """``table.md`` and the plots in ``out``; ``reference_csv``: the table's rows, cut at ``budget`` and shown beside
+    (an investigation's runs against the same seeds with the table's settings)."""
     rows, diag = read_rows(csv_path), read_rows(diag_path)
+    if reference_csv and os.path.exists(reference_csv):
+        rows = rows + cut_at(read_rows(reference_csv), budget)
     path = os.path.join(out, "table.md")
     with open(path, "w") as f:
         f.write(table(rows, budget))

@@ -201,6 +201,12 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
     assert "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 40** | 1: 80, 2: 160 | seed 3 at 0k (last 5 so far 40) |" in text
     assert "2862 ± 854" in text and not [line for line in text.splitlines() if line.startswith("#")]
     assert all(os.path.exists(p) for p in written) and len(written) == 4
+    # an investigation's table shows the table's runs cut at its budget beside its own: seed 1 to 50 = mean(10..50)
+    out = tmp_path / "investigation"
+    out.mkdir()
+    write_report(csv_path, diag_path, str(out), budget=50, reference_csv=csv_path)
+    text = (out / "table.md").read_text()
+    assert "| Hopper-v5 | FRPO pearson [paper, to 50 steps] | 3 | **40 ± 14** | 1: 30, 2: 60, 3: 30 |  |" in text
 
 
 def test_the_paper_table_runs_keep_their_ids():
