@@ -13,7 +13,7 @@ Variants (each beside today's defaults, ``base``: the per-state step with bf16):
 - ``polyak``: π̂ as a Polyak average (rate 0.005) instead of a copy.
 
     python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 --variants base target target+mean1e-2 layernorm
-    python benchmarks/stability.py --env Walker2d-v5 --seeds 0 1 2 --variants base WINNER     # the confirmation
+    python benchmarks/stability.py --confirm      # the confirmation: base and the best Hopper-v5 passer on Walker2d-v5
     python benchmarks/stability.py --summary-only
 
 Rows in ``docs/results/stability/`` (``learning.csv``, ``diagnostics.csv``, ``random.csv``); ``summary.md`` is
@@ -97,7 +97,7 @@ def label_of(variant: str) -> str:
 
 def pick_default(
     iqm: dict[str, float], p_study: dict[str, float], p_confirm: dict[str, float], variants: list[str]
-) -> tuple[str | None, dict[str, str]]:
+) -> tuple[str | None, dict[str, str], str | None]:
     """
     The study's rule on its aggregates: a variant replaces the base when on the study's env (Hopper-v5) its IQM is
     above the base's and P(variant > base) ≥ 2/3, and on the confirming env (Walker2d-v5) P(variant > base) ≥ 1/2;
@@ -108,12 +108,13 @@ def pick_default(
     :param p_study: variant -> P(variant > base) on the study's env
     :param p_confirm: variant -> P(variant > base) on the confirming env, for the variants run there
     :param variants: every variant of the study, ``"base"`` included
-    :return: ``(default, reading)``: the variant that is the default (``"base"`` when none passes), or ``None`` while
-        the rows cannot decide yet; and each variant's reading of the rule
+    :return: ``(default, reading, awaiting)``: the variant that is the default (``"base"`` when none passes), or
+        ``None`` while the rows cannot decide yet; each variant's reading of the rule; and the variant whose runs on
+        the confirming env decide next (``None`` unless the study's env has decided all it can)
     """
     reading: dict[str, str] = {}
     if "base" not in iqm:
-        return None, {v: "waits for the base's runs on the study's env" for v in variants if v != "base"}
+        return None, {v: "waits for the base's runs on the study's env" for v in variants if v != "base"}, None
     eps = 1e-9  # P is a share of seed pairs (k/9 with three seeds): 6/9 passes 2/3
     passed = []
     for v in variants:
@@ -134,27 +135,26 @@ def pick_default(
             passed.append(v)
             reading[v] = "passes on both envs"
     if any(r.startswith("waits") for r in reading.values()):
-        return None, reading  # a variant still running could pass with the highest IQM
+        return None, reading, None  # a variant still running could pass with the highest IQM
     for v in sorted(passed, key=lambda v: -iqm[v]):
         if v not in p_confirm:
-            return None, reading  # the best of those passing the study's env decides on the confirming env
-        return v, reading
-    return "base", reading
+            return None, reading, v  # the best of those passing the study's env decides on the confirming env
+        return v, reading, None
+    return "base", reading, None
 
 
-def write_study_summary(
-    csv_path: str,
-    random_path: str,
-    out: str,
-    reps: int = 2000,
-    variants: list[str] | None = None,
-    budget: int = SUITES["mujoco-100k"]["steps"],
-) -> str:
-    """``summary.md`` and the curves in ``out`` from the CSVs alone: per env, the IQM and mean of each variant with
-    their intervals and P(variant > base); the rule's reading over ``variants`` (default: all of ``VARIANTS``);
-    whether each run kept its gains."""
+def read_study(
+    out: str = OUT, reps: int = 2000, variants: list[str] | None = None, budget: int = SUITES["mujoco-100k"]["steps"]
+) -> tuple[str | None, str | None, list[str], tuple]:
+    """
+    The study's rows in ``out`` read by the rule over ``variants`` (default: all of ``VARIANTS``).
+
+    :return: ``(default, awaiting, lines, inputs)``: :func:`pick_default`'s default and awaited variant, the summary's
+        Markdown lines up to the rule's table, and :func:`suite.summary_inputs`' reading of the CSVs
+    """
     variants = list(VARIANTS) if variants is None else variants
-    rows, random_returns, envs, scores = summary_inputs(csv_path, random_path, budget)
+    inputs = summary_inputs(os.path.join(out, "learning.csv"), os.path.join(out, "random.csv"), budget)
+    _, random_returns, envs, scores = inputs
     lines = [protocol_line(random_returns, envs, reps), ""]
     iqm, p_by_env = {}, {env_id: {} for env_id in (STUDY_ENV, CONFIRM_ENV)}
     names = {label_of(v): v for v in VARIANTS}
@@ -173,7 +173,7 @@ def write_study_summary(
             for pair, (p, _) in improvement.items():
                 if pair.split(" > ")[0] in names:
                     p_by_env[env_id][names[pair.split(" > ")[0]]] = p
-    default, reading = pick_default(iqm, p_by_env[STUDY_ENV], p_by_env[CONFIRM_ENV], variants)
+    default, reading, awaiting = pick_default(iqm, p_by_env[STUDY_ENV], p_by_env[CONFIRM_ENV], variants)
     lines += [
         f"The rule (fixed before the rows; benchmarks/stability.py): a variant replaces the base when on {STUDY_ENV} "
         f"its IQM is above the base's and P(variant > base) ≥ 2/3, and on {CONFIRM_ENV} P(variant > base) ≥ 1/2; "
@@ -185,7 +185,25 @@ def write_study_summary(
         "|---|---|",
         *(f"| {v} | {r} |" for v, r in reading.items()),
     ]
+    return default, awaiting, lines, inputs
+
+
+def write_study_summary(
+    out: str = OUT, reps: int = 2000, variants: list[str] | None = None, budget: int = SUITES["mujoco-100k"]["steps"]
+) -> str:
+    """``summary.md`` and the curves in ``out`` from its CSVs alone: per env, the IQM and mean of each variant with
+    their intervals and P(variant > base); the rule's reading; whether each run kept its gains."""
+    _, _, lines, (rows, random_returns, envs, scores) = read_study(out, reps, variants, budget)
     return finish_summary(lines, rows, scores, envs, random_returns, budget, out)
+
+
+def decided_setting(out: str = OUT) -> str:
+    """The variant the rule has made the default (the suite's ``--setting decided``); an error while undecided."""
+    default, awaiting, _, _ = read_study(out, reps=200)  # the rule reads point estimates: few resamples suffice
+    if default is None:
+        wait = f"{awaiting} on {CONFIRM_ENV} (python benchmarks/stability.py --confirm)" if awaiting else "its runs"
+        raise SystemExit(f"the stability study has not decided yet: it waits for {wait}")
+    return default
 
 
 def main() -> None:
@@ -196,21 +214,34 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument(
+        "--confirm",
+        action="store_true",
+        help=f"run what the rule waits for on {CONFIRM_ENV}: the base and the best variant that passed on {STUDY_ENV} "
+        "(replaces --env and --variants; nothing when the rule has decided)",
+    )
     parser.add_argument("--summary-only", action="store_true")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     csv_path, random_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "random.csv")
+    env_id, variants = args.env, args.variants
+    if args.confirm:
+        default, awaiting, _, _ = read_study(args.out, reps=200)
+        if awaiting is None:
+            print(f"the rule waits for nothing on {CONFIRM_ENV}: " + (f"default {default!r}" if default else "undecided"))
+            args.summary_only = True
+        env_id, variants = CONFIRM_ENV, ["base", awaiting]
     if not args.summary_only:
-        measure_random([args.env], random_path)
+        measure_random([env_id], random_path)
         codes = run_all(
-            study_specs(args.env, args.seeds, args.variants),
+            study_specs(env_id, args.seeds, variants),
             csv_path,
             os.path.join(args.out, "diagnostics.csv"),
             jobs=args.jobs,
         )
         if any(codes.values()):
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
-    print(write_study_summary(csv_path, random_path, args.out, reps=args.reps))
+    print(write_study_summary(args.out, reps=args.reps))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ Scores: a run's score is the mean of its last 5 evaluations (the paper's protoco
 stratified-bootstrap 95% intervals, P(FRPO > SAC) with its interval, per-env scores, a performance profile and
 per-env curves (mean and min..max band over seeds).
 
-    python benchmarks/suite.py --suite mujoco-100k --setting WINNER --jobs 2   # runs what is missing, then the summary
+    python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 2  # runs what is missing, then the summary
     python benchmarks/suite.py --summary-only                        # the summary from the CSVs
 """
 
@@ -56,7 +56,7 @@ SUITES = {
 ZOO_TD3 = {"learning_rate": 1e-3, "batch_size": 256, "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1}
 #: The stability study's base (benchmarks/stability.py): the per-state step with the defaults it had before the study,
 #: bf16 (this machine has it natively). Pinned: the runs' ids hash it. The setting the docs recommend online is
-#: sb3_frpo.RECOMMENDED_ONLINE, decided by the study's rows; the suite runs it as ``--setting <the study's winner>``.
+#: sb3_frpo.RECOMMENDED_ONLINE, decided by the study's rows; the suite runs it as ``--setting decided``.
 PER_STATE_BASE = {"policy_actions": "policy", "precision": "bf16"}
 RANDOM_FIELDS = ["commit", "env", "episodes", "mean_return", "std_return"]
 LAST_N = 5
@@ -364,7 +364,8 @@ def main() -> None:
         "--setting",
         default="base",
         help="FRPO's setting: one of the stability study's variants (benchmarks/stability.py), its arguments and "
-        "name from there, its finished study runs adopted instead of run again (default: base)",
+        "name from there, its finished study runs adopted instead of run again, or 'decided': the variant the "
+        "study's rule has made the default (an error while it has not decided; default: base)",
     )
     parser.add_argument("--frpo-kwargs", default=None, help="JSON: FRPO's setting instead of --setting (with --variant)")
     parser.add_argument("--variant", default=None, help="the name in the rows of the --frpo-kwargs setting")
@@ -377,16 +378,18 @@ def main() -> None:
     csv_path, random_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "random.csv")
     cfg = SUITES.get(args.suite) or parser.error(f"unknown suite {args.suite!r}; choose one of {sorted(SUITES)}")
     if not args.summary_only:
-        measure_random(args.envs or cfg["envs"], random_path)
         from stability import OUT as STUDY_OUT
-        from stability import setting
+        from stability import decided_setting, setting
 
         if args.frpo_kwargs is not None:
             if not args.variant:
                 parser.error("--frpo-kwargs needs --variant NAME (the setting's name in the rows)")
             frpo_kwargs, variant = json.loads(args.frpo_kwargs), args.variant
+        elif args.setting == "decided" and "frpo" not in args.learners:
+            frpo_kwargs, variant = {}, ""  # no FRPO run: nothing to decide
         else:
-            frpo_kwargs, variant = setting(args.setting)
+            frpo_kwargs, variant = setting(decided_setting() if args.setting == "decided" else args.setting)
+        measure_random(args.envs or cfg["envs"], random_path)
         specs = suite_specs(args.suite, args.learners, args.envs, args.seeds, frpo_kwargs, variant)
         diag_path = os.path.join(args.out, "diagnostics.csv")
         if args.frpo_kwargs is None:  # the same label for the same arguments: the study's finished runs are ours

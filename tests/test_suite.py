@@ -152,24 +152,25 @@ def test_the_study_s_rule_picks_the_best_variant_that_passes_both_envs():
     variants = ["base", "a", "b", "c"]
     iqm = {"base": 0.20, "a": 0.25, "b": 0.30, "c": 0.10}
     p_hopper = {"a": 6 / 9, "b": 5 / 9, "c": 1.0}  # a: exactly 2/3 passes; b: above in IQM, not in P; c: below in IQM
-    default, reading = pick_default(iqm, p_hopper, {"a": 0.5}, variants)
-    assert default == "a" and reading["a"] == "passes on both envs"
+    default, reading, awaiting = pick_default(iqm, p_hopper, {"a": 0.5}, variants)
+    assert default == "a" and reading["a"] == "passes on both envs" and awaiting is None
     assert reading["b"].startswith("fails on the study's env: P(> base) 0.556")
     assert reading["c"].startswith("fails on the study's env: IQM 0.100 not above the base's 0.200")
     # the confirming env not run yet for the best passer: undecided; failing there: the base stays
-    assert pick_default(iqm, p_hopper, {}, variants)[0] is None
-    default, reading = pick_default(iqm, p_hopper, {"a": 4 / 9}, variants)
+    assert pick_default(iqm, p_hopper, {}, variants)[::2] == (None, "a")
+    default, reading, _ = pick_default(iqm, p_hopper, {"a": 4 / 9}, variants)
     assert default == "base" and "fails on the confirming env" in reading["a"]
     # a variant whose runs are still going could pass with a higher IQM: undecided
-    assert pick_default({k: v for k, v in iqm.items() if k != "b"}, p_hopper, {"a": 0.5}, variants)[0] is None
+    assert pick_default({k: v for k, v in iqm.items() if k != "b"}, p_hopper, {"a": 0.5}, variants)[::2] == (None, None)
     # of two passers, the higher IQM; it decides even while the lower one has no confirming rows
     iqm2, p2 = {"base": 0.2, "a": 0.25, "b": 0.3}, {"a": 1.0, "b": 1.0}
     assert pick_default(iqm2, p2, {"b": 0.5}, ["base", "a", "b"])[0] == "b"
     assert pick_default(iqm2, p2, {"b": 0.0, "a": 0.6}, ["base", "a", "b"])[0] == "a"
+    assert pick_default(iqm2, p2, {"a": 0.6}, ["base", "a", "b"])[::2] == (None, "b")  # b first, though a passed
 
 
 def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
-    from stability import write_study_summary
+    from stability import decided_setting, read_study, write_study_summary
 
     random_path, csv_path = str(tmp_path / "random.csv"), str(tmp_path / "learning.csv")
     with open(random_path, "w", newline="") as f:
@@ -194,12 +195,13 @@ def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
                         dict(commit="c", algo="frpo", divergence="pearson", variant=f"per-state+{variant}", env=env_id,
                              seed=seed, step=step, mean_return=value, std_return=0, wall_s=0)
                     )  # fmt: skip
-    text = write_study_summary(
-        csv_path, random_path, str(tmp_path), reps=50, variants=["base", "target", "layernorm"], budget=100
-    )
+    assert read_study(str(tmp_path), 50, ["base", "target", "layernorm"], 100)[:2] == ("target", None)
+    text = write_study_summary(str(tmp_path), reps=50, variants=["base", "target", "layernorm"], budget=100)
     assert "**Its reading: `target`**" in text
     assert "| target | passes on both envs |" in text and "| layernorm | fails on the study's env: P(> base) 0.333" in text
     assert "P(FRPO [per-state+target] > FRPO [per-state+base]) = **0.667**" in text
     assert text.index("**Hopper-v5**") < text.index("**Walker2d-v5**")
-    text = write_study_summary(csv_path, random_path, str(tmp_path), reps=50, budget=100)  # every variant of the study
+    text = write_study_summary(str(tmp_path), reps=50, budget=100)  # every variant of the study
     assert "**Not decided yet**" in text and "| polyak | waits for its runs on the study's env |" in text
+    with pytest.raises(SystemExit, match="has not decided yet: it waits for its runs"):
+        decided_setting(str(tmp_path))
