@@ -6,7 +6,8 @@ Settings: the RL Zoo entry of ``hyperparams/frpo.yml`` for the env (the paper's 
 Pearson; learning starts 10k, batch 256, learning rate 3e-4), everything else FRPO's default; for speed
 ``compile_update=True`` and ``precision="bf16"`` (both held to the float32 eager step by tests/test_compile.py and
 tests/test_equivalence.py). ``--mode paper`` is Algorithm 1 (``policy_actions="replay"``); ``--mode per-state`` the
-per-state step with the defaults the online suite settles on.
+per-state step with the defaults the online suite settles on (``--per-state-setting decided``: the stability study's
+reading, benchmarks/stability.py).
 
 The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it continues each
 unfinished run from its last checkpoint (every 50k steps, in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
@@ -104,6 +105,16 @@ def specs(
     ]
 
 
+def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[dict, str]:
+    """The per-state step's arguments and the rows' label with the stability study's variant ``name`` (``"decided"``:
+    the one its rule made the default) added; the base adds nothing."""
+    from stability import VARIANTS, decided_setting, setting
+
+    name = decided_setting() if name == "decided" else name
+    setting(name)  # an unknown name is an error naming the study's variants
+    return {**VARIANTS[name], **per_state_kwargs}, "+".join(p for p in (name if name != "base" else "", label) if p)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mode", default="paper", help="'paper' (Algorithm 1) or 'per-state'")
@@ -115,6 +126,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=OUT)
     parser.add_argument("--per-state-kwargs", default="{}", help="JSON: the per-state step's arguments")
+    parser.add_argument(
+        "--per-state-setting",
+        default=None,
+        help="with --mode per-state: a variant of the stability study (benchmarks/stability.py) or 'decided' (the one "
+        "its rule made the default), its arguments added to --per-state-kwargs and its name to the rows' variant",
+    )
     parser.add_argument("--extra-kwargs", default="{}", help="JSON: more arguments, for an investigation (with --label)")
     parser.add_argument("--label", default="", help="appended to the variant's name in the rows")
     parser.add_argument("--table-only", action="store_true")
@@ -123,6 +140,9 @@ def main() -> None:
     if not args.table_only:
         import json
 
+        per_state_kwargs, label = json.loads(args.per_state_kwargs), args.label
+        if args.per_state_setting:
+            per_state_kwargs, label = with_study_setting(args.per_state_setting, per_state_kwargs, label)
         todo = specs(
             args.mode,
             args.env,
@@ -130,9 +150,9 @@ def main() -> None:
             args.steps,
             args.eval_freq,
             args.eval_episodes,
-            json.loads(args.per_state_kwargs),
+            per_state_kwargs,
             json.loads(args.extra_kwargs),
-            args.label,
+            label,
         )
         codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):

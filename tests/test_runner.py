@@ -209,6 +209,18 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
     assert "| Hopper-v5 | FRPO pearson [paper, to 50 steps] | 3 | **40 ± 14** | 1: 30, 2: 60, 3: 30 |  |" in text
 
 
+def test_the_per_state_run_takes_a_setting_of_the_stability_study():
+    from paper_table import specs, with_study_setting
+
+    kwargs, label = with_study_setting("target+mean1e-2", {}, "")
+    (run,) = specs("per-state", "Hopper-v5", [1], 1_000_000, 10_000, 10, kwargs, None, label)
+    assert run.variant == "policy+compile+bf16+target+mean1e-2" and run.kwargs["policy_actions"] == "policy"
+    assert run.kwargs["target_policy_interval"] == 100 and run.kwargs["mean_trust_region"] == 1e-2
+    assert with_study_setting("base", {"n_action_samples": 4}, "n4") == ({"n_action_samples": 4}, "n4")
+    with pytest.raises(SystemExit, match="unknown variant 'nope'"):
+        with_study_setting("nope", {}, "")
+
+
 def test_the_paper_table_runs_keep_their_ids():
     """The 1M-step runs resume by their id: the paper mode's specs must not change under them."""
     from paper_table import specs
