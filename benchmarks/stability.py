@@ -224,23 +224,27 @@ def main() -> None:
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     csv_path, random_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "random.csv")
-    env_id, variants = args.env, args.variants
-    if args.confirm:
-        default, awaiting, _, _ = read_study(args.out, reps=200)
-        if awaiting is None:
-            print(f"the rule waits for nothing on {CONFIRM_ENV}: " + (f"default {default!r}" if default else "undecided"))
-            args.summary_only = True
-        env_id, variants = CONFIRM_ENV, ["base", awaiting]
-    if not args.summary_only:
+
+    def run_batch(env_id: str, variants: list[str]) -> None:
         measure_random([env_id], random_path)
-        codes = run_all(
-            study_specs(env_id, args.seeds, variants),
-            csv_path,
-            os.path.join(args.out, "diagnostics.csv"),
-            jobs=args.jobs,
-        )
+        specs = study_specs(env_id, args.seeds, variants)
+        codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs)
         if any(codes.values()):
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
+
+    if args.confirm:  # the rule's next variant on the confirming env, until it waits for none
+        done: set[str] = set()
+        while True:
+            default, awaiting, _, _ = read_study(args.out, reps=200)
+            if awaiting is None:
+                print(f"the rule waits for nothing on {CONFIRM_ENV}: " + (f"default {default!r}" if default else "undecided"))
+                break
+            if awaiting in done:
+                raise SystemExit(f"{awaiting!r} ran on {CONFIRM_ENV} but the rule needs {SEEDS} seeds (--seeds)")
+            run_batch(CONFIRM_ENV, ["base", awaiting])
+            done.add(awaiting)
+    elif not args.summary_only:
+        run_batch(args.env, args.variants)
     print(write_study_summary(args.out, reps=args.reps))
 
 

@@ -205,3 +205,13 @@ def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
     assert "**Not decided yet**" in text and "| polyak | waits for its runs on the study's env |" in text
     with pytest.raises(SystemExit, match="has not decided yet: it waits for its runs"):
         decided_setting(str(tmp_path))
+    # --confirm runs nothing while variants are still running on the study's env
+    import subprocess
+
+    done = subprocess.run(
+        [sys.executable, os.path.join(BENCH, "stability.py"), "--confirm", "--out", str(tmp_path), "--reps", "50"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "the rule waits for nothing on Walker2d-v5: undecided" in done.stdout
