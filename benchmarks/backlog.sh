@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Every long run still to go, in two lanes of one learning run each (this machine's two cores), in the order the
+# issues need them. Each step is resumable (benchmarks/runner.py: checkpoints outside the repository, finished runs
+# skipped, rows never duplicated), so after a stop the same command continues where the lanes were:
+#
+#     bash benchmarks/backlog.sh            # both lanes in the background, logs in $SB3_FRPO_RUNS/.. (lane1.log, lane2.log)
+#     bash benchmarks/backlog.sh lane1      # one lane in the foreground
+#
+# lane 1: the paper table (issue #23), its investigation, the offline datasets and the offline protocol (issue #26),
+#         then the per-state 1M-step run with the stability study's setting (#23);
+# lane 2: the stability study (issue #24), its confirmation on Walker2d-v5, then the MuJoCo 100k suite.
+# A lane stops at the first step that fails (its log says which); the other goes on.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CACHE="${SB3_FRPO_CACHE:-$HOME/.cache/sb3-frpo}"
+DATA="${SB3_FRPO_DATA:-$CACHE/data/d4rl}"
+INV=docs/results/paper_table_investigation
+
+lane1() {
+    python benchmarks/paper_table.py --mode paper --seeds 1 2 3 --jobs 1
+    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label fixed-std \
+        --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out "$INV" --jobs 1
+    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label adv-none \
+        --extra-kwargs '{"advantage_normalization": "none"}' --out "$INV" --jobs 1
+    # the offline datasets, rebuilt outside the repository: the behaviour run (about 80 minutes; not resumable, as a
+    # resumed SAC run would not give the same data) and the datasets, each skipped once its last file is written
+    [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] ||
+        python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
+            --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
+    [ -f "$CACHE/offline_datasets.md" ] ||
+        python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \
+            --steps 1000000 --behaviour-dir "$CACHE/behaviour" --out "$DATA" --summary "$CACHE/offline_datasets.md"
+    # the same data as the committed rows' when the arrays' checksums (the last column) agree; said, not enforced
+    if diff <(grep -o '`[0-9a-f]\{16\}`' docs/results/offline_datasets.md) \
+            <(grep -o '`[0-9a-f]\{16\}`' "$CACHE/offline_datasets.md") >/dev/null; then
+        echo "offline datasets: the checksums of docs/results/offline_datasets.md"
+    else
+        echo "offline datasets: checksums DIFFER from docs/results/offline_datasets.md (commit $CACHE/offline_datasets.md)"
+    fi
+    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \
+        --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
+    python benchmarks/offline_protocol.py --datasets medium-expert --seeds 1 2 3 --jobs 1 --data-dir "$DATA" \
+        --learners frpo:reverse_kl+layernorm frpo:reverse_kl+cap20 frpo:reverse_kl+auto-margin+cap20
+    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners td3bc --seeds 1 --jobs 1 \
+        --data-dir "$DATA"
+    # needs the stability study's reading (lane 2); an error naming what it waits for until then
+    python benchmarks/paper_table.py --mode per-state --seeds 1 --per-state-setting decided --jobs 1
+}
+
+lane2() {
+    python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 \
+        --variants base target layernorm target+mean1e-2 target+mean5e-2 target+act polyak --jobs 1
+    python benchmarks/stability.py --confirm --jobs 1
+    python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
+}
+
+case "${1:-both}" in
+    lane1) lane1 ;;
+    lane2) lane2 ;;
+    both)
+        mkdir -p "$CACHE"
+        setsid nohup bash "$0" lane1 >>"$CACHE/lane1.log" 2>&1 </dev/null &
+        setsid nohup bash "$0" lane2 >>"$CACHE/lane2.log" 2>&1 </dev/null &
+        echo "lanes started: tail -f $CACHE/lane1.log $CACHE/lane2.log"
+        ;;
+    *) echo "usage: $0 [lane1|lane2|both]; got ${1@Q}" >&2; exit 2 ;;
+esac
