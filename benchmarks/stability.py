@@ -155,7 +155,11 @@ def read_study(
     variants = list(VARIANTS) if variants is None else variants
     inputs = summary_inputs(os.path.join(out, "learning.csv"), os.path.join(out, "random.csv"), budget)
     _, random_returns, envs, scores = inputs
-    lines = [protocol_line(random_returns, envs, reps), ""]
+    lines = [
+        protocol_line(random_returns, envs, reps)
+        + f" With {SEEDS} seeds on one env the IQM trims no run (a quarter of {SEEDS} is under one): it is the mean.",
+        "",
+    ]
     iqm, p_by_env = {}, {env_id: {} for env_id in (STUDY_ENV, CONFIRM_ENV)}
     names = {label_of(v): v for v in VARIANTS}
     for env_id in envs:
