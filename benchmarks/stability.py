@@ -43,6 +43,7 @@ from suite import (  # noqa: E402
     aggregate_lines,
     aggregates,
     finish_summary,
+    learner_label,
     measure_random,
     protocol_line,
     score_matrices,
@@ -63,7 +64,7 @@ VARIANTS: dict[str, dict] = {
 
 
 #: What every variant is compared with (P(variant > base)).
-BASELINE = "FRPO [per-state+base]"
+BASELINE = learner_label("frpo", "", "per-state+base")
 #: The rule that picks the default (the module docstring), fixed before the rows came: the study's env and the
 #: confirming one, the least P(variant > base) on each, and the number of seeds each comparison needs.
 STUDY_ENV, CONFIRM_ENV = "Hopper-v5", "Walker2d-v5"
@@ -91,8 +92,8 @@ def study_specs(env_id: str, seeds: list[int], variants: list[str]) -> list:
 
 
 def label_of(variant: str) -> str:
-    """The learner's name in the aggregates of the study's variant ``variant``."""
-    return f"FRPO [per-state+{variant}]"
+    """The learner's name in the aggregates of the study's variant ``variant`` (its rows' label, :func:`setting`)."""
+    return learner_label("frpo", "", f"per-state+{variant}")
 
 
 def pick_default(
