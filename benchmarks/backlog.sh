@@ -6,9 +6,13 @@
 #     bash benchmarks/backlog.sh            # both lanes in the background, logs in $SB3_FRPO_RUNS/.. (lane1.log, lane2.log)
 #     bash benchmarks/backlog.sh lane1      # one lane in the foreground
 #
-# lane 1: the paper table (issue #23), its investigation, the offline datasets and the offline protocol (issue #26),
-#         then the per-state 1M-step run with the stability study's setting (#23);
-# lane 2: the stability study (issue #24), its confirmation on Walker2d-v5, then the MuJoCo 100k suite.
+# The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
+# twice), so what gates the most (the stability study, then the suite) is run on both cores:
+# lane 1: the paper table (issue #23) and its investigation, then with lane 2 the stability study, its confirmation
+#         and the suite (#24), then the offline datasets and the offline protocol (#26);
+# lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite with lane 1, then the
+#         per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol once lane 1
+#         has built its datasets.
 # A lane stops at the first step that fails (its log says which); the other goes on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,12 +20,29 @@ CACHE="${SB3_FRPO_CACHE:-$HOME/.cache/sb3-frpo}"
 DATA="${SB3_FRPO_DATA:-$CACHE/data/d4rl}"
 INV=docs/results/paper_table_investigation
 
+study() {
+    python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 \
+        --variants base target layernorm target+mean1e-2 target+mean5e-2 target+act polyak --jobs 1
+    python benchmarks/stability.py --confirm --jobs 1
+    python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
+}
+
+offline() {
+    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \
+        --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
+    python benchmarks/offline_protocol.py --datasets medium-expert --seeds 1 2 3 --jobs 1 --data-dir "$DATA" \
+        --learners frpo:reverse_kl+layernorm frpo:reverse_kl+cap20 frpo:reverse_kl+auto-margin+cap20
+    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners td3bc --seeds 1 --jobs 1 \
+        --data-dir "$DATA"
+}
+
 lane1() {
     python benchmarks/paper_table.py --mode paper --seeds 1 2 3 --jobs 1
     python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label fixed-std \
         --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out "$INV" --jobs 1
     python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label adv-none \
         --extra-kwargs '{"advantage_normalization": "none"}' --out "$INV" --jobs 1
+    study
     # the offline datasets, rebuilt outside the repository: the behaviour run (about 80 minutes; not resumable, as a
     # resumed SAC run would not give the same data) and the datasets, each skipped once its last file is written
     [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] ||
@@ -37,21 +58,13 @@ lane1() {
     else
         echo "offline datasets: checksums DIFFER from docs/results/offline_datasets.md (commit $CACHE/offline_datasets.md)"
     fi
-    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \
-        --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
-    python benchmarks/offline_protocol.py --datasets medium-expert --seeds 1 2 3 --jobs 1 --data-dir "$DATA" \
-        --learners frpo:reverse_kl+layernorm frpo:reverse_kl+cap20 frpo:reverse_kl+auto-margin+cap20
-    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners td3bc --seeds 1 --jobs 1 \
-        --data-dir "$DATA"
-    # needs the stability study's reading (lane 2); an error naming what it waits for until then
-    python benchmarks/paper_table.py --mode per-state --seeds 1 --per-state-setting decided --jobs 1
+    offline
 }
 
 lane2() {
-    python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 \
-        --variants base target layernorm target+mean1e-2 target+mean5e-2 target+act polyak --jobs 1
-    python benchmarks/stability.py --confirm --jobs 1
-    python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
+    study
+    python benchmarks/paper_table.py --mode per-state --seeds 1 --per-state-setting decided --jobs 1
+    if [ -f "$CACHE/offline_datasets.md" ]; then offline; else echo "offline protocol: lane 1 builds the datasets first"; fi
 }
 
 case "${1:-both}" in

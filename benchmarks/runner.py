@@ -28,7 +28,10 @@ run. The checkpoint root is ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``.
         --csv rows.csv --diag-csv diag.csv
 
 runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at a time (``paper_table.py``,
-``suite.py``, ``stability.py``).
+``suite.py``, ``stability.py``). The process running a run holds its claim (a lock on ``claim.lock`` in its
+directory, released when the process ends, however it ends); a run claimed by another process is not started again
+but waited for, and continued from its checkpoint if that process stopped short. Two commands given the same runs
+(the two lanes of ``backlog.sh``) thus share them.
 
 An :class:`OfflineRunSpec` is the same for a learner on a fixed dataset (OfflineFRPO, or d3rlpy's IQL and TD3+BC):
 its budget, evaluations and checkpoints count gradient steps, its rows are D4RL normalized scores (``OFFLINE_FIELDS``),
@@ -274,6 +277,36 @@ def locked(path: str) -> Iterator[None]:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+#: The exit code of a run that another process is running (its claim is held): ``run_all`` waits for that process.
+CLAIMED = 75
+CLAIM_FILE = "claim.lock"
+
+
+def claim(run_dir: str) -> int | None:
+    """
+    Claim the run of ``run_dir`` for this process: an exclusive lock on its ``claim.lock``, held as long as the
+    returned descriptor is open (the process's end releases it, a SIGKILL too); ``None`` when another process holds it.
+    Two lanes (or two commands) given the same runs thus share them instead of running one twice.
+    """
+    os.makedirs(run_dir, exist_ok=True)
+    fd = os.open(os.path.join(run_dir, CLAIM_FILE), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def is_claimed(run_dir: str) -> bool:
+    """Whether another process holds the run's claim (:func:`claim`) at this moment."""
+    fd = claim(run_dir)
+    if fd is None:
+        return True
+    os.close(fd)
+    return False
+
+
 def read_rows(path: str) -> list[dict]:
     if not os.path.exists(path):
         return []
@@ -349,13 +382,14 @@ def adopt_rows(spec: RunSpec, pairs: list[tuple[str, str, list[str]]]) -> bool:
     adopted.
     """
     source, target, _ = pairs[0]
-    if not is_finished(spec, source) or any(row_key(r) == spec.key for r in read_rows(target)):
-        return False
-    for from_csv, to_csv, fields in pairs:
-        rows = sorted((r for r in read_rows(from_csv) if row_key(r) == spec.key), key=lambda r: int(r["step"]))
-        for r in rows:
-            if int(r["step"]) <= spec.steps:
-                append_row(to_csv, fields, {k: r.get(k, "") for k in fields}, echo=False)
+    with locked(target + ".adopt"):  # two commands adopting at once: one adopts, the other finds the rows
+        if not is_finished(spec, source) or any(row_key(r) == spec.key for r in read_rows(target)):
+            return False
+        for from_csv, to_csv, fields in pairs:
+            rows = sorted((r for r in read_rows(from_csv) if row_key(r) == spec.key), key=lambda r: int(r["step"]))
+            for r in rows:
+                if int(r["step"]) <= spec.steps:
+                    append_row(to_csv, fields, {k: r.get(k, "") for k in fields}, echo=False)
     return True
 
 
@@ -740,9 +774,17 @@ def run_all(
         if s not in todo:
             print(f"{s.run_id}: finished (its step-{s.budget} row is in {csv_path})", flush=True)
     running: list[tuple[RunSpec, subprocess.Popen, Any]] = []
-    while todo or running:
+    elsewhere: list[RunSpec] = []  # runs another process holds (claim): waited for, taken over if it stops short
+    while todo or running or elsewhere:
         while todo and len(running) < jobs:
             spec = todo.pop(0)
+            if is_claimed(os.path.join(root, spec.run_id)):
+                print(f"{spec.run_id}: running in another process; waiting for it", flush=True)
+                elsewhere.append(spec)
+                continue
+            if is_finished(spec, csv_path):  # finished by another process since the list was made
+                codes[spec.run_id] = 0
+                continue
             os.makedirs(os.path.join(root, spec.run_id), exist_ok=True)
             log = open(os.path.join(root, spec.run_id, "log.txt"), "a")
             cmd = [
@@ -770,8 +812,20 @@ def run_all(
             if proc.poll() is not None:
                 log.close()
                 running.remove(item)
+                if proc.returncode == CLAIMED:  # another process claimed it between the look and the start
+                    print(f"{spec.run_id}: running in another process; waiting for it", flush=True)
+                    elsewhere.append(spec)
+                    continue
                 codes[spec.run_id] = proc.returncode
                 print(f"{spec.run_id}: exit code {proc.returncode}", flush=True)
+        for spec in list(elsewhere):
+            if not is_claimed(os.path.join(root, spec.run_id)):
+                elsewhere.remove(spec)
+                if is_finished(spec, csv_path):
+                    codes[spec.run_id] = 0
+                    print(f"{spec.run_id}: finished in another process", flush=True)
+                else:  # that process stopped before the end: this one continues the run from its checkpoint
+                    todo.insert(0, spec)
     return codes
 
 
@@ -788,6 +842,10 @@ def main() -> None:
     import torch as th
 
     th.set_num_threads(args.threads)
+    held = claim(os.path.join(args.checkpoint_root or default_checkpoint_root(), spec.run_id))
+    if held is None:
+        print(f"{spec.run_id}: running in another process (its {CLAIM_FILE} is held); not started", flush=True)
+        sys.exit(CLAIMED)
     if isinstance(spec, OfflineRunSpec):
         status = run_one_offline(spec, args.csv, args.diag_csv, args.checkpoint_root, args.data_dir)
     else:

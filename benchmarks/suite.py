@@ -37,7 +37,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 from _common import append_csv, git_commit, plot_bands  # noqa: E402
-from runner import DIAG_FIELDS, FIELDS, RunSpec, adopt_rows, read_rows, run_all  # noqa: E402
+from runner import DIAG_FIELDS, FIELDS, RunSpec, adopt_rows, locked, read_rows, run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "suite")
 #: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md): the normalization's 1.0.
@@ -96,35 +96,39 @@ def suite_specs(
 
 def measure_random(envs: list[str], path: str, episodes: int = 10) -> None:
     """A uniformly random policy's return per env (``episodes`` episodes, seeded), unless ``path`` has the env."""
+    for env_id in envs:
+        with locked(path + ".measure"):  # two commands at once: one measures, the other finds its row
+            if env_id not in {r["env"] for r in read_rows(path)}:
+                measure_one_random(env_id, path, episodes)
+
+
+def measure_one_random(env_id: str, path: str, episodes: int) -> None:
+    """:func:`measure_random` of one env: its row appended to ``path``."""
     import gymnasium as gym
 
-    done = {r["env"] for r in read_rows(path)}
-    for env_id in envs:
-        if env_id in done:
-            continue
-        env = gym.make(env_id)
-        env.action_space.seed(0)
-        returns = []
-        for episode in range(episodes):
-            env.reset(seed=episode)
-            total, finished = 0.0, False
-            while not finished:
-                _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
-                total += float(reward)
-                finished = terminated or truncated
-            returns.append(total)
-        append_csv(
-            path,
-            RANDOM_FIELDS,
-            dict(
-                commit=git_commit(),
-                env=env_id,
-                episodes=episodes,
-                mean_return=round(float(np.mean(returns)), 2),
-                std_return=round(float(np.std(returns)), 2),
-            ),
-            echo=True,
-        )
+    env = gym.make(env_id)
+    env.action_space.seed(0)
+    returns = []
+    for episode in range(episodes):
+        env.reset(seed=episode)
+        total, finished = 0.0, False
+        while not finished:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total += float(reward)
+            finished = terminated or truncated
+        returns.append(total)
+    append_csv(
+        path,
+        RANDOM_FIELDS,
+        dict(
+            commit=git_commit(),
+            env=env_id,
+            episodes=episodes,
+            mean_return=round(float(np.mean(returns)), 2),
+            std_return=round(float(np.std(returns)), 2),
+        ),
+        echo=True,
+    )
 
 
 # --- the aggregates ------------------------------------------------------------------------------------------------

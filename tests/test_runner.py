@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -15,7 +16,7 @@ import pytest
 BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
 sys.path.insert(0, BENCH)
 
-from runner import FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_one  # noqa: E402
+from runner import CLAIMED, FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_all, run_one  # noqa: E402
 
 SPEC = RunSpec(
     algo="frpo",
@@ -133,6 +134,56 @@ def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path)
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and again.stdout.strip().endswith("finished")
     assert rows_of(csv_path) == rows
+
+
+def test_a_run_claimed_by_another_process_is_waited_for_not_run_twice(tmp_path, capsys):
+    """
+    While another process holds a run's claim, the run started by hand is refused (exit code ``CLAIMED``) and
+    ``run_all`` waits instead of starting it; once that process ends short of the run's end, ``run_all`` runs it.
+    """
+    csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
+    short = RunSpec(**{**SPEC.__dict__, "steps": 200})
+    run_dir = os.path.join(root, short.run_id)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"import sys; sys.path.insert(0, {BENCH!r}); from runner import claim; "
+            f"fd = claim({run_dir!r}); print(fd is not None, flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout.readline().strip() == "True"
+    by_hand = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(BENCH, "runner.py"),
+            "--spec",
+            short.to_json(),
+            "--csv",
+            csv_path,
+            "--diag-csv",
+            diag_path,
+            "--checkpoint-root",
+            root,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert by_hand.returncode == CLAIMED and "running in another process" in by_hand.stdout, by_hand.stdout
+    assert read_rows(csv_path) == []
+
+    release = threading.Timer(2.0, holder.stdin.close)  # the other process ends (short of the run's end)
+    release.start()
+    codes = run_all([short], csv_path, diag_path, jobs=1, checkpoint_root=root)
+    release.join()
+    holder.wait(timeout=10)
+    assert codes == {short.run_id: 0}
+    assert "running in another process; waiting for it" in capsys.readouterr().out
+    assert [int(r["step"]) for r in read_rows(csv_path)] == [100, 200]
 
 
 def test_a_lost_checkpoint_costs_a_restart_not_a_wrong_row(tmp_path):
