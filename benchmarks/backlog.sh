@@ -32,6 +32,8 @@ offline() {
         --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
     python benchmarks/offline_protocol.py --datasets medium-expert --seeds 1 2 3 --jobs 1 --data-dir "$DATA" \
         --learners frpo:reverse_kl+layernorm frpo:reverse_kl+cap20 frpo:reverse_kl+auto-margin+cap20
+    # the defaults' rule: the best variant that passed on medium-expert, on medium (nothing if none passed)
+    python benchmarks/offline_protocol.py --confirm --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
     python benchmarks/offline_protocol.py --datasets medium medium-expert --learners td3bc --seeds 1 --jobs 1 \
         --data-dir "$DATA"
 }

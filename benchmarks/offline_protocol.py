@@ -13,10 +13,12 @@ the data dir ``--data-dir``, ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl
     python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \\
         --seeds 1 2 3 --jobs 2
     python benchmarks/offline_protocol.py --datasets medium-expert --learners frpo:reverse_kl+layernorm --seeds 1 2 3
+    python benchmarks/offline_protocol.py --confirm   # the defaults' rule: its best medium-expert passer on medium
     python benchmarks/offline_protocol.py --summary-only
 
 Rows in ``docs/results/offline_protocol/`` (``learning.csv``, ``diagnostics.csv``); ``summary.md`` and the curves are
-written from them.
+written from them, with the reading of the rule that picks OfflineFRPO's defaults among the variants (``RULE_*``,
+fixed before the rows came).
 """
 
 from __future__ import annotations
@@ -52,6 +54,15 @@ PAPER_TABLE3 = {
     "medium-replay": {"IQL (KL)": "64.4 ± 7.2", "reverse KL": "87.9 ± 7.4", "Pearson": "55.3 ± 6.4"},
 }
 D3RLPY_NAMES = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
+#: The rule that picks OfflineFRPO's defaults among ``VARIANTS`` (fixed before the rows came; the online study's
+#: rule, benchmarks/stability.py's ``pick_default``, on two datasets): a variant replaces the defaults of the
+#: divergence it was measured with (reverse KL) when on medium-expert, the dataset of the late fall, the IQM of its
+#: seeds' last-10 means is above the defaults' and P(variant > defaults) ≥ 2/3, and on medium, where the defaults do
+#: not fall, P(variant > defaults) ≥ 1/2 (``--confirm`` runs it there); of several, the highest IQM on medium-expert.
+RULE_DIVERGENCE = "reverse_kl"
+STUDY_DATASET, CONFIRM_DATASET = "medium-expert", "medium"
+RULE_MIN_P = (2 / 3, 1 / 2)
+RULE_SEEDS = 3
 
 
 def parse_learner(learner: str) -> tuple[str, str, str, dict]:
@@ -135,6 +146,58 @@ def score_matrices(scores: dict, tasks: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
+def read_defaults_rule(
+    rows: list[dict], env_id: str = "Hopper-v5", budget: int = 100_000, reps: int = 2000
+) -> tuple[str | None, dict[str, str], str | None]:
+    """
+    The defaults' rule (``RULE_*``) on the rows: ``(default, reading, awaiting)`` of ``stability.pick_default``, the
+    variants named as in ``VARIANTS`` (``"base"``: OfflineFRPO's defaults), each compared on the runs of a dataset
+    whose ``RULE_SEEDS`` seeds have all finished.
+    """
+    from stability import pick_default
+    from suite import aggregates
+
+    base = f"OfflineFRPO {RULE_DIVERGENCE}"
+    names = {base: "base", **{f"{base} +{v}": v for v in VARIANTS}}
+    scores = run_scores(rows, budget)
+    iqm: dict[str, float] = {}
+    p: dict[str, dict[str, float]] = {STUDY_DATASET: {}, CONFIRM_DATASET: {}}
+    for kind in (STUDY_DATASET, CONFIRM_DATASET):
+        task = f"{env_id} {kind}"
+        finished = {k: {task: v[task]} for k, v in scores.items() if k in names and len(v.get(task, {})) == RULE_SEEDS}
+        matrices = score_matrices(finished, [task])
+        if base not in matrices:
+            continue
+        points, _, improvement = aggregates(matrices, reps=reps, baseline=base)
+        if kind == STUDY_DATASET:
+            iqm = {names[k]: v[0] for k, v in points.items()}
+        for pair, (value, _) in improvement.items():
+            p[kind][names[pair.split(" > ")[0]]] = value
+    return pick_default(
+        iqm, p[STUDY_DATASET], p[CONFIRM_DATASET], ["base", *VARIANTS], (STUDY_DATASET, CONFIRM_DATASET), RULE_MIN_P
+    )
+
+
+def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[str]:
+    """The summary's section on the defaults' rule: its statement, its reading and each variant's."""
+    default, reading, awaiting = read_defaults_rule(rows, env_id, budget, reps)
+    verdict = {None: "**Not decided yet**", "base": "**Its reading: the defaults stay** (no variant passes)"}.get(
+        default, f"**Its reading: `{default}`**"
+    )
+    return [
+        "",
+        f"OfflineFRPO's defaults (the rule, fixed before the rows; benchmarks/offline_protocol.py): a variant replaces "
+        f"the {RULE_DIVERGENCE} defaults when on {STUDY_DATASET} its IQM is above the defaults' and P(variant > "
+        f"defaults) ≥ 2/3, and on {CONFIRM_DATASET} P(variant > defaults) ≥ 1/2; of several, the one with the highest "
+        f"{STUDY_DATASET} IQM ({RULE_SEEDS} seeds each; the IQM of 3 seeds is their mean). {verdict}"
+        + (f"; it waits for `{awaiting}` on {CONFIRM_DATASET} (`--confirm`)." if awaiting else "."),
+        "",
+        "| variant | the rule |",
+        "|---|---|",
+        *(f"| {v} | {r} |" for v, r in reading.items()),
+    ]
+
+
 def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 2000, baseline: str = "d3rlpy IQL") -> str:
     """``summary.md`` and the curves in ``out``, from the CSV alone; returns the Markdown."""
     sys.path.insert(0, HERE)
@@ -194,6 +257,9 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
             lines += ["", "Per dataset:", "", *per_task]
     else:
         lines += ["", "No learner has finished runs on every dataset yet: no aggregate."]
+    envs = sorted({r["env"] for r in rows})
+    if len(envs) == 1:
+        lines += rule_lines(rows, envs[0], budget, reps)
     plot_curves(rows, out)
     text = "\n".join(lines) + "\n"
     with open(os.path.join(out, "summary.md"), "w") as f:
@@ -226,15 +292,36 @@ def main() -> None:
     parser.add_argument("--data-dir", default=None, help="where <env>-<dataset>.hdf5 lie")
     parser.add_argument("--out", default=OUT)
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument(
+        "--confirm",
+        action="store_true",
+        help=f"run what the defaults' rule waits for on {CONFIRM_DATASET}: the best variant that passed on "
+        f"{STUDY_DATASET} (replaces --datasets and --learners; nothing when the rule has decided)",
+    )
     parser.add_argument("--summary-only", action="store_true")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     csv_path = os.path.join(args.out, "learning.csv")
-    if not args.summary_only:
-        specs = protocol_specs(args.env, args.datasets, args.learners, args.seeds, args.gradient_steps)
+
+    def run_batch(datasets: list[str], learners: list[str]) -> None:
+        specs = protocol_specs(args.env, datasets, learners, args.seeds, args.gradient_steps)
         codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs, data_dir=args.data_dir)
         if any(codes.values()):
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
+
+    if args.confirm:  # the rule's next variant on the confirming dataset (with the defaults' runs), until it waits for none
+        done: set[str] = set()
+        while True:
+            default, _, awaiting = read_defaults_rule(read_rows(csv_path), args.env, args.gradient_steps, reps=200)
+            if awaiting is None:
+                print(f"the defaults' rule waits for nothing on {CONFIRM_DATASET}: " + (default or "undecided"))
+                break
+            if awaiting in done:
+                raise SystemExit(f"{awaiting!r} ran on {CONFIRM_DATASET} but the rule needs {RULE_SEEDS} seeds (--seeds)")
+            run_batch([CONFIRM_DATASET], [f"frpo:{RULE_DIVERGENCE}", f"frpo:{RULE_DIVERGENCE}+{awaiting}"])
+            done.add(awaiting)
+    elif not args.summary_only:
+        run_batch(args.datasets, args.learners)
     print(write_summary(csv_path, args.out, args.gradient_steps, reps=args.reps))
 
 

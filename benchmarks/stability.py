@@ -97,12 +97,19 @@ def label_of(variant: str) -> str:
 
 
 def pick_default(
-    iqm: dict[str, float], p_study: dict[str, float], p_confirm: dict[str, float], variants: list[str]
+    iqm: dict[str, float],
+    p_study: dict[str, float],
+    p_confirm: dict[str, float],
+    variants: list[str],
+    where: tuple[str, str] = ("the study's env", "the confirming env"),
+    min_p: tuple[float, float] = (MIN_P[STUDY_ENV], MIN_P[CONFIRM_ENV]),
 ) -> tuple[str | None, dict[str, str], str | None]:
     """
     The study's rule on its aggregates: a variant replaces the base when on the study's env (Hopper-v5) its IQM is
     above the base's and P(variant > base) ≥ 2/3, and on the confirming env (Walker2d-v5) P(variant > base) ≥ 1/2;
-    of several, the one with the highest IQM on the study's env.
+    of several, the one with the highest IQM on the study's env. The offline defaults' rule is the same on two
+    datasets (benchmarks/offline_protocol.py): ``where`` names the two tasks in the reading, ``min_p`` the least
+    P(variant > base) on each.
 
     :param iqm: variant -> its normalized IQM on the study's env (``"base"`` included), for the variants whose runs
         there have all finished
@@ -114,27 +121,28 @@ def pick_default(
         the confirming env decide next (``None`` unless the study's env has decided all it can)
     """
     reading: dict[str, str] = {}
+    (study, confirm), (p_min_study, p_min_confirm) = where, min_p
     if "base" not in iqm:
-        return None, {v: "waits for the base's runs on the study's env" for v in variants if v != "base"}, None
+        return None, {v: f"waits for the base's runs on {study}" for v in variants if v != "base"}, None
     eps = 1e-9  # P is a share of seed pairs (k/9 with three seeds): 6/9 passes 2/3
     passed = []
     for v in variants:
         if v == "base":
             continue
         if v not in iqm or v not in p_study:
-            reading[v] = "waits for its runs on the study's env"
+            reading[v] = f"waits for its runs on {study}"
         elif not iqm[v] > iqm["base"]:
-            reading[v] = f"fails on the study's env: IQM {iqm[v]:.3f} not above the base's {iqm['base']:.3f}"
-        elif p_study[v] < MIN_P[STUDY_ENV] - eps:
-            reading[v] = f"fails on the study's env: P(> base) {p_study[v]:.3f} < {MIN_P[STUDY_ENV]:.3f}"
+            reading[v] = f"fails on {study}: IQM {iqm[v]:.3f} not above the base's {iqm['base']:.3f}"
+        elif p_study[v] < p_min_study - eps:
+            reading[v] = f"fails on {study}: P(> base) {p_study[v]:.3f} < {p_min_study:.3f}"
         elif v not in p_confirm:
             passed.append(v)
-            reading[v] = "passes on the study's env; waits for the confirming env"
-        elif p_confirm[v] < MIN_P[CONFIRM_ENV] - eps:
-            reading[v] = f"passes on the study's env, fails on the confirming env: P(> base) {p_confirm[v]:.3f} < 0.5"
+            reading[v] = f"passes on {study}; waits for {confirm}"
+        elif p_confirm[v] < p_min_confirm - eps:
+            reading[v] = f"passes on {study}, fails on {confirm}: P(> base) {p_confirm[v]:.3f} < {p_min_confirm:.3f}"
         else:
             passed.append(v)
-            reading[v] = "passes on both envs"
+            reading[v] = f"passes on {study} and {confirm}"
     if any(r.startswith("waits") for r in reading.values()):
         return None, reading, None  # a variant still running could pass with the highest IQM
     for v in sorted(passed, key=lambda v: -iqm[v]):

@@ -12,7 +12,7 @@ BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, BENCH)
 
 pytest.importorskip("rliable")
-from offline_protocol import VARIANTS, parse_learner, protocol_specs, write_summary  # noqa: E402
+from offline_protocol import VARIANTS, parse_learner, protocol_specs, read_defaults_rule, write_summary  # noqa: E402
 from runner import OFFLINE_FIELDS  # noqa: E402
 
 
@@ -80,3 +80,46 @@ def test_an_unfinished_run_is_not_scored(tmp_path):
     write_rows(csv_path, {("iql", "-"): 40.0})
     text = write_summary(csv_path, str(tmp_path), budget=200_000, reps=50)  # none reached 200k
     assert "No learner has finished runs on every dataset yet" in text
+
+
+def rule_rows(levels: dict[tuple[str, str], list[float]]) -> list[dict]:
+    """OfflineFRPO reverse KL's rows: ``(variant, dataset) -> each seed's score`` at every evaluation."""
+    return [
+        dict(commit="c", learner="frpo", divergence="reverse_kl", variant=variant, env="Hopper-v5", dataset=kind,
+             seed=seed, gradient_steps=step, normalized_score=level, normalized_std=0, return_mean=1, wall_s=1)
+        for (variant, kind), per_seed in levels.items()
+        for seed, level in zip((1, 2, 3), per_seed, strict=True)
+        for step in range(5_000, 100_001, 5_000)
+    ]  # fmt: skip
+
+
+def test_the_defaults_rule_reads_medium_expert_then_medium(tmp_path):
+    """The rule fixed before the rows: IQM above the defaults' and P ≥ 2/3 on medium-expert, P ≥ 1/2 on medium."""
+    levels = {
+        ("", "medium-expert"): [30.0, 35.0, 40.0],
+        ("layernorm", "medium-expert"): [36.0, 41.0, 46.0],  # IQM 41 > 35, P = 8/9: passes
+        ("cap20", "medium-expert"): [50.0, 20.0, 21.0],  # IQM 30.3: fails
+        ("auto-margin+cap20", "medium-expert"): [90.0, 20.0, 25.0],  # IQM 45 but P = 3/9: fails
+        ("", "medium"): [50.0, 55.0, 60.0],
+    }
+    default, reading, awaiting = read_defaults_rule(rule_rows(levels), reps=50)
+    assert (default, awaiting) == (None, "layernorm")  # the passer waits for medium
+    assert reading["cap20"].startswith("fails on medium-expert: IQM 0.303 not above the base's 0.350")
+    assert reading["auto-margin+cap20"].startswith("fails on medium-expert: P(> base) 0.333")
+    assert read_defaults_rule(rule_rows({**levels, ("layernorm", "medium"): [50.0, 55.0, 60.0]}), reps=50)[0] == "layernorm"
+    assert read_defaults_rule(rule_rows({**levels, ("layernorm", "medium"): [40.0, 45.0, 50.0]}), reps=50)[0] == "base"
+    # a variant not finished on medium-expert: undecided, nothing awaited on medium yet
+    unfinished = [r for r in rule_rows(levels) if not (r["variant"] == "cap20" and r["gradient_steps"] == 100_000)]
+    assert read_defaults_rule(unfinished, reps=50)[::2] == (None, None)
+    text = write_summary_of(tmp_path, rule_rows(levels))
+    assert "**Not decided yet**; it waits for `layernorm` on medium (`--confirm`)." in text
+    assert "| layernorm | passes on medium-expert; waits for medium |" in text
+
+
+def write_summary_of(tmp_path, rows: list[dict]) -> str:
+    csv_path = str(tmp_path / "learning.csv")
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=OFFLINE_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return write_summary(csv_path, str(tmp_path), reps=50)

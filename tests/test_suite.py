@@ -153,7 +153,7 @@ def test_the_study_s_rule_picks_the_best_variant_that_passes_both_envs():
     iqm = {"base": 0.20, "a": 0.25, "b": 0.30, "c": 0.10}
     p_hopper = {"a": 6 / 9, "b": 5 / 9, "c": 1.0}  # a: exactly 2/3 passes; b: above in IQM, not in P; c: below in IQM
     default, reading, awaiting = pick_default(iqm, p_hopper, {"a": 0.5}, variants)
-    assert default == "a" and reading["a"] == "passes on both envs" and awaiting is None
+    assert default == "a" and reading["a"] == "passes on the study's env and the confirming env" and awaiting is None
     assert reading["b"].startswith("fails on the study's env: P(> base) 0.556")
     assert reading["c"].startswith("fails on the study's env: IQM 0.100 not above the base's 0.200")
     # the confirming env not run yet for the best passer: undecided; failing there: the base stays
@@ -198,7 +198,10 @@ def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
     assert read_study(str(tmp_path), 50, ["base", "target", "layernorm"], 100)[:2] == ("target", None)
     text = write_study_summary(str(tmp_path), reps=50, variants=["base", "target", "layernorm"], budget=100)
     assert "**Its reading: `target`**" in text
-    assert "| target | passes on both envs |" in text and "| layernorm | fails on the study's env: P(> base) 0.333" in text
+    assert (
+        "| target | passes on the study's env and the confirming env |" in text
+        and "| layernorm | fails on the study's env: P(> base) 0.333" in text
+    )
     assert "P(FRPO [per-state+target] > FRPO [per-state+base]) = **0.667**" in text
     assert text.index("**Hopper-v5**") < text.index("**Walker2d-v5**")
     text = write_study_summary(str(tmp_path), reps=50, budget=100)  # every variant of the study
