@@ -71,7 +71,11 @@ def suite_specs(
     variant: str,
     divergence: str = "pearson",
 ) -> list[RunSpec]:
-    """The runs of ``suite``: each env, learner and seed (TD3 on the suite's context seeds)."""
+    """
+    The runs of ``suite``: each env, learner and seed (TD3 on the suite's context seeds), in the order they run: seed
+    by seed, every env and learner of a seed before the next seed, the context learner (TD3) last — a suite cut short
+    has whole seeds to aggregate.
+    """
     if suite not in SUITES:
         raise SystemExit(f"unknown suite {suite!r}; choose one of {sorted(SUITES)}")
     cfg = SUITES[suite]
@@ -91,7 +95,8 @@ def suite_specs(
             elif algo != "sac":
                 raise SystemExit(f"unknown learner {algo!r}; choose among frpo, sac, td3")
             specs += [RunSpec(seed=seed, kwargs=kwargs, **base) for seed in run_seeds]
-    return specs
+    env_order, learner_order = {e: i for i, e in enumerate(envs or cfg["envs"])}, {a: i for i, a in enumerate(learners)}
+    return sorted(specs, key=lambda s: (s.algo == "td3", s.seed, env_order[s.env], learner_order[s.algo]))
 
 
 def measure_random(envs: list[str], path: str, episodes: int = 10) -> None:
@@ -185,18 +190,15 @@ def normalized(score: float, env_id: str, random_returns: dict[str, float]) -> f
 
 
 def score_matrices(scores: dict, random_returns: dict[str, float], envs: list[str]) -> dict[str, np.ndarray]:
-    """``learner -> (runs, envs)`` normalized scores (rliable's layout), for learners with the same number of
-    finished seeds on every env (the i-th run of each env is the i-th seed in order)."""
+    """``learner -> (seeds, envs)`` normalized scores (rliable's layout), for each learner the seeds it has finished
+    on every env (a suite still running is aggregated over its whole seeds; ``suite_specs`` runs seed by seed)."""
     out = {}
     for learner, per_env in scores.items():
-        counts = {len(per_env.get(env_id, {})) for env_id in envs}
-        if len(counts) != 1 or 0 in counts:
-            continue
-        seeds = {env_id: sorted(per_env[env_id]) for env_id in envs}  # run i of an env: its i-th seed
-        n_runs = counts.pop()
-        out[learner] = np.array(
-            [[normalized(per_env[env_id][seeds[env_id][i]], env_id, random_returns) for env_id in envs] for i in range(n_runs)]
-        )
+        seeds = sorted(set.intersection(*(set(per_env.get(env_id, {})) for env_id in envs))) if envs else []
+        if seeds:
+            out[learner] = np.array(
+                [[normalized(per_env[env_id][seed], env_id, random_returns) for env_id in envs] for seed in seeds]
+            )
     return out
 
 

@@ -13,7 +13,7 @@ sys.path.insert(0, BENCH)
 
 pytest.importorskip("rliable")  # the tests extra has it; CI runs these
 from runner import FIELDS, read_rows  # noqa: E402
-from suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, suite_specs, write_summary  # noqa: E402
+from suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, score_matrices, suite_specs, write_summary  # noqa: E402
 
 ENVS = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 RANDOM = {"Hopper-v5": 20.0, "Walker2d-v5": 0.0, "HalfCheetah-v5": -300.0}
@@ -73,6 +73,16 @@ def test_unfinished_runs_are_not_scored(tmp_path):
     assert "No learner has finished runs on every env yet" in text
 
 
+def test_a_suite_still_running_is_aggregated_over_its_whole_seeds():
+    """A learner's matrix holds the seeds it has finished on every env, those alone; none: no matrix."""
+    scores = {
+        "FRPO": {"Hopper-v5": {0: 20.0, 1: 20.0, 2: 20.0}, "Walker2d-v5": {0: 0.0, 2: ZOO_SAC_1M["Walker2d-v5"]}},
+        "SAC": {"Hopper-v5": {0: 20.0}},
+    }
+    matrices = score_matrices(scores, RANDOM, ["Hopper-v5", "Walker2d-v5"])
+    assert list(matrices) == ["FRPO"] and matrices["FRPO"].tolist() == [[0.0, 0.0], [0.0, 1.0]]  # seeds 0 and 2
+
+
 def test_the_suite_s_runs_and_the_random_policy(tmp_path):
     specs = suite_specs("mujoco-100k", ["frpo", "sac", "td3"], None, None, {"policy_actions": "policy"}, "recommended")
     assert len(specs) == 3 * (5 + 5 + 2)  # TD3 on two seeds as context
@@ -80,6 +90,13 @@ def test_the_suite_s_runs_and_the_random_policy(tmp_path):
     assert all(s.steps == 100_000 and s.eval_freq == 5_000 and s.eval_episodes == 10 for s in specs)
     assert all(s.kwargs["learning_starts"] == 10_000 for s in specs) and frpo[0].kwargs["policy_actions"] == "policy"
     assert {s.kwargs.get("action_noise_std") for s in specs if s.algo == "td3"} == {0.1}
+    # seed by seed (a suite cut short has whole seeds), TD3 last
+    assert [(s.seed, s.env, s.algo) for s in specs[:3]] == [
+        (0, "Hopper-v5", "frpo"),
+        (0, "Hopper-v5", "sac"),
+        (0, "Walker2d-v5", "frpo"),
+    ]
+    assert [s.seed for s in specs[:30]] == sorted(s.seed for s in specs[:30]) and {s.algo for s in specs[30:]} == {"td3"}
     with pytest.raises(SystemExit, match="unknown suite 'atari'"):
         suite_specs("atari", ["sac"], None, None, {}, "")
     path = str(tmp_path / "random.csv")
