@@ -45,6 +45,15 @@ def kill_when(cmd: list[str], ready, run_dir: str, timeout: float = 240) -> int:
     return load_checkpoint(run_dir)["num_timesteps"]
 
 
+def runner_cmd(spec: RunSpec, csv_path: str, diag_path: str, root: str) -> list[str]:
+    """The command that runs ``spec`` in a process of its own (benchmarks/runner.py)."""
+    return [
+        sys.executable,
+        os.path.join(BENCH, "runner.py"),
+        *("--spec", spec.to_json(), "--csv", csv_path, "--diag-csv", diag_path, "--checkpoint-root", root),
+    ]
+
+
 def rows_of(path: str) -> list[tuple[int, str]]:
     return [(int(r["step"]), r["mean_return"]) for r in read_rows(path)]
 
@@ -102,18 +111,7 @@ def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path)
     the rows past it are measured again, each step appears once, and a finished run is skipped.
     """
     csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
-    cmd = [
-        sys.executable,
-        os.path.join(BENCH, "runner.py"),
-        "--spec",
-        SPEC.to_json(),
-        "--csv",
-        csv_path,
-        "--diag-csv",
-        diag_path,
-        "--checkpoint-root",
-        root,
-    ]
+    cmd = runner_cmd(SPEC, csv_path, diag_path, root)
     run_dir = os.path.join(root, SPEC.run_id)
     # kill once a checkpoint exists and a row past it was written
     ckpt_step = kill_when(cmd, lambda c: bool(c) and any(step > c["num_timesteps"] for step, _ in rows_of(csv_path)), run_dir)
@@ -156,23 +154,7 @@ def test_a_run_claimed_by_another_process_is_waited_for_not_run_twice(tmp_path, 
         text=True,
     )
     assert holder.stdout.readline().strip() == "True"
-    by_hand = subprocess.run(
-        [
-            sys.executable,
-            os.path.join(BENCH, "runner.py"),
-            "--spec",
-            short.to_json(),
-            "--csv",
-            csv_path,
-            "--diag-csv",
-            diag_path,
-            "--checkpoint-root",
-            root,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    by_hand = subprocess.run(runner_cmd(short, csv_path, diag_path, root), capture_output=True, text=True, timeout=120)
     assert by_hand.returncode == CLAIMED and "running in another process" in by_hand.stdout, by_hand.stdout
     assert read_rows(csv_path) == []
 
