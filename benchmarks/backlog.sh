@@ -49,6 +49,10 @@ lane1() {
     # AWR's data loop at the paper's budget, beside the table's own runs (the investigation's best at 300k)
     python benchmarks/paper_table.py --mode paper --seeds 1 --label awr-loop \
         --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000}' --jobs 1
+    # AWR's data loop with AWR's fixed σ (the loop's learned σ fell to 0.11 by 850k), one seed to 300k
+    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label awr-loop+fixed-std \
+        --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000, "policy_kwargs": {"fixed_std": 0.4}}' \
+        --out "$INV" --jobs 1
     study
     # the offline datasets, rebuilt outside the repository: the behaviour run (about 80 minutes; not resumable, as a
     # resumed SAC run would not give the same data) and the datasets, each skipped once its last file is written
