@@ -310,16 +310,14 @@ def main() -> None:
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
 
     if args.confirm:  # the rule's next variant on the confirming dataset (with the defaults' runs), until it waits for none
-        done: set[str] = set()
-        while True:
-            default, _, awaiting = read_defaults_rule(read_rows(csv_path), args.env, args.gradient_steps, reps=200)
-            if awaiting is None:
-                print(f"the defaults' rule waits for nothing on {CONFIRM_DATASET}: " + (default or "undecided"))
-                break
-            if awaiting in done:
-                raise SystemExit(f"{awaiting!r} ran on {CONFIRM_DATASET} but the rule needs {RULE_SEEDS} seeds (--seeds)")
-            run_batch([CONFIRM_DATASET], [f"frpo:{RULE_DIVERGENCE}", f"frpo:{RULE_DIVERGENCE}+{awaiting}"])
-            done.add(awaiting)
+        from stability import confirm_until_decided
+
+        confirm_until_decided(
+            lambda: read_defaults_rule(read_rows(csv_path), args.env, args.gradient_steps, reps=200)[::2],
+            lambda v: run_batch([CONFIRM_DATASET], [f"frpo:{RULE_DIVERGENCE}", f"frpo:{RULE_DIVERGENCE}+{v}"]),
+            CONFIRM_DATASET,
+            RULE_SEEDS,
+        )
     elif not args.summary_only:
         run_batch(args.datasets, args.learners)
     print(write_summary(csv_path, args.out, args.gradient_steps, reps=args.reps))

@@ -32,6 +32,7 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -152,6 +153,26 @@ def pick_default(
     return "base", reading, None
 
 
+def confirm_until_decided(
+    read: Callable[[], tuple[str | None, str | None]], run: Callable[[str], None], where: str, seeds: int
+) -> None:
+    """
+    Run what a rule waits for on its confirming task until it waits for none (the study's ``--confirm``, and the
+    offline defaults' in benchmarks/offline_protocol.py): ``read()`` gives the rule's ``(default, awaiting)`` from
+    the rows, ``run(awaiting)`` runs that variant there; a variant awaited again after its runs is an error.
+    """
+    done: set[str] = set()
+    while True:
+        default, awaiting = read()
+        if awaiting is None:
+            print(f"the rule waits for nothing on {where}: " + (f"default {default!r}" if default else "undecided"))
+            return
+        if awaiting in done:
+            raise SystemExit(f"{awaiting!r} ran on {where} but the rule needs {seeds} seeds (--seeds)")
+        run(awaiting)
+        done.add(awaiting)
+
+
 def read_study(
     out: str = OUT, reps: int = 2000, variants: list[str] | None = None, budget: int = SUITES["mujoco-100k"]["steps"]
 ) -> tuple[str | None, str | None, list[str], tuple]:
@@ -246,16 +267,9 @@ def main() -> None:
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
 
     if args.confirm:  # the rule's next variant on the confirming env, until it waits for none
-        done: set[str] = set()
-        while True:
-            default, awaiting, _, _ = read_study(args.out, reps=200)
-            if awaiting is None:
-                print(f"the rule waits for nothing on {CONFIRM_ENV}: " + (f"default {default!r}" if default else "undecided"))
-                break
-            if awaiting in done:
-                raise SystemExit(f"{awaiting!r} ran on {CONFIRM_ENV} but the rule needs {SEEDS} seeds (--seeds)")
-            run_batch(CONFIRM_ENV, ["base", awaiting])
-            done.add(awaiting)
+        confirm_until_decided(
+            lambda: read_study(args.out, reps=200)[:2], lambda v: run_batch(CONFIRM_ENV, ["base", v]), CONFIRM_ENV, SEEDS
+        )
     elif not args.summary_only:
         run_batch(args.env, args.variants)
     print(write_study_summary(args.out, reps=args.reps))
