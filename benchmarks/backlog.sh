@@ -9,10 +9,11 @@
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
 # twice), so what gates the most (the stability study, then the suite) is run on both cores:
 # lane 1: the paper table (issue #23) and its investigation, then with lane 2 the stability study, its confirmation
-#         and the suite (#24), then the offline datasets and the offline protocol (#26);
-# lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite with lane 1, then the
-#         per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol once lane 1
-#         has built its datasets.
+#         and the suite's FRPO and SAC (#24), then the offline datasets and the offline protocol (#26);
+# lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite's FRPO and SAC with
+#         lane 1, then the per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol
+#         once lane 1 has built its datasets;
+# both, last: the suite's TD3 (context, two seeds).
 # A lane stops at the first step that fails (its log says which); the other goes on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,6 +25,12 @@ study() {
     python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 \
         --variants base target layernorm target+mean1e-2 target+mean5e-2 target+act polyak --jobs 1
     python benchmarks/stability.py --confirm --jobs 1
+    python benchmarks/suite.py --suite mujoco-100k --setting decided --learners frpo sac --jobs 1
+}
+
+# TD3, the suite's context (two seeds), after what the issues' "done when" needs (the suite's FRPO and SAC, the
+# per-state 1M-step run, the offline protocol)
+context() {
     python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
 }
 
@@ -70,12 +77,14 @@ lane1() {
         echo "offline datasets: checksums DIFFER from docs/results/offline_datasets.md (commit $CACHE/offline_datasets.md)"
     fi
     offline
+    context
 }
 
 lane2() {
     study
     python benchmarks/paper_table.py --mode per-state --seeds 1 --per-state-setting decided --jobs 1
     if [ -f "$CACHE/offline_datasets.md" ]; then offline; else echo "offline protocol: lane 1 builds the datasets first"; fi
+    context
 }
 
 case "${1:-both}" in
