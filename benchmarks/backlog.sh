@@ -8,8 +8,9 @@
 #
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
 # twice), so what gates the most (the stability study, then the suite) is run on both cores:
-# lane 1: the paper table (issue #23) and its investigation, then with lane 2 the stability study, its confirmation
-#         and the suite's FRPO and SAC (#24), then the offline datasets and the offline protocol (#26);
+# lane 1: the paper table (issue #23) and its investigation, then the offline datasets (once: the behaviour run is
+#         not resumable, so it goes early in a session), then with lane 2 the stability study, its confirmation and
+#         the suite's FRPO and SAC (#24), then the offline protocol (#26);
 # lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite's FRPO and SAC with
 #         lane 1, then the per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol
 #         once lane 1 has built its datasets;
@@ -32,6 +33,37 @@ study() {
 # per-state 1M-step run, the offline protocol)
 context() {
     python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
+}
+
+# The offline datasets, outside the repository. Their two behaviour checkpoints (medium: SAC at 260k steps, expert:
+# at 300k) are committed in benchmarks/behaviour_policies/ once the behaviour run has made them, so after that a new
+# machine rebuilds medium, expert and medium-expert from them in minutes; only medium-replay needs the run's replay
+# buffer. The behaviour run (about 80 minutes) is not resumable (a resumed SAC run would not give the same data).
+POLICIES=benchmarks/behaviour_policies
+offline_data() {
+    if [ ! -f "$POLICIES/Hopper-v5-sac-seed0-300000.zip" ]; then
+        [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] ||
+            python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
+                --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
+        mkdir -p "$POLICIES"
+        cp "$CACHE"/behaviour/Hopper-v5-sac-seed0-{260000,300000}.zip "$POLICIES/"
+        echo "offline datasets: the behaviour checkpoints are in $POLICIES (commit them)"
+    fi
+    local from="$POLICIES"
+    [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] && from="$CACHE/behaviour"
+    [ -f "$CACHE/offline_datasets.md" ] ||
+        python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \
+            --steps 1000000 --behaviour-dir "$from" --out "$DATA" --summary "$CACHE/offline_datasets.md"
+    # the same data as the committed rows' when each rebuilt dataset's checksum (the last column) is among the
+    # committed ones; said, not enforced
+    local sum
+    for sum in $(grep -o '`[0-9a-f]\{16\}`' "$CACHE/offline_datasets.md"); do
+        if grep -qF "$sum" docs/results/offline_datasets.md; then
+            echo "offline datasets: $sum as in docs/results/offline_datasets.md"
+        else
+            echo "offline datasets: $sum DIFFERS from docs/results/offline_datasets.md (commit $CACHE/offline_datasets.md)"
+        fi
+    done
 }
 
 offline() {
@@ -60,22 +92,8 @@ lane1() {
     python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label awr-loop+fixed-std \
         --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000, "policy_kwargs": {"fixed_std": 0.4}}' \
         --out "$INV" --jobs 1
+    offline_data
     study
-    # the offline datasets, rebuilt outside the repository: the behaviour run (about 80 minutes; not resumable, as a
-    # resumed SAC run would not give the same data) and the datasets, each skipped once its last file is written
-    [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] ||
-        python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
-            --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
-    [ -f "$CACHE/offline_datasets.md" ] ||
-        python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \
-            --steps 1000000 --behaviour-dir "$CACHE/behaviour" --out "$DATA" --summary "$CACHE/offline_datasets.md"
-    # the same data as the committed rows' when the arrays' checksums (the last column) agree; said, not enforced
-    if diff <(grep -o '`[0-9a-f]\{16\}`' docs/results/offline_datasets.md) \
-            <(grep -o '`[0-9a-f]\{16\}`' "$CACHE/offline_datasets.md") >/dev/null; then
-        echo "offline datasets: the checksums of docs/results/offline_datasets.md"
-    else
-        echo "offline datasets: checksums DIFFER from docs/results/offline_datasets.md (commit $CACHE/offline_datasets.md)"
-    fi
     offline
     context
 }

@@ -9,6 +9,13 @@ Build D4RL-style Hopper datasets from the behaviour run of ``benchmarks/behaviou
 - **expert**: ``--steps`` transitions of the checkpoint ``--expert-step`` acting stochastically;
 - **medium-expert**: medium followed by expert.
 
+medium-replay is left out (said in the output) where ``--behaviour-dir`` has no replay buffer: the two checkpoints
+behind docs/results/offline_datasets.md are committed in ``benchmarks/behaviour_policies/`` (the behaviour run's
+buffer, hundreds of MB, is not), so medium, expert and medium-expert are rebuilt from them without the behaviour run:
+
+    python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \\
+        --steps 1000000 --behaviour-dir benchmarks/behaviour_policies
+
 The HDF5 files (``{out}/{env}-{kind}.hdf5``) are not committed; the summary (``--summary``: transitions, episodes,
 returns, normalized returns, a SHA-256 of the arrays) is, so a rebuilt dataset can be checked against it. The command
 behind docs/results/offline_datasets.md:
@@ -73,14 +80,12 @@ def main() -> None:
     checkpoint = lambda step: os.path.join(args.behaviour_dir, f"{args.env}-sac-seed{args.seed}-{step}.zip")  # noqa: E731
     medium = collect(args.env, load_policy(checkpoint(args.medium_step), "sac"), args.steps, seed=1, kind="medium")
     expert = collect(args.env, load_policy(checkpoint(args.expert_step), "sac"), args.steps, seed=2, kind="expert")
-    datasets = {
-        "medium": medium,
-        "medium-replay": replay_prefix(
-            os.path.join(args.behaviour_dir, f"{args.env}-sac-seed{args.seed}-replay.pkl"), args.medium_step, args.env
-        ),
-        "expert": expert,
-        "medium-expert": medium_expert(medium, expert),
-    }
+    datasets = {"medium": medium, "expert": expert, "medium-expert": medium_expert(medium, expert)}
+    replay = os.path.join(args.behaviour_dir, f"{args.env}-sac-seed{args.seed}-replay.pkl")
+    if os.path.exists(replay):
+        datasets["medium-replay"] = replay_prefix(replay, args.medium_step, args.env)
+    else:
+        print(f"medium-replay left out: no replay buffer {replay} (benchmarks/behaviour.py saves it)", flush=True)
     lines = [
         f"Built at commit {commit} by `python benchmarks/offline_datasets.py --env {args.env} --seed {args.seed} "
         f"--medium-step {args.medium_step} --expert-step {args.expert_step} --steps {args.steps}` from the behaviour "
@@ -89,7 +94,7 @@ def main() -> None:
         "| dataset | transitions | episodes | return mean | min | max | normalized mean | SHA-256 of the arrays |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for kind in KINDS:
+    for kind in (k for k in KINDS if k in datasets):
         ds = datasets[kind]
         save_hdf5(ds, os.path.join(args.out, f"{args.env}-{kind}.hdf5"))
         ret = ds.episode_returns()
