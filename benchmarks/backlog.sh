@@ -35,33 +35,37 @@ context() {
     python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
 }
 
-# The offline datasets, outside the repository. Their two behaviour checkpoints (medium: SAC at 260k steps, expert:
-# at 300k) are committed in benchmarks/behaviour_policies/ once the behaviour run has made them, so after that a new
-# machine rebuilds medium, expert and medium-expert from them in minutes; only medium-replay needs the run's replay
-# buffer. The behaviour run (about 80 minutes) is not resumable (a resumed SAC run would not give the same data).
+# The offline datasets, outside the repository, by D4RL's recipe (benchmarks/offline_datasets.py: the expert is the
+# behaviour run's best checkpoint, the medium the earlier one nearest a third of its return). The two checkpoints and
+# the run's rows are kept in benchmarks/behaviour_policies/ (committed), so once they are there a new machine rebuilds
+# medium, expert and medium-expert from them in minutes; only medium-replay needs the run's replay buffer. The
+# behaviour run (80-110 minutes) is not resumable (a resumed SAC run would not give the same data): a stopped one
+# starts again from nothing.
 POLICIES=benchmarks/behaviour_policies
 offline_data() {
-    if [ ! -f "$POLICIES/Hopper-v5-sac-seed0-300000.zip" ]; then
-        [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] ||
-            python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
-                --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
-        mkdir -p "$POLICIES"
-        cp "$CACHE"/behaviour/Hopper-v5-sac-seed0-{260000,300000}.zip "$POLICIES/"
-        echo "offline datasets: the behaviour checkpoints are in $POLICIES (commit them)"
+    local from csv keep=()
+    if [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ]; then
+        from="$CACHE/behaviour" csv="$CACHE/behaviour.csv"
+        [ -f "$POLICIES/behaviour.csv" ] || keep=(--keep-checkpoints "$POLICIES")
+    elif [ -f "$POLICIES/behaviour.csv" ]; then
+        from="$POLICIES" csv="$POLICIES/behaviour.csv"
+    else
+        rm -rf "$CACHE/behaviour" "$CACHE/behaviour.csv"  # what a stopped behaviour run left
+        python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
+            --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
+        from="$CACHE/behaviour" csv="$CACHE/behaviour.csv" keep=(--keep-checkpoints "$POLICIES")
     fi
-    local from="$POLICIES"
-    [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ] && from="$CACHE/behaviour"
     [ -f "$CACHE/offline_datasets.md" ] ||
-        python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \
-            --steps 1000000 --behaviour-dir "$from" --out "$DATA" --summary "$CACHE/offline_datasets.md"
-    # the same data as the committed rows' when each rebuilt dataset's checksum (the last column) is among the
-    # committed ones; said, not enforced
+        python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step auto --expert-step auto \
+            --steps 1000000 --behaviour-dir "$from" --behaviour-csv "$csv" "${keep[@]}" --out "$DATA" \
+            --summary "$CACHE/offline_datasets.md"
+    # the same data as the committed summary's when each dataset's checksum (the last column) is in it; said only
     local sum
     for sum in $(grep -o '`[0-9a-f]\{16\}`' "$CACHE/offline_datasets.md"); do
-        if grep -qF "$sum" docs/results/offline_datasets.md; then
-            echo "offline datasets: $sum as in docs/results/offline_datasets.md"
+        if grep -qF "$sum" docs/results/offline_protocol/datasets.md 2>/dev/null; then
+            echo "offline datasets: $sum as in docs/results/offline_protocol/datasets.md"
         else
-            echo "offline datasets: $sum DIFFERS from docs/results/offline_datasets.md (commit $CACHE/offline_datasets.md)"
+            echo "offline datasets: $sum not in docs/results/offline_protocol/datasets.md (commit $CACHE/offline_datasets.md there)"
         fi
     done
 }

@@ -9,12 +9,15 @@ Build D4RL-style Hopper datasets from the behaviour run of ``benchmarks/behaviou
 - **expert**: ``--steps`` transitions of the checkpoint ``--expert-step`` acting stochastically;
 - **medium-expert**: medium followed by expert.
 
-medium-replay is left out (said in the output) where ``--behaviour-dir`` has no replay buffer: the two checkpoints
-behind docs/results/offline_datasets.md are committed in ``benchmarks/behaviour_policies/`` (the behaviour run's
-buffer, hundreds of MB, is not), so medium, expert and medium-expert are rebuilt from them without the behaviour run:
+``--medium-step auto --expert-step auto`` pick the checkpoints by D4RL's rule from the behaviour run's rows
+(:func:`pick_checkpoints`). medium-replay is left out (said in the output) where ``--behaviour-dir`` has no replay
+buffer. The two checkpoints of the offline protocol's datasets and the behaviour run's rows are committed in
+``benchmarks/behaviour_policies/`` (the run's buffer, hundreds of MB, is not), so medium, expert and medium-expert are
+rebuilt from them without a new behaviour run:
 
-    python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \\
-        --steps 1000000 --behaviour-dir benchmarks/behaviour_policies
+    python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step auto --expert-step auto \\
+        --steps 1000000 --behaviour-dir benchmarks/behaviour_policies \\
+        --behaviour-csv benchmarks/behaviour_policies/behaviour.csv
 
 The HDF5 files (``{out}/{env}-{kind}.hdf5``) are not committed; the summary (``--summary``: transitions, episodes,
 returns, normalized returns, a SHA-256 of the arrays) is, so a rebuilt dataset can be checked against it. The command
@@ -28,9 +31,11 @@ behind docs/results/offline_datasets.md:
 from __future__ import annotations
 
 import argparse
+import csv
 import hashlib
 import os
 import pickle
+import shutil
 
 import numpy as np
 from _common import git_commit
@@ -64,20 +69,71 @@ def replay_prefix(path: str, steps: int, env_id: str) -> Dataset:
     return dataset
 
 
+def pick_checkpoints(rows: list[dict]) -> tuple[int, int]:
+    """
+    D4RL's picks from the behaviour run's checkpoint rows (``benchmarks/behaviour.py``'s CSV, one row per checkpoint
+    with its ``stochastic_return``; D4RL's datasets act stochastically): the **expert** is the checkpoint with the
+    highest return (the latest of equals), the **medium** the earlier checkpoint whose return is closest to a third of
+    the expert's ("trained to approximately 1/3 the performance of the expert", Fu et al., 2020, Sec. 5). Returns
+    ``(medium_step, expert_step)``.
+    """
+    points = sorted((int(r["step"]), float(r["stochastic_return"])) for r in rows)
+    if len(points) < 2:
+        raise ValueError(f"pick_checkpoints needs at least two checkpoint rows, got {len(points)}")
+    expert_step, expert_return = max(points, key=lambda p: (p[1], p[0]))
+    earlier = [p for p in points if p[0] < expert_step]
+    if not earlier:
+        raise ValueError(f"the best checkpoint is the first one (step {expert_step}): no earlier checkpoint for medium")
+    medium_step = min(earlier, key=lambda p: (abs(p[1] - expert_return / 3), -p[0]))[0]
+    return medium_step, expert_step
+
+
+def step_arg(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a checkpoint step must be an integer or 'auto', got {text!r}") from None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--behaviour-dir", default=os.path.join("benchmarks", "models"))
     parser.add_argument("--seed", type=int, default=0, help="seed of the behaviour run")
-    parser.add_argument("--medium-step", type=int, required=True)
-    parser.add_argument("--expert-step", type=int, required=True)
+    parser.add_argument("--medium-step", type=step_arg, required=True, help="a checkpoint's step, or 'auto'")
+    parser.add_argument("--expert-step", type=step_arg, required=True, help="a checkpoint's step, or 'auto'")
+    parser.add_argument(
+        "--behaviour-csv",
+        default=os.path.join("docs", "results", "behaviour.csv"),
+        help="the behaviour run's checkpoint rows, read by the 'auto' picks (pick_checkpoints)",
+    )
+    parser.add_argument(
+        "--keep-checkpoints",
+        default=None,
+        help="a folder to copy the two picked checkpoints and --behaviour-csv to before the build (the folder a later "
+        "build reads with --behaviour-dir and --behaviour-csv instead of a new behaviour run)",
+    )
     parser.add_argument("--steps", type=int, default=1_000_000, help="transitions of medium and of expert")
     parser.add_argument("--out", default=os.path.join("benchmarks", "data", "d4rl"))
     parser.add_argument("--summary", default=os.path.join("docs", "results", "offline_datasets.md"))
     args = parser.parse_args()
+    if "auto" in (args.medium_step, args.expert_step):
+        with open(args.behaviour_csv, newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r["env"] == args.env and int(r["seed"]) == args.seed]
+        medium_auto, expert_auto = pick_checkpoints(rows)
+        args.medium_step = medium_auto if args.medium_step == "auto" else args.medium_step
+        args.expert_step = expert_auto if args.expert_step == "auto" else args.expert_step
+        print(f"checkpoints picked from {args.behaviour_csv}: medium {args.medium_step}, expert {args.expert_step}")
     os.makedirs(args.out, exist_ok=True)
     commit = git_commit()  # the code that runs (read now: the build takes a while)
     checkpoint = lambda step: os.path.join(args.behaviour_dir, f"{args.env}-sac-seed{args.seed}-{step}.zip")  # noqa: E731
+    if args.keep_checkpoints:
+        os.makedirs(args.keep_checkpoints, exist_ok=True)
+        for path in (checkpoint(args.medium_step), checkpoint(args.expert_step), args.behaviour_csv):
+            shutil.copy2(path, os.path.join(args.keep_checkpoints, os.path.basename(path)))
+        print(f"kept the checkpoints {args.medium_step} and {args.expert_step} in {args.keep_checkpoints}", flush=True)
     medium = collect(args.env, load_policy(checkpoint(args.medium_step), "sac"), args.steps, seed=1, kind="medium")
     expert = collect(args.env, load_policy(checkpoint(args.expert_step), "sac"), args.steps, seed=2, kind="expert")
     datasets = {"medium": medium, "expert": expert, "medium-expert": medium_expert(medium, expert)}

@@ -181,6 +181,54 @@ def test_offline_provenance_is_no_markdown_heading(monkeypatch):
     assert markdown_headings("\n".join(lines)) == []
 
 
+def test_offline_datasets_pick_the_checkpoints_by_d4rls_rule(monkeypatch):
+    """The expert is the best checkpoint, the medium the earlier one nearest a third of its return (the old picks)."""
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
+    from offline_datasets import pick_checkpoints
+
+    rows = read_csv(os.path.join(ROOT, "docs", "results", "behaviour.csv"))
+    assert pick_checkpoints(rows) == (260000, 300000)  # the steps behind docs/results/offline_datasets.md
+    returns = {10: 100.0, 20: 1000.0, 30: 340.0, 40: 3000.0, 50: 2900.0}
+    rows = [{"step": str(k), "stochastic_return": str(v)} for k, v in returns.items()]
+    assert pick_checkpoints(rows) == (20, 40)  # |1000 - 1000| = 0 beats |340 - 1000|; 50 comes after the expert
+    with pytest.raises(ValueError, match="step 10"):
+        pick_checkpoints([{"step": "10", "stochastic_return": "9"}, {"step": "20", "stochastic_return": "1"}])
+
+
+def test_offline_datasets_rebuild_from_the_kept_checkpoints(tmp_path):
+    """A build keeps its two checkpoints and rows; a build from them alone gives the same arrays (no replay buffer:
+    medium-replay is left out, said in the output)."""
+    from stable_baselines3 import SAC
+
+    behaviour = tmp_path / "behaviour"
+    behaviour.mkdir()
+    rows = [("1000", "5.0"), ("2000", "20.0"), ("3000", "60.0")]
+    with open(behaviour / "rows.csv", "w") as f:
+        f.write("commit,env,seed,step,deterministic_return,stochastic_return,normalized_stochastic,wall_s\n")
+        for step, ret in rows:
+            f.write(f"x,Hopper-v5,0,{step},{ret},{ret},0,0\n")
+            SAC("MlpPolicy", "Hopper-v5", seed=int(step), policy_kwargs={"net_arch": [8]}).save(
+                behaviour / f"Hopper-v5-sac-seed0-{step}.zip"
+            )
+    common = ["--env", "Hopper-v5", "--seed", "0", "--medium-step", "auto", "--expert-step", "auto", "--steps", "50"]
+    out = run_script(
+        "offline_datasets.py", *common, "--behaviour-dir", str(behaviour), "--behaviour-csv", str(behaviour / "rows.csv"),
+        "--keep-checkpoints", str(tmp_path / "kept"), "--out", str(tmp_path / "a"), "--summary", str(tmp_path / "a.md"),
+    )  # fmt: skip
+    assert "medium 2000, expert 3000" in out and "medium-replay left out" in out
+    assert sorted(os.listdir(tmp_path / "kept")) == [
+        "Hopper-v5-sac-seed0-2000.zip", "Hopper-v5-sac-seed0-3000.zip", "rows.csv"
+    ]  # fmt: skip
+    run_script(
+        "offline_datasets.py", *common, "--behaviour-dir", str(tmp_path / "kept"),
+        "--behaviour-csv", str(tmp_path / "kept" / "rows.csv"), "--out", str(tmp_path / "b"),
+        "--summary", str(tmp_path / "b.md"),
+    )  # fmt: skip
+    table = lambda path: [line for line in open(path) if line.startswith("| ")]  # noqa: E731
+    assert table(tmp_path / "a.md") == table(tmp_path / "b.md")
+    assert [line.split(" | ")[0] for line in table(tmp_path / "a.md")[1:]] == ["| medium", "| expert", "| medium-expert"]
+
+
 def test_offline_refuses_medium_expert_without_an_expert(tmp_path):
     proc = subprocess.run(
         [
