@@ -114,6 +114,12 @@ case "${1:-both}" in
     lane2) lane2 ;;
     both)
         mkdir -p "$CACHE"
+        # which machine ran the rows stamped from this commit on: the CPU changes the floating point (the same seed
+        # takes another trajectory) and the wall times (bf16 is emulated without AVX512-BF16/AMX)
+        [ -f docs/results/machines.csv ] || echo "date,commit,cpu,cores,native_bf16" >docs/results/machines.csv
+        echo "$(date -u +%FT%TZ),$(git rev-parse --short HEAD),$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 |
+            sed 's/^ *//; s/,/ /g'),$(nproc),$(grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo && echo yes || echo no)" \
+            >>docs/results/machines.csv
         setsid nohup bash "$0" lane1 >>"$CACHE/lane1.log" 2>&1 </dev/null &
         setsid nohup bash "$0" lane2 >>"$CACHE/lane2.log" 2>&1 </dev/null &
         echo "lanes started: tail -f $CACHE/lane1.log $CACHE/lane2.log"
