@@ -39,8 +39,7 @@ context() {
 # behaviour run's best checkpoint, the medium the earlier one nearest a third of its return). The two checkpoints and
 # the run's rows are kept in benchmarks/behaviour_policies/ (committed), so once they are there a new machine rebuilds
 # medium, expert and medium-expert from them in minutes; only medium-replay needs the run's replay buffer. The
-# behaviour run (80-110 minutes) is not resumable (a resumed SAC run would not give the same data): a stopped one
-# starts again from nothing.
+# behaviour run (80 minutes on the first machine, about 3 hours on the second) resumes from its last checkpoint.
 POLICIES=benchmarks/behaviour_policies
 offline_data() {
     local from csv keep=()
@@ -50,7 +49,6 @@ offline_data() {
     elif [ -f "$POLICIES/behaviour.csv" ]; then
         from="$POLICIES" csv="$POLICIES/behaviour.csv"
     else
-        rm -rf "$CACHE/behaviour" "$CACHE/behaviour.csv"  # what a stopped behaviour run left
         python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
             --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
         from="$CACHE/behaviour" csv="$CACHE/behaviour.csv" keep=(--keep-checkpoints "$POLICIES")

@@ -9,6 +9,13 @@ checkpoint is appended to ``--csv``. At the end the replay buffer is saved (``..
 (``buffer_size`` = the budget), so its first ``t`` transitions are the training run up to step ``t``.
 ``benchmarks/offline.py --behaviour-dir`` then picks the checkpoints and builds the datasets.
 
+A stopped run resumes: at each checkpoint the replay buffer is saved beside the model (atomically, then a marker
+``{out}/{env}-sac-seed{seed}-resume.json`` naming the step), and the same command, run again, loads the last marked
+checkpoint and its buffer, drops the rows past it from ``--csv`` and trains on from there. The run from then on takes
+other random numbers than an unstopped one would, and starts a new episode, the stored one being ended as SB3 ends an
+episode cut short: a resumed run is one SAC run with a stop in it, not the same run. A finished run (its replay buffer
+saved) is not run again.
+
 The run behind docs/results/offline_datasets.md (one torch thread; about 80 minutes with a second run beside it):
 
     python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0
@@ -17,8 +24,11 @@ The run behind docs/results/offline_datasets.md (one torch thread; about 80 minu
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import os
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -40,20 +50,98 @@ def replay_path(out_dir: str, env_id: str, seed: int) -> str:
     return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-replay.pkl")
 
 
+def resume_path(out_dir: str, env_id: str, seed: int) -> str:
+    return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-resume.json")
+
+
+def partial_replay_path(out_dir: str, env_id: str, seed: int, step: int) -> str:
+    return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-replay-{step}.pkl")
+
+
+def mark_the_stop(buffer: Any) -> None:
+    """
+    A resumed run starts a new episode: its last stored transition ends the episode it was in, as SB3 stores an
+    episode cut short (``done`` and ``timeout``), unless that episode had ended there anyway.
+    """
+    last = (buffer.pos - 1) % buffer.buffer_size
+    if not buffer.dones[last].all():
+        buffer.dones[last] = 1.0
+        if getattr(buffer, "handle_timeout_termination", False):
+            buffer.timeouts[last] = 1.0
+
+
+def save_atomically(save: Any, path: str) -> None:
+    """``save(tmp)`` then rename ``tmp`` to ``path``: a stop leaves the old file or the new one, never half of one."""
+    base, ext = os.path.splitext(path)
+    tmp = f"{base}.tmp{ext}"
+    save(tmp)
+    os.replace(tmp, path)
+
+
+def drop_rows_after(path: str, step: int) -> int:
+    """Remove the rows of ``path`` past ``step`` (what a stopped run wrote after its last marked checkpoint)."""
+    if not os.path.exists(path):
+        return 0
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        fields, rows = list(reader.fieldnames or FIELDS), list(reader)
+    keep = [r for r in rows if int(r["step"]) <= step]
+    if len(keep) != len(rows):
+        save_atomically(lambda tmp: _write_rows(tmp, fields, keep), path)
+    return len(rows) - len(keep)
+
+
+def read_marker(path: str) -> dict | None:
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def write_json(path: str, obj: Any) -> None:
+    with open(path, "w") as f:
+        json.dump(obj, f)
+
+
+def _write_rows(path: str, fields: list[str], rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 class Checkpoints(BaseCallback):
-    def __init__(self, args: argparse.Namespace, commit: str):
+    def __init__(self, args: argparse.Namespace, commit: str, wall_before: float = 0.0, eval_seed: int | None = None):
         super().__init__()
         self.a, self.commit = args, commit
         self.eval_env = Monitor(gym.make(args.env))
-        self.eval_env.reset(seed=20_000 + args.seed)
-        self.start = time.perf_counter()
+        self.eval_env.reset(seed=20_000 + args.seed if eval_seed is None else eval_seed)
+        self.start = time.perf_counter() - wall_before
+        self.pending: dict | None = None  # the checkpoint whose buffer is saved one step later
+
+    def save_resume_point(self) -> None:
+        """
+        The buffer of the checkpoint at step ``t`` (``t`` transitions: SB3 stores step t's transition after the
+        callback of step t, so it is saved at step t + 1), then the marker naming ``t``, then the older buffer removed:
+        the marker always names a checkpoint whose model and buffer are both on disk.
+        """
+        assert self.pending is not None
+        a, step = self.a, self.pending["step"]
+        save_atomically(self.model.save_replay_buffer, partial_replay_path(a.out, a.env, a.seed, step))
+        previous = read_marker(resume_path(a.out, a.env, a.seed))
+        save_atomically(lambda tmp: write_json(tmp, self.pending), resume_path(a.out, a.env, a.seed))
+        if previous is not None and os.path.exists(partial_replay_path(a.out, a.env, a.seed, previous["step"])):
+            os.remove(partial_replay_path(a.out, a.env, a.seed, previous["step"]))
+        self.pending = None
 
     def _on_step(self) -> bool:
+        if self.pending is not None and self.num_timesteps == self.pending["step"] + 1:
+            self.save_resume_point()
         if self.num_timesteps % self.a.checkpoint_freq != 0:
             return True
         from sb3_frpo.datasets import normalized_score
 
-        self.model.save(checkpoint_path(self.a.out, self.a.env, self.a.seed, self.num_timesteps))
+        save_atomically(self.model.save, checkpoint_path(self.a.out, self.a.env, self.a.seed, self.num_timesteps))
         det, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
         sto, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=False)
         row = dict(
@@ -67,6 +155,8 @@ class Checkpoints(BaseCallback):
             wall_s=round(time.perf_counter() - self.start, 1),
         )
         append_csv(self.a.csv, FIELDS, row, echo=True)
+        if self.num_timesteps < self.a.steps:  # the end saves the whole buffer itself
+            self.pending = {"step": self.num_timesteps, "wall_s": row["wall_s"]}
         return True
 
 
@@ -84,10 +174,31 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     os.makedirs(args.out, exist_ok=True)
+    if os.path.exists(replay_path(args.out, args.env, args.seed)):
+        print(f"{replay_path(args.out, args.env, args.seed)} exists: the behaviour run is finished", flush=True)
+        return
     np.random.seed(args.seed)
-    agent = SAC("MlpPolicy", args.env, learning_starts=args.learning_starts, buffer_size=args.steps, seed=args.seed)
-    agent.learn(args.steps, callback=Checkpoints(args, git_commit()))
+    marker = resume_path(args.out, args.env, args.seed)
+    state = read_marker(marker)
+    if state is not None:
+        step = int(state["step"])
+        dropped = drop_rows_after(args.csv, step)
+        print(f"resuming the behaviour run from step {step} (dropped {dropped} rows of {args.csv} past it)", flush=True)
+        agent = SAC.load(checkpoint_path(args.out, args.env, args.seed, step), env=gym.make(args.env))
+        agent.set_random_seed(args.seed + step)  # new random numbers from here on, the same for the same stop
+        agent.load_replay_buffer(partial_replay_path(args.out, args.env, args.seed, step))
+        mark_the_stop(agent.replay_buffer)
+        callback = Checkpoints(args, git_commit(), float(state["wall_s"]), eval_seed=20_000 + args.seed + step)
+        agent.learn(args.steps - step, callback=callback, reset_num_timesteps=False)
+    else:
+        agent = SAC("MlpPolicy", args.env, learning_starts=args.learning_starts, buffer_size=args.steps, seed=args.seed)
+        agent.learn(args.steps, callback=Checkpoints(args, git_commit()))
     agent.save_replay_buffer(replay_path(args.out, args.env, args.seed))
+    state = read_marker(marker)
+    if state is not None:
+        os.remove(marker)
+        if os.path.exists(partial_replay_path(args.out, args.env, args.seed, state["step"])):
+            os.remove(partial_replay_path(args.out, args.env, args.seed, state["step"]))
 
 
 if __name__ == "__main__":

@@ -181,6 +181,38 @@ def test_offline_provenance_is_no_markdown_heading(monkeypatch):
     assert markdown_headings("\n".join(lines)) == []
 
 
+def test_behaviour_run_resumes_after_sigkill(tmp_path):
+    """The behaviour run killed after its first checkpoint continues from it: every checkpoint's row once, the final
+    buffer the whole run in order (never wrapped), the resume files gone; run again, it does nothing."""
+    import pickle
+    import signal
+    import time
+
+    out, rows = tmp_path / "behaviour", tmp_path / "behaviour.csv"
+    args = ["--env", "Hopper-v5", "--steps", "1200", "--checkpoint-freq", "200", "--learning-starts", "100",
+            "--eval-episodes", "1", "--seed", "3", "--out", str(out), "--csv", str(rows)]  # fmt: skip
+    command = [sys.executable, os.path.join(ROOT, "benchmarks", "behaviour.py"), *args]
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    marker = out / "Hopper-v5-sac-seed3-resume.json"
+    deadline = time.time() + 300
+    while not marker.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL, "the run ended before it could be killed"
+    with open(rows, "a") as f:  # a row past the marker, as a run stopped between its row and its marker leaves
+        f.write("x,Hopper-v5,3,999999,0,0,0,0\n")
+    resumed = run_script("behaviour.py", *args)
+    assert "resuming the behaviour run from step" in resumed
+    assert [int(r["step"]) for r in read_csv(str(rows))] == [200, 400, 600, 800, 1000, 1200]
+    with open(out / "Hopper-v5-sac-seed3-replay.pkl", "rb") as f:
+        buffer = pickle.load(f)
+    assert buffer.full and buffer.pos == 0 and buffer.buffer_size == 1200  # all 1200 transitions, none overwritten
+    stop = int(resumed.split("resuming the behaviour run from step ")[1].split()[0])
+    assert buffer.dones[stop - 1].all()  # the episode the stop cut ends at the stop's transition
+    assert not marker.exists() and sorted(p.name for p in out.glob("*.pkl")) == ["Hopper-v5-sac-seed3-replay.pkl"]
+    assert "the behaviour run is finished" in run_script("behaviour.py", *args)
+
+
 def test_offline_datasets_pick_the_checkpoints_by_d4rls_rule(monkeypatch):
     """The expert is the best checkpoint, the medium the earlier one nearest a third of its return (the old picks)."""
     monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
