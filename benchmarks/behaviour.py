@@ -78,14 +78,17 @@ def save_atomically(save: Any, path: str) -> None:
     os.replace(tmp, path)
 
 
-def drop_rows_after(path: str, step: int) -> int:
-    """Remove the rows of ``path`` past ``step`` (what a stopped run wrote after its last marked checkpoint)."""
+def drop_rows_after(path: str, env_id: str, seed: int, step: int) -> int:
+    """
+    Remove the rows of the run (``env_id``, ``seed``) past ``step`` from ``path``: what a stopped run wrote after its
+    last marked checkpoint (``step`` 0: all of a run that left no checkpoint to resume from).
+    """
     if not os.path.exists(path):
         return 0
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         fields, rows = list(reader.fieldnames or FIELDS), list(reader)
-    keep = [r for r in rows if int(r["step"]) <= step]
+    keep = [r for r in rows if (r["env"], int(r["seed"])) != (env_id, seed) or int(r["step"]) <= step]
     if len(keep) != len(rows):
         save_atomically(lambda tmp: _write_rows(tmp, fields, keep), path)
     return len(rows) - len(keep)
@@ -182,7 +185,7 @@ def main() -> None:
     state = read_marker(marker)
     if state is not None:
         step = int(state["step"])
-        dropped = drop_rows_after(args.csv, step)
+        dropped = drop_rows_after(args.csv, args.env, args.seed, step)
         print(f"resuming the behaviour run from step {step} (dropped {dropped} rows of {args.csv} past it)", flush=True)
         agent = SAC.load(checkpoint_path(args.out, args.env, args.seed, step), env=gym.make(args.env))
         agent.set_random_seed(args.seed + step)  # new random numbers from here on, the same for the same stop
@@ -191,6 +194,9 @@ def main() -> None:
         callback = Checkpoints(args, git_commit(), float(state["wall_s"]), eval_seed=20_000 + args.seed + step)
         agent.learn(args.steps - step, callback=callback, reset_num_timesteps=False)
     else:
+        dropped = drop_rows_after(args.csv, args.env, args.seed, 0)
+        if dropped:
+            print(f"a new behaviour run: dropped {dropped} rows of {args.csv} of a run that left no checkpoint", flush=True)
         agent = SAC("MlpPolicy", args.env, learning_starts=args.learning_starts, buffer_size=args.steps, seed=args.seed)
         agent.learn(args.steps, callback=Checkpoints(args, git_commit()))
     agent.save_replay_buffer(replay_path(args.out, args.env, args.seed))

@@ -192,6 +192,9 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
     args = ["--env", "Hopper-v5", "--steps", "1200", "--checkpoint-freq", "200", "--learning-starts", "100",
             "--eval-episodes", "1", "--seed", "3", "--out", str(out), "--csv", str(rows)]  # fmt: skip
     command = [sys.executable, os.path.join(ROOT, "benchmarks", "behaviour.py"), *args]
+    with open(rows, "w") as f:  # a row of another run, and one of a run of this one that left no checkpoint
+        f.write("commit,env,seed,step,deterministic_return,stochastic_return,normalized_stochastic,wall_s\n")
+        f.write("x,Hopper-v5,4,200,0,0,0,0\nx,Hopper-v5,3,200,0,0,0,0\n")
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     marker = out / "Hopper-v5-sac-seed3-resume.json"
     deadline = time.time() + 300
@@ -203,7 +206,10 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
         f.write("x,Hopper-v5,3,999999,0,0,0,0\n")
     resumed = run_script("behaviour.py", *args)
     assert "resuming the behaviour run from step" in resumed
-    assert [int(r["step"]) for r in read_csv(str(rows))] == [200, 400, 600, 800, 1000, 1200]
+    assert [(r["seed"], int(r["step"])) for r in read_csv(str(rows))] == [("4", 200)] + [
+        ("3", step) for step in (200, 400, 600, 800, 1000, 1200)
+    ]
+    assert read_csv(str(rows))[1]["commit"] != "x"
     with open(out / "Hopper-v5-sac-seed3-replay.pkl", "rb") as f:
         buffer = pickle.load(f)
     assert buffer.full and buffer.pos == 0 and buffer.buffer_size == 1200  # all 1200 transitions, none overwritten
