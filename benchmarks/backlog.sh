@@ -8,9 +8,8 @@
 #
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
 # twice), so what gates the most (the stability study, then the suite) is run on both cores:
-# lane 1: the paper table (issue #23) and its investigation, then the offline datasets (once: the behaviour run is
-#         not resumable, so it goes early in a session), then with lane 2 the stability study, its confirmation and
-#         the suite's FRPO and SAC (#24), then the offline protocol (#26);
+# lane 1: the paper table (issue #23) and its investigation, then with lane 2 the stability study, its confirmation
+#         and the suite's FRPO and SAC (#24), then the offline datasets and the offline protocol (#26);
 # lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite's FRPO and SAC with
 #         lane 1, then the per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol
 #         once lane 1 has built its datasets;
@@ -94,8 +93,8 @@ lane1() {
     python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label awr-loop+fixed-std \
         --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000, "policy_kwargs": {"fixed_std": 0.4}}' \
         --out "$INV" --jobs 1
-    offline_data
     study
+    offline_data
     offline
     context
 }
