@@ -24,7 +24,6 @@ The run behind docs/results/offline_datasets.md (one torch thread; about 80 minu
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import time
@@ -34,10 +33,13 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from _common import append_csv, git_commit
+from runner import RowFormat, drop_rows
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
+
+from sb3_frpo.common.checkpoints import atomic_write
 
 FIELDS = ["commit", "env", "seed", "step", "deterministic_return", "stochastic_return", "normalized_stochastic", "wall_s"]
 
@@ -70,12 +72,8 @@ def mark_the_stop(buffer: Any) -> None:
             buffer.timeouts[last] = 1.0
 
 
-def save_atomically(save: Any, path: str) -> None:
-    """``save(tmp)`` then rename ``tmp`` to ``path``: a stop leaves the old file or the new one, never half of one."""
-    base, ext = os.path.splitext(path)
-    tmp = f"{base}.tmp{ext}"
-    save(tmp)
-    os.replace(tmp, path)
+#: How the behaviour rows are keyed for runner.drop_rows: one run per (env, seed), its checkpoints by step.
+ROWS = RowFormat(tuple(FIELDS), (), ("env", "seed"), "step")
 
 
 def drop_rows_after(path: str, env_id: str, seed: int, step: int) -> int:
@@ -83,15 +81,7 @@ def drop_rows_after(path: str, env_id: str, seed: int, step: int) -> int:
     Remove the rows of the run (``env_id``, ``seed``) past ``step`` from ``path``: what a stopped run wrote after its
     last marked checkpoint (``step`` 0: all of a run that left no checkpoint to resume from).
     """
-    if not os.path.exists(path):
-        return 0
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        fields, rows = list(reader.fieldnames or FIELDS), list(reader)
-    keep = [r for r in rows if (r["env"], int(r["seed"])) != (env_id, seed) or int(r["step"]) <= step]
-    if len(keep) != len(rows):
-        save_atomically(lambda tmp: _write_rows(tmp, fields, keep), path)
-    return len(rows) - len(keep)
+    return drop_rows(path, FIELDS, (env_id, str(seed)), step, ROWS)
 
 
 def read_marker(path: str) -> dict | None:
@@ -99,18 +89,6 @@ def read_marker(path: str) -> dict | None:
         return None
     with open(path) as f:
         return json.load(f)
-
-
-def write_json(path: str, obj: Any) -> None:
-    with open(path, "w") as f:
-        json.dump(obj, f)
-
-
-def _write_rows(path: str, fields: list[str], rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 class Checkpoints(BaseCallback):
@@ -130,9 +108,10 @@ class Checkpoints(BaseCallback):
         """
         assert self.pending is not None
         a, step = self.a, self.pending["step"]
-        save_atomically(self.model.save_replay_buffer, partial_replay_path(a.out, a.env, a.seed, step))
+        atomic_write(partial_replay_path(a.out, a.env, a.seed, step), self.model.save_replay_buffer)
         previous = read_marker(resume_path(a.out, a.env, a.seed))
-        save_atomically(lambda tmp: write_json(tmp, self.pending), resume_path(a.out, a.env, a.seed))
+        marker = json.dumps(self.pending).encode()
+        atomic_write(resume_path(a.out, a.env, a.seed), lambda f: f.write(marker))
         if previous is not None and os.path.exists(partial_replay_path(a.out, a.env, a.seed, previous["step"])):
             os.remove(partial_replay_path(a.out, a.env, a.seed, previous["step"]))
         self.pending = None
@@ -144,7 +123,7 @@ class Checkpoints(BaseCallback):
             return True
         from sb3_frpo.datasets import normalized_score
 
-        save_atomically(self.model.save, checkpoint_path(self.a.out, self.a.env, self.a.seed, self.num_timesteps))
+        atomic_write(checkpoint_path(self.a.out, self.a.env, self.a.seed, self.num_timesteps), self.model.save)
         det, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
         sto, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=False)
         row = dict(
