@@ -23,7 +23,9 @@ def test_an_old_model_file_loads_predicts_the_same_and_trains_on(name):
     env = make_vec_env(case["env"], n_envs=1, seed=0) if cls is FRPO else None
     model = cls.load(os.path.join(HERE, name), env=env, device="cpu")
     actions, _ = model.predict(np.array(case["observations"], dtype=np.float32), deterministic=True)
-    np.testing.assert_array_equal(actions, np.array(case["actions"], dtype=actions.dtype))
+    # the same up to float32 rounding: another CPU's kernels (AVX2 against AVX-512) may round one action by an ulp
+    # (1.2e-7 seen), while a changed weight, layer or squashing moves them by orders of magnitude more
+    np.testing.assert_allclose(actions, np.array(case["actions"], dtype=actions.dtype), rtol=1e-6, atol=1e-6)
     assert model.lambda_ == pytest.approx(case["lambda"], abs=0)
     if cls is FRPO:  # and it trains on
         model.learn(100, reset_num_timesteps=False)
