@@ -123,6 +123,8 @@ def test_sb3_test_files_pass_with_frpo_in_sacs_place(sb3_tests):
             "-q",
             "-p",
             "no:cacheprovider",
+            "-n",  # two workers, as this project's own suite (SB3's tests extra has pytest-xdist too)
+            "2",
             f"--junitxml={report}",
             *(f"tests/{f}" for f in SB3_TEST_FILES),
         ],
