@@ -155,8 +155,8 @@ def read_defaults_rule(
     variants named as in ``VARIANTS`` (``"base"``: OfflineFRPO's defaults), each compared on the runs of a dataset
     whose ``RULE_SEEDS`` seeds have all finished.
     """
+    from _suite import aggregates
     from stability import pick_default
-    from suite import aggregates
 
     base = f"OfflineFRPO {RULE_DIVERGENCE}"
     names = {base: "base", **{f"{base} +{v}": v for v in VARIANTS}}
@@ -202,7 +202,7 @@ def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[st
 def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 2000, baseline: str = "d3rlpy IQL") -> str:
     """``summary.md`` and the curves in ``out``, from the CSV alone; returns the Markdown."""
     sys.path.insert(0, HERE)
-    from suite import aggregate_lines, aggregates
+    from _suite import aggregate_lines, aggregates
 
     rows = read_rows(csv_path)
     scores = run_scores(rows, budget)

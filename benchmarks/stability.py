@@ -18,8 +18,8 @@ Variants (each beside today's defaults, ``base``: the per-state step with bf16):
 
 Rows in ``docs/results/stability/`` (``learning.csv``, ``diagnostics.csv``, ``random.csv``); ``summary.md`` is
 written from them (:func:`write_study_summary`): per env the IQM and mean of each variant with their intervals and
-P(variant > base) (benchmarks/suite.py's aggregates), the rule's reading of them (:func:`pick_default`), and whether
-each run kept its gains (the drop from its best evaluation to its last-5 mean, the std of its last 5).
+P(variant > base) (the suite's aggregates, benchmarks/_suite.py), the rule's reading of them (:func:`pick_default`),
+and whether each run kept its gains (the drop from its best evaluation to its last-5 mean, the std of its last 5).
 
 The rule that picks the default, fixed before the rows came: a variant replaces the base when, on Hopper-v5's three
 seeds, its IQM (normalized) is above the base's and P(variant > base) ≥ 2/3, and on Walker2d-v5's three seeds
@@ -37,8 +37,7 @@ from collections.abc import Callable
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from runner import run_all  # noqa: E402
-from suite import (  # noqa: E402
+from _suite import (  # noqa: E402
     PER_STATE_BASE,
     SUITES,
     aggregate_lines,
@@ -51,6 +50,7 @@ from suite import (  # noqa: E402
     suite_specs,
     summary_inputs,
 )
+from runner import run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "stability")
 VARIANTS: dict[str, dict] = {

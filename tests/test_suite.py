@@ -12,8 +12,8 @@ BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, BENCH)
 
 pytest.importorskip("rliable")  # the tests extra has it; CI runs these
+from _suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, score_matrices, suite_specs, write_summary  # noqa: E402
 from runner import FIELDS, read_rows  # noqa: E402
-from suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, score_matrices, suite_specs, write_summary  # noqa: E402
 
 ENVS = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 RANDOM = {"Hopper-v5": 20.0, "Walker2d-v5": 0.0, "HalfCheetah-v5": -300.0}
