@@ -37,7 +37,8 @@ SUITES = {
 #: The zoo's TD3 MuJoCo entry (rl_zoo3/hyperparams/td3.yml, Hopper-v4 and the others): beside learning starts.
 ZOO_TD3 = {"learning_rate": 1e-3, "batch_size": 256, "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1}
 #: The stability study's base (benchmarks/stability.py): the per-state step with the defaults it had before the study,
-#: bf16 (native on the first machine, emulated on the AVX2 one: the same setting). Pinned: the runs' ids hash it. The
+#: bf16 (native on the first machine; on the AVX2 one it falls back to float32 with a warning: the same setting, float32's
+#: arithmetic). Pinned: the runs' ids hash it. The
 #: setting the docs recommend online is sb3_frpo.RECOMMENDED_ONLINE, decided by the study's rows; the suite runs it as
 #: ``--setting decided``.
 PER_STATE_BASE = {"policy_actions": "policy", "precision": "bf16"}
