@@ -16,14 +16,15 @@ Writes a markdown table (``--out``)::
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 
 import numpy as np
 import torch
+from _common import git_commit
+from offline_datasets import pick_checkpoints
 
 from sb3_frpo.datasets import evaluate_normalized, load_dataset, load_policy
-
-CHECKPOINTS = {"medium": 60000, "expert": 300000}  # the picks of docs/results/offline_protocol/datasets.md
 
 
 def main() -> None:
@@ -36,15 +37,18 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join("docs", "results", "offline_protocol", "data_check.md"))
     args = parser.parse_args()
     torch.set_num_threads(1)
+    with open(os.path.join(args.behaviour_dir, "behaviour.csv"), newline="") as f:  # the rows the datasets were picked by
+        medium_step, expert_step = pick_checkpoints([r for r in csv.DictReader(f) if r["env"] == args.env])
     lines = [
-        f"Written by `python benchmarks/offline_data_check.py --env {args.env}` (deterministic evaluation over "
+        f"Written at commit {git_commit()} by `python benchmarks/offline_data_check.py --env {args.env}` "
+        f"(the behaviour checkpoints D4RL's rule picks, `pick_checkpoints`; deterministic evaluation over "
         f"{args.episodes} episodes, seed 123; actions compared on the first {args.sample} transitions).",
         "",
         "| dataset | behaviour checkpoint | its evaluation: return (normalized) | episodes | mean length "
         "| transitions chain | mean abs(action − policy's deterministic action) | correlation |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for kind, step in CHECKPOINTS.items():
+    for kind, step in (("medium", medium_step), ("expert", expert_step)):
         policy = load_policy(os.path.join(args.behaviour_dir, f"{args.env}-sac-seed0-{step}.zip"), "sac")
         result = evaluate_normalized(policy, args.env, n_episodes=args.episodes, seed=123)
         ds = load_dataset(os.path.join(args.data_dir, f"{args.env}-{kind}.hdf5"))
