@@ -202,7 +202,7 @@ def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[st
 def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 2000, baseline: str = "d3rlpy IQL") -> str:
     """``summary.md`` and the curves in ``out``, from the CSV alone; returns the Markdown."""
     sys.path.insert(0, HERE)
-    from _suite import aggregate_lines, aggregates
+    from _suite import aggregate_lines
 
     rows = read_rows(csv_path)
     scores = run_scores(rows, budget)
@@ -246,18 +246,17 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
             "",
             *aggregate_lines(matrices, reps, baseline, "seeds"),
         ]
-        # per dataset: P(X > IQL) on that dataset alone (the seeds of one task)
-        per_task = []
-        for task in tasks:
-            single = {k: m[:, [tasks.index(task)]] for k, m in matrices.items()}
-            _, _, imp = aggregates(single, reps=reps, baseline=baseline)
-            per_task += [
-                f"- {task}: P({pair}) = {p:.3f} (95% CI {lo:.3f}, {hi:.3f})" for pair, (p, (lo, hi)) in sorted(imp.items())
-            ]
-        if per_task:
-            lines += ["", "Per dataset:", "", *per_task]
     else:
         lines += ["", "No learner has finished runs on every dataset yet: no aggregate."]
+    # per dataset, every learner finished there (the variants too): its interval and P(X > IQL) on that dataset alone
+    for task in tasks:
+        single = {
+            learner: np.array([[v[0] / 100.0] for _, v in sorted(per_task[task].items())])
+            for learner, per_task in scores.items()
+            if per_task.get(task)
+        }
+        lines += ["", f"{task} alone (rliable, the seeds of this dataset, 95%, {reps} resamples):", ""]
+        lines += aggregate_lines(single, reps, baseline, "seeds")
     envs = sorted({r["env"] for r in rows})
     if len(envs) == 1:
         lines += rule_lines(rows, envs[0], budget, reps)

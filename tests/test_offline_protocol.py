@@ -70,7 +70,10 @@ def test_summary_scores_the_last_ten_and_reports_iqm_and_improvement(tmp_path):
     assert "| Hopper-v5 medium | d3rlpy IQL | 3 | **42.0 ± 0.8** |" in text and "55.8 ± 4.5 |" in text
     assert "| OfflineFRPO reverse_kl | 3 | **0.620** (" in text
     assert "P(OfflineFRPO reverse_kl > d3rlpy IQL) = **1.000**" in text
-    assert "- Hopper-v5 medium: P(OfflineFRPO reverse_kl > d3rlpy IQL) = 1.000" in text
+    # each dataset alone: every learner's interval there and P(X > IQL) on that dataset's seeds
+    medium = text.split("Hopper-v5 medium alone")[1].split("Hopper-v5 medium-expert alone")[0]
+    assert "| d3rlpy IQL | 3 | **0.420** (" in medium and "| OfflineFRPO reverse_kl | 3 | **0.620** (" in medium
+    assert "P(OfflineFRPO reverse_kl > d3rlpy IQL) = **1.000**" in medium
     assert not [line for line in text.splitlines() if line.startswith("#")]
     assert (tmp_path / "summary.md").exists() and (tmp_path / "curves_Hopper-v5-medium-expert.png").exists()
 
