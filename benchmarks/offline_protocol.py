@@ -248,14 +248,17 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
         ]
     else:
         lines += ["", "No learner has finished runs on every dataset yet: no aggregate."]
-    # per dataset, every learner finished there (the variants too): its interval and P(X > IQL) on that dataset alone
+    # per dataset, every learner with two or more finished seeds there (the variants too): its interval and P(X > IQL)
+    # on that dataset alone
     for task in tasks:
         single = {
             learner: np.array([[v[0] / 100.0] for _, v in sorted(per_task[task].items())])
             for learner, per_task in scores.items()
-            if per_task.get(task)
+            if len(per_task.get(task, {})) >= 2
         }
-        lines += ["", f"{task} alone (rliable, the seeds of this dataset, 95%, {reps} resamples):", ""]
+        if not single:
+            continue
+        lines += ["", f"{task} alone (rliable, the seeds of this dataset, 95%, {reps} resamples; learners with 2+ seeds):", ""]
         lines += aggregate_lines(single, reps, baseline, "seeds")
     envs = sorted({r["env"] for r in rows})
     if len(envs) == 1:
