@@ -75,7 +75,9 @@ def parse_learner(learner: str) -> tuple[str, str, str, dict]:
     divergence, _, variant = learner[5:].partition("+")
     if variant and variant not in VARIANTS:
         raise SystemExit(f"unknown OfflineFRPO variant {variant!r}; choose among {sorted(VARIANTS)}")
-    return "frpo", divergence, variant, dict(VARIANTS.get(variant, {}))
+    # Plain critics unless the variant says otherwise: the rows measured before OfflineFRPO's reverse-KL default became
+    # LayerNorm critics measure, run again, what they measured.
+    return "frpo", divergence, variant, {"policy_kwargs": {"critic_layer_norm": False}, **VARIANTS.get(variant, {})}
 
 
 def protocol_specs(

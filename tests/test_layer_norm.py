@@ -66,3 +66,24 @@ def test_layer_norm_offline_and_the_default_state_dict_is_unchanged():
     with pytest.raises(TypeError, match="critic_layer_norm must be True or False, got 'yes'"):
         FRPO("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(critic_layer_norm="yes"), **SMALL)
     assert np.isfinite(model.lambda_)  # trained without NaN
+
+
+def test_offline_reverse_kl_defaults_to_layer_norm_critics_and_the_others_stay_plain(tmp_path):
+    data = collect("Pendulum-v1", "random", 400, seed=0)
+    given = dict(net_arch=[16])
+    default = OfflineFRPO("MlpPolicy", None, dataset=data, batch_size=32, seed=0, policy_kwargs=given)
+    assert given == dict(net_arch=[16])  # the caller's dict is not touched
+    assert default.policy.critic_layer_norm
+    assert any(isinstance(m, BatchedLayerNorm) for m in default.critic.modules())
+    assert any(isinstance(m, nn.LayerNorm) for m in default.value_net.modules())
+    for kwargs in (dict(divergence="kl"), dict(divergence="pearson"), dict(policy_kwargs=dict(critic_layer_norm=False))):
+        plain = OfflineFRPO("MlpPolicy", None, dataset=data, batch_size=32, seed=0, **kwargs)
+        assert not plain.policy.critic_layer_norm, kwargs
+        assert not any("norm" in k for k in plain.policy.state_dict()), kwargs
+    # a file keeps the networks it was saved with: a plain reverse-KL model loads plain
+    plain = OfflineFRPO("MlpPolicy", None, dataset=data, batch_size=32, seed=0, policy_kwargs=dict(critic_layer_norm=False))
+    plain.save(tmp_path / "plain")
+    loaded = OfflineFRPO.load(tmp_path / "plain", device="cpu")
+    assert not loaded.policy.critic_layer_norm
+    default.save(tmp_path / "default")
+    assert OfflineFRPO.load(tmp_path / "default", device="cpu").policy.critic_layer_norm

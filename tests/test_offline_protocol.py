@@ -18,8 +18,11 @@ from runner import OFFLINE_FIELDS  # noqa: E402
 
 def test_learners_and_their_runs():
     assert parse_learner("iql") == ("iql", "-", "", {})
-    assert parse_learner("frpo:kl") == ("frpo", "kl", "", {})
+    plain = {"policy_kwargs": {"critic_layer_norm": False}}  # the rows' critics, whatever OfflineFRPO's default
+    assert parse_learner("frpo:kl") == ("frpo", "kl", "", plain)
+    assert parse_learner("frpo:reverse_kl") == ("frpo", "reverse_kl", "", plain)
     assert parse_learner("frpo:reverse_kl+layernorm") == ("frpo", "reverse_kl", "layernorm", VARIANTS["layernorm"])
+    assert parse_learner("frpo:reverse_kl+cap20") == ("frpo", "reverse_kl", "cap20", {**plain, "max_weight": 20.0})
     with pytest.raises(SystemExit, match="unknown OfflineFRPO variant 'nope'"):
         parse_learner("frpo:kl+nope")
     with pytest.raises(SystemExit, match="unknown learner 'cql'"):

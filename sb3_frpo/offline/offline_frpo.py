@@ -22,7 +22,7 @@ from sb3_frpo.common.policies import FRPOPolicy
 from sb3_frpo.common.utils import check_action_space, check_finite_scalar
 from sb3_frpo.datasets.core import Dataset, DatasetError
 from sb3_frpo.datasets.formats import load_dataset
-from sb3_frpo.divergences import KL, Divergence, get_divergence
+from sb3_frpo.divergences import KL, Divergence, ReverseKL, get_divergence
 
 SelfOfflineFRPO = TypeVar("SelfOfflineFRPO", bound="OfflineFRPO")
 
@@ -35,6 +35,10 @@ REWARD_SCALINGS = ("iql", "none")
 OFFLINE_TEMPERATURE = 1.0 / 15.0
 KL_TEMPERATURE = 1.0 / 3.0
 ACTOR_LR_SCHEDULES = ("cosine", "constant")
+#: The divergences whose critics and V get a LayerNorm after each hidden layer unless ``policy_kwargs`` says
+#: ``critic_layer_norm`` (the offline protocol's rule on hopper-medium and -medium-expert, docs/results.md;
+#: LayerNorm in Q and V is IDQL's IQL and ReBRAC's critic). The other divergences keep plain MLPs: no rows decided them.
+LAYER_NORM_DIVERGENCES: tuple[Divergence, ...] = (ReverseKL(),)
 
 
 class OfflineSamples(NamedTuple):
@@ -126,6 +130,10 @@ class OfflineFRPO(FRPOBase):
     - ``max_weight=100``: the weight cap (IQL's ``EXP_ADV_MAX``); dataset actions are clipped to ±(1 - 1e-5);
     - ``advantage_normalization="none"``: raw advantages, as IQL (τ = 1/15 is on the scaled-reward advantage).
 
+    With reverse KL (the default divergence) the critics and V have a LayerNorm after each hidden layer unless
+    ``policy_kwargs`` sets ``critic_layer_norm`` (ours, from the offline protocol's rows; LayerNorm in Q and V is
+    IDQL's IQL and ReBRAC's critic); the other divergences keep plain MLPs.
+
     ``learn(total_timesteps)`` counts gradient steps; ``num_timesteps`` is the number of gradient steps done, so
     callbacks' frequencies (``EvalCallback(eval_freq=...)``, ``CheckpointCallback(save_freq=...)``) are in gradient
     steps too.
@@ -155,7 +163,8 @@ class OfflineFRPO(FRPOBase):
     :param target_update_interval: update the targets every this many gradient steps
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (with reverse KL,
+        ``critic_layer_norm`` defaults to True)
     :param verbose: Verbosity level
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...)
@@ -200,6 +209,8 @@ class OfflineFRPO(FRPOBase):
     ):
         if temperature is None:  # the paper fixes τ per divergence offline: KL is IQL (β = 3), the others 1/15
             temperature = KL_TEMPERATURE if get_divergence(divergence) == KL() else OFFLINE_TEMPERATURE
+        if get_divergence(divergence) in LAYER_NORM_DIVERGENCES:  # a copy: the caller's dict stays as it was
+            policy_kwargs = {"critic_layer_norm": True, **(policy_kwargs or {})}
         check_finite_scalar("expectile", expectile, 0.0, 1.0)
         if isinstance(reward_scaling, str):
             if reward_scaling not in REWARD_SCALINGS:
