@@ -193,7 +193,9 @@ def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[st
         f"the {RULE_DIVERGENCE} defaults when on {STUDY_DATASET} its IQM is above the defaults' and P(variant > "
         f"defaults) ≥ 2/3, and on {CONFIRM_DATASET} P(variant > defaults) ≥ 1/2; of several, the one with the highest "
         f"{STUDY_DATASET} IQM ({RULE_SEEDS} seeds each; the IQM of 3 seeds is their mean). {verdict}"
-        + (f"; it waits for `{awaiting}` on {CONFIRM_DATASET} (`--confirm`)." if awaiting else "."),
+        + (f"; it waits for `{awaiting}` on {CONFIRM_DATASET} (`--confirm`)." if awaiting else ".")
+        + " The rows without a variant ran with plain critics (`critic_layer_norm=False`, pinned by the protocol's"
+        " learner specs), whatever OfflineFRPO's default.",
         "",
         "| variant | the rule |",
         "|---|---|",
