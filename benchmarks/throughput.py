@@ -130,7 +130,8 @@ def frpo_update_ms(env_id: str, batch_size: int, net: list[int], device: str, n:
 
 def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: str) -> dict[str, list[float]]:
     """
-    Gradient steps per second of OfflineFRPO and d3rlpy's IQL (256x256, batch 256, IQL's settings) on one dataset:
+    Gradient steps per second of OfflineFRPO (its defaults, compiled, and with plain critics) and d3rlpy's IQL
+    (256x256, batch 256, IQL's settings) on one dataset:
     benchmarks/offline.py's cached ``medium`` dataset when it exists, else 20k transitions of a random policy.
     """
     import glob
@@ -144,10 +145,16 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
     cached = sorted(glob.glob(f"{data_dir}/{env_id}-medium-[0-9]*.hdf5"))
     dataset = load_dataset(cached[0]) if cached else collect(env_id, "random", 20_000, seed=0)
     print(f"# offline dataset: {cached[0] if cached else 'random policy, 20000 transitions'} ({len(dataset)} transitions)")
-    rates: dict[str, list[float]] = {"OfflineFRPO": [], "OfflineFRPO(compile_update=True)": [], "d3rlpy IQL": []}
+    # the defaults (reverse KL: LayerNorm critics and V), compiled, and the plain critics the defaults had before
+    configs = {
+        "OfflineFRPO": {},
+        "OfflineFRPO(compile_update=True)": {"compile_update": True},
+        "OfflineFRPO(critic_layer_norm=False)": {"policy_kwargs": {"critic_layer_norm": False}},
+    }
+    rates: dict[str, list[float]] = {**{name: [] for name in configs}, "d3rlpy IQL": []}
     for round_ in range(repeats):
-        for name, compile_update in (("OfflineFRPO", False), ("OfflineFRPO(compile_update=True)", True)):
-            model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device, compile_update=compile_update)
+        for name, kwargs in configs.items():
+            model = OfflineFRPO("MlpPolicy", None, dataset=dataset, seed=round_, device=device, **kwargs)
             model.learn(50)  # warm-up (and compilation), not timed
             start = time.perf_counter()
             model.learn(steps, reset_num_timesteps=False)
@@ -479,7 +486,7 @@ def print_offline(args: argparse.Namespace) -> None:
     print("|---|---|---|")
     for name, value in med.items():
         print(f"| {name} | {value:.1f} | {', '.join(f'{v:.1f}' for v in rates[name])} |")
-    for name in ("OfflineFRPO", "OfflineFRPO(compile_update=True)"):
+    for name in (n for n in med if n.startswith("OfflineFRPO")):
         print(f"{name}/d3rlpy IQL = {med[name] / med['d3rlpy IQL']:.2f}")
 
 
