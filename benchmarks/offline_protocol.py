@@ -136,13 +136,13 @@ def run_scores(rows: list[dict], budget: int, last_n: int = LAST_N) -> dict[str,
     return scores
 
 
-def score_matrices(scores: dict, tasks: list[str]) -> dict[str, np.ndarray]:
+def score_matrices(scores: dict, tasks: list[str], min_seeds: int = 2) -> dict[str, np.ndarray]:
     """``learner -> (seeds, tasks)`` of last-10 means / 100 (rliable's layout), for learners finished on every task
-    with the same seeds."""
+    with the same seeds, ``min_seeds`` or more (one seed, the context's, has no interval to give)."""
     out = {}
     for learner, per_task in scores.items():
         seed_sets = {tuple(sorted(per_task.get(t, {}))) for t in tasks}
-        if len(seed_sets) != 1 or not next(iter(seed_sets)):
+        if len(seed_sets) != 1 or len(next(iter(seed_sets))) < min_seeds:
             continue
         seeds = next(iter(seed_sets))
         out[learner] = np.array([[per_task[t][s][0] / 100.0 for t in tasks] for s in seeds])
@@ -246,12 +246,12 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
         lines += [
             "",
             f"Over {', '.join(tasks)} (rliable, stratified bootstrap over seeds, 95%, {reps} resamples; normalized "
-            "score / 100):",
+            "score / 100; learners with 2+ seeds on every dataset):",
             "",
             *aggregate_lines(matrices, reps, baseline, "seeds"),
         ]
     else:
-        lines += ["", "No learner has finished runs on every dataset yet: no aggregate."]
+        lines += ["", "No learner has finished 2+ seeds on every dataset yet: no aggregate."]
     # per dataset, every learner with two or more finished seeds there (the variants too): its interval and P(X > IQL)
     # on that dataset alone
     for task in tasks:

@@ -85,7 +85,17 @@ def test_an_unfinished_run_is_not_scored(tmp_path):
     csv_path = str(tmp_path / "learning.csv")
     write_rows(csv_path, {("iql", "-"): 40.0})
     text = write_summary(csv_path, str(tmp_path), budget=200_000, reps=50)  # none reached 200k
-    assert "No learner has finished runs on every dataset yet" in text
+    assert "No learner has finished 2+ seeds on every dataset yet" in text
+
+
+def test_a_one_seed_learner_is_in_the_table_not_in_the_intervals(tmp_path):
+    csv_path = str(tmp_path / "learning.csv")
+    write_rows(csv_path, {("frpo", "reverse_kl"): 60.0, ("iql", "-"): 40.0, ("td3bc", "-"): 50.0})
+    rows = [r for r in csv.DictReader(open(csv_path)) if r["learner"] != "td3bc" or r["seed"] == "1"]
+    text = write_summary_of(tmp_path, rows)
+    assert "| Hopper-v5 medium-expert | d3rlpy TD3+BC | 1 | **51.0 ± 0.0** |" in text  # the context's one seed
+    assert "| OfflineFRPO reverse_kl | 3 | **0.620** (" in text
+    assert "TD3+BC | 1 | **" not in text.split("Over ")[1] and "P(d3rlpy TD3+BC" not in text
 
 
 def rule_rows(levels: dict[tuple[str, str], list[float]]) -> list[dict]:
