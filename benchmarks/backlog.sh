@@ -13,7 +13,9 @@
 # lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite's FRPO and SAC with
 #         lane 1, then the per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol
 #         once lane 1 has built its datasets;
-# both, last: the suite's TD3 (context, two seeds).
+# both, last: the suite's TD3 (context, two seeds), then the offline steps: their runs are all in (#26, 1e7439a), so
+#         they only check that, but on a machine without ~/.cache/sb3-frpo lane 1 first rebuilds the datasets (32
+#         minutes), which is why they come after the runs still to go.
 # A lane stops at the first step that fails (its log says which); the other goes on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -94,16 +96,16 @@ lane1() {
         --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000, "policy_kwargs": {"fixed_std": 0.4}}' \
         --out "$INV" --jobs 1
     study
+    context
     offline_data
     offline
-    context
 }
 
 lane2() {
     study
     python benchmarks/paper_table.py --mode per-state --seeds 1 --per-state-setting decided --jobs 1
-    if [ -f "$CACHE/offline_datasets.md" ]; then offline; else echo "offline protocol: lane 1 builds the datasets first"; fi
     context
+    if [ -f "$CACHE/offline_datasets.md" ]; then offline; else echo "offline protocol: lane 1 builds the datasets first"; fi
 }
 
 case "${1:-both}" in
