@@ -378,6 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="also time FRPO's update and the floor at batch 256/1024/4096 and gradient_steps 1/8",
     )
     parser.add_argument("--offline", action="store_true", help="also OfflineFRPO against d3rlpy IQL (gradient steps/s)")
+    parser.add_argument("--offline-only", action="store_true", help="only OfflineFRPO against d3rlpy IQL")
     parser.add_argument("--offline-steps", type=int, default=1000)
     parser.add_argument("--data-dir", default="benchmarks/data")
     parser.add_argument("--memory", action="store_true", help="also run benchmarks/memory.py")
@@ -498,6 +499,9 @@ def main() -> None:
             os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     if args.profile:
         print_profile(args)
+        return
+    if args.offline_only:
+        print_offline(args)
         return
     print_env_steps(args)
     if args.policy_samples:
