@@ -311,6 +311,17 @@ def test_throughput_prints_the_ratios():
 
 
 @pytest.mark.slow
+def test_throughput_offline_only_measures_the_defaults_compiled_and_plain_critics():
+    out = run_script(
+        "throughput.py", "--env", "Pendulum-v1", "--offline-steps", "5", "--repeats", "1", "--offline-only",
+        "--data-dir", "/nonexistent",
+    )  # fmt: skip
+    for name in ("OfflineFRPO", "OfflineFRPO(compile_update=True)", "OfflineFRPO(critic_layer_norm=False)"):
+        assert f"{name}/d3rlpy IQL = " in out
+    assert "FRPO/SAC" not in out  # the online measurements are not run
+
+
+@pytest.mark.slow
 def test_replay_mode_is_bit_for_bit_the_pre_redesign_one():
     """policy_actions='replay' computes what commit 2892970 (before issue 14's redesign) computed, to the bit."""
     known = subprocess.run(["git", "cat-file", "-e", "2892970^{commit}"], cwd=ROOT, capture_output=True, check=False)
