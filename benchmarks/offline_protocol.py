@@ -255,11 +255,7 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
     # per dataset, every learner with two or more finished seeds there (the variants too): its interval and P(X > IQL)
     # on that dataset alone
     for task in tasks:
-        single = {
-            learner: np.array([[v[0] / 100.0] for _, v in sorted(per_task[task].items())])
-            for learner, per_task in scores.items()
-            if len(per_task.get(task, {})) >= 2
-        }
+        single = score_matrices(scores, [task])
         if not single:
             continue
         lines += ["", f"{task} alone (rliable, the seeds of this dataset, 95%, {reps} resamples; learners with 2+ seeds):", ""]

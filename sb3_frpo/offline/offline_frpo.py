@@ -207,9 +207,10 @@ class OfflineFRPO(FRPOBase):
         precision: str = "float32",
         _init_setup_model: bool = True,
     ):
+        resolved = get_divergence(divergence)
         if temperature is None:  # the paper fixes τ per divergence offline: KL is IQL (β = 3), the others 1/15
-            temperature = KL_TEMPERATURE if get_divergence(divergence) == KL() else OFFLINE_TEMPERATURE
-        if get_divergence(divergence) in LAYER_NORM_DIVERGENCES:  # a copy: the caller's dict stays as it was
+            temperature = KL_TEMPERATURE if resolved == KL() else OFFLINE_TEMPERATURE
+        if resolved in LAYER_NORM_DIVERGENCES:  # a copy: the caller's dict stays as it was
             policy_kwargs = {"critic_layer_norm": True, **(policy_kwargs or {})}
         check_finite_scalar("expectile", expectile, 0.0, 1.0)
         if isinstance(reward_scaling, str):
