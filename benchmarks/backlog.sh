@@ -3,109 +3,64 @@
 # issues need them. Each step is resumable (benchmarks/runner.py: checkpoints outside the repository, finished runs
 # skipped, rows never duplicated), so after a stop the same command continues where the lanes were:
 #
-#     bash benchmarks/backlog.sh            # both lanes in the background, logs in $SB3_FRPO_RUNS/.. (lane1.log, lane2.log)
+#     bash benchmarks/backlog.sh            # both lanes in the background, logs in $SB3_FRPO_CACHE (lane1.log, lane2.log)
 #     bash benchmarks/backlog.sh lane1      # one lane in the foreground
 #
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
-# twice), so what gates the most (the stability study, then the suite) is run on both cores:
-# lane 1: the paper table (issue #23) and its investigation, then with lane 2 the stability study, its confirmation
-#         and the suite's FRPO and SAC (#24), then the offline datasets and the offline protocol (#26);
-# lane 2: the stability study (#24), its confirmation on Walker2d-v5 and the MuJoCo 100k suite's FRPO and SAC with
-#         lane 1, then the per-state 1M-step run with the study's setting (#23), then with lane 1 the offline protocol
-#         once lane 1 has built its datasets;
-# both, last: the suite's TD3 (context, two seeds), then the offline steps: their runs are all in (#26, 1e7439a), so
-#         they only check that, but on a machine without ~/.cache/sb3-frpo lane 1 first rebuilds the datasets (32
-#         minutes), which is why they come after the runs still to go.
+# twice, and a command's other runs go on meanwhile), so each 1M-step command below is listed in both lanes:
+# lane 1: the suite's FRPO Hopper-v5 seeds 0-2 in float32 (#43: their bf16 rows rounded Q and V), then the 1M-step
+#         per-state runs on Walker2d-v5 (#44) and the zoo's SAC beside them, then Hopper-v5's;
+# lane 2: the 1M-step per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1 exists), the zoo's SAC beside them,
+#         then Walker2d-v5's;
+# both, last (#44, item 3): FRPO on HalfCheetah-v5, then SAC's seeds 2-3.
+# The finished issues' steps (the paper mode's table, the stability study, the suite's SAC and TD3, the offline
+# protocol: all their rows are in) are in git history (benchmarks/backlog.sh before issue #44).
 # A lane stops at the first step that fails (its log says which); the other goes on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CACHE="${SB3_FRPO_CACHE:-$HOME/.cache/sb3-frpo}"
-DATA="${SB3_FRPO_DATA:-$CACHE/data/d4rl}"
-INV=docs/results/paper_table_investigation
+# checkpoints every 10k steps: a stop costs at most 10k steps of a 1M-step run (about 5 minutes)
+EVERY=10000
 
-study() {
-    python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 \
-        --variants base target layernorm target+mean1e-2 target+mean5e-2 target+act polyak --jobs 1
-    python benchmarks/stability.py --confirm --jobs 1
-    python benchmarks/suite.py --suite mujoco-100k --setting decided --learners frpo sac --jobs 1
+# the suite's rows that ran in bf16 (#43), again in float32: the suite's own command, its decided setting
+suite_float32() {
+    python benchmarks/suite.py --suite mujoco-100k --setting decided --learners frpo --envs Hopper-v5 --seeds 0 1 2 \
+        --jobs 1
 }
 
-# TD3, the suite's context (two seeds), after what the issues' "done when" needs (the suite's FRPO and SAC, the
-# per-state 1M-step run, the offline protocol)
-context() {
-    python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 1
+# per_state ENV SEED...: the per-state step at the paper's budget, float32, the study's decided setting (#44)
+per_state() {
+    python benchmarks/paper_table.py --mode per-state --env "$1" --seeds "${@:2}" --per-state-setting decided \
+        --checkpoint-freq "$EVERY" --jobs 1
 }
 
-# The offline datasets, outside the repository, by D4RL's recipe (benchmarks/offline_datasets.py: the expert is the
-# behaviour run's best checkpoint, the medium the earlier one nearest a third of its return). The two checkpoints and
-# the run's rows are kept in benchmarks/behaviour_policies/ (committed), so once they are there a new machine rebuilds
-# medium, expert and medium-expert from them in minutes; only medium-replay needs the run's replay buffer. The
-# behaviour run (80 minutes on the first machine, about 3 hours on the second) resumes from its last checkpoint.
-POLICIES=benchmarks/behaviour_policies
-offline_data() {
-    local from csv keep=()
-    if [ -f "$CACHE/behaviour/Hopper-v5-sac-seed0-replay.pkl" ]; then
-        from="$CACHE/behaviour" csv="$CACHE/behaviour.csv"
-        [ -f "$POLICIES/behaviour.csv" ] || keep=(--keep-checkpoints "$POLICIES")
-    elif [ -f "$POLICIES/behaviour.csv" ]; then
-        from="$POLICIES" csv="$POLICIES/behaviour.csv"
-    else
-        python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0 \
-            --out "$CACHE/behaviour" --csv "$CACHE/behaviour.csv"
-        from="$CACHE/behaviour" csv="$CACHE/behaviour.csv" keep=(--keep-checkpoints "$POLICIES")
-    fi
-    [ -f "$CACHE/offline_datasets.md" ] ||
-        python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step auto --expert-step auto \
-            --steps 1000000 --behaviour-dir "$from" --behaviour-csv "$csv" "${keep[@]}" --out "$DATA" \
-            --summary "$CACHE/offline_datasets.md"
-    # the same data as the committed summary's when each dataset's checksum (the last column) is in it; said only
-    local sum
-    for sum in $(grep -o '`[0-9a-f]\{16\}`' "$CACHE/offline_datasets.md"); do
-        if grep -qF "$sum" docs/results/offline_protocol/datasets.md 2>/dev/null; then
-            echo "offline datasets: $sum as in docs/results/offline_protocol/datasets.md"
-        else
-            echo "offline datasets: $sum not in docs/results/offline_protocol/datasets.md (commit $CACHE/offline_datasets.md there)"
-        fi
-    done
+# sac ENV SEED...: the zoo's SAC at 1M steps, the same protocol (#44)
+sac() {
+    python benchmarks/paper_table.py --mode sac --env "$1" --seeds "${@:2}" --checkpoint-freq "$EVERY" --jobs 1
 }
 
-offline() {
-    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \
-        --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
-    python benchmarks/offline_protocol.py --datasets medium-expert --seeds 1 2 3 --jobs 1 --data-dir "$DATA" \
-        --learners frpo:reverse_kl+layernorm frpo:reverse_kl+cap20 frpo:reverse_kl+auto-margin+cap20
-    # the defaults' rule: the best variant that passed on medium-expert, on medium (nothing if none passed)
-    python benchmarks/offline_protocol.py --confirm --seeds 1 2 3 --jobs 1 --data-dir "$DATA"
-    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners td3bc --seeds 1 --jobs 1 \
-        --data-dir "$DATA"
+# if a lane would otherwise sit idle (#44, item 3)
+spare() {
+    per_state HalfCheetah-v5 1 2 3
+    sac Hopper-v5 2 3
+    sac Walker2d-v5 2 3
 }
 
 lane1() {
-    python benchmarks/paper_table.py --mode paper --seeds 1 2 3 --jobs 1
-    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label fixed-std \
-        --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out "$INV" --jobs 1
-    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label adv-none \
-        --extra-kwargs '{"advantage_normalization": "none"}' --out "$INV" --jobs 1
-    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label awr-loop \
-        --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000}' --out "$INV" --jobs 1
-    # AWR's data loop at the paper's budget, beside the table's own runs (the investigation's best at 300k)
-    python benchmarks/paper_table.py --mode paper --seeds 1 --label awr-loop \
-        --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000}' --jobs 1
-    # AWR's data loop with AWR's fixed σ (the loop's learned σ fell to 0.11 by 850k), one seed to 300k
-    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label awr-loop+fixed-std \
-        --extra-kwargs '{"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50000, "policy_kwargs": {"fixed_std": 0.4}}' \
-        --out "$INV" --jobs 1
-    study
-    context
-    offline_data
-    offline
+    suite_float32
+    per_state Walker2d-v5 1 2 3
+    sac Walker2d-v5 1
+    per_state Hopper-v5 2 3
+    sac Hopper-v5 1
+    spare
 }
 
 lane2() {
-    study
-    python benchmarks/paper_table.py --mode per-state --seeds 1 --per-state-setting decided --jobs 1
-    context
-    if [ -f "$CACHE/offline_datasets.md" ]; then offline; else echo "offline protocol: lane 1 builds the datasets first"; fi
+    per_state Hopper-v5 2 3
+    sac Hopper-v5 1
+    per_state Walker2d-v5 1 2 3
+    sac Walker2d-v5 1
+    spare
 }
 
 case "${1:-both}" in

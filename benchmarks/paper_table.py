@@ -4,16 +4,19 @@ last 5 evaluations (evaluation every 10k steps, 10 deterministic episodes on a s
 
 Settings: the RL Zoo entry of ``hyperparams/frpo.yml`` for the env (the paper's τ = 1, C_target = 0.15, β = 0.1,
 Pearson; learning starts 10k, batch 256, learning rate 3e-4), everything else FRPO's default; for speed
-``compile_update=True`` and ``precision="bf16"`` (both held to the float32 eager step by tests/test_compile.py and
-tests/test_equivalence.py). ``--mode paper`` is Algorithm 1 (``policy_actions="replay"``); ``--mode per-state`` the
+``compile_update=True`` (held to the eager step by tests/test_compile.py), in ``--precision float32`` (the default
+since issue #43; the rows before it ran ``--precision bf16``, whose Q and V were rounded to bfloat16 on machines
+with native bf16). ``--mode paper`` is Algorithm 1 (``policy_actions="replay"``); ``--mode per-state`` the
 per-state step with the defaults the online suite settles on (``--per-state-setting decided``: the stability study's
-reading, benchmarks/stability.py).
+reading, benchmarks/stability.py); ``--mode sac`` SAC in the RL Zoo's MuJoCo setting (SB3's defaults and learning
+starts 10k), the same protocol: the same-machine context of the published SAC figures.
 
 The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it continues each
 unfinished run from its last checkpoint (every 50k steps, in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
 skips the finished ones. Two at a time, one torch thread each:
 
-    python benchmarks/paper_table.py --mode paper --seeds 1 2 3 --jobs 2
+    python benchmarks/paper_table.py --mode per-state --env Walker2d-v5 --seeds 1 2 3 --per-state-setting decided --jobs 2
+    python benchmarks/paper_table.py --mode sac --env Walker2d-v5 --seeds 1 --jobs 1
     python benchmarks/paper_table.py --table-only     # the table, curves and diagnostics from the CSVs
 
 An investigation's run (one choice where the paper is silent, one seed, 300k steps, rows of its own):
@@ -41,7 +44,11 @@ from runner import RunSpec, read_rows, run_all  # noqa: E402
 
 OUT = os.path.join("docs", "results", "paper_table")
 ZOO_YAML = os.path.join(os.path.dirname(HERE), "hyperparams", "frpo.yml")
-SPEED = {"compile_update": True, "precision": "bf16"}
+SPEED = {"compile_update": True}
+PRECISIONS = ("float32", "bf16")
+MODES = ("paper", "per-state", "sac")
+#: The RL Zoo's SAC on MuJoCo (rl_zoo3/hyperparams/sac.yml, Hopper-v4 and the others): SB3's defaults but these.
+ZOO_SAC = {"learning_starts": 10_000}
 
 
 def zoo_entry(env_id: str) -> dict:
@@ -69,38 +76,38 @@ def specs(
     per_state_kwargs: dict | None = None,
     extra_kwargs: dict | None = None,
     label: str = "",
+    precision: str = "float32",
+    checkpoint_freq: int | None = None,
 ) -> list[RunSpec]:
     """
     The runs of ``mode`` on ``env_id``: the zoo entry's arguments, the mode's, then ``extra_kwargs`` (an
     investigation's choice, e.g. AWR's fixed σ ``{"policy_kwargs": {"fixed_std": 0.4}}``), its ``label`` appended
-    to the variant's name.
+    to the variant's name. ``checkpoint_freq`` defaults to 50k where it divides the budget (the rows before issue
+    #44), else ``eval_freq``.
     """
+    if mode not in MODES:
+        raise SystemExit(f"--mode must be one of {list(MODES)}, got {mode!r}")
+    if precision not in PRECISIONS:
+        raise SystemExit(f"--precision must be one of {list(PRECISIONS)}, got {precision!r}")
+    every = checkpoint_freq or (50_000 if steps % 50_000 == 0 else eval_freq)
+    base = dict(env=env_id, steps=steps, eval_freq=eval_freq, eval_episodes=eval_episodes, checkpoint_freq=every)
+    if mode == "sac":
+        if per_state_kwargs or extra_kwargs or label:
+            raise SystemExit("--mode sac runs the zoo's SAC as it is: no --per-state-*, --extra-kwargs or --label")
+        return [RunSpec(algo="sac", seed=seed, kwargs=dict(ZOO_SAC), **base) for seed in seeds]
     kwargs = zoo_entry(env_id)
     divergence = kwargs.pop("divergence", "pearson")
     if mode == "paper":
-        kwargs.update(policy_actions="replay", **SPEED)
-        variant = "paper+compile+bf16"
-    elif mode == "per-state":
-        kwargs.update(policy_actions="policy", **SPEED, **(per_state_kwargs or {}))
-        variant = "policy+compile+bf16"
+        kwargs.update(policy_actions="replay", **SPEED, precision=precision)
+        variant = f"paper+compile+{precision}"
     else:
-        raise SystemExit(f"--mode must be 'paper' or 'per-state', got {mode!r}")
+        kwargs.update(policy_actions="policy", **SPEED, precision=precision, **(per_state_kwargs or {}))
+        variant = f"policy+compile+{precision}"
     kwargs.update(extra_kwargs or {})
     if label:
         variant = f"{variant}+{label}"
     return [
-        RunSpec(
-            algo="frpo",
-            env=env_id,
-            seed=seed,
-            steps=steps,
-            eval_freq=eval_freq,
-            eval_episodes=eval_episodes,
-            checkpoint_freq=50_000 if steps % 50_000 == 0 else eval_freq,
-            divergence=divergence,
-            variant=variant,
-            kwargs=kwargs,
-        )
+        RunSpec(algo="frpo", seed=seed, divergence=divergence, variant=variant, kwargs=kwargs, **base)
         for seed in seeds
     ]
 
@@ -117,7 +124,19 @@ def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[d
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--mode", default="paper", help="'paper' (Algorithm 1) or 'per-state'")
+    parser.add_argument("--mode", default="paper", help="'paper' (Algorithm 1), 'per-state' or 'sac' (the zoo's SAC)")
+    parser.add_argument(
+        "--precision",
+        default="float32",
+        help="FRPO's precision: 'float32' (default) or 'bf16' (the rows before issue #43; falls back to float32 with a "
+        "warning where the CPU has no native bf16)",
+    )
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=None,
+        help="env steps between checkpoints (default 50k where it divides --steps, else --eval-freq)",
+    )
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--steps", type=int, default=1_000_000)
@@ -153,6 +172,8 @@ def main() -> None:
             per_state_kwargs,
             json.loads(args.extra_kwargs),
             label,
+            args.precision,
+            args.checkpoint_freq,
         )
         codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):

@@ -38,7 +38,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 from _suite import (  # noqa: E402
-    PER_STATE_BASE,
+    STUDY_BASE,
     SUITES,
     aggregate_lines,
     aggregates,
@@ -73,11 +73,14 @@ MIN_P = {STUDY_ENV: 2 / 3, CONFIRM_ENV: 1 / 2}
 SEEDS = 3
 
 
-def setting(name: str) -> tuple[dict, str]:
-    """FRPO's arguments and the rows' label of the study's variant ``name`` (the suite's ``--setting`` reads it)."""
+def setting(name: str, base: dict | None = None) -> tuple[dict, str]:
+    """
+    FRPO's arguments and the rows' label of the study's variant ``name`` on ``base`` (the study's own,
+    ``STUDY_BASE``, by default; the suite's ``--setting`` reads it on its float32 ``PER_STATE_BASE``).
+    """
     if name not in VARIANTS:
         raise SystemExit(f"unknown variant {name!r}; choose among {sorted(VARIANTS)}")
-    return {**PER_STATE_BASE, **VARIANTS[name]}, f"per-state+{name}"
+    return {**(STUDY_BASE if base is None else base), **VARIANTS[name]}, f"per-state+{name}"
 
 
 def study_specs(env_id: str, seeds: list[int], variants: list[str]) -> list:

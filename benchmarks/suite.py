@@ -7,8 +7,9 @@ Suite ``mujoco-100k``: Hopper-v5, Walker2d-v5, HalfCheetah-v5 (``--envs`` adds A
 starts 10k for every learner (the RL Zoo's SAC MuJoCo setting), evaluation every 5k steps with 10 deterministic
 episodes on a separate env, seeds 0-4 (TD3, as context, seeds 0-1). Learners:
 
-- ``frpo``: FRPO in the setting the docs recommend online, a variant of the stability study (``--setting``; its
-  finished runs in docs/results/stability/ are adopted, not run again), or ``--frpo-kwargs`` named by ``--variant``;
+- ``frpo``: FRPO in the setting the docs recommend online, a variant of the stability study (``--setting``) in
+  float32 (since issue #43; the study's bf16 runs were adopted before it, and are no longer), or ``--frpo-kwargs``
+  named by ``--variant``;
 - ``sac``: SB3's SAC with the zoo's MuJoCo hyperparameters (SB3's defaults, learning starts 10k);
 - ``td3``: SB3's TD3 with the zoo's MuJoCo hyperparameters (learning rate 1e-3, net [400, 300], Gaussian action
   noise 0.1, learning starts 10k).
@@ -33,9 +34,8 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from _suite import SUITES, measure_random, suite_specs, write_summary  # noqa: E402
-from runner import DIAG_FIELDS, FIELDS, adopt_rows, run_all  # noqa: E402
-from stability import OUT as STUDY_OUT  # noqa: E402
+from _suite import PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary  # noqa: E402
+from runner import run_all  # noqa: E402
 from stability import decided_setting, setting  # noqa: E402
 
 OUT = os.path.join("docs", "results", "suite")
@@ -72,15 +72,13 @@ def main() -> None:
         elif args.setting == "decided" and "frpo" not in args.learners:
             frpo_kwargs, variant = {}, ""  # no FRPO run: nothing to decide
         else:
-            frpo_kwargs, variant = setting(decided_setting() if args.setting == "decided" else args.setting)
+            name = decided_setting() if args.setting == "decided" else args.setting
+            frpo_kwargs, variant = setting(name, base=PER_STATE_BASE)
         measure_random(args.envs or cfg["envs"], random_path)
         specs = suite_specs(args.suite, args.learners, args.envs, args.seeds, frpo_kwargs, variant)
         diag_path = os.path.join(args.out, "diagnostics.csv")
-        if args.frpo_kwargs is None:  # the same label for the same arguments: the study's finished runs are ours
-            study = [os.path.join(STUDY_OUT, name) for name in ("learning.csv", "diagnostics.csv")]
-            for spec in specs:
-                if adopt_rows(spec, [(study[0], csv_path, FIELDS), (study[1], diag_path, DIAG_FIELDS)]):
-                    print(f"{spec.run_id}: adopted from {STUDY_OUT} (the same run)", flush=True)
+        # The study's finished runs are no longer adopted (they were before issue #43): the study ran in bf16, the
+        # suite runs float32 (PER_STATE_BASE), so no study run is the same run as a suite run.
         codes = run_all(specs, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):
             raise SystemExit(f"runs failed: {codes}")

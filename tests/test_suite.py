@@ -125,7 +125,8 @@ def test_the_stability_study_s_runs():
         study_specs("Hopper-v5", [0], ["nope"])
 
 
-def test_a_suite_setting_is_the_study_s_run_and_its_finished_rows_are_adopted_once(tmp_path):
+def test_the_suite_s_float32_setting_is_not_the_study_s_bf16_run_and_adopted_rows_come_once(tmp_path):
+    from _suite import PER_STATE_BASE
     from runner import DIAG_FIELDS, adopt_rows
     from stability import setting, study_specs
 
@@ -133,6 +134,11 @@ def test_a_suite_setting_is_the_study_s_run_and_its_finished_rows_are_adopted_on
     (suite_spec,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [1], kwargs, label)
     (study_spec,) = study_specs("Hopper-v5", [1], ["target"])
     assert suite_spec == study_spec and suite_spec.run_id == study_spec.run_id  # one run, whichever script asks
+    # the suite's own setting since issue #43: the same label, float32, so another run than the study's bf16 one
+    float32_kwargs, float32_label = setting("target", base=PER_STATE_BASE)
+    (float32_spec,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [1], float32_kwargs, float32_label)
+    assert float32_label == label and float32_spec.kwargs["precision"] == "float32" != study_spec.kwargs["precision"]
+    assert float32_spec.run_id != study_spec.run_id
     with pytest.raises(SystemExit, match="unknown variant 'nope'"):
         setting("nope")
 
