@@ -10,7 +10,8 @@
 # twice, and a command's other runs go on meanwhile), so each 1M-step command below is listed in both lanes:
 # lane 1: the suite's FRPO Hopper-v5 seeds 0-2 in float32 (#43: their bf16 rows rounded Q and V), then the 1M-step
 #         per-state runs on Walker2d-v5 (#44) and the zoo's SAC beside them, then Hopper-v5's;
-# lane 2: the 1M-step per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1 exists), the zoo's SAC beside them,
+# lane 2: the suite's seed 1 beside lane 1's (lane 1 takes the other two, #43 first), then the 1M-step
+#         per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1 exists), the zoo's SAC beside them,
 #         then Walker2d-v5's;
 # both, last (#44, item 3): FRPO on HalfCheetah-v5, then SAC's seeds 2-3.
 # The finished issues' steps (the paper mode's table, the stability study, the suite's SAC and TD3, the offline
@@ -22,9 +23,10 @@ CACHE="${SB3_FRPO_CACHE:-$HOME/.cache/sb3-frpo}"
 # checkpoints every 10k steps: a stop costs at most 10k steps of a 1M-step run (about 5 minutes)
 EVERY=10000
 
-# the suite's rows that ran in bf16 (#43), again in float32: the suite's own command, its decided setting
+# suite_float32 SEED...: the suite's rows that ran in bf16 (#43), again in float32: the suite's own command, its
+# decided setting (a seed that the other lane runs is waited for)
 suite_float32() {
-    python benchmarks/suite.py --suite mujoco-100k --setting decided --learners frpo --envs Hopper-v5 --seeds 0 1 2 \
+    python benchmarks/suite.py --suite mujoco-100k --setting decided --learners frpo --envs Hopper-v5 --seeds "$@" \
         --jobs 1
 }
 
@@ -47,7 +49,7 @@ spare() {
 }
 
 lane1() {
-    suite_float32
+    suite_float32 0 1 2
     per_state Walker2d-v5 1 2 3
     sac Walker2d-v5 1
     per_state Hopper-v5 2 3
@@ -56,6 +58,7 @@ lane1() {
 }
 
 lane2() {
+    suite_float32 1 # seed 1 of the suite's three 1-hour runs, beside lane 1's (#43 first)
     per_state Hopper-v5 2 3
     sac Hopper-v5 1
     per_state Walker2d-v5 1 2 3
