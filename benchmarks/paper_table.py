@@ -106,10 +106,7 @@ def specs(
     kwargs.update(extra_kwargs or {})
     if label:
         variant = f"{variant}+{label}"
-    return [
-        RunSpec(algo="frpo", seed=seed, divergence=divergence, variant=variant, kwargs=kwargs, **base)
-        for seed in seeds
-    ]
+    return [RunSpec(algo="frpo", seed=seed, divergence=divergence, variant=variant, kwargs=kwargs, **base) for seed in seeds]
 
 
 def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[dict, str]:

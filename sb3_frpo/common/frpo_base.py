@@ -343,8 +343,7 @@ class FRPOBase(OffPolicyAlgorithm):
 
         assert self.replay_buffer is not None
         n_before = self._n_updates
-        dtype = self._autocast_dtype
-        mixed = th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
+        mixed = self._mixed_precision()
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
             with mixed:  # the networks return float32: every loss and target is formed in float32
@@ -374,6 +373,14 @@ class FRPOBase(OffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
             self._train_stats.check_finite(self._n_updates)
+
+    def _mixed_precision(self) -> th.autocast:
+        """
+        The gradient step's autocast: bfloat16 matrix products where ``precision`` resolved to bf16, else a disabled
+        context (float32). The output layers of Q, V and the actor's mean leave it (``float32_output``, issue #43).
+        """
+        dtype = self._autocast_dtype
+        return th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
 
     def _get_step_state(self) -> dict[str, th.Tensor]:
         """The policy step's state as it is now (``"lambda"``: the controller's λ)."""

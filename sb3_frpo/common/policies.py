@@ -27,7 +27,14 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_frpo.common.torch_layers import Candidates, FusedContinuousCritic, FusedDiscreteCritic, SB3ContinuousCritic
+from sb3_frpo.common.torch_layers import (
+    Candidates,
+    Float32OutputSequential,
+    FusedContinuousCritic,
+    FusedDiscreteCritic,
+    SB3ContinuousCritic,
+    float32_output,
+)
 
 __all__ = [
     "CategoricalActor",
@@ -144,7 +151,7 @@ class GaussianActor(BasePolicy):
         :return: ``(mean, log σ)``, shapes ``(B, d)`` and ``(d,)``
         """
         features = self.extract_features(obs, self.features_extractor)
-        mean = th.tanh(self.mu(self.latent_pi(features)).float())  # float32 under bfloat16 autocast too
+        mean = th.tanh(float32_output(self.mu, self.latent_pi(features)))  # float32 under bf16 autocast too (#43)
         log_std: th.Tensor = self.log_std
         if self.fixed_std is None:
             log_std = log_std.clamp(self.log_std_min, self.log_std_max)
@@ -255,7 +262,7 @@ class CategoricalActor(BasePolicy):
 
     def logits(self, obs: PyTorchObs) -> th.Tensor:
         """:return: the logits of every action, shape ``(B, n_actions)``"""
-        return self.action_logits(self.latent_pi(self.extract_features(obs, self.features_extractor))).float()
+        return float32_output(self.action_logits, self.latent_pi(self.extract_features(obs, self.features_extractor)))
 
     def log_prob(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """
@@ -326,14 +333,14 @@ class ValueNetwork(BaseModel):
         )
         self.share_features_extractor = share_features_extractor
         post: list[type[nn.Module]] | None = [nn.LayerNorm] if layer_norm else None
-        self.v_net = nn.Sequential(*create_mlp(features_dim, 1, net_arch, activation_fn, post_linear_modules=post))
+        self.v_net = Float32OutputSequential(*create_mlp(features_dim, 1, net_arch, activation_fn, post_linear_modules=post))
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
         """:return: ``V(s)``, shape ``(B, 1)``"""
         assert self.features_extractor is not None
         with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        return self.v_net(features).float()
+        return self.v_net(features)  # its output layer in float32 under bf16 autocast too (issue #43)
 
 
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]]) -> tuple[list[int], list[int], list[int]]:

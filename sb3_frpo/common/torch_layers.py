@@ -17,7 +17,7 @@ initialized as ``nn.Linear`` layers would be: the arithmetic of ``n_critics`` se
 from __future__ import annotations
 
 import itertools
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import torch as th
 from gymnasium import spaces
@@ -32,10 +32,37 @@ __all__ = [
     "BatchedLinear",
     "BatchedMLP",
     "Candidates",
+    "Float32OutputSequential",
     "FusedContinuousCritic",
     "FusedDiscreteCritic",
     "SB3ContinuousCritic",
+    "float32_output",
 ]
+
+
+def float32_output(layer: nn.Module, h: th.Tensor) -> th.Tensor:
+    """
+    ``layer(h)`` computed in float32, outside any ``torch.autocast`` (issue #43): the output layers of Q, V and the
+    actor's mean run here, so that under ``precision="bf16"`` only the hidden layers' products are bfloat16. An
+    output computed in bfloat16 keeps 8 significant bits: at Q ≈ 300 its spacing is 2, coarser than the advantage and
+    the differences between sampled actions (0.1-1) that the policy step acts on. ``h`` (bfloat16 out of a hidden
+    layer) is cast up first; without autocast this is ``layer(h)`` with the same arithmetic.
+    """
+    with th.autocast(h.device.type, enabled=False):
+        return layer(h.float())
+
+
+class Float32OutputSequential(nn.Sequential):
+    """
+    An ``nn.Sequential`` whose last module runs in float32 outside autocast (:func:`float32_output`); the others as
+    ``nn.Sequential`` runs them. The same children, so the same state dict as the ``nn.Sequential`` it replaces.
+    """
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        *hidden, last = self
+        for module in hidden:
+            x = module(x)
+        return float32_output(last, x)
 
 
 class Candidates(NamedTuple):
@@ -171,13 +198,13 @@ class BatchedMLP(BaseModel):
     def mlp(self, x: th.Tensor) -> th.Tensor:
         """:param x: the input of every member, ``(B, input_dim)``  :return: ``(n_critics, B, output_dim)``"""
         h = x.unsqueeze(0).expand(self.n_critics, *x.shape)
-        for i, layer in enumerate(self.layers):
+        *hidden, output = self.layers
+        for i, layer in enumerate(hidden):
             h = layer(h)
-            if i < len(self.layers) - 1:
-                if self.layer_norm:
-                    h = self.norms[i](h)
-                h = self.activation(h)
-        return h
+            if self.layer_norm:
+                h = self.norms[i](h)
+            h = self.activation(h)
+        return float32_output(output, h)  # float32 under bf16 autocast too (issue #43)
 
 
 class FusedContinuousCritic(BatchedMLP):
@@ -197,7 +224,7 @@ class FusedContinuousCritic(BatchedMLP):
 
     def q_values_of_input(self, x: th.Tensor) -> th.Tensor:
         """:param x: features and actions, concatenated, ``(B, F + d)``  :return: ``(B, n_critics)``"""
-        return self.mlp(x).squeeze(-1).t().float()
+        return self.mlp(x).squeeze(-1).t()
 
     def candidate_q_values(self, obs: PyTorchObs, candidates: Candidates) -> th.Tensor:
         """
@@ -230,7 +257,7 @@ class FusedDiscreteCritic(BatchedMLP):
 
     def q_all(self, obs: PyTorchObs) -> th.Tensor:
         """:return: every critic's ``Q(s, a)`` for every action, shape ``(B, n_critics, n_actions)``"""
-        return self.mlp(self.features(obs)).transpose(0, 1).float()
+        return self.mlp(self.features(obs)).transpose(0, 1)
 
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:param actions: indices ``(B, 1)``  :return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
@@ -250,6 +277,7 @@ class SB3ContinuousCritic(ContinuousCritic):
     SB3's :class:`~stable_baselines3.common.policies.ContinuousCritic` (``policy_kwargs=dict(fused_critic=False)``:
     one MLP per critic, the same parameters and state dict), with the critics' common questions; ``layer_norm``
     rebuilds each MLP with a LayerNorm after each hidden layer (SB3's ``create_mlp(post_linear_modules=...)``).
+    Each MLP's output layer runs in float32 under bf16 autocast (:class:`Float32OutputSequential`, issue #43).
     """
 
     def __init__(self, layer_norm: bool = False, **kwargs: Any):  # SB3's arguments, by keyword as FRPOPolicy passes them
@@ -258,16 +286,21 @@ class SB3ContinuousCritic(ContinuousCritic):
         if layer_norm:
             input_dim = kwargs["features_dim"] + get_action_dim(self.action_space)
             activation_fn = kwargs.get("activation_fn", nn.ReLU)
-            self.q_networks = []
-            for idx in range(self.n_critics):
-                layers = create_mlp(input_dim, 1, kwargs["net_arch"], activation_fn, post_linear_modules=[nn.LayerNorm])
-                q_net = nn.Sequential(*layers)
-                self.add_module(f"qf{idx}", q_net)
-                self.q_networks.append(q_net)
+            layers = [
+                create_mlp(input_dim, 1, kwargs["net_arch"], activation_fn, post_linear_modules=[nn.LayerNorm])
+                for _ in range(self.n_critics)
+            ]
+        else:  # SB3's own layers, as it initialized them
+            layers = [list(cast(nn.Sequential, q_net)) for q_net in self.q_networks]
+        self.q_networks = []
+        for idx, modules in enumerate(layers):
+            q_net = Float32OutputSequential(*modules)  # the same children: the same state dict
+            self.add_module(f"qf{idx}", q_net)
+            self.q_networks.append(q_net)
 
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
-        return th.cat(self(obs, actions), dim=1).float()
+        return th.cat(self(obs, actions), dim=1)
 
     def candidate_q_values(self, obs: PyTorchObs, candidates: Candidates) -> th.Tensor:
         """``Q(s, a_i)`` of the N sampled actions (clipped to ``[-1, 1]``), shape ``(B, N, n_critics)``."""
@@ -276,4 +309,4 @@ class SB3ContinuousCritic(ContinuousCritic):
         b, n = actions.shape[:2]
         features = self.extract_features(obs, self.features_extractor)
         x = th.cat([features.repeat_interleave(n, dim=0), actions.reshape(b * n, -1)], dim=1)
-        return th.cat([q_net(x) for q_net in self.q_networks], dim=1).float().reshape(b, n, -1)
+        return th.cat([q_net(x) for q_net in self.q_networks], dim=1).reshape(b, n, -1)

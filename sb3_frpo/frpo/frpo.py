@@ -143,10 +143,15 @@ class FRPO(FRPOBase):
     :param mean_trust_region: with a target policy and Box actions, MPO's decoupled bound on the mean: the actor loss
         gains ``Σ_d α_d KL(π̂_d ‖ N(μ_θ,d, σ̂_d))`` per action dimension, each α_d by a dual step toward this ε_μ
         (acme: 2.5e-3). ``None``: no bound
-    :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's matrix products in bfloat16
-        (``torch.autocast``; weights, optimizer state and losses stay float32), where the CPU (AVX512-BF16/AMX) or GPU
-        has native bfloat16; elsewhere float32, with a warning. ``"auto"``: bf16 where it is native, float32
-        elsewhere, no warning (resolved on the machine that runs the model, loaded ones too)
+    :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's hidden layers in bfloat16
+        (``torch.autocast``), where the CPU (AVX512-BF16/AMX) or GPU has native bfloat16; elsewhere float32, with a
+        warning. The output layers of Q, Q̂, V, V̂ and the actor (its mean, or its logits) compute in float32 on
+        float32 inputs outside the autocast (``common/torch_layers.py: float32_output``), so the values the step
+        subtracts — ``min Q̂ − V`` (Eq. 32), the sampled actions' Q within a state, the targets ``r + γV̂(s')`` — are
+        not rounded to bfloat16's 8 significant bits (at Q ≈ 300 those are spaced by 2: issue #43; the hidden layers'
+        rounding leaves ~2% of the within-state spread, ``tests/test_precision.py``); weights, optimizer state and
+        losses stay float32. ``"auto"``: bf16 where it is native, float32 elsewhere, no warning (resolved on the
+        machine that runs the model, loaded ones too)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 

@@ -170,8 +170,8 @@ class OfflineFRPO(FRPOBase):
     :param device: Device (cpu, cuda, ...)
     :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
         ``torch.compile`` (the same arithmetic; the first gradient step compiles, tens of seconds). Off by default.
-    :param precision: ``"float32"`` (default), ``"bf16"`` (matrix products in bfloat16, see FRPO) or ``"auto"`` (bf16
-        where the device has it natively)
+    :param precision: ``"float32"`` (default), ``"bf16"`` (the hidden layers' matrix products in bfloat16, the output
+        layers of Q, V and the actor in float32: see FRPO) or ``"auto"`` (bf16 where the device has it natively)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
