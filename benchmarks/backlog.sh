@@ -5,6 +5,7 @@
 #
 #     bash benchmarks/backlog.sh            # both lanes in the background, logs in $SB3_FRPO_CACHE (lane1.log, lane2.log)
 #     bash benchmarks/backlog.sh lane1      # one lane in the foreground
+#     bash benchmarks/backlog.sh rows "Rows" # commit the rows so far with their summaries (tests/test_summaries.py)
 #
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
 # twice, and a command's other runs go on meanwhile), so each 1M-step command below is listed in both lanes:
@@ -66,9 +67,19 @@ lane2() {
     spare
 }
 
+# rows [MESSAGE]: commit the rows as they are now, with every summary written from exactly those rows (the lanes
+# go on appending meanwhile: the summaries are written from the staged copy, benchmarks/summaries.py --staged)
+rows() {
+    git add docs/results
+    mapfile -t written < <(python benchmarks/summaries.py --staged | grep '^docs/results/')
+    git add -- "${written[@]}"
+    git commit -q -m "${1:-Rows}" && git log --oneline -1
+}
+
 case "${1:-both}" in
     lane1) lane1 ;;
     lane2) lane2 ;;
+    rows) rows "${2:-Rows}" ;;
     both)
         mkdir -p "$CACHE"
         # which machine ran the rows stamped from this commit on: the CPU changes the floating point (the same seed
@@ -81,5 +92,5 @@ case "${1:-both}" in
         setsid nohup bash "$0" lane2 >>"$CACHE/lane2.log" 2>&1 </dev/null &
         echo "lanes started: tail -f $CACHE/lane1.log $CACHE/lane2.log"
         ;;
-    *) echo "usage: $0 [lane1|lane2|both]; got ${1@Q}" >&2; exit 2 ;;
+    *) echo "usage: $0 [lane1|lane2|both|rows [MESSAGE]]; got ${1@Q}" >&2; exit 2 ;;
 esac

@@ -25,20 +25,34 @@ sys.path.insert(0, HERE)
 from _common import plot_seed_band  # noqa: E402
 from runner import read_rows  # noqa: E402
 
-#: Table 2 of the paper (Hopper-v2, 1M steps, seeds 1-3, mean ± std over seeds of each seed's last-5 mean).
+#: Table 2 of the paper (v2 envs, seeds 1-3, mean ± std over seeds of each seed's last-5 mean; its AWR and SAC columns
+#: are "from AWR paper Peng et al. (2019)"; the paper states no budget, 1M env steps is the reading of issue #44).
 PAPER_TABLE2 = {
-    "fRPO Pearson (paper, Hopper-v2)": (2862.0, 854.0),
-    "AWR (paper's Table 2)": (1915.0, 744.0),
-    "SAC (paper's Table 2)": (2769.0, None),
+    "Hopper": {"fRPO Pearson": (2862.0, 854.0), "AWR": (1915.0, 744.0), "SAC": (2769.0, None)},
+    "Walker2d": {"fRPO Pearson": (6681.0, 569.0), "AWR": (6285.0, 703.0), "SAC": (5805.0, None)},
+    "HalfCheetah": {"fRPO Pearson": (8780.0, 517.0), "AWR": (9290.0, 178.0), "SAC": (9297.0, None)},
 }
-#: AWR's own logs (xbpeng/awr, 9 runs, REFERENCES.md): Hopper mean ± std at 100k, 300k and 1M steps.
+#: AWR's own logs (xbpeng/awr, data/logs/*_awr_log*.txt) at 1M samples, mean ± std over runs. Hopper: REFERENCES.md
+#: (9 runs; and at 100k and 300k, for the curve). Walker2d (9 distinct logs) and HalfCheetah (10): Test_Return at the
+#: logged iteration nearest 1M samples, std with ddof=0 (computed from the fetched logs, 2026-12-20).
+AWR_LOGS_1M = {"Hopper": (2604.0, 1043.0), "Walker2d": (1628.0, 807.0), "HalfCheetah": (3808.0, 440.0)}
 AWR_CURVE = {100_000: (224.0, 119.0), 300_000: (458.0, 185.0), 1_000_000: (2604.0, 1043.0)}
-#: The RL Zoo's SAC on Hopper-v3 at 1M steps (REFERENCES.md).
-ZOO_SAC_HOPPER = 2326.0
+#: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md).
+ZOO_SAC_1M = {"Hopper": 2326.0, "Walker2d": 3863.0, "HalfCheetah": 9536.0}
+ZOO_SAC_HOPPER = ZOO_SAC_1M["Hopper"]
 #: The paper's mean minus one standard deviation: below it the issue asks why.
-PAPER_FLOOR = PAPER_TABLE2["fRPO Pearson (paper, Hopper-v2)"][0] - PAPER_TABLE2["fRPO Pearson (paper, Hopper-v2)"][1]
+PAPER_FLOOR = PAPER_TABLE2["Hopper"]["fRPO Pearson"][0] - PAPER_TABLE2["Hopper"]["fRPO Pearson"][1]
+#: Issue #44's targets for the per-state step's mean over seeds at 1M: the paper's mean minus one std on Hopper, the
+#: zoo's SAC on Walker2d.
+TARGETS = {"Hopper": ("the paper's mean minus one std", PAPER_FLOOR), "Walker2d": ("the zoo's SAC at 1M", 3863.0)}
+#: The per-state runs at the paper's budget, one learner whatever their precision label: seed 1 on Hopper-v5 ran
+#: ``--precision bf16`` (bfloat16 to 150k on the first machine, before issue #43's fix; float32 after), the runs of
+#: issue #44 ``--precision float32``.
+PER_STATE_VARIANTS = {"policy+compile+bf16", "policy+compile+float32"}
+PER_STATE_LABEL = "FRPO pearson, per-state step (the docs' setting)"
 LAST_N = 5
 DIAG_KEYS = ("lambda", "clip_ratio", "policy_std", "advantage_scale")
+IQM_REPS = 2000
 
 
 def last_n_mean(points: list[tuple[int, float]], n: int = LAST_N) -> float:
@@ -47,48 +61,126 @@ def last_n_mean(points: list[tuple[int, float]], n: int = LAST_N) -> float:
     return float(np.mean(values))
 
 
+def keeps_gains(points: list[tuple[int, float]], n: int = LAST_N) -> tuple[float, float]:
+    """Whether a run keeps its gains: the drop from its best evaluation to its last-``n`` mean, and the std of those."""
+    last = [v for _, v in sorted(points)[-n:]]
+    return max(v for _, v in points) - float(np.mean(last)), float(np.std(last))
+
+
+def env_family(env: str) -> str:
+    return env.split("-")[0]
+
+
 def learner_label(algo: str, divergence: str, variant: str) -> str:
+    if algo == "frpo" and variant in PER_STATE_VARIANTS:
+        return PER_STATE_LABEL
+    if algo == "sac":
+        return "SAC (the zoo's MuJoCo setting)"
     return f"{algo.upper()} {divergence} [{variant}]" if algo == "frpo" else algo.upper()
 
 
-def runs_of(rows: list[dict]) -> dict[tuple[str, str, str, str], dict[int, list[tuple[int, float]]]]:
-    """``(env, algo, divergence, variant) -> seed -> [(step, mean_return)]``."""
+def runs_of(rows: list[dict]) -> dict[tuple[str, str], dict[int, list[tuple[int, float]]]]:
+    """``(env, learner) -> seed -> [(step, mean_return)]`` (:func:`learner_label` groups the variants)."""
     runs: dict = defaultdict(lambda: defaultdict(list))
     for r in rows:
-        key = (r["env"], r["algo"], r["divergence"], r.get("variant") or "")
+        key = (r["env"], learner_label(r["algo"], r["divergence"], r.get("variant") or ""))
         runs[key][int(r["seed"])].append((int(r["step"]), float(r["mean_return"])))
     return runs
 
 
-def table(rows: list[dict], budget: int) -> str:
-    """The Markdown table (no headings: the results page includes it)."""
+def iqm_interval(scores: list[float], reps: int = IQM_REPS, seed: int = 0) -> tuple[float, float, float] | None:
+    """rliable's IQM over the seeds with its 95% stratified-bootstrap interval (None under two seeds)."""
+    if len(scores) < 2:
+        return None
+    from rliable import library as rly
+    from rliable import metrics
+
+    np.random.seed(seed)  # rliable's bootstrap draws from numpy's global generator
+    points, intervals = rly.get_interval_estimates({"x": np.array(scores)[:, None]}, metrics.aggregate_iqm, reps=reps)
+    low, high = np.asarray(intervals["x"]).reshape(-1)[:2]
+    return float(points["x"]), float(low), float(high)
+
+
+def scores_of(seeds: dict[int, list[tuple[int, float]]], budget: int) -> dict[int, float]:
+    return {s: last_n_mean(p) for s, p in sorted(seeds.items()) if max(st for st, _ in p) >= budget}
+
+
+def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
+    """The Markdown tables (no headings: the results page includes them)."""
     lines = [
         f"Each seed's score is the mean of its last {LAST_N} evaluations (every 10k steps, 10 deterministic "
-        f"episodes); a run short of {budget:,} steps is not scored yet.",
+        f"episodes; Table 2's protocol); a run short of {budget:,} steps is not scored yet. Per seed: the score, then "
+        f"whether it kept its gains (the drop from its best evaluation to the score; the std of its last {LAST_N}). "
+        f"IQM: rliable's, with its 95% stratified-bootstrap interval over the seeds ({reps} resamples; over three "
+        "seeds the IQM is their mean).",
         "",
-        "| env | learner | seeds scored | score, mean ± std over seeds | per seed | runs in progress |",
-        "|---|---|---|---|---|---|",
+        "| env | learner | seeds scored | mean ± std over seeds | IQM [95% CI] | per seed: score (drop, std of last 5) "
+        "| runs in progress |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for (env, algo, divergence, variant), seeds in sorted(runs_of(rows).items()):
-        done = {s: last_n_mean(p) for s, p in sorted(seeds.items()) if max(st for st, _ in p) >= budget}
+    runs = runs_of(rows)
+    for (env, label), seeds in sorted(runs.items()):
+        done = scores_of(seeds, budget)
         going = {s: max(st for st, _ in p) for s, p in sorted(seeds.items()) if s not in done}
         scores = list(done.values())
         score = f"**{np.mean(scores):.0f} ± {np.std(scores):.0f}**" if scores else ""
-        per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in done.items())
+        iqm = iqm_interval(scores, reps)
+        iqm_text = f"{iqm[0]:.0f} [{iqm[1]:.0f}, {iqm[2]:.0f}]" if iqm else ""
+        per_seed = ", ".join(
+            f"{s}: {v:.0f} ({keeps_gains(seeds[s])[0]:.0f}, {keeps_gains(seeds[s])[1]:.0f})" for s, v in done.items()
+        )
         progress = ", ".join(
             f"seed {s} at {st // 1000}k (last {LAST_N} so far {last_n_mean(seeds[s]):.0f})" for s, st in going.items()
         )
-        lines.append(
-            f"| {env} | {learner_label(algo, divergence, variant)} | {len(done)} | {score} | {per_seed} | {progress} |"
-        )
-    for name, (mean, std) in PAPER_TABLE2.items():
-        lines.append(f"| Hopper-v2 | {name} | | {mean:.0f}" + (f" ± {std:.0f}" if std is not None else "") + " | | |")
-    lines.append(f"| Hopper-v3 | SAC (RL Zoo, one agent) | | {ZOO_SAC_HOPPER:.0f} | | |")
-    awr = ", ".join(f"{step // 1000}k: {m:.0f} ± {s:.0f}" for step, (m, s) in AWR_CURVE.items())
+        lines.append(f"| {env} | {label} | {len(done)} | {score} | {iqm_text} | {per_seed} | {progress} |")
+    families = sorted({env_family(env) for env, _ in runs} & set(PAPER_TABLE2))
     lines += [
         "",
-        f"AWR's own logs (9 runs, REFERENCES.md): {awr}. The paper's mean minus one standard deviation is {PAPER_FLOOR:.0f}.",
+        "The published figures beside them, at 1M steps where a budget is known. The paper's Table 2 and AWR's logs ran "
+        "the v2 envs (mujoco-py), the RL Zoo the v3 ones, these rows the v5 ones (the MuJoCo bindings; the same "
+        "bodies and rewards up to v5's fixes): comparable in kind, not to the last digit.",
+        "",
+        "| env | paper: fRPO Pearson (v2) | paper: AWR (v2) | paper: SAC (v2) | AWR's logs at 1M (v2) | "
+        "RL Zoo SAC at 1M (v3) |",
+        "|---|---|---|---|---|---|",
     ]
+    for fam in families:
+        paper = PAPER_TABLE2[fam]
+        cells = [f"{m:.0f}" + (f" ± {sd:.0f}" if sd is not None else "") for m, sd in paper.values()]
+        awr_mean, awr_std = AWR_LOGS_1M[fam]
+        lines.append(f"| {fam} | {' | '.join(cells)} | {awr_mean:.0f} ± {awr_std:.0f} | {ZOO_SAC_1M[fam]:.0f} |")
+    awr = ", ".join(f"{step // 1000}k: {m:.0f} ± {s:.0f}" for step, (m, s) in AWR_CURVE.items())
+    lines += ["", f"AWR's own Hopper logs (9 runs, REFERENCES.md): {awr}.", ""]
+    for (env, label), seeds in sorted(runs.items()):
+        target = TARGETS.get(env_family(env))
+        if label != PER_STATE_LABEL or target is None:
+            continue
+        name, value = target
+        scores = list(scores_of(seeds, budget).values())
+        if len(scores) < 3:
+            verdict = f"pending ({len(scores)} of 3 seeds at {budget // 1000}k)"
+        else:
+            mean = float(np.mean(scores))
+            verdict = f"**met**, by {mean - value:.0f}" if mean >= value else f"**missed**, by {value - mean:.0f}"
+        lines.append(f"- Target on {env}: the mean over seeds at least {name}, {value:.0f}: {verdict}.")
+    for (env, label), seeds in sorted(runs.items()):
+        sac = runs.get((env, learner_label("sac", "", "")))
+        if label != PER_STATE_LABEL or sac is None:
+            continue
+        ours, theirs = list(scores_of(seeds, budget).values()), list(scores_of(sac, budget).values())
+        if ours and theirs:
+            ahead = "ahead of" if np.mean(ours) > np.mean(theirs) else "behind"
+            lines.append(
+                f"- Against SAC on this machine, {env}: the per-state step {np.mean(ours):.0f} ({len(ours)} seeds) "
+                f"{ahead} SAC's {np.mean(theirs):.0f} ({len(theirs)} seed{'s' if len(theirs) > 1 else ''}), by "
+                f"{abs(np.mean(ours) - np.mean(theirs)):.0f}."
+            )
+    if any(r["algo"] == "frpo" and r.get("variant") == "policy+compile+bf16" for r in rows):
+        lines.append(
+            "- The per-state step's Hopper-v5 seed 1 ran `--precision bf16`: in bfloat16 up to 150k on the first "
+            "machine (before issue #43's fix, Q and V rounded), in float32 (the AVX2 machine's fallback) after; its "
+            "other seeds and Walker2d-v5's ran float32 throughout."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -101,10 +193,13 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
     written = []
     for env in sorted({r["env"] for r in rows}):
         fig, ax = plt.subplots(figsize=(8, 4.8))
-        for (e, algo, divergence, variant), seeds in sorted(runs_of(rows).items()):
+        for (e, label), seeds in sorted(runs_of(rows).items()):
             if e == env:
                 points = [p for pts in seeds.values() for p in pts]
-                plot_seed_band(ax, points, learner_label(algo, divergence, variant))
+                plot_seed_band(ax, points, label)
+                color = ax.get_lines()[-1].get_color()
+                for pts in seeds.values():  # and each seed
+                    ax.plot(*zip(*sorted(pts), strict=False), color=color, lw=0.6, alpha=0.45)
         if env.startswith("Hopper"):
             steps = list(AWR_CURVE)
             ax.errorbar(
@@ -115,7 +210,7 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
                 capsize=4,
                 label="AWR's logs (mean ± std, 9 runs)",
             )
-            mean, std = PAPER_TABLE2["fRPO Pearson (paper, Hopper-v2)"]
+            mean, std = PAPER_TABLE2["Hopper"]["fRPO Pearson"]
             ax.errorbar(
                 [1_000_000],
                 [mean],
@@ -125,10 +220,11 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
                 capsize=4,
                 label="paper: fRPO Pearson at 1M (Table 2)",
             )
-            ax.axhline(ZOO_SAC_HOPPER, color="grey", ls=":", lw=1, label="RL Zoo SAC at 1M (Hopper-v3)")
+        if env_family(env) in ZOO_SAC_1M:
+            ax.axhline(ZOO_SAC_1M[env_family(env)], color="grey", ls=":", lw=1, label="RL Zoo SAC at 1M (v3)")
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean evaluation return")
-        ax.set_title(f"{env}: mean over seeds, band = min..max")
+        ax.set_title(f"{env}: mean over seeds (thin: each seed), band = min..max")
         ax.legend(fontsize=8, loc="upper left")
         fig.tight_layout()
         path = os.path.join(out, f"curves_{env}.png")

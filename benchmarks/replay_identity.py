@@ -28,7 +28,7 @@ states = {}
 for divergence in ("pearson", "neyman", "kl"):
     for memory in (False, True):
         model = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence, learning_starts=100, buffer_size=3000, seed=0,
-                     optimize_memory_usage=memory, policy_kwargs=dict(net_arch=[64, 64]))
+                     policy_actions="replay", optimize_memory_usage=memory, policy_kwargs=dict(net_arch=[64, 64]))
         model.learn(600)
         state = {k: v.clone() for k, v in model.policy.state_dict().items()}
         state["lambda"] = model.lambda_controller.lambda_.clone()

@@ -3,7 +3,9 @@
 import os
 
 from sb3_frpo.common.buffers import DictMonteCarloReplayBuffer, MonteCarloReplayBuffer
+from sb3_frpo.common.callbacks import LambdaControllerSchedule
 from sb3_frpo.common.lambda_controllers import ClipRatioController, FixedLambda, LambdaController
+from sb3_frpo.common.policy_steps import PerStateStep, PolicyStep, ReplayStep
 from sb3_frpo.common.train_stats import NonFiniteTrainingError
 from sb3_frpo.divergences import (
     KL,
@@ -33,11 +35,15 @@ __all__ = [
     "FixedLambda",
     "Hellinger",
     "LambdaController",
+    "LambdaControllerSchedule",
     "MonteCarloReplayBuffer",
     "Neyman",
     "NonFiniteTrainingError",
     "OfflineFRPO",
     "Pearson",
+    "PerStateStep",
+    "PolicyStep",
+    "ReplayStep",
     "ReverseKL",
     "__version__",
     "available_divergences",

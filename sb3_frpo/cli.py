@@ -13,7 +13,9 @@ from collections.abc import Sequence
 
 from sb3_frpo.divergences import available_divergences
 
-#: ``sb3-frpo train --policy-actions``: the recommended online setting, or the paper's Algorithm 1.
+#: ``sb3-frpo train --policy-actions``: the recommended online setting, or the paper's Algorithm 1 (the names of
+#: ``sb3_frpo.common.policy_steps.POLICY_STEPS``, written out so that ``--help`` does not import torch; a test holds
+#: them equal).
 POLICY_ACTIONS = ("policy", "replay")
 
 
@@ -110,7 +112,7 @@ def _train(args: argparse.Namespace) -> int:
 def setting_of(policy_actions: str, hyperparams: dict) -> dict:
     """
     FRPO's arguments for ``sb3-frpo train``: ``"policy"``, the setting the docs recommend online
-    (:data:`~sb3_frpo.frpo.frpo.RECOMMENDED_ONLINE`), or ``"replay"``, the paper's Algorithm 1 (FRPO's own defaults);
+    (:data:`~sb3_frpo.frpo.frpo.RECOMMENDED_ONLINE`), or ``"replay"``, the paper's Algorithm 1 as written;
     ``hyperparams`` on top of either.
     """
     from sb3_frpo.frpo.frpo import RECOMMENDED_ONLINE
@@ -177,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="policy",
         choices=POLICY_ACTIONS,
         help="policy (default): the setting the docs recommend online (the per-state policy step, bf16 where the CPU "
-        "has it); replay: the paper's Algorithm 1, FRPO's own defaults",
+        "has it); replay: the paper's Algorithm 1 as written",
     )
     train.add_argument("--hyperparams", default=None, help="FRPO arguments as JSON, e.g. '{\"temperature\": 0.5}'")
     train.add_argument("--device", default="auto")

@@ -24,7 +24,7 @@ from sb3_frpo import FRPO
         (dict(advantage_normalization="zscore"), ValueError, r"unknown advantage_normalization 'zscore'; choose one of"),
         (dict(lambda_controller=0.5), TypeError, "lambda_controller must be a sb3_frpo.LambdaController"),
         (dict(target_update_interval=0), ValueError, "target_update_interval"),
-        (dict(replay_buffer_class=ReplayBuffer), TypeError, "MonteCarloReplayBuffer"),
+        (dict(policy_actions="replay", replay_buffer_class=ReplayBuffer), TypeError, "MonteCarloReplayBuffer"),
     ],
 )
 def test_bad_hyperparameters(kwargs, error, match):

@@ -125,6 +125,7 @@ def test_fast_update_equals_plain_reference(divergence, compile_update):
     model = FRPO(
         "MlpPolicy",
         "Pendulum-v1",
+        policy_actions="replay",
         divergence=divergence,
         learning_starts=200,
         batch_size=64,

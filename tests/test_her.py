@@ -91,7 +91,12 @@ def test_a_buffer_without_returns_is_refused_in_the_paper_mode():
     from stable_baselines3.common.buffers import DictReplayBuffer
 
     with pytest.raises(TypeError, match="gives Monte-Carlo returns"):
-        FRPO("MultiInputPolicy", BitFlippingEnv(n_bits=4, continuous=True), replay_buffer_class=DictReplayBuffer)
+        FRPO(
+            "MultiInputPolicy",
+            BitFlippingEnv(n_bits=4, continuous=True),
+            policy_actions="replay",
+            replay_buffer_class=DictReplayBuffer,
+        )
     FRPO(
         "MultiInputPolicy",
         BitFlippingEnv(n_bits=4, continuous=True),

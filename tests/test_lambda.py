@@ -131,7 +131,7 @@ def test_reading_the_weights_moves_no_state():
     from sb3_frpo import FRPO
     from sb3_frpo.common.objectives import advantage
 
-    model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=100, buffer_size=1000, seed=0)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", learning_starts=100, buffer_size=1000, seed=0)
     model.learn(300)
     data = model.replay_buffer.sample(256)
     q_targets, values = model._target_q_values(data.observations, data.actions), model.value_net(data.observations)

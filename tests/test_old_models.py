@@ -22,6 +22,9 @@ def test_an_old_model_file_loads_predicts_the_same_and_trains_on(name):
     cls = {"FRPO": FRPO, "OfflineFRPO": OfflineFRPO}[case["algo"]]
     env = make_vec_env(case["env"], n_envs=1, seed=0) if cls is FRPO else None
     model = cls.load(os.path.join(HERE, name), env=env, device="cpu")
+    # the step it was saved with, whatever today's default (issue #46 made the per-state step FRPO's)
+    assert model.policy_actions == ("policy" if "_policy_" in name else "replay")
+    assert type(model.policy_step).__name__ == ("PerStateStep" if "_policy_" in name else "ReplayStep")
     actions, _ = model.predict(np.array(case["observations"], dtype=np.float32), deterministic=True)
     # the same up to float32 rounding: another CPU's kernels (AVX2 against AVX-512) may round one action by an ulp
     # (1.2e-7 seen), while a changed weight, layer or squashing moves them by orders of magnitude more

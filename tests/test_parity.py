@@ -33,7 +33,7 @@ def test_features_extractor_target_net(share_features_extractor, fused_critic, d
         fused_critic=fused_critic,
     )
     kwargs = dict(buffer_size=250, learning_starts=100, batch_size=32, policy_kwargs=policy_kwargs)
-    model = FRPO("CnnPolicy", env, seed=0, **kwargs)
+    model = FRPO("CnnPolicy", env, policy_actions="replay", seed=0, **kwargs)
     policy = model.policy
     if share_features_extractor:
         assert id(policy.actor.features_extractor) == id(policy.critic.features_extractor)
@@ -51,7 +51,7 @@ def test_features_extractor_target_net(share_features_extractor, fused_critic, d
     params_should_differ(model.critic.parameters(), model.critic_target.parameters())
 
     # Re-initialize and collect some random data (no gradient step: 10 < learning_starts)
-    model = FRPO("CnnPolicy", env, seed=0, **copy.deepcopy(kwargs)).learn(10)
+    model = FRPO("CnnPolicy", env, policy_actions="replay", seed=0, **copy.deepcopy(kwargs)).learn(10)
     original_param = copy.deepcopy(list(model.critic.parameters()))
     original_target_param = copy.deepcopy(list(model.critic_target.parameters()))
     model.tau = 0.0  # no copy to the targets
@@ -72,6 +72,7 @@ def test_shared_extractor_is_trained_by_the_actor_only():
     model = FRPO(
         "CnnPolicy",
         env,
+        policy_actions="replay",
         seed=0,
         buffer_size=250,
         learning_starts=50,

@@ -25,7 +25,7 @@ SMALL = dict(batch_size=32, learning_starts=50, seed=0, policy_kwargs=dict(net_a
         (dict(policy_actions="policy", n_policy_samples=4.0), "n_policy_samples must be an integer of at least 2"),
         (dict(policy_actions="policy", target_divergence=-0.1), "target_divergence"),
         (dict(policy_actions="policy", std_trust_region=0.0), "std_trust_region"),
-        (dict(target_divergence=0.05), "target_divergence controls the per-state policy step"),
+        (dict(policy_actions="replay", target_divergence=0.05), "target_divergence controls the per-state policy step"),
         (dict(policy_actions="policy", max_weight=0.5), "max_weight must be at least 1 with policy_actions='policy'"),
     ],
 )
@@ -40,7 +40,7 @@ def test_sigma_floor_is_the_modes_default_and_can_be_lifted():
     assert model.actor.log_std_min == pytest.approx(math.log(PER_STATE_MIN_STD))
     lifted = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy", policy_kwargs=dict(min_std=None))
     assert lifted.actor.log_std_min == pytest.approx(-5.0)
-    replay = FRPO("MlpPolicy", "Pendulum-v1")
+    replay = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay")
     assert "min_std" not in replay.policy_kwargs and replay.actor.log_std_min == pytest.approx(-5.0)
     user = dict(min_std=0.3)
     FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy", policy_kwargs=user)

@@ -89,8 +89,8 @@ def test_next_lambda_is_pure_and_older_controllers_still_work():
 
 
 def test_policy_actions_takes_a_name_or_a_step_and_names_bad_values():
-    assert isinstance(FRPO("MlpPolicy", "Pendulum-v1", **SMALL).policy_step, ReplayPolicyStep)
-    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions=PerStatePolicyStep(), **SMALL)
+    assert isinstance(FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", **SMALL).policy_step, ReplayPolicyStep)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions=PerStatePolicyStep(), **SMALL)  # the earlier spelling
     assert model.policy_actions == "policy" and model.value_net is None
     assert isinstance(get_policy_step("policy"), PerStatePolicyStep)
     with pytest.raises(ValueError, match=r"unknown policy_actions 'sampled'; choose one of \['replay', 'policy'\]"):

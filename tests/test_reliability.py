@@ -145,6 +145,7 @@ def test_near_zero_policy_std():
     model = FRPO(
         "MlpPolicy",
         "Pendulum-v1",
+        policy_actions="replay",
         learning_starts=50,
         batch_size=64,
         buffer_size=2000,

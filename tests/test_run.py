@@ -51,19 +51,27 @@ def test_alpha_divergence_and_user_subclass():
 
 
 def test_lambda_moves_by_eq31_during_training():
-    model = FRPO("MlpPolicy", "Pendulum-v1", divergence="neyman", seed=0, **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", divergence="neyman", seed=0, **SMALL)
     model.learn(300)
     assert model.lambda_ != 0.0
-    fixed = FRPO("MlpPolicy", "Pendulum-v1", divergence="neyman", lambda_controller=FixedLambda(0.25), seed=0, **SMALL)
+    fixed = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        policy_actions="replay",
+        divergence="neyman",
+        lambda_controller=FixedLambda(0.25),
+        seed=0,
+        **SMALL,
+    )
     fixed.learn(300)
     assert fixed.lambda_ == pytest.approx(0.25)
-    kl = FRPO("MlpPolicy", "Pendulum-v1", divergence="kl", lambda_init=0.5, seed=0, **SMALL)
+    kl = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", divergence="kl", lambda_init=0.5, seed=0, **SMALL)
     kl.learn(300)
     assert kl.lambda_ == pytest.approx(0.5)
 
 
 def test_logged_keys(tmp_path):
-    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", seed=0, **SMALL)
     from stable_baselines3.common.logger import configure
 
     model.set_logger(configure(str(tmp_path), ["csv"]))
@@ -94,7 +102,7 @@ def test_multiple_envs(vec_cls):
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv if vec_cls == "subproc" else DummyVecEnv)
-    model = FRPO("MlpPolicy", env, seed=0, **SMALL)
+    model = FRPO("MlpPolicy", env, policy_actions="replay", seed=0, **SMALL)
     model.learn(400)
     assert model.replay_buffer.n_envs == 2
     # every finished episode has its returns in both columns
@@ -132,7 +140,7 @@ class DictObsEnv(gym.Env):
 
 
 def test_multi_input_policy():
-    model = FRPO("MultiInputPolicy", DictObsEnv(), seed=0, **SMALL)
+    model = FRPO("MultiInputPolicy", DictObsEnv(), policy_actions="replay", seed=0, **SMALL)
     model.learn(300)
     assert type(model.replay_buffer).__name__ == "DictMonteCarloReplayBuffer"
     action, _ = model.predict(DictObsEnv().reset(seed=0)[0], deterministic=True)

@@ -230,16 +230,54 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
         )
     written = write_report(csv_path, diag_path, str(tmp_path), budget=100)
     text = (tmp_path / "table.md").read_text()
-    # seed 1: mean(60..100) = 80, seed 2: 160 -> 120 ± 40; seed 3 stopped at 60 and is not scored
-    assert "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 40** | 1: 80, 2: 160 | seed 3 at 0k (last 5 so far 40) |" in text
-    assert "2862 ± 854" in text and not [line for line in text.splitlines() if line.startswith("#")]
+    # seed 1: mean(60..100) = 80, seed 2: 160 -> 120 ± 40; seed 3 stopped at 60 and is not scored. Drops from the best
+    # (100 and 200) to the score: 20 and 40; std of the last 5: sqrt(200) = 14 and 28. The IQM of two seeds is
+    # their mean, its interval the bootstrap's over them (80..160).
+    assert (
+        "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 40** | 120 [80, 160] | 1: 80 (20, 14), 2: 160 (40, 28) "
+        "| seed 3 at 0k (last 5 so far 40) |"
+    ) in text
+    assert "| Hopper | 2862 ± 854 | 1915 ± 744 | 2769 | 2604 ± 1043 | 2326 |" in text
+    assert not [line for line in text.splitlines() if line.startswith("#")]
     assert all(os.path.exists(p) for p in written) and len(written) == 4
     # an investigation's table shows the table's runs cut at its budget beside its own: seed 1 to 50 = mean(10..50)
     out = tmp_path / "investigation"
     out.mkdir()
     write_report(csv_path, diag_path, str(out), budget=50, reference_csv=csv_path)
     text = (out / "table.md").read_text()
-    assert "| Hopper-v5 | FRPO pearson [paper, to 50 steps] | 3 | **40 ± 14** | 1: 30, 2: 60, 3: 30 |  |" in text
+    assert "| Hopper-v5 | FRPO pearson [paper, to 50 steps] | 3 | **40 ± 14** | 40 [30, 60] | 1: 30 (20, 14)" in text
+
+
+def test_paper_table_report_groups_the_per_state_runs_and_reads_the_targets(tmp_path):
+    """#44's report: the per-state seeds whatever their precision label are one learner, beside SAC, with the targets."""
+    from paper_table_report import write_report
+
+    csv_path, diag_path = str(tmp_path / "learning.csv"), str(tmp_path / "diagnostics.csv")
+    runs = [  # (algo, divergence, variant, env, seed, constant return)
+        ("frpo", "pearson", "policy+compile+bf16", "Hopper-v5", 1, 3000),
+        ("frpo", "pearson", "policy+compile+float32", "Hopper-v5", 2, 1500),
+        ("frpo", "pearson", "policy+compile+float32", "Hopper-v5", 3, 2100),
+        ("sac", "", "", "Hopper-v5", 1, 2500),
+        ("frpo", "pearson", "policy+compile+float32", "Walker2d-v5", 1, 3000),
+    ]
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for algo, divergence, variant, env, seed, value in runs:
+            for step in range(10, 101, 10):
+                row = dict(commit="c", algo=algo, divergence=divergence, variant=variant, env=env, seed=seed, step=step)
+                writer.writerow(row | dict(mean_return=value, std_return=0, wall_s=0))
+    with open(diag_path, "w", newline="") as f:
+        csv.DictWriter(f, fieldnames=["env"]).writeheader()
+    write_report(csv_path, diag_path, str(tmp_path), budget=100)
+    text = (tmp_path / "table.md").read_text()
+    label = "FRPO pearson, per-state step (the docs' setting)"
+    assert f"| Hopper-v5 | {label} | 3 | **2200 ± 616** |" in text  # 3000, 1500, 2100 as one learner
+    assert "| Hopper-v5 | SAC (the zoo's MuJoCo setting) | 1 | **2500 ± 0** |" in text
+    assert "the paper's mean minus one std, 2008: **met**, by 192." in text
+    assert "the zoo's SAC at 1M, 3863: pending (1 of 3 seeds at 0k)." in text
+    assert "the per-state step 2200 (3 seeds) behind SAC's 2500 (1 seed), by 300." in text
+    assert "seed 1 ran `--precision bf16`" in text
 
 
 def test_the_per_state_run_takes_a_setting_of_the_stability_study():
@@ -247,7 +285,7 @@ def test_the_per_state_run_takes_a_setting_of_the_stability_study():
 
     kwargs, label = with_study_setting("target+mean1e-2", {}, "")
     (run,) = specs("per-state", "Hopper-v5", [1], 1_000_000, 10_000, 10, kwargs, None, label)
-    assert run.variant == "policy+compile+bf16+target+mean1e-2" and run.kwargs["policy_actions"] == "policy"
+    assert run.variant == "policy+compile+float32+target+mean1e-2" and run.kwargs["policy_actions"] == "policy"
     assert run.kwargs["target_policy_interval"] == 100 and run.kwargs["mean_trust_region"] == 1e-2
     assert with_study_setting("base", {"n_action_samples": 4}, "n4") == ({"n_action_samples": 4}, "n4")
     with pytest.raises(SystemExit, match="unknown variant 'nope'"):
@@ -255,13 +293,30 @@ def test_the_per_state_run_takes_a_setting_of_the_stability_study():
 
 
 def test_the_paper_table_runs_keep_their_ids():
-    """The 1M-step runs resume by their id: the paper mode's specs must not change under them."""
-    from paper_table import specs
+    """
+    The 1M-step runs resume by their id: the specs must not change under them — the paper mode's rows (run with
+    ``--precision bf16`` before issue #43) and the lanes' runs of issue #44 (benchmarks/backlog.sh), whose
+    checkpoints wait outside the repository.
+    """
+    from paper_table import specs, with_study_setting
 
-    (seed1,) = specs("paper", "Hopper-v5", [1], 1_000_000, 10_000, 10)
+    (seed1,) = specs("paper", "Hopper-v5", [1], 1_000_000, 10_000, 10, precision="bf16")
     assert seed1.run_id == "frpo-pearson-paper+compile+bf16-Hopper-v5-s1-1000000-afe253d5e7"
-    (fixed,) = specs("paper", "Hopper-v5", [1], 300_000, 10_000, 10, None, {"policy_kwargs": {"fixed_std": 0.4}}, "fixed-std")
+    (fixed,) = specs(
+        "paper", "Hopper-v5", [1], 300_000, 10_000, 10, None, {"policy_kwargs": {"fixed_std": 0.4}}, "fixed-std", "bf16"
+    )
     assert fixed.variant == "paper+compile+bf16+fixed-std" and fixed.kwargs["policy_kwargs"] == {"fixed_std": 0.4}
+    kwargs, label = with_study_setting("decided", {}, "")
+    lanes = {
+        run.run_id
+        for env in ("Hopper-v5", "Walker2d-v5")
+        for run in specs("per-state", env, [1, 2], 1_000_000, 10_000, 10, kwargs, {}, label, "float32", 10_000)
+    } | {run.run_id for run in specs("sac", "Walker2d-v5", [1], 1_000_000, 10_000, 10, checkpoint_freq=10_000)}
+    assert lanes >= {
+        "frpo-pearson-policy+compile+float32-Hopper-v5-s2-1000000-1b2dfb27d5",
+        "frpo-pearson-policy+compile+float32-Walker2d-v5-s1-1000000-1033a7db3e",
+        "sac-Walker2d-v5-s1-1000000-9e7de67c2c",
+    }
 
 
 def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):

@@ -12,7 +12,7 @@ SMALL = dict(learning_starts=50, batch_size=32, buffer_size=2000, policy_kwargs=
 
 @pytest.mark.parametrize("divergence", ["neyman", "pearson", "kl"])
 def test_save_load_keeps_predictions_and_lambda(tmp_path, divergence):
-    model = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence, seed=0, **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", divergence=divergence, seed=0, **SMALL)
     model.learn(300)
     obs = np.random.default_rng(0).uniform(-1, 1, size=(5, 3)).astype(np.float32)
     actions, _ = model.predict(obs, deterministic=True)
@@ -58,11 +58,11 @@ def test_advantage_scale_is_saved(tmp_path):
 
 
 def test_replay_buffer_roundtrip(tmp_path):
-    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", seed=0, **SMALL)
     model.learn(450)
     model.save_replay_buffer(tmp_path / "buffer")
     buf = model.replay_buffer
-    other = FRPO("MlpPolicy", "Pendulum-v1", seed=1, **SMALL)
+    other = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", seed=1, **SMALL)
     other.load_replay_buffer(tmp_path / "buffer")
     assert isinstance(other.replay_buffer, MonteCarloReplayBuffer)
     assert other.replay_buffer.pos == buf.pos
@@ -94,7 +94,7 @@ def test_load_rejects_a_foreign_buffer(tmp_path):
     sac = SAC("MlpPolicy", "Pendulum-v1", buffer_size=500, learning_starts=10, policy_kwargs=dict(net_arch=[8]))
     sac.learn(20)
     sac.save_replay_buffer(tmp_path / "sac_buffer")
-    model = FRPO("MlpPolicy", "Pendulum-v1", **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", **SMALL)
     with pytest.raises(TypeError, match="MonteCarloReplayBuffer"):
         model.load_replay_buffer(tmp_path / "sac_buffer")
 

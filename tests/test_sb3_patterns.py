@@ -121,10 +121,10 @@ def test_load_with_another_env_and_set_env(tmp_path):
 
 
 def test_replay_buffer_truncate_last_traj(tmp_path):
-    model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, seed=0, **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", learning_starts=50, buffer_size=1000, seed=0, **SMALL)
     model.learn(250)  # an episode is left open at step 200..250
     model.save_replay_buffer(tmp_path / "rb")
-    other = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, seed=0, **SMALL)
+    other = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", learning_starts=50, buffer_size=1000, seed=0, **SMALL)
     other.load_replay_buffer(tmp_path / "rb", truncate_last_traj=True)
     other.learn(50)
     assert other.replay_buffer.episode_ends[249, 0] == 249  # closed as a truncation when the new env was reset
@@ -208,7 +208,7 @@ class _ModeRecorder(th.nn.Module):
 
 
 def test_set_training_mode_reaches_every_module():
-    model = FRPO("MlpPolicy", "Pendulum-v1", **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", **SMALL)
     policy = model.policy
     nets = (policy.actor, policy.critic, policy.value_net)
     for mode in (False, True, False):
@@ -224,7 +224,7 @@ def test_set_training_mode_reaches_every_module():
         policy.set_training_mode(mode)
         assert model.policy.actor.mu.training is mode
 
-    model = FRPO("MlpPolicy", "Pendulum-v1", **SMALL)
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", **SMALL)
     recorder = _ModeRecorder()
     model.policy.actor.add_module("recorder", recorder)
     model.policy.set_training_mode(True)

@@ -36,7 +36,7 @@ def test_bad_target_policy_arguments_are_refused(kwargs, error, match):
 
 def test_the_paper_step_and_discrete_actions_refuse_what_they_cannot_honour():
     with pytest.raises(ValueError, match="target_policy_interval controls the per-state policy step"):
-        FRPO("MlpPolicy", "Pendulum-v1", target_policy_interval=10, **SMALL)
+        FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", target_policy_interval=10, **SMALL)
     with pytest.raises(ValueError, match="mean_trust_region holds the Gaussian policy's mean"):
         FRPO("MlpPolicy", "CartPole-v1", policy_actions="policy", target_policy_interval=10, mean_trust_region=0.01, **SMALL)
 

@@ -17,10 +17,9 @@ One gradient step (:meth:`FRPOBase.train`) reads top to bottom:
 
 from __future__ import annotations
 
-import inspect
+import contextvars
 from typing import Any, ClassVar
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -33,7 +32,6 @@ from sb3_frpo.common.objectives import (
     ADVANTAGE_EMA_RATE,
     ADVANTAGE_NORMALIZATIONS,
     DEFAULT_CLIP_MARGIN,
-    MEAN_TRUST_INIT_LOG_MULTIPLIER,
     clip_bounds,
     critic_loss,
     matching_clip_margin,
@@ -49,71 +47,21 @@ from sb3_frpo.common.policies import (
     MultiInputPolicy,
     ValueNetwork,
 )
-from sb3_frpo.common.policy_steps import POLICY_STEPS, PolicyStep, Targets, get_policy_step
+from sb3_frpo.common.policy_steps import POLICY_STEPS, PerStateStep, PolicyStep, ReplayStep, Targets
 from sb3_frpo.common.train_stats import TrainStats
 from sb3_frpo.common.utils import PRECISIONS, check_action_space, check_finite_scalar, resolve_precision
 from sb3_frpo.divergences import Divergence, get_divergence
 
-__all__ = ["ADVANTAGE_EMA_RATE", "ADVANTAGE_NORMALIZATIONS", "FRPOBase", "Targets", "base_arguments"]
+__all__ = ["ADVANTAGE_EMA_RATE", "ADVANTAGE_NORMALIZATIONS", "FRPOBase", "Targets"]
 
-#: Where the policy step's actions come from: the replay buffer (Algorithm 1) or the current policy (ours).
-POLICY_ACTIONS = tuple(POLICY_STEPS)
 #: The training statistics are checked for NaN/inf every this many gradient steps (one host read each time) and at
 #: every log dump, so no gradient step waits for the host.
 NONFINITE_CHECK_INTERVAL = 100
 
 
-def check_policy_step_arguments(
-    n_policy_samples: int,
-    target_divergence: float | None,
-    std_trust_region: float | None,
-    mean_trust_region: float | None,
-    target_policy_interval: int | None,
-    target_policy_tau: float | None,
-    act_with_target_policy: bool,
-) -> None:
-    """The per-state step's arguments, each on its own (which step may take them is the step's to check)."""
-    if type(n_policy_samples) is not int or n_policy_samples < 2:
-        raise ValueError(f"n_policy_samples must be an integer of at least 2, got {n_policy_samples!r}")
-    for name, value in (
-        ("target_divergence", target_divergence),
-        ("std_trust_region", std_trust_region),
-        ("mean_trust_region", mean_trust_region),
-    ):
-        if value is not None:
-            check_finite_scalar(name, value, 0.0)
-    if target_policy_interval is not None and (type(target_policy_interval) is not int or target_policy_interval < 1):
-        raise ValueError(f"target_policy_interval must be a positive integer or None, got {target_policy_interval!r}")
-    if target_policy_tau is not None:
-        check_finite_scalar("target_policy_tau", target_policy_tau, 0.0, 1.0 + 1e-12)
-    if target_policy_interval is not None and target_policy_tau is not None:
-        raise ValueError(
-            f"target_policy_interval ({target_policy_interval!r}) copies the target policy, target_policy_tau "
-            f"({target_policy_tau!r}) averages it: choose one"
-        )
-    target_policy = target_policy_interval is not None or target_policy_tau is not None
-    if not isinstance(act_with_target_policy, bool):
-        raise TypeError(f"act_with_target_policy must be True or False, got {act_with_target_policy!r}")
-    for name, value in (
-        ("act_with_target_policy", act_with_target_policy or None),
-        ("mean_trust_region", mean_trust_region),
-    ):
-        if value is not None and not target_policy:
-            raise ValueError(f"{name} needs a target policy: set target_policy_interval or target_policy_tau")
-
-
-def base_arguments(arguments: dict[str, Any], **overrides: Any) -> dict[str, Any]:
-    """
-    The arguments of :class:`FRPOBase` (and through it of SB3's ``OffPolicyAlgorithm``) picked by name from a
-    subclass constructor's ``locals()``, with ``overrides`` replacing or adding values. FRPO and OfflineFRPO keep
-    full SB3-style signatures and forward them with ``super().__init__(**base_arguments(locals(), ...))``.
-
-    :param arguments: the subclass constructor's ``locals()``
-    :param overrides: arguments whose value the subclass sets itself
-    """
-    accepted = {*inspect.signature(FRPOBase.__init__).parameters, *inspect.signature(OffPolicyAlgorithm.__init__).parameters}
-    accepted -= {"self", "off_policy_kwargs", "use_sde", "sde_support", "supported_action_spaces", "support_multi_env"}
-    return {**{name: value for name, value in arguments.items() if name in accepted}, **overrides}
+#: True while :meth:`FRPOBase.load` builds a model (SB3's ``load`` calls the constructor, then puts the file's
+#: attributes in place): the constructor then leaves ``policy_step_spec`` to the file.
+_LOADING_FILE: contextvars.ContextVar[bool] = contextvars.ContextVar("sb3_frpo_loading_file", default=False)
 
 
 class FRPOBase(OffPolicyAlgorithm):
@@ -138,8 +86,6 @@ class FRPOBase(OffPolicyAlgorithm):
     policy_step: PolicyStep
     _online_params: list[th.Tensor]
     _target_params: list[th.Tensor]
-    _actor_params: list[th.Tensor]
-    _actor_target_params: list[th.Tensor]
 
     def __init__(
         self,
@@ -158,14 +104,7 @@ class FRPOBase(OffPolicyAlgorithm):
         target_update_interval: int,
         compile_update: bool,
         _init_setup_model: bool,
-        policy_actions: str | PolicyStep = "replay",
-        n_policy_samples: int = 8,
-        target_divergence: float | None = None,
-        std_trust_region: float | None = None,
-        target_policy_interval: int | None = None,
-        target_policy_tau: float | None = None,
-        act_with_target_policy: bool = False,
-        mean_trust_region: float | None = None,
+        policy_step: PolicyStep,
         precision: str = "float32",
         **off_policy_kwargs: Any,
     ):
@@ -202,34 +141,12 @@ class FRPOBase(OffPolicyAlgorithm):
         self.max_weight = None if max_weight is None else float(max_weight)
         self.advantage_normalization = advantage_normalization
         self.compile_update = compile_update
-        self.policy_step = get_policy_step(policy_actions)
-        # What rebuilds the step on load (its class; the step's arguments are the algorithm's)
-        self.policy_step_class = type(self.policy_step)
-        check_policy_step_arguments(
-            n_policy_samples,
-            target_divergence,
-            std_trust_region,
-            mean_trust_region,
-            target_policy_interval,
-            target_policy_tau,
-            act_with_target_policy,
-        )
-        self.policy_step.check_arguments(
-            target_divergence=target_divergence,
-            std_trust_region=std_trust_region,
-            max_weight=max_weight,
-            target_policy_interval=target_policy_interval,
-            target_policy_tau=target_policy_tau,
-            mean_trust_region=mean_trust_region,
-        )
-        self.policy_actions = self.policy_step.name
-        self.n_policy_samples = n_policy_samples
-        self.target_divergence = target_divergence
-        self.std_trust_region = std_trust_region
-        self.target_policy_interval = target_policy_interval
-        self.target_policy_tau = target_policy_tau
-        self.act_with_target_policy = act_with_target_policy
-        self.mean_trust_region = mean_trust_region
+        self.policy_step = policy_step  # the constructors build it (make_policy_step): its arguments are its own
+        # What rebuilds the step on load (its class and arguments; its state tensors are saved as policy_step.<name>).
+        # While load builds the model, the file's spec (if any) is what counts: a file without one is older.
+        spec = (type(policy_step), policy_step.get_constructor_parameters())
+        self.policy_step_spec = None if _LOADING_FILE.get() else spec
+        self.policy_step.check_arguments(max_weight=max_weight)
         if precision not in PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; choose one of {list(PRECISIONS)}")
         self.precision = precision
@@ -248,23 +165,17 @@ class FRPOBase(OffPolicyAlgorithm):
 
     def _setup_model(self) -> None:
         check_action_space(self.action_space, type(self).__name__, self.supported_action_spaces)
-        if isinstance(self.action_space, spaces.Discrete) and self.std_trust_region is not None:
-            raise ValueError("std_trust_region holds the Gaussian policy's σ: it does not apply to Discrete actions")
-        if isinstance(self.action_space, spaces.Discrete) and getattr(self, "mean_trust_region", None) is not None:
-            raise ValueError("mean_trust_region holds the Gaussian policy's mean: it does not apply to Discrete actions")
-        if getattr(self, "target_policy_interval", None) is not None or getattr(self, "target_policy_tau", None) is not None:
-            # π̂: a lagged copy of the actor (MPO as acme implements it), built by the policy
-            self.policy_kwargs = {
-                **self.policy_kwargs,
-                "target_actor": True,
-                "act_with_target_actor": self.act_with_target_policy,
-            }
+        self._resolve_policy_step()
+        # the one place policy_kwargs is rewritten: the step's needs (no V, σ's floor, a target actor π̂)
+        self.policy_kwargs = self.policy_step.configure_policy_kwargs(self.policy_kwargs, self.action_space)
+        self._setup_replay_buffer_class()
         super()._setup_model()
         self.actor = self.policy.actor
         self.critic = self.policy.critic
         self.critic_target = self.policy.critic_target
         self.value_net = self.policy.value_net
         self.value_target = self.policy.value_target
+        self.actor_target = getattr(self.policy, "actor_target", None)
         # Which side of dom f* clips (Algorithm 1, line 10) and λ's sign (Sec. 3.5) are fixed by the divergence: once.
         self._clip_bounds = clip_bounds(self.divergence.domain, self.clip_margin)
         controller_class, controller_kwargs = self.lambda_controller_spec
@@ -273,23 +184,7 @@ class FRPOBase(OffPolicyAlgorithm):
         ):  # load: the saved controller, whose state (λ) set_parameters restores next
             self.lambda_controller = controller_class(**controller_kwargs)
         self.lambda_controller.setup(self.divergence, self.device)
-        self._resolve_policy_step()
-        if getattr(self, "adv_running_var", None) is None:
-            self.adv_running_var = th.ones((), device=self.device)
-            self.adv_update_count = th.zeros((), device=self.device)
-        if getattr(self, "log_temperature", None) is None:  # τ's dual variable (target_divergence)
-            self.log_temperature = th.tensor(float(np.log(self.temperature)), device=self.device)
-        if getattr(self, "log_std_reference", None) is None:  # std_trust_region: the lagged log σ and log α
-            get_std = getattr(self.actor, "get_std", None)  # a Gaussian's σ; a categorical policy has none
-            reference = get_std().detach().log() if get_std is not None else th.zeros(1)
-            self.log_std_reference = reference.clone().to(self.device)
-            self.log_std_multiplier = th.zeros((), device=self.device)
-        if getattr(self, "log_mean_multiplier", None) is None:  # mean_trust_region: log α_μ per action dimension
-            shape = self.action_space.shape if isinstance(self.action_space, spaces.Box) else (1,)
-            self.log_mean_multiplier = th.full(shape, MEAN_TRUST_INIT_LOG_MULTIPLIER, device=self.device)
-        self.actor_target = getattr(self.policy, "actor_target", None)
-        self._actor_params = list(self.actor.parameters()) if self.actor_target is not None else []
-        self._actor_target_params = list(self.actor_target.parameters()) if self.actor_target is not None else []
+        self.policy_step.setup(self)  # its state tensors (a loaded model's are put back after this)
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
         # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
@@ -304,15 +199,75 @@ class FRPOBase(OffPolicyAlgorithm):
         self.batch_norm_stats = [p for net in online for p in get_parameters_by_name(net, ["running_"])]
         self.batch_norm_stats_target = [p for net in targets for p in get_parameters_by_name(net, ["running_"])]
 
+    def _setup_replay_buffer_class(self) -> None:
+        """Where the data comes from (a hook: FRPO picks a buffer that gives V's targets where its step has a V)."""
+
     def _resolve_policy_step(self) -> None:
         """
-        After ``load``: the step the saved attributes name (``policy_step_class``, or only ``policy_actions`` in files
-        of earlier versions), rebuilt (its arguments are the algorithm's).
+        The step the model trains: the constructor's, or on ``load`` the saved one, rebuilt from
+        ``policy_step_spec`` (its class and arguments). A file of an earlier version has no spec: its step is
+        rebuilt from what it saved instead (``policy_step_class`` or only ``policy_actions``, and the per-state
+        step's flat arguments on the algorithm; files from before the per-state step trained Algorithm 1).
         """
-        if self.policy_step_class.name != self.policy_actions:  # a file that names its step only by name
-            self.policy_step_class = POLICY_STEPS[self.policy_actions]
-        if type(self.policy_step) is not self.policy_step_class:
-            self.policy_step = self.policy_step_class()
+        spec = getattr(self, "policy_step_spec", None)
+        if spec is None:
+            saved = self.__dict__
+            name = saved.get("policy_actions", ReplayStep.name)
+            cls = saved.get("policy_step_class") or POLICY_STEPS[name]
+            if cls.name != name:  # a file that names its step only by name
+                cls = POLICY_STEPS[name]
+            if cls is PerStateStep:
+                flat = {key: saved.get(key) for key in PerStateStep.FLAT_ARGUMENTS}
+                step = cls.from_flat_arguments(**{k: v for k, v in flat.items() if v is not None and v is not False})
+            else:
+                step = cls()
+            for key in ("policy_actions", "policy_step_class", *PerStateStep.FLAT_ARGUMENTS):
+                saved.pop(key, None)  # read: the step holds them now (the names are read-only properties)
+            spec = (type(step), step.get_constructor_parameters())
+            self.policy_step_spec = spec
+        cls, kwargs = spec
+        if type(self.policy_step) is not cls or self.policy_step.get_constructor_parameters() != kwargs:
+            self.policy_step = cls(**kwargs)
+
+    # --- the policy step's arguments and state under the names of earlier versions (read-only) ---------------------
+
+    @property
+    def policy_actions(self) -> str:
+        """The step's name: ``"policy"`` (the per-state step) or ``"replay"`` (Algorithm 1), or a custom step's."""
+        return self.policy_step.name
+
+    def _step_argument(self, name: str) -> Any:
+        return self.policy_step.get_constructor_parameters().get(PerStateStep.FLAT_ARGUMENTS[name])
+
+    n_policy_samples = property(lambda self: self._step_argument("n_policy_samples"), doc="PerStateStep's n_samples")
+    target_divergence = property(lambda self: self._step_argument("target_divergence"), doc="PerStateStep's argument")
+    std_trust_region = property(lambda self: self._step_argument("std_trust_region"), doc="PerStateStep's argument")
+    target_policy_interval = property(
+        lambda self: self._step_argument("target_policy_interval"), doc="PerStateStep's argument"
+    )
+    target_policy_tau = property(lambda self: self._step_argument("target_policy_tau"), doc="PerStateStep's argument")
+    act_with_target_policy = property(
+        lambda self: bool(self._step_argument("act_with_target_policy")), doc="PerStateStep's argument"
+    )
+    mean_trust_region = property(lambda self: self._step_argument("mean_trust_region"), doc="PerStateStep's argument")
+
+    def _step_state(self, name: str) -> th.Tensor:
+        """
+        The step's state tensor ``name``; for a name the step does not carry, a scratch tensor (files of earlier
+        versions saved all six names whatever the step, and SB3's ``load`` writes each into ``model.<name>.data``).
+        """
+        value = getattr(self.policy_step, name, None)
+        if value is None:
+            scratch = self.__dict__.setdefault("_legacy_state_scratch", {})
+            value = scratch.setdefault(name, th.zeros((), device=self.device))
+        return value
+
+    adv_running_var = property(lambda self: self._step_state("adv_running_var"), doc="the step's advantage scale²")
+    adv_update_count = property(lambda self: self._step_state("adv_update_count"), doc="its update count")
+    log_temperature = property(lambda self: self._step_state("log_temperature"), doc="PerStateStep's log τ")
+    log_std_reference = property(lambda self: self._step_state("log_std_reference"), doc="PerStateStep's lagged log σ")
+    log_std_multiplier = property(lambda self: self._step_state("log_std_multiplier"), doc="PerStateStep's log α_σ")
+    log_mean_multiplier = property(lambda self: self._step_state("log_mean_multiplier"), doc="PerStateStep's log α_μ")
 
     @property
     def lambda_(self) -> float:
@@ -358,12 +313,7 @@ class FRPOBase(OffPolicyAlgorithm):
             self.policy.optimizer.step()
             self._set_step_state(state)  # λ (line 11), the advantage scale, τ and σ's reference: the step's new state
             self._n_updates += 1
-            if self._actor_target_params:  # π̂ (ours, after acme's MPO): Polyak-averaged, or copied every K steps
-                with th.no_grad():
-                    if self.target_policy_tau is not None:
-                        th._foreach_lerp_(self._actor_target_params, self._actor_params, self.target_policy_tau)
-                    elif self.target_policy_interval and self._n_updates % self.target_policy_interval == 0:
-                        th._foreach_copy_(self._actor_target_params, self._actor_params)
+            self.policy_step.after_update(self)  # the per-state step's π̂ (ours, after acme's MPO), if it has one
             if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
                 with th.no_grad():
                     th._foreach_lerp_(self._target_params, self._online_params, self.tau)
@@ -384,18 +334,11 @@ class FRPOBase(OffPolicyAlgorithm):
 
     def _get_step_state(self) -> dict[str, th.Tensor]:
         """The policy step's state as it is now (``"lambda"``: the controller's λ)."""
-        return {
-            name: self.lambda_controller.lambda_ if name == "lambda" else getattr(self, name)
-            for name in self.policy_step.state_names
-        }
+        return self.policy_step.get_state(self)
 
     def _set_step_state(self, state: dict[str, th.Tensor]) -> None:
         """Apply the policy step's new state (returned by :meth:`_losses`)."""
-        for name, value in state.items():
-            if name == "lambda":
-                self.lambda_controller.lambda_ = value
-            else:
-                setattr(self, name, value)
+        self.policy_step.set_state(self, state)
 
     def _replay_targets(self, data: Any) -> Targets:
         """
@@ -452,9 +395,28 @@ class FRPOBase(OffPolicyAlgorithm):
             self.logger.record("train/std", float(get_std().detach().mean()))
         super().dump_logs()
 
+    @classmethod
+    def load(  # type: ignore[override]
+        cls,
+        path: Any,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> Any:
+        """SB3's ``load``; the policy step is the file's (its spec, or in older files what they saved of it)."""
+        token = _LOADING_FILE.set(True)
+        try:
+            return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        finally:
+            _LOADING_FILE.reset(token)
+
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
         # BaseAlgorithm.save, with the controller's class and arguments as they are now (load rebuilds it from them)
         self.lambda_controller_spec = (type(self.lambda_controller), self.lambda_controller.get_constructor_parameters())
+        self.policy_step_spec = (type(self.policy_step), self.policy_step.get_constructor_parameters())
         super().save(path, exclude, include)
 
     def _excluded_save_params(self) -> list[str]:
@@ -470,23 +432,15 @@ class FRPOBase(OffPolicyAlgorithm):
             "_train_stats",
             "_online_params",
             "_target_params",
-            "_actor_params",
-            "_actor_target_params",
             "actor_target",
             "_compiled_losses",
             "_autocast_dtype",
             "policy_step",
+            "_legacy_state_scratch",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
+        # the step's state as policy_step.<name> (files of earlier versions: <name>, read through the properties above)
         state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
-        torch_variables = [
-            "adv_running_var",
-            "adv_update_count",
-            "log_temperature",
-            "log_std_reference",
-            "log_std_multiplier",
-            "log_mean_multiplier",
-        ]
-        return state_dicts, torch_variables
+        return state_dicts, [f"policy_step.{name}" for name in self.policy_step.own_state_names]

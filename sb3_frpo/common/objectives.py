@@ -571,3 +571,51 @@ def mean_trust_region_penalty(
     with th.no_grad():
         log_multiplier = th.clamp(log_multiplier + dual_lr * (kl.detach() / epsilon - 1.0), -18.0, 18.0)  # (P7)
     return (th.exp(log_multiplier) * kl).sum(), log_multiplier
+
+
+# --- AWR's advantage (issue #45): TD(λ) returns over the buffer, z-scored advantages ---------------------------------
+
+#: AWR's λ of its TD(λ) value targets (xbpeng/awr, awr_configs.py: "td_lambda": 0.95)
+AWR_TD_LAMBDA = 0.95
+#: AWR adds this to the advantages' standard deviation before z-scoring them (awr_agent.py: ADV_EPS)
+AWR_ADV_EPS = 1e-5
+
+
+def td_lambda_returns(
+    rewards: th.Tensor, next_values: th.Tensor, continues: th.Tensor, gamma: float, td_lambda: float
+) -> th.Tensor:
+    """
+    TD(λ) returns of AWR (Peng et al., 2019; xbpeng/awr, ``learning/awr_agent.py``: ``_compute_return``), by one
+    backward pass over rows in time order, each column its own stream (an env of a VecEnv):
+
+    ``R_t = r_t + γ·(V(s_{t+1})·(1 − λ·c_t) + λ·c_t·R_{t+1})``,
+
+    where ``c_t = 1`` if row ``t + 1`` continues row ``t``'s episode and 0 where the episode ends at ``t`` — then
+    ``R_t = r_t + γ·V(s_{t+1})``, and ``V(s_{t+1})`` is 0 after a failure (a terminal state) and the value of the
+    last observation after a time limit (AWR's ``_compute_batch_vals``). λ = 1 gives the Monte-Carlo return
+    bootstrapped at time limits (Eq. 33's target), λ = 0 the one-step target.
+
+    :param rewards: ``r_t``, ``(T, n)``
+    :param next_values: ``V(s_{t+1})``, 0 where ``s_{t+1}`` is terminal, ``(T, n)``
+    :param continues: ``c_t`` in {0, 1}, ``(T, n)``; the last row's must be 0 (an open episode ends there as a
+        truncation)
+    :param gamma: the discount γ
+    :param td_lambda: λ in [0, 1]
+    :return: ``R_t``, ``(T, n)``
+    """
+    returns = th.empty_like(rewards)
+    following = th.zeros_like(rewards[0])
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        bootstrap = next_values[t] * (1.0 - td_lambda * continues[t]) + td_lambda * continues[t] * following
+        following = rewards[t] + gamma * bootstrap  # AWR's _compute_return
+        returns[t] = following
+    return returns
+
+
+def z_scored_advantages(returns: th.Tensor, values: th.Tensor, eps: float = AWR_ADV_EPS) -> th.Tensor:
+    """
+    AWR's advantage ``A = R^λ(s) − V(s)``, z-scored over the rows given (the whole buffer):
+    ``(A − mean A) / (std A + eps)`` (``awr_agent.py``: ``_calc_adv``; std without Bessel's correction, as numpy's).
+    """
+    adv = returns - values
+    return (adv - adv.mean()) / (adv.std(unbiased=False) + eps)

@@ -1,22 +1,27 @@
 """
-The policy step of FRPO as an object, the way a :class:`~sb3_frpo.divergences.Divergence` is one: what the actor is
-fitted to, what the critics bootstrap from, and the state the step carries from one gradient step to the next.
+The policy step of FRPO as an object, the way a :class:`~sb3_frpo.divergences.Divergence` or a λ controller is one:
+it owns its arguments (and their checks), its state, how that state is saved, and what it does after each gradient
+step; the algorithm knows none of its knobs.
 
-- :class:`ReplayPolicyStep` (``policy_actions="replay"``, the default; OfflineFRPO's only step): the paper's
-  Algorithm 1. The replayed actions, weighted by Eq. (22) with one scalar λ steered by Eq. (31), V regressed on
-  Monte-Carlo returns online (Eq. 33) or by an expectile offline (Eq. 35), the critics on ``r + γV̂(s')``.
-- :class:`PerStatePolicyStep` (``policy_actions="policy"``, ours, docs/objective.md): actions of the current policy
-  at each replayed state, λ(s) solved exactly per state, no V; the critics evaluate the current policy.
+- :class:`PerStateStep` (``policy_actions="policy"``, ``FRPO``'s default since issue #46; ours, docs/objective.md):
+  actions of the current policy at each replayed state, λ(s) solved exactly per state, no V; the critics evaluate the
+  current policy. ``FRPO(policy_step=PerStateStep(n_samples=16))``.
+- :class:`ReplayStep` (``policy_actions="replay"``; OfflineFRPO's only step): **the paper's Algorithm 1 as written**.
+  The replayed actions, weighted by Eq. (22) with one scalar λ steered by Eq. (31), V regressed on Monte-Carlo
+  returns online (Eq. 33) or by an expectile offline (Eq. 35), the critics on ``r + γV̂(s')``.
 
-A step is pure: :meth:`PolicyStep.losses` takes the step's state (a dict of tensors: λ, the advantage scale, τ,
-σ's reference and multiplier) and returns its losses, statistics and the new state, which ``FRPOBase.train``
-applies beside the Polyak update (as rlax's ``mpo_ops`` returns its new dual variables). The state lives on the
-algorithm under the names it has always had (``adv_running_var``, ``log_temperature``, ...; λ in the
-``lambda_controller``), so it is saved with the model as SAC saves ``log_ent_coef``.
+A step's :meth:`PolicyStep.losses` is pure: it takes the step's state (a dict of tensors: λ, the advantage scale, τ,
+σ's reference and multiplier) and returns its losses, statistics and the new state, which ``FRPOBase.train`` applies
+beside the Polyak update (as rlax's ``mpo_ops`` returns its new dual variables). The state tensors are attributes of
+the step (:attr:`PolicyStep.state_names`; λ, ``"lambda"``, is the algorithm's λ controller's), saved with the model
+as ``policy_step.<name>``; the step itself is rebuilt on load from its class and
+:meth:`PolicyStep.get_constructor_parameters` (as SB3 rebuilds the policy from ``policy_class`` and
+``policy_kwargs``). A user-defined step subclasses :class:`PolicyStep`; its own state saves and loads the same way.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, cast
 
@@ -26,6 +31,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 
 from sb3_frpo.common.objectives import (
     LOG_TEMPERATURE_BOUNDS,
+    MEAN_TRUST_INIT_LOG_MULTIPLIER,
     TEMPERATURE_DUAL_LR,
     Weights,
     advantage,
@@ -40,6 +46,7 @@ from sb3_frpo.common.objectives import (
     weighted_log_likelihood_loss,
 )
 from sb3_frpo.common.torch_layers import Candidates
+from sb3_frpo.common.utils import check_finite_scalar
 
 if TYPE_CHECKING:
     from sb3_frpo.common.lambda_controllers import LambdaController
@@ -47,7 +54,17 @@ if TYPE_CHECKING:
     from sb3_frpo.common.policies import CategoricalActor, Critic, GaussianActor, ValueNetwork
     from sb3_frpo.divergences import Divergence
 
-__all__ = ["POLICY_STEPS", "PerStatePolicyStep", "PolicyStep", "ReplayPolicyStep", "Targets", "get_policy_step"]
+__all__ = [
+    "POLICY_STEPS",
+    "PerStatePolicyStep",
+    "PerStateStep",
+    "PolicyStep",
+    "ReplayPolicyStep",
+    "ReplayStep",
+    "Targets",
+    "get_policy_step",
+    "make_policy_step",
+]
 
 
 class Targets(NamedTuple):
@@ -73,12 +90,10 @@ class StepAlgorithm(Protocol):
     clip_margin: float
     max_weight: float | None
     advantage_normalization: str
-    n_policy_samples: int
-    target_divergence: float | None
-    std_trust_region: float | None
-    mean_trust_region: float | None
     actor_target: GaussianActor | CategoricalActor | None
-    log_temperature: th.Tensor
+    action_space: spaces.Space
+    device: th.device
+    _n_updates: int
     _clip_bounds: tuple[float | None, float | None]
 
     @property
@@ -90,8 +105,6 @@ class StepAlgorithm(Protocol):
 
     def _replay_targets(self, data: Any) -> Targets: ...
 
-    def _get_step_state(self) -> dict[str, th.Tensor]: ...
-
 
 #: The state a step carries, as ``name -> tensor`` (λ is ``"lambda"``).
 State = dict[str, th.Tensor]
@@ -102,17 +115,41 @@ PER_STATE_MIN_STD = 0.1
 
 class PolicyStep(ABC):
     """
-    A policy step of FRPO: subclass it, give it a ``name`` and implement :meth:`targets` and :meth:`losses`.
+    A policy step of FRPO: subclass it, give it a ``name`` and implement :meth:`targets`, :meth:`losses` and
+    :meth:`diagnostics`. Its arguments are its constructor's (returned by :meth:`get_constructor_parameters`, which
+    rebuilds it on load), its state the tensors named by :attr:`state_names` (attributes of the step, made by
+    :meth:`initial_state` when the model is set up, saved with the model).
 
     :cvar name: the value of ``policy_actions`` that selects it
     :cvar uses_value_network: whether the step needs V and its target (Eqs. 33-35)
-    :cvar state_names: the state it carries between gradient steps (attributes of the algorithm; ``"lambda"`` is
-        the controller's λ)
+    :cvar state_names: the state it carries between gradient steps: its own tensors, and ``"lambda"`` for the
+        algorithm's λ controller's λ
     """
 
     name: ClassVar[str]
     uses_value_network: ClassVar[bool]
     state_names: ClassVar[tuple[str, ...]]
+
+    def get_constructor_parameters(self) -> dict[str, Any]:
+        """The arguments that rebuild this step (``type(step)(**step.get_constructor_parameters())``)."""
+        return {}
+
+    @classmethod
+    def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
+        """
+        The step built from the algorithm's flat arguments of earlier versions (``n_policy_samples=...`` and the
+        like, the facade the zoo's yaml uses): ``arguments`` holds those given (not ``None``, not ``False``).
+        """
+        if arguments:
+            names = sorted(arguments)
+            verb = "controls" if len(names) == 1 else "control"
+            raise ValueError(f"{', '.join(names)} {verb} the per-state policy step: it needs policy_actions='policy'")
+        return cls()
+
+    @property
+    def own_state_names(self) -> tuple[str, ...]:
+        """The names of :attr:`state_names` that are the step's own tensors (all but the controller's λ)."""
+        return tuple(name for name in self.state_names if name != "lambda")
 
     def check_arguments(self, **arguments: Any) -> None:  # noqa: B027  (a hook: by default every argument is fine)
         """Refuse the algorithm's arguments that this step cannot honour (called by the constructor)."""
@@ -122,8 +159,34 @@ class PolicyStep(ABC):
         return dict(policy_kwargs)
 
     def initial_state(self, algo: StepAlgorithm) -> State:
-        """The state of a new model, for the names of :attr:`state_names` that the algorithm does not hold yet."""
+        """The state of a new model: a tensor for each of :attr:`own_state_names`, on the algorithm's device."""
         return {}
+
+    def setup(self, algo: StepAlgorithm) -> None:
+        """
+        After the policy is built (a new model, or a loaded one before its saved state is put back): the state
+        tensors the step does not hold yet, from :meth:`initial_state`.
+        """
+        missing = [name for name in self.own_state_names if getattr(self, name, None) is None]
+        if missing:
+            initial = self.initial_state(algo)
+            for name in missing:
+                setattr(self, name, initial[name])
+
+    def get_state(self, algo: StepAlgorithm) -> State:
+        """The step's state as it is now (``"lambda"``: the algorithm's controller's λ)."""
+        return {name: algo.lambda_controller.lambda_ if name == "lambda" else getattr(self, name) for name in self.state_names}
+
+    def set_state(self, algo: StepAlgorithm, state: State) -> None:
+        """Apply the new state that :meth:`losses` returned."""
+        for name, value in state.items():
+            if name == "lambda":
+                algo.lambda_controller.lambda_ = value
+            else:
+                setattr(self, name, value)
+
+    def after_update(self, algo: StepAlgorithm) -> None:  # noqa: B027  (a hook: by default nothing)
+        """Called after each gradient step's optimizer step (``algo._n_updates`` counts it), before the Polyak update."""
 
     @abstractmethod
     def targets(self, algo: StepAlgorithm, data: Any) -> Targets:
@@ -148,30 +211,27 @@ class PolicyStep(ABC):
         """
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}()"
+        arguments = ", ".join(f"{k}={v!r}" for k, v in self.get_constructor_parameters().items())
+        return f"{type(self).__name__}({arguments})"
 
 
-class ReplayPolicyStep(PolicyStep):
+class ReplayStep(PolicyStep):
     """
-    Algorithm 1 of the paper: the replayed actions, the advantage ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32), the
-    weights of Eq. (22) with the clip of line 10, λ by Eq. (31), the weighted log-likelihood of Eq. (27), V on its
-    algorithm's target (Eq. 33 online, Eq. 35 offline) and the critics on ``r + γV̂(s')``.
+    **The paper's Algorithm 1 as written** (``policy_actions="replay"``): the replayed actions, the advantage
+    ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32), the weights of Eq. (22) with the clip of line 10, λ by Eq. (31), the
+    weighted log-likelihood of Eq. (27), V on its algorithm's target (Eq. 33 online, Eq. 35 offline) and the critics
+    on ``r + γV̂(s')``. No arguments of its own: τ, C_target, β, the clip margin, the weight cap and the advantage
+    scaling are the algorithm's (the per-state step shares some of them).
     """
 
     name = "replay"
     uses_value_network = True
     state_names = ("lambda", "adv_running_var", "adv_update_count")
+    adv_running_var: th.Tensor
+    adv_update_count: th.Tensor
 
-    def check_arguments(self, **arguments: Any) -> None:
-        for key in (
-            "target_divergence",
-            "std_trust_region",
-            "target_policy_interval",
-            "target_policy_tau",
-            "mean_trust_region",
-        ):
-            if arguments.get(key) is not None:
-                raise ValueError(f"{key} controls the per-state policy step: it needs policy_actions='policy'")
+    def initial_state(self, algo: StepAlgorithm) -> State:
+        return {"adv_running_var": th.ones((), device=algo.device), "adv_update_count": th.zeros((), device=algo.device)}
 
     def targets(self, algo: StepAlgorithm, data: Any) -> Targets:
         return algo._replay_targets(data)
@@ -228,7 +288,7 @@ class ReplayPolicyStep(PolicyStep):
         assert algo.value_net is not None
         with th.no_grad():
             q_targets, values = algo._target_q_values(observations, actions), algo.value_net(observations)
-            _, weights, _ = self.weights(algo, q_targets, values, algo._get_step_state(), update=False)
+            _, weights, _ = self.weights(algo, q_targets, values, self.get_state(algo), update=False)
         return {
             "lambda": algo.lambda_,
             "clip_ratio": float(weights.clip_ratio),
@@ -238,14 +298,27 @@ class ReplayPolicyStep(PolicyStep):
         }
 
 
-class PerStatePolicyStep(PolicyStep):
+class PerStateStep(PolicyStep):
     """
-    The per-state step (ours, docs/objective.md, (P1)-(P7)): Eq. (22) at actions of the current policy π_k —
-    ``n_policy_samples`` samples for Box actions, every action for Discrete ones (the actor's ``candidates``) — with
-    λ(s) solved exactly per state, fitted by Eq. (27) on those actions; the critics evaluate the current policy,
-    ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``. Its arguments on the algorithm: ``n_policy_samples``,
-    ``target_divergence`` (τ's dual step, (P5)), ``std_trust_region`` (σ's trust region, (P6)), a target policy π̂
-    in π_k's place (``target_policy_interval`` or ``target_policy_tau``) and ``mean_trust_region`` ((P7)).
+    The per-state step (ours, docs/objective.md, (P1)-(P7); ``policy_actions="policy"``, FRPO's default): Eq. (22) at
+    actions of the current policy π_k — ``n_samples`` samples for Box actions, every action for Discrete ones (the
+    actor's ``candidates``) — with λ(s) solved exactly per state, fitted by Eq. (27) on those actions; the critics
+    evaluate the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``. Where the paper is silent the
+    choices follow MPO (Abdolmaleki et al., 2018), the sampled-action step it is closest to, as acme implements it.
+
+    :param n_samples: actions sampled per state (Box actions), at least 2 (acme's MPO: 20; ours 8, docs/results.md)
+    :param target_divergence: read Eq. (19) in its constrained form: τ (starting at the algorithm's ``temperature``)
+        takes a dual step toward ``D_f(π*‖π_k) = target_divergence`` at each gradient step, (P5), as MPO's
+        temperature (acme: ε = 0.1). ``None``: τ fixed
+    :param std_trust_region: hold the learned σ within this KL of its lagged average (MPO's decoupled bound on the
+        covariance, acme: 1e-5...1e-3), (P6). ``None``: no bound
+    :param target_policy_interval: a target policy π̂ (MPO as acme implements it): the candidates are drawn from π̂
+        in π_k's place, and π̂ is a hard copy of the actor every this many gradient steps (acme: 100). ``None``: no π̂
+    :param target_policy_tau: instead, π̂ a Polyak average of the actor with this rate per gradient step
+    :param act_with_target_policy: act (``predict``, rollouts) with π̂, as acme's actors do
+    :param mean_trust_region: with a target policy and Box actions, MPO's decoupled bound on the mean, (P7): the actor
+        loss gains ``Σ_d α_d KL(π̂_d ‖ N(μ_θ,d, σ̂_d))`` per action dimension, each α_d by a dual step toward this ε_μ
+        (acme: 2.5e-3). ``None``: no bound
     """
 
     name = "policy"
@@ -258,6 +331,89 @@ class PerStatePolicyStep(PolicyStep):
         "log_std_multiplier",
         "log_mean_multiplier",
     )
+    #: the algorithm's flat arguments of earlier versions, by this step's name for them
+    FLAT_ARGUMENTS: ClassVar[dict[str, str]] = {
+        "n_policy_samples": "n_samples",
+        "target_divergence": "target_divergence",
+        "std_trust_region": "std_trust_region",
+        "target_policy_interval": "target_policy_interval",
+        "target_policy_tau": "target_policy_tau",
+        "act_with_target_policy": "act_with_target_policy",
+        "mean_trust_region": "mean_trust_region",
+    }
+    adv_running_var: th.Tensor
+    adv_update_count: th.Tensor
+    log_temperature: th.Tensor
+    log_std_reference: th.Tensor
+    log_std_multiplier: th.Tensor
+    log_mean_multiplier: th.Tensor
+
+    def __init__(
+        self,
+        n_samples: int = 8,
+        target_divergence: float | None = None,
+        std_trust_region: float | None = None,
+        target_policy_interval: int | None = None,
+        target_policy_tau: float | None = None,
+        act_with_target_policy: bool = False,
+        mean_trust_region: float | None = None,
+    ):
+        if type(n_samples) is not int or n_samples < 2:
+            raise ValueError(f"n_policy_samples must be an integer of at least 2, got {n_samples!r}")
+        for name, value in (
+            ("target_divergence", target_divergence),
+            ("std_trust_region", std_trust_region),
+            ("mean_trust_region", mean_trust_region),
+        ):
+            if value is not None:
+                check_finite_scalar(name, value, 0.0)
+        if target_policy_interval is not None and (type(target_policy_interval) is not int or target_policy_interval < 1):
+            raise ValueError(f"target_policy_interval must be a positive integer or None, got {target_policy_interval!r}")
+        if target_policy_tau is not None:
+            check_finite_scalar("target_policy_tau", target_policy_tau, 0.0, 1.0 + 1e-12)
+        if target_policy_interval is not None and target_policy_tau is not None:
+            raise ValueError(
+                f"target_policy_interval ({target_policy_interval!r}) copies the target policy, target_policy_tau "
+                f"({target_policy_tau!r}) averages it: choose one"
+            )
+        if not isinstance(act_with_target_policy, bool):
+            raise TypeError(f"act_with_target_policy must be True or False, got {act_with_target_policy!r}")
+        target_policy = target_policy_interval is not None or target_policy_tau is not None
+        for name, value in (
+            ("act_with_target_policy", act_with_target_policy or None),
+            ("mean_trust_region", mean_trust_region),
+        ):
+            if value is not None and not target_policy:
+                raise ValueError(f"{name} needs a target policy: set target_policy_interval or target_policy_tau")
+        self.n_samples = n_samples
+        self.target_divergence = target_divergence
+        self.std_trust_region = std_trust_region
+        self.target_policy_interval = target_policy_interval
+        self.target_policy_tau = target_policy_tau
+        self.act_with_target_policy = act_with_target_policy
+        self.mean_trust_region = mean_trust_region
+        self._actor_params: list[th.Tensor] = []
+        self._actor_target_params: list[th.Tensor] = []
+
+    def get_constructor_parameters(self) -> dict[str, Any]:
+        return dict(
+            n_samples=self.n_samples,
+            target_divergence=self.target_divergence,
+            std_trust_region=self.std_trust_region,
+            target_policy_interval=self.target_policy_interval,
+            target_policy_tau=self.target_policy_tau,
+            act_with_target_policy=self.act_with_target_policy,
+            mean_trust_region=self.mean_trust_region,
+        )
+
+    @classmethod
+    def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
+        return cls(**{cls.FLAT_ARGUMENTS[name]: value for name, value in arguments.items()})
+
+    @property
+    def uses_target_policy(self) -> bool:
+        """Whether there is a target policy π̂ (``target_policy_interval`` or ``target_policy_tau``)."""
+        return self.target_policy_interval is not None or self.target_policy_tau is not None
 
     def check_arguments(self, **arguments: Any) -> None:
         max_weight = arguments.get("max_weight")
@@ -267,12 +423,46 @@ class PerStatePolicyStep(PolicyStep):
             )
 
     def configure_policy_kwargs(self, policy_kwargs: dict[str, Any], action_space: spaces.Space) -> dict[str, Any]:
+        if isinstance(action_space, spaces.Discrete) and self.std_trust_region is not None:
+            raise ValueError("std_trust_region holds the Gaussian policy's σ: it does not apply to Discrete actions")
+        if isinstance(action_space, spaces.Discrete) and self.mean_trust_region is not None:
+            raise ValueError("mean_trust_region holds the Gaussian policy's mean: it does not apply to Discrete actions")
         # No V and no Monte-Carlo returns in this step: any SB3 replay buffer works (HerReplayBuffer too).
         kwargs = {"value_network": False, **policy_kwargs}
         if isinstance(action_space, spaces.Box) and "fixed_std" not in kwargs:
             # Without a floor the fit shrinks σ to 0.015 by 40k Hopper-v5 steps (docs/results.md, "Exploration")
             kwargs.setdefault("min_std", PER_STATE_MIN_STD)
+        if self.uses_target_policy:  # π̂: a lagged copy of the actor (MPO as acme implements it), built by the policy
+            kwargs.update(target_actor=True, act_with_target_actor=self.act_with_target_policy)
         return kwargs
+
+    def initial_state(self, algo: StepAlgorithm) -> State:
+        get_std = getattr(algo.actor, "get_std", None)  # a Gaussian's σ; a categorical policy has none
+        reference = get_std().detach().log() if get_std is not None else th.zeros(1)
+        shape = algo.action_space.shape if isinstance(algo.action_space, spaces.Box) else (1,)
+        return {
+            "adv_running_var": th.ones((), device=algo.device),
+            "adv_update_count": th.zeros((), device=algo.device),
+            "log_temperature": th.tensor(float(math.log(algo.temperature)), device=algo.device),  # τ's dual variable
+            "log_std_reference": reference.clone().to(algo.device),  # std_trust_region: the lagged log σ and log α
+            "log_std_multiplier": th.zeros((), device=algo.device),
+            "log_mean_multiplier": th.full(shape, MEAN_TRUST_INIT_LOG_MULTIPLIER, device=algo.device),  # log α_μ
+        }
+
+    def setup(self, algo: StepAlgorithm) -> None:
+        super().setup(algo)
+        if self.uses_target_policy:
+            assert algo.actor_target is not None
+            self._actor_params = list(algo.actor.parameters())
+            self._actor_target_params = list(algo.actor_target.parameters())
+
+    def after_update(self, algo: StepAlgorithm) -> None:
+        if self._actor_target_params:  # π̂ (ours, after acme's MPO): Polyak-averaged, or copied every K steps
+            with th.no_grad():
+                if self.target_policy_tau is not None:
+                    th._foreach_lerp_(self._actor_target_params, self._actor_params, self.target_policy_tau)
+                elif self.target_policy_interval and algo._n_updates % self.target_policy_interval == 0:
+                    th._foreach_copy_(self._actor_target_params, self._actor_params)
 
     def targets(self, algo: StepAlgorithm, data: Any) -> Targets:
         with th.no_grad():  # (P4): one sample of π_θ at s' (Box), or the exact sum over every action (Discrete)
@@ -288,7 +478,7 @@ class PerStatePolicyStep(PolicyStep):
         :return: the candidates (``log π_θ`` with gradient), the advantages ``(B, N)``, the weights, the new state
         """
         # the actions of π_k, or of the target policy π̂ where there is one (MPO as acme implements it)
-        candidates = algo.actor.candidates(observations, algo.n_policy_samples, algo.actor_target)  # type: ignore[arg-type]
+        candidates = algo.actor.candidates(observations, self.n_samples, algo.actor_target)  # type: ignore[arg-type]
         with th.no_grad():
             q = algo.critic_target.candidate_q_values(observations, candidates).min(dim=-1).values  # min_i Q̂_i(s, a_i)
             advantages = candidate_advantages(q, candidates.probs)  # (P1): A = Q̂ - V^{π_k} within the state
@@ -304,11 +494,11 @@ class PerStatePolicyStep(PolicyStep):
                 probs=candidates.probs,
                 max_weight=algo.max_weight,
             )
-            if update and algo.target_divergence is not None:  # (P5): τ grows when D_f > ε
+            if update and self.target_divergence is not None:  # (P5): τ grows when D_f > ε
                 log_temperature = temperature_dual_update(
                     log_temperature,
                     weights.extras.divergence,
-                    algo.target_divergence,
+                    self.target_divergence,
                     TEMPERATURE_DUAL_LR,
                     LOG_TEMPERATURE_BOUNDS,
                 )
@@ -320,16 +510,16 @@ class PerStatePolicyStep(PolicyStep):
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
         candidates, advantages, weights, new_state = self.candidate_weights(algo, observations, state)
         actor_loss = per_state_actor_loss(candidates.log_prob, weights.weights, candidates.probs)  # (P3): Eq. (27)
-        if algo.std_trust_region is not None:  # (P6): σ held near its lagged average
+        if self.std_trust_region is not None:  # (P6): σ held near its lagged average
             penalty, reference, multiplier = std_trust_region_penalty(
                 th.log(cast("GaussianActor", algo.actor).get_std()),  # Box actions: the arguments checked it
                 state["log_std_reference"],
                 state["log_std_multiplier"],
-                algo.std_trust_region,
+                self.std_trust_region,
             )
             actor_loss = actor_loss + penalty
             new_state.update(log_std_reference=reference, log_std_multiplier=multiplier)
-        if algo.mean_trust_region is not None:  # (P7): the mean held near the target policy's, per action dimension
+        if self.mean_trust_region is not None:  # (P7): the mean held near the target policy's, per action dimension
             assert candidates.mean is not None and candidates.prior_mean is not None
             assert candidates.prior_log_std is not None
             penalty, mean_multiplier = mean_trust_region_penalty(
@@ -337,7 +527,7 @@ class PerStatePolicyStep(PolicyStep):
                 candidates.prior_mean,
                 candidates.prior_log_std,
                 state["log_mean_multiplier"],
-                algo.mean_trust_region,
+                self.mean_trust_region,
             )
             actor_loss = actor_loss + penalty
             new_state["log_mean_multiplier"] = mean_multiplier
@@ -356,19 +546,23 @@ class PerStatePolicyStep(PolicyStep):
 
     def diagnostics(self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor) -> dict[str, float]:
         with th.no_grad():
-            _, _, weights, _ = self.candidate_weights(algo, observations, algo._get_step_state(), update=False)
+            _, _, weights, _ = self.candidate_weights(algo, observations, self.get_state(algo), update=False)
         return {
             "lambda": float(weights.extras.lambdas.mean()),
             "clip_ratio": float(weights.extras.clip_ratio),
             "weight_capped_ratio": float(weights.extras.capped_ratio),
             "weight_mean": float(weights.weights.mean()),
             "weight_ess": float(weights.extras.ess),
-            "temperature": float(th.exp(algo.log_temperature)),
+            "temperature": float(th.exp(self.log_temperature)),
         }
 
 
+#: The names of the two steps in earlier versions (model files pickle the class by name: they must keep loading).
+ReplayPolicyStep = ReplayStep
+PerStatePolicyStep = PerStateStep
+
 #: The steps by their ``policy_actions`` name.
-POLICY_STEPS: dict[str, type[PolicyStep]] = {"replay": ReplayPolicyStep, "policy": PerStatePolicyStep}
+POLICY_STEPS: dict[str, type[PolicyStep]] = {"replay": ReplayStep, "policy": PerStateStep}
 
 
 def get_policy_step(policy_actions: str | PolicyStep) -> PolicyStep:
@@ -380,3 +574,34 @@ def get_policy_step(policy_actions: str | PolicyStep) -> PolicyStep:
     raise ValueError(
         f"unknown policy_actions {policy_actions!r}; choose one of {list(POLICY_STEPS)} or pass a PolicyStep instance"
     )
+
+
+def make_policy_step(
+    policy_step: PolicyStep | None, policy_actions: str | PolicyStep | None, default: str, **flat_arguments: Any
+) -> PolicyStep:
+    """
+    The step a constructor was given: ``policy_step`` (a :class:`PolicyStep`), or the step ``policy_actions`` names
+    (``default`` when neither is given) built from the flat arguments of earlier versions (``n_policy_samples=...``;
+    ``None`` and ``False`` mean "not given").
+    """
+    given = {name: value for name, value in flat_arguments.items() if value is not None and value is not False}
+    if isinstance(policy_actions, PolicyStep):  # earlier versions took the instance here
+        policy_step, policy_actions = (policy_actions, None) if policy_step is None else (policy_step, policy_actions)
+    if policy_step is not None:
+        if not isinstance(policy_step, PolicyStep):
+            raise TypeError(f"policy_step must be a sb3_frpo PolicyStep (e.g. PerStateStep()), got {policy_step!r}")
+        if policy_actions is not None and policy_actions != policy_step.name:
+            raise ValueError(
+                f"policy_actions={policy_actions!r} names another step than policy_step={policy_step!r}: give one"
+            )
+        if given:
+            raise ValueError(
+                f"{', '.join(sorted(given))}: with policy_step={policy_step!r}, give them to the step's constructor"
+            )
+        return policy_step
+    name = default if policy_actions is None else policy_actions
+    if not isinstance(name, str) or name not in POLICY_STEPS:
+        raise ValueError(
+            f"unknown policy_actions {name!r}; choose one of {list(POLICY_STEPS)} or pass a PolicyStep as policy_step"
+        )
+    return POLICY_STEPS[name].from_flat_arguments(**given)

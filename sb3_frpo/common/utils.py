@@ -4,14 +4,24 @@ from __future__ import annotations
 
 import importlib
 import math
-from types import ModuleType
+from types import ModuleType, SimpleNamespace
+from typing import Any, cast
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs
 
-__all__ = ["PRECISIONS", "check_action_space", "check_finite_scalar", "concat_obs", "optional_import", "resolve_precision"]
+__all__ = [
+    "PRECISIONS",
+    "check_action_space",
+    "check_finite_scalar",
+    "concat_obs",
+    "optional_import",
+    "resolve_precision",
+    "scale_action",
+    "unscale_action",
+]
 
 #: ``precision`` values: float32 everywhere, bfloat16 matrix products (float32 weights, optimizer state and losses),
 #: or ``"auto"``: bf16 where the device has native bfloat16, float32 elsewhere (resolved on the machine that runs it).
@@ -70,6 +80,20 @@ def check_action_space(action_space: spaces.Space | None, algo: str, supported: 
         raise ValueError(
             f"{algo} needs a bounded action space (finite low and high) to scale actions to [-1, 1], got {action_space!r}"
         )
+
+
+def scale_action(action_space: spaces.Box, action: np.ndarray) -> np.ndarray:
+    """``[low, high] -> [-1, 1]``: SB3's own ``BasePolicy.scale_action``, for a Box space without a policy."""
+    from stable_baselines3.common.policies import BasePolicy
+
+    return BasePolicy.scale_action(cast(Any, SimpleNamespace(action_space=action_space)), action)
+
+
+def unscale_action(action_space: spaces.Box, scaled_action: np.ndarray) -> np.ndarray:
+    """``[-1, 1] -> [low, high]``: SB3's own ``BasePolicy.unscale_action``, for a Box space without a policy."""
+    from stable_baselines3.common.policies import BasePolicy
+
+    return BasePolicy.unscale_action(cast(Any, SimpleNamespace(action_space=action_space)), scaled_action)
 
 
 def concat_obs(first: PyTorchObs, second: PyTorchObs) -> PyTorchObs:

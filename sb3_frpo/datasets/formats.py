@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_frpo.common.utils import optional_import
+from sb3_frpo.common.utils import optional_import, scale_action, unscale_action
 from sb3_frpo.datasets.core import REQUIRED_KEYS, Dataset, DatasetError
 
 __all__ = [
@@ -219,7 +219,7 @@ def from_replay_buffer(buffer: Any, source: str = "replay buffer") -> Dataset:
             next_obs = buffer.next_observations[order, env_idx]
         stored = buffer.actions[order, env_idx].astype(np.float32)
         if isinstance(act_space, spaces.Box):
-            actions = act_space.low + 0.5 * (stored + 1.0) * (act_space.high - act_space.low)
+            actions = unscale_action(act_space, stored)  # SB3 stores Box actions scaled to [-1, 1]
         elif isinstance(act_space, spaces.Discrete):
             actions = stored.reshape(-1, 1)  # SB3 stores the index itself
         else:
@@ -265,7 +265,7 @@ def to_replay_buffer(dataset: Dataset, buffer_class: type | None = None, device:
     buffer.observations[:n, 0] = dataset.observations
     buffer.next_observations[:n, 0] = dataset.next_observations
     if isinstance(act_space, spaces.Box):
-        buffer.actions[:n, 0] = 2.0 * (dataset.actions - act_space.low) / (act_space.high - act_space.low) - 1.0
+        buffer.actions[:n, 0] = scale_action(act_space, dataset.actions)
     else:
         buffer.actions[:n, 0] = dataset.actions.reshape(n, -1)
     buffer.rewards[:n, 0] = dataset.rewards

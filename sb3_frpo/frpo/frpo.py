@@ -19,20 +19,21 @@ from sb3_frpo.common.buffers import (
     MonteCarloReplayBuffer,
     MonteCarloReturnsMixin,
 )
-from sb3_frpo.common.frpo_base import FRPOBase, base_arguments
+from sb3_frpo.common.frpo_base import FRPOBase
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN, monte_carlo_value_loss
 from sb3_frpo.common.policies import FRPOPolicy
-from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PolicyStep, Targets
+from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PerStateStep, PolicyStep, ReplayStep, Targets, make_policy_step
 from sb3_frpo.common.utils import concat_obs
 from sb3_frpo.divergences import Divergence
 
-__all__ = ["FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE"]
+__all__ = ["FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "ReplayStep"]
 
 #: The setting the docs recommend for online use: the per-state policy step with its defaults, bf16 where the device
 #: has it natively (the per-state step's rows on docs/results.md; the online suite and its stability study there
 #: settle the step's defaults). ``sb3-frpo train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it;
-#: ``FRPO(...)``'s own defaults stay the paper's Algorithm 1 (``policy_actions="replay"``).
+#: ``FRPO(...)``'s own default is the same step since issue #46, in float32 (``precision="auto"`` is the one key it
+#: adds); the paper's Algorithm 1 as written is ``policy_actions="replay"``.
 RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "auto"}
 
 #: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).
@@ -43,16 +44,26 @@ SelfFRPO = TypeVar("SelfFRPO", bound="FRPO")
 
 class FRPO(FRPOBase):
     """
-    f-Divergence-Regularized Policy Optimization (fRPO), online, Algorithm 1 of the paper.
+    f-Divergence-Regularized Policy Optimization (fRPO), online.
 
-    Each gradient step samples a mini-batch from a replay buffer that stores Monte-Carlo returns, then
+    Two policy steps (:mod:`sb3_frpo.common.policy_steps`), chosen by ``policy_actions`` or given as ``policy_step``:
 
-    1. estimates the advantage ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32);
-    2. forms ``y = (A - λ)/τ``, clips it into ``dom f*`` (Table 1) and measures the clipping ratio C;
-    3. moves λ by Eq. (31) toward ``C = C_target`` (plus for an upper-bounded domain, minus for a lower-bounded one);
-    4. regresses V on the Monte-Carlo return (Eq. 33) and the twin critics on ``r + γV̂(s')`` (Eq. 34);
-    5. updates the target networks by Polyak averaging (``tau``);
-    6. fits the Gaussian policy by the weighted log-likelihood ``E[log π_θ(a|s)·(f*)'(clip(y))]`` (Eq. 27).
+    - **the per-state step** (``policy_actions="policy"``, the default since issue #46;
+      :class:`~sb3_frpo.common.policy_steps.PerStateStep`, ours, docs/objective.md): at each replayed state, N actions
+      of the current policy, weighted by Eq. (22) with λ(s) solved exactly per state, the policy fitted by Eq. (27)
+      on them; the critics evaluate the current policy; no V. It is the step that learns (docs/results.md: Hopper-v5
+      at 1M steps 3282 against the replay step's 357 ± 45);
+    - **the paper's Algorithm 1 as written** (``policy_actions="replay"``,
+      :class:`~sb3_frpo.common.policy_steps.ReplayStep`). Each gradient step samples a mini-batch from a replay
+      buffer that stores Monte-Carlo returns, then
+
+      1. estimates the advantage ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32);
+      2. forms ``y = (A - λ)/τ``, clips it into ``dom f*`` (Table 1) and measures the clipping ratio C;
+      3. moves λ by Eq. (31) toward ``C = C_target`` (plus for an upper-bounded domain, minus for a lower-bounded
+         one);
+      4. regresses V on the Monte-Carlo return (Eq. 33) and the twin critics on ``r + γV̂(s')`` (Eq. 34);
+      5. updates the target networks by Polyak averaging (``tau``);
+      6. fits the Gaussian policy by the weighted log-likelihood ``E[log π_θ(a|s)·(f*)'(clip(y))]`` (Eq. 27).
 
     Where the paper is silent, the choices come from its online ancestor AWR (Peng et al., 2019) and are arguments:
 
@@ -120,29 +131,28 @@ class FRPO(FRPOBase):
         see docs/performance.md for what it buys; with ``policy_actions="policy"`` and Box actions the sampled
         actions come from inductor's own random stream, the eager one's under
         ``torch._inductor.config.fallback_random = True``). Off by default.
-    :param policy_actions: where the policy step's actions come from. ``"replay"`` (default): the replayed actions,
-        Algorithm 1 as above. ``"policy"`` (ours, docs/objective.md): actions of the current policy at each replayed
-        state — ``n_policy_samples`` samples for Box actions, every action for Discrete ones —, weighted by Eq. (22)
-        with λ(s) solved exactly per state (no scalar λ, no Eq. 31), the policy fitted by Eq. (27) on them, and the
-        critics evaluating the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no
-        Monte-Carlo return, so any SB3 replay buffer works (``HerReplayBuffer`` too). With Box actions this mode
-        floors the learned σ at ``PER_STATE_MIN_STD`` = 0.1 unless ``policy_kwargs`` sets ``min_std`` (``None``
-        for no floor) or ``fixed_std``
-    :param n_policy_samples: actions sampled per state with ``policy_actions="policy"`` (Box actions), at least 2
-    :param target_divergence: with ``policy_actions="policy"``, read Eq. (19) in its constrained form: τ (starting at
-        ``temperature``) takes a dual step after every gradient step so that the batch's ``D_f(π*‖π_k)`` stays near
-        this ε (MPO's E-step for any f). ``None``: τ stays fixed
-    :param std_trust_region: with ``policy_actions="policy"``, hold the learned σ within this KL of its lagged
-        average (MPO's decoupled covariance bound, with a dual multiplier). ``None``: no trust region. A floor on σ is
-        ``policy_kwargs=dict(min_std=...)``
-    :param target_policy_interval: with ``policy_actions="policy"``, a target policy π̂ (ours, after MPO as acme
-        implements it): the N actions are drawn from π̂ and the fit is held against it (the weights are relative to
-        π̂), and π̂ is a hard copy of the actor every this many gradient steps (acme: 100). ``None``: no π̂
-    :param target_policy_tau: instead, π̂ a Polyak average of the actor with this rate per gradient step
-    :param act_with_target_policy: act (``predict``, rollouts) with π̂, as acme's actors do
-    :param mean_trust_region: with a target policy and Box actions, MPO's decoupled bound on the mean: the actor loss
-        gains ``Σ_d α_d KL(π̂_d ‖ N(μ_θ,d, σ̂_d))`` per action dimension, each α_d by a dual step toward this ε_μ
-        (acme: 2.5e-3). ``None``: no bound
+    :param policy_actions: which policy step: ``"policy"`` (default, the per-state step; ours, docs/objective.md):
+        actions of the current policy at each replayed state — ``n_policy_samples`` samples for Box actions, every
+        action for Discrete ones —, weighted by Eq. (22) with λ(s) solved exactly per state (no scalar λ, no Eq. 31),
+        the policy fitted by Eq. (27) on them, and the critics evaluating the current policy,
+        ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no Monte-Carlo return, so any SB3 replay buffer works
+        (``HerReplayBuffer`` too). With Box actions this step floors the learned σ at ``PER_STATE_MIN_STD`` = 0.1
+        unless ``policy_kwargs`` sets ``min_std`` (``None`` for no floor) or ``fixed_std``. ``"replay"``: **the
+        paper's Algorithm 1 as written**, the replayed actions (above). Files saved by earlier versions, whose default
+        was ``"replay"``, load with the step they were saved with
+    :param policy_step: the step as an object instead, with its own arguments, e.g.
+        ``PerStateStep(n_samples=16, target_divergence=0.1)`` or a user-defined
+        :class:`~sb3_frpo.common.policy_steps.PolicyStep` (its state saves and loads with the model)
+    :param n_policy_samples: the per-state step's ``n_samples`` (default 8), given flat as in earlier versions (and
+        the zoo's yaml); likewise ``target_divergence``, ``std_trust_region``, ``target_policy_interval``,
+        ``target_policy_tau``, ``act_with_target_policy`` and ``mean_trust_region``, documented on
+        :class:`~sb3_frpo.common.policy_steps.PerStateStep`. ``None``: the step's default. Not with ``policy_step``
+    :param target_divergence: see ``n_policy_samples``
+    :param std_trust_region: see ``n_policy_samples`` (a floor on σ is ``policy_kwargs=dict(min_std=...)``)
+    :param target_policy_interval: see ``n_policy_samples``
+    :param target_policy_tau: see ``n_policy_samples``
+    :param act_with_target_policy: see ``n_policy_samples``
+    :param mean_trust_region: see ``n_policy_samples``
     :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's hidden layers in bfloat16
         (``torch.autocast``), where the CPU (AVX512-BF16/AMX) or GPU has native bfloat16; elsewhere float32, with a
         warning. The output layers of Q, Q̂, V, V̂ and the actor (its mean, or its logits) compute in float32 on
@@ -191,8 +201,9 @@ class FRPO(FRPOBase):
         seed: int | None = None,
         device: th.device | str = "auto",
         compile_update: bool = False,
-        policy_actions: str | PolicyStep = "replay",
-        n_policy_samples: int = 8,
+        policy_actions: str | PolicyStep | None = None,
+        policy_step: PolicyStep | None = None,
+        n_policy_samples: int | None = None,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
         target_policy_interval: int | None = None,
@@ -202,17 +213,61 @@ class FRPO(FRPOBase):
         precision: str = "float32",
         _init_setup_model: bool = True,
     ):
-        super().__init__(**base_arguments(locals()))
+        step = make_policy_step(
+            policy_step,
+            policy_actions,
+            default=PerStateStep.name,
+            n_policy_samples=n_policy_samples,
+            target_divergence=target_divergence,
+            std_trust_region=std_trust_region,
+            target_policy_interval=target_policy_interval,
+            target_policy_tau=target_policy_tau,
+            act_with_target_policy=act_with_target_policy,
+            mean_trust_region=mean_trust_region,
+        )
+        super().__init__(
+            policy,
+            env,
+            divergence=divergence,
+            temperature=temperature,
+            target_clip_ratio=target_clip_ratio,
+            lambda_lr=lambda_lr,
+            lambda_init=lambda_init,
+            lambda_controller=lambda_controller,
+            clip_margin=clip_margin,
+            max_weight=max_weight,
+            advantage_normalization=advantage_normalization,
+            target_update_interval=target_update_interval,
+            compile_update=compile_update,
+            policy_step=step,
+            precision=precision,
+            _init_setup_model=_init_setup_model,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+        )
 
-    def _setup_model(self) -> None:
-        self._resolve_policy_step()
-        self.policy_kwargs = self.policy_step.configure_policy_kwargs(self.policy_kwargs, self.action_space)
+    def _setup_replay_buffer_class(self) -> None:
         if not self.policy_step.uses_value_network:  # no V, no Monte-Carlo returns: any SB3 replay buffer works
             if self.replay_buffer_class is None and self.optimize_memory_usage:
                 # SB3's ReplayBuffer refuses its memory-saving layout with time-limit handling; this one keeps both
                 self.replay_buffer_class = MonteCarloReplayBuffer
                 self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
-            super()._setup_model()
             return
         # V regresses on Monte-Carlo returns (Eq. 33): the replay buffer must give them.
         if self.replay_buffer_class is None:
@@ -228,7 +283,6 @@ class FRPO(FRPOBase):
                 "with policy_actions='policy' any SB3 replay buffer works"
             )
         self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
-        super()._setup_model()
 
     def _replay_targets(self, data: Any) -> Targets:
         """

@@ -1,7 +1,9 @@
 # FRPO hyperparameters in the RL Zoo's format (python -m sb3_frpo.zoo train --algo frpo --env ENV).
 # The paper's online settings everywhere: temperature (tau in the paper) 1.0, target_clip_ratio (C_target) 0.15,
 # lambda_lr (beta) 0.1, and Pearson, the divergence the paper found best online (Table 2). Everything else is FRPO's
-# constructor default (see the FRPO docstring), which follows AWR where the paper is silent.
+# constructor default (see the FRPO docstring), which follows AWR where the paper is silent; since issue #46 that
+# default is the per-state policy step (the paper's C_target and beta then go unused: it solves lambda per state),
+# and the paper's Algorithm 1 as written is -params policy_actions:"'replay'".
 # Numbers are written so that PyYAML reads them as numbers (!!float for exponents).
 
 default:

@@ -15,11 +15,12 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import configure_logger
 
-from sb3_frpo.common.frpo_base import FRPOBase, Targets, base_arguments
+from sb3_frpo.common.frpo_base import FRPOBase, Targets
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.objectives import DEFAULT_CLIP_MARGIN, IQL_MAX_WEIGHT, advantage, expectile_loss
 from sb3_frpo.common.policies import FRPOPolicy
-from sb3_frpo.common.utils import check_action_space, check_finite_scalar
+from sb3_frpo.common.policy_steps import ReplayStep
+from sb3_frpo.common.utils import check_action_space, check_finite_scalar, scale_action
 from sb3_frpo.datasets.core import Dataset, DatasetError
 from sb3_frpo.datasets.formats import load_dataset
 from sb3_frpo.divergences import KL, Divergence, ReverseKL, get_divergence
@@ -69,8 +70,7 @@ class OfflineSampler:
         if isinstance(action_space, spaces.Discrete):
             self.actions = th.as_tensor(dataset.actions.reshape(-1, 1), dtype=th.long, device=device)  # the indices
         else:
-            low, high = action_space.low, action_space.high
-            scaled = 2.0 * (dataset.actions - low) / (high - low) - 1.0
+            scaled = scale_action(action_space, dataset.actions)  # SB3's [low, high] -> [-1, 1]
             self.actions = th.as_tensor(np.clip(scaled, -ACTION_CLIP, ACTION_CLIP), dtype=th.float32, device=device)
         self.rewards = th.as_tensor(dataset.rewards * reward_scale, dtype=th.float32, device=device).reshape(-1, 1)
         # Time-limit ends are not terminals (IQL): only terminals stop the bootstrap of Eq. (34).
@@ -230,8 +230,38 @@ class OfflineFRPO(FRPOBase):
         self.reward_scale = 1.0
         # The dataset takes the replay buffer's place and no env is stepped; the dataset may carry the spaces, so it is
         # read before the model is set up.
-        arguments = dict(buffer_size=0, learning_starts=0, train_freq=1, gradient_steps=1, _init_setup_model=False)
-        super().__init__(**base_arguments(locals(), **arguments))
+        super().__init__(
+            policy,
+            env,
+            divergence=divergence,
+            temperature=temperature,
+            target_clip_ratio=target_clip_ratio,
+            lambda_lr=lambda_lr,
+            lambda_init=lambda_init,
+            lambda_controller=lambda_controller,
+            clip_margin=clip_margin,
+            max_weight=max_weight,
+            advantage_normalization=advantage_normalization,
+            target_update_interval=target_update_interval,
+            compile_update=compile_update,
+            policy_step=ReplayStep(),  # offline the actions are the data's: Algorithm 1's step (Eq. 35's V)
+            precision=precision,
+            _init_setup_model=False,
+            learning_rate=learning_rate,
+            buffer_size=0,
+            learning_starts=0,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=1,
+            gradient_steps=1,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+        )
         if dataset is not None:
             self._read_dataset(dataset)
         if _init_setup_model:
