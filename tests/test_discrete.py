@@ -58,7 +58,8 @@ def test_several_envs():
     model.learn(400)
     actions, _ = model.predict(env.reset())
     assert actions.shape == (4,)
-    assert model.logger.name_to_value["train/n_updates"] > 0
+    # 4 envs: 100 vector steps of 4 transitions, a gradient step after each from the 13th on (past 50 learning starts)
+    assert model._n_updates == 88 and model.logger.name_to_value["train/n_updates"] == 88
 
 
 def test_cnn_policy_on_images():
@@ -172,11 +173,18 @@ def test_offline_on_discrete_data_and_the_dataset_tools(tmp_path):
 
 
 @pytest.mark.parametrize("policy_actions", ["replay", "policy"])
-def test_multi_input_policy_with_discrete_actions(policy_actions):
+def test_multi_input_policy_with_discrete_actions(policy_actions, tmp_path):
     from stable_baselines3.common.envs import BitFlippingEnv
 
     env = BitFlippingEnv(n_bits=4, max_steps=4)  # Dict observations, Discrete(4) actions
     model = FRPO("MultiInputPolicy", env, policy_actions=policy_actions, seed=0, **SMALL)
     model.learn(150)
-    action, _ = model.predict(env.reset()[0], deterministic=True)
+    obs = env.reset()[0]
+    action, _ = model.predict(obs, deterministic=True)
     assert action.shape == () and 0 <= int(action) < 4
+    # the deterministic action is the most probable one under the trained logits, and survives save/load
+    logits = model.actor.logits(model.policy.obs_to_tensor(obs)[0])
+    assert int(action) == int(logits.argmax())
+    model.save(tmp_path / "bitflip")
+    loaded = FRPO.load(tmp_path / "bitflip", device="cpu")
+    assert th.equal(loaded.actor.logits(loaded.policy.obs_to_tensor(obs)[0]), logits)

@@ -82,7 +82,7 @@ def test_frpo_trains_with_her(policy_actions):
     expected = HerMonteCarloReplayBuffer if policy_actions == "replay" else HerReplayBuffer
     assert type(model.replay_buffer) is expected
     model.learn(200)
-    assert model._n_updates > 0
+    assert model._n_updates == 200 - 50
     action, _ = model.predict(model.get_env().reset())
     assert action.shape == (1, 4)
 

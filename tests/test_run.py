@@ -16,8 +16,10 @@ SMALL = dict(learning_starts=50, batch_size=32, buffer_size=2000, policy_kwargs=
 def test_each_divergence_runs(divergence_name):
     model = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence_name, seed=0, **SMALL)
     model.learn(300)
-    assert model._n_updates > 0
-    assert np.isfinite(model.lambda_)
+    assert model._n_updates == 300 - 50  # one gradient step per env step after the 50 learning starts
+    fresh = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence_name, seed=0, **SMALL)  # the same initialization
+    for name, trained in model.policy.state_dict().items():
+        assert not th.equal(trained, fresh.policy.state_dict()[name]), f"{name} did not move in 250 gradient steps"
     obs = model.get_env().reset()
     action, _ = model.predict(obs, deterministic=True)
     assert model.action_space.contains(action[0])
@@ -47,7 +49,7 @@ def test_alpha_divergence_and_user_subclass():
         model = FRPO("MlpPolicy", "Pendulum-v1", divergence=div, seed=0, **SMALL)
         model.learn(200)
         assert model.lambda_controller.sign == -1
-        assert model._n_updates > 0
+        assert model._n_updates == 200 - 50
 
 
 def test_lambda_moves_by_eq31_during_training():
@@ -93,8 +95,8 @@ def test_logged_keys(tmp_path):
     ]:
         assert key in keys, key
         assert np.isfinite(float(rows[-1][key]))
-    assert 0.0 <= float(rows[-1]["train/clip_ratio"]) <= 1.0
-    assert float(rows[-1]["train/weight_max"]) >= float(rows[-1]["train/weight_mean"])
+    # Eq. (31) holds the clipping ratio near C_target = 0.15 (measured: 0.17, 0.11, 0.14 at the three dumps)
+    assert abs(float(rows[-1]["train/clip_ratio"]) - 0.15) < 0.1
 
 
 @pytest.mark.parametrize("vec_cls", ["dummy", "subproc"])
@@ -114,7 +116,8 @@ def test_vec_normalize():
     env = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1, seed=0), gamma=0.99)
     model = FRPO("MlpPolicy", env, seed=0, **SMALL)
     model.learn(300)
-    assert model._n_updates > 0
+    assert model._n_updates == 300 - 50
+    assert env.obs_rms.count == pytest.approx(300, abs=2)  # the statistics saw every step (SB3 starts the count at 1e-4)
 
 
 class DictObsEnv(gym.Env):

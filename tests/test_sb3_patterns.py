@@ -164,8 +164,15 @@ class _Record(BaseCallback):
 # ---------------------------------------------------------------- test_run.py
 
 
-@pytest.mark.parametrize("train_freq,gradient_steps", [((1, "episode"), 1), (4, -1), (2, 3)])
-def test_train_freq_and_gradient_steps(train_freq, gradient_steps):
+@pytest.mark.parametrize(
+    "train_freq,gradient_steps,updates",
+    [
+        ((1, "episode"), 1, 2),  # two 200-step Pendulum episodes, one gradient step after each
+        (4, -1, 352),  # 88 rollouts of 4 steps past the 50 learning starts (52..400), 4 gradient steps each
+        (2, 3, 525),  # 175 rollouts of 2 steps (52..400), 3 gradient steps each
+    ],
+)
+def test_train_freq_and_gradient_steps(train_freq, gradient_steps, updates):
     model = FRPO(
         "MlpPolicy",
         "Pendulum-v1",
@@ -177,7 +184,7 @@ def test_train_freq_and_gradient_steps(train_freq, gradient_steps):
         **SMALL,
     )
     model.learn(400)
-    assert model._n_updates > 0
+    assert model._n_updates == updates
 
 
 def test_action_noise_and_float_learning_rate_schedule():
