@@ -41,3 +41,57 @@ def test_z_scored_advantages_by_hand():
     expected = (adv - 2.0) / (3.5**0.5 + 1e-5)
     assert th.allclose(z_scored_advantages(returns, values), expected)
     assert float(z_scored_advantages(returns, values).mean()) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_the_buffer_s_td_lambda_returns_follow_its_episodes():
+    """compute_td_lambda over a buffer holding a failed episode and an open one: the returns of the pure function."""
+    import gymnasium as gym
+    import numpy as np
+
+    from sb3_frpo.common.buffers import MonteCarloReplayBuffer
+
+    obs_space = gym.spaces.Box(-10.0, 10.0, (1,), dtype=np.float32)
+    act_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+    buffer = MonteCarloReplayBuffer(8, obs_space, act_space, device="cpu", gamma=0.5)
+    # episode 1: s=1 -> s=2 -> fails at s=3 (terminal); episode 2: s=4 -> s=5, still open
+    steps = [(1.0, 2.0, 1.0, True, False), (2.0, 3.0, 2.0, True, True), (4.0, 5.0, 3.0, False, False)]
+    for s, s_next, r, _, done in steps:
+        info = {"TimeLimit.truncated": False}
+        buffer.add(np.array([[s]]), np.array([[s_next]]), np.zeros((1, 1)), np.array([r]), np.array([done]), [info])
+    buffer.compute_td_lambda(lambda obs: obs[:, 0] * 10.0, td_lambda=0.5)  # V(s) = 10 s
+    # episode 1: R1 = 2 (terminal: V(s') = 0); R0 = 1 + .5·(20·.5 + .5·2) = 6.5. Episode 2 cut at its newest row:
+    # R2 = 3 + .5·V(5) = 28
+    returns = buffer.td_returns[:3, 0]
+    assert returns.tolist() == pytest.approx([6.5, 2.0, 28.0])
+    adv = returns - np.array([10.0, 20.0, 40.0])
+    expected = (adv - adv.mean()) / (adv.std() + 1e-5)
+    assert buffer.td_advantages[:3, 0] == pytest.approx(expected, rel=1e-5)
+    data = buffer.sample(16)
+    assert data.td_returns is not None and set(data.td_returns.flatten().tolist()) <= {6.5, 2.0, 28.0}
+
+
+def test_frpo_trains_algorithm_1_on_awr_s_advantage():
+    from sb3_frpo import FRPO, ReplayStep
+
+    model = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        policy_step=ReplayStep(advantage="td_lambda"),
+        learning_starts=100,
+        train_freq=200,
+        gradient_steps=50,
+        batch_size=32,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+    )
+    model.learn(600)
+    assert model._n_updates == 3 * 50  # trained after the rollouts ending at 200, 400 and 600 (past 100 learning starts)
+    buffer = model.replay_buffer
+    assert buffer.td_advantages is not None
+    stored = buffer.td_advantages[: buffer.pos, 0]
+    assert abs(float(stored.mean())) < 1e-5 and float(stored.std()) == pytest.approx(1.0, abs=1e-3)  # z-scored
+    data = buffer.sample(32)
+    targets = model.policy_step.targets(model, data)
+    assert th.equal(targets.value_targets, data.td_returns) and th.equal(targets.advantages, data.td_advantages)
+    with pytest.raises(ValueError, match="unknown advantage 'gae'"):
+        ReplayStep(advantage="gae")

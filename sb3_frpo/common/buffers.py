@@ -17,7 +17,8 @@ Each column of a ``VecEnv`` is its own sequence of episodes, so interleaved envi
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -26,6 +27,8 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from sb3_frpo.common.objectives import AWR_ADV_EPS, td_lambda_returns, z_scored_advantages
 
 __all__ = [
     "DictMonteCarloReplayBuffer",
@@ -55,6 +58,10 @@ class MonteCarloReplayBufferSamples(NamedTuple):
     #: 1 where the return is known (episode ended), ``(B, 1)``
     returns_mask: th.Tensor
     discounts: th.Tensor | None = None
+    #: AWR's TD(λ) return of each row and its z-scored advantage, ``(B, 1)`` each, where the buffer holds them
+    #: (:meth:`MonteCarloReplayBuffer.compute_td_lambda`, ``ReplayStep(advantage="td_lambda")``); else None
+    td_returns: th.Tensor | None = None
+    td_advantages: th.Tensor | None = None
 
 
 class DictMonteCarloReplayBufferSamples(NamedTuple):
@@ -252,6 +259,55 @@ class MonteCarloReplayBuffer(MonteCarloReturnsMixin, ReplayBuffer):
             self.timeouts = np.zeros((0, self.n_envs), dtype=np.float32)  # not kept in this mode
             self.terminal_observations: dict[tuple[int, int], np.ndarray] = {}
         self._init_returns(gamma, handle_timeout_termination)
+        self.td_returns: np.ndarray | None = None
+        self.td_advantages: np.ndarray | None = None
+
+    def time_order(self) -> np.ndarray:
+        """The stored positions, oldest first."""
+        if self.full:
+            return (self.pos + np.arange(self.buffer_size)) % self.buffer_size
+        return np.arange(self.pos)
+
+    def compute_td_lambda(
+        self,
+        values: Callable[[np.ndarray], np.ndarray],
+        td_lambda: float,
+        env: VecNormalize | None = None,
+        eps: float = AWR_ADV_EPS,
+    ) -> None:
+        """
+        AWR's value targets and advantages over every stored row, with the current V (xbpeng/awr,
+        ``learning/awr_agent.py``: ``_update`` → ``_compute_batch_vals``, ``_compute_batch_new_vals``, ``_calc_adv``):
+        the TD(λ) return ``R^λ(s_t)`` of each row (:func:`~sb3_frpo.common.objectives.td_lambda_returns`;
+        ``V(s_{t+1}) = 0`` after a termination, the value of the last observation after a time limit, an open
+        episode cut at the newest row as a truncation) and ``A = R^λ − V(s_t)`` z-scored over the buffer; kept for
+        the samples of the iteration (``td_returns``, ``td_advantages`` of :meth:`sample`).
+
+        :param values: ``V`` of a batch of (normalized) observations, ``(N, *obs_shape) -> (N,)``
+        :param td_lambda: λ of the returns
+        :param env: the VecNormalize whose statistics normalize the observations and rewards, if any
+        :param eps: added to the advantages' std (AWR's ``ADV_EPS``)
+        """
+        order = self.time_order()
+        t, n = len(order), self.n_envs
+        envs = np.tile(np.arange(n), t)
+        rows = np.repeat(order, n)
+        obs = cast(np.ndarray, self._normalize_obs(self.observations[rows, envs], env))
+        next_obs = cast(np.ndarray, self._normalize_obs(self.next_observations_at(rows, envs), env))
+        v = np.asarray(values(obs), dtype=np.float64).reshape(t, n)
+        next_v = np.asarray(values(next_obs), dtype=np.float64).reshape(t, n)
+        next_v *= 1.0 - self.terminations_at(rows, envs).reshape(t, n)
+        ends = self.episode_ends[order] == order[:, None]  # the row closes its episode
+        continues = (~ends).astype(np.float64)
+        continues[-1] = 0.0  # the newest row: its episode is cut there (a truncation)
+        rewards = self._normalize_reward(self.rewards[order], env).astype(np.float64)
+        to = th.as_tensor
+        returns = td_lambda_returns(to(rewards), to(next_v), to(continues), self.gamma, td_lambda).numpy()
+        advantages = z_scored_advantages(to(returns), to(v), eps).numpy()
+        self.td_returns = np.zeros((self.buffer_size, n), dtype=np.float32)
+        self.td_advantages = np.zeros((self.buffer_size, n), dtype=np.float32)
+        self.td_returns[order] = returns
+        self.td_advantages[order] = advantages
 
     def add(
         self,
@@ -316,7 +372,13 @@ class MonteCarloReplayBuffer(MonteCarloReturnsMixin, ReplayBuffer):
             self._normalize_obs(self.next_observations_at(bootstrap_inds, env_indices[rows]), env),
             mask,
         )
-        return MonteCarloReplayBufferSamples(*(self.to_torch(x) for x in data))  # type: ignore[arg-type]  # arrays only
+        samples = MonteCarloReplayBufferSamples(*(self.to_torch(x) for x in data))  # type: ignore[arg-type]  # arrays only
+        if self.td_returns is None or self.td_advantages is None:
+            return samples
+        td = (self.td_returns[batch_inds, env_indices], self.td_advantages[batch_inds, env_indices])
+        return samples._replace(
+            td_returns=self.to_torch(td[0].reshape(-1, 1)), td_advantages=self.to_torch(td[1].reshape(-1, 1))
+        )
 
 
 class DictMonteCarloReplayBuffer(MonteCarloReturnsMixin, DictReplayBuffer):

@@ -298,6 +298,7 @@ class FRPOBase(OffPolicyAlgorithm):
 
         assert self.replay_buffer is not None
         n_before = self._n_updates
+        self.policy_step.before_train(self)  # e.g. AWR's returns over the buffer, once per data-collection iteration
         mixed = self._mixed_precision()
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7

@@ -30,6 +30,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs
 
 from sb3_frpo.common.objectives import (
+    AWR_TD_LAMBDA,
     LOG_TEMPERATURE_BOUNDS,
     MEAN_TRUST_INIT_LOG_MULTIPLIER,
     TEMPERATURE_DUAL_LR,
@@ -76,6 +77,9 @@ class Targets(NamedTuple):
     value_targets: th.Tensor | None = None
     #: 1 where ``value_targets`` is known, ``(B, 1)``, else None
     value_mask: th.Tensor | None = None
+    #: the batch's advantages where the step takes them from the data (AWR's, ``ReplayStep(advantage="td_lambda")``),
+    #: ``(B, 1)``; None: the step forms them itself (Eq. 32)
+    advantages: th.Tensor | None = None
 
 
 class StepAlgorithm(Protocol):
@@ -185,6 +189,9 @@ class PolicyStep(ABC):
             else:
                 setattr(self, name, value)
 
+    def before_train(self, algo: StepAlgorithm) -> None:  # noqa: B027  (a hook: by default nothing)
+        """Called at the start of each ``train()`` (each data-collection iteration), before its gradient steps."""
+
     def after_update(self, algo: StepAlgorithm) -> None:  # noqa: B027  (a hook: by default nothing)
         """Called after each gradient step's optimizer step (``algo._n_updates`` counts it), before the Polyak update."""
 
@@ -227,26 +234,84 @@ class ReplayStep(PolicyStep):
     name = "replay"
     uses_value_network = True
     state_names = ("lambda", "adv_running_var", "adv_update_count")
+    #: ``advantage``: Eq. (32)'s ``min_i Q̂_i(s, a) − V(s)``, or AWR's ``R^λ(s) − V(s)`` (issue #45)
+    ADVANTAGES = ("q", "td_lambda")
     adv_running_var: th.Tensor
     adv_update_count: th.Tensor
+
+    def __init__(self, advantage: str = "q", td_lambda: float = AWR_TD_LAMBDA):
+        """
+        :param advantage: ``"q"`` (default): Eq. (32), ``A = min_i Q̂_i(s, a) − V(s)``. ``"td_lambda"``: AWR's
+            advantage (Peng et al., 2019; xbpeng/awr ``learning/awr_agent.py``, ``_update``): at every
+            data-collection iteration (each ``train()`` call: use it with AWR's data loop, ``train_freq`` of
+            thousands of steps) the TD(λ) return ``R^λ`` of every row of the buffer is recomputed with the current V,
+            ``A = R^λ(s) − V(s)`` is z-scored over the buffer and held for the iteration's gradient steps, and V
+            regresses on ``R^λ`` instead of Eq. (33)'s Monte-Carlo return (AWR's critic). Online only
+            (:class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer`)
+        :param td_lambda: λ of the TD(λ) returns in [0, 1] (AWR: 0.95; 1 is the Monte-Carlo return)
+        """
+        if advantage not in self.ADVANTAGES:
+            raise ValueError(f"unknown advantage {advantage!r}; choose one of {list(self.ADVANTAGES)}")
+        check_finite_scalar("td_lambda", td_lambda, -1e-12, 1.0 + 1e-12)
+        if not 0.0 <= td_lambda <= 1.0:
+            raise ValueError(f"td_lambda must lie in [0, 1], got {td_lambda!r}")
+        self.advantage = advantage
+        self.td_lambda = float(td_lambda)
+
+    def get_constructor_parameters(self) -> dict[str, Any]:
+        return {"advantage": self.advantage, "td_lambda": self.td_lambda}
 
     def initial_state(self, algo: StepAlgorithm) -> State:
         return {"adv_running_var": th.ones((), device=algo.device), "adv_update_count": th.zeros((), device=algo.device)}
 
+    def before_train(self, algo: StepAlgorithm) -> None:
+        if self.advantage != "td_lambda":
+            return
+        buffer: Any = getattr(algo, "replay_buffer", None)
+        if not callable(getattr(buffer, "compute_td_lambda", None)):
+            raise TypeError(
+                f"ReplayStep(advantage='td_lambda') recomputes AWR's returns over the replay buffer: it needs FRPO's "
+                f"MonteCarloReplayBuffer, got {type(buffer).__name__}"
+            )
+        assert algo.value_net is not None
+        value_net = algo.value_net
+
+        def values(obs: Any) -> Any:
+            out = []
+            with th.no_grad():
+                for start in range(0, len(obs), 8192):
+                    batch = th.as_tensor(obs[start : start + 8192], dtype=th.float32, device=algo.device)
+                    out.append(value_net(batch).flatten().cpu())
+            return th.cat(out).numpy()
+
+        buffer.compute_td_lambda(values, self.td_lambda, env=getattr(algo, "_vec_normalize_env", None))
+
     def targets(self, algo: StepAlgorithm, data: Any) -> Targets:
-        return algo._replay_targets(data)
+        targets = algo._replay_targets(data)
+        if self.advantage != "td_lambda":
+            return targets
+        # AWR: V regresses on R^λ, the advantage is the buffer's z-scored R^λ − V (fixed for the iteration)
+        known = th.ones_like(data.td_returns)
+        return targets._replace(value_targets=data.td_returns, value_mask=known, advantages=data.td_advantages)
 
     def weights(
-        self, algo: StepAlgorithm, q_targets: th.Tensor, values: th.Tensor, state: State, update: bool = True
+        self,
+        algo: StepAlgorithm,
+        q_targets: th.Tensor,
+        values: th.Tensor,
+        state: State,
+        update: bool = True,
+        given: th.Tensor | None = None,
     ) -> tuple[th.Tensor, Weights, State]:
         """
-        Algorithm 1, lines 8-11: the advantage (Eq. 32), y, the clip, the weights, then λ's new value (Eq. 31).
-        ``update=False`` reads the weights the current state gives (the advantage scale does not move).
+        Algorithm 1, lines 8-11: the advantage (Eq. 32, or ``given``: AWR's from the data), y, the clip, the
+        weights, then λ's new value (Eq. 31). ``update=False`` reads the weights the current state gives (the
+        advantage scale does not move).
 
         :return: the advantages, the weights and the new state
         """
         with th.no_grad():
-            advantages = advantage(q_targets, values.detach())  # Eq. (32)
+            advantages = advantage(q_targets, values.detach()) if given is None else given  # Eq. (32), or AWR's
             scaled, running_var, count = scale_advantages(
                 advantages, algo.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
             )
@@ -268,7 +333,7 @@ class ReplayStep(PolicyStep):
         assert algo.value_net is not None
         values = algo.value_net(observations)
         q_targets = algo._target_q_values(observations, actions)
-        advantages, weights, new_state = self.weights(algo, q_targets, values, state)  # lines 8-11
+        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=targets.advantages)
         value_loss = algo._value_loss(values, q_targets, targets)  # line 12: Eq. (33) online, Eq. (35) offline
         actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
         stats = {
