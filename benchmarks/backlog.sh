@@ -9,8 +9,9 @@
 #
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
 # twice, and a command's other runs go on meanwhile), so each 1M-step command below is listed in both lanes:
-# lane 1: the suite's FRPO Hopper-v5 seeds 0-2 in float32 (#43: their bf16 rows rounded Q and V), then the 1M-step
-#         per-state runs on Walker2d-v5 (#44) and the zoo's SAC beside them, then Hopper-v5's;
+# lane 1: the suite's FRPO Hopper-v5 seeds 0-2 in float32 (#43: their bf16 rows rounded Q and V), AWR itself on its
+#         recipe (#45's run (a)), then the 1M-step per-state runs on Walker2d-v5 (#44) and the zoo's SAC beside them,
+#         then Hopper-v5's;
 # lane 2: the suite's seed 1 beside lane 1's (lane 1 takes the other two, #43 first), then the 1M-step
 #         per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1 exists), the zoo's SAC beside them,
 #         then Walker2d-v5's;
@@ -42,6 +43,12 @@ sac() {
     python benchmarks/paper_table.py --mode sac --env "$1" --seeds "${@:2}" --checkpoint-freq "$EVERY" --jobs 1
 }
 
+# awr DIVERGENCE ADVANTAGE SEED...: Algorithm 1 on AWR's recipe at 1M on Hopper-v5 (#45; (a) is kl td_lambda 1)
+awr() {
+    python benchmarks/paper_table.py --mode awr --env Hopper-v5 --divergence "$1" --advantage "$2" --seeds "${@:3}" \
+        --checkpoint-freq "$EVERY" --jobs 1
+}
+
 # if a lane would otherwise sit idle (#44, item 3)
 spare() {
     per_state HalfCheetah-v5 1 2 3
@@ -51,6 +58,7 @@ spare() {
 
 lane1() {
     suite_float32 0 1 2
+    awr kl td_lambda 1 # (a): AWR itself, cheap; it decides how to read the others ((b), (c) wait for its reading)
     per_state Walker2d-v5 1 2 3
     sac Walker2d-v5 1
     per_state Hopper-v5 2 3

@@ -46,7 +46,7 @@ OUT = os.path.join("docs", "results", "paper_table")
 ZOO_YAML = os.path.join(os.path.dirname(HERE), "hyperparams", "frpo.yml")
 SPEED = {"compile_update": True}
 PRECISIONS = ("float32", "bf16")
-MODES = ("paper", "per-state", "sac")
+MODES = ("paper", "per-state", "sac", "awr")
 #: The RL Zoo's SAC on MuJoCo (rl_zoo3/hyperparams/sac.yml, Hopper-v4 and the others): SB3's defaults but these.
 ZOO_SAC = {"learning_starts": 10_000}
 
@@ -78,6 +78,8 @@ def specs(
     label: str = "",
     precision: str = "float32",
     checkpoint_freq: int | None = None,
+    divergence: str = "pearson",
+    advantage: str = "q",
 ) -> list[RunSpec]:
     """
     The runs of ``mode`` on ``env_id``: the zoo entry's arguments, the mode's, then ``extra_kwargs`` (an
@@ -95,6 +97,19 @@ def specs(
         if per_state_kwargs or extra_kwargs or label:
             raise SystemExit("--mode sac runs the zoo's SAC as it is: no --per-state-*, --extra-kwargs or --label")
         return [RunSpec(algo="sac", seed=seed, kwargs=dict(ZOO_SAC), **base) for seed in seeds]
+    if mode == "awr":  # issue #45: Algorithm 1 on AWR's recipe (sb3_frpo.AWR_RECIPE), Eq. (32) or AWR's advantage
+        if per_state_kwargs or label:
+            raise SystemExit("--mode awr runs AWR's recipe: no --per-state-* or --label (--extra-kwargs adds to it)")
+        if advantage not in ("q", "td_lambda"):
+            raise SystemExit(f"--advantage must be 'q' (Eq. 32) or 'td_lambda' (AWR's), got {advantage!r}")
+        kwargs = {**awr_recipe(env_id), "precision": precision, **(extra_kwargs or {})}
+        variant = "awr-recipe"
+        if advantage == "td_lambda":
+            kwargs["advantage_estimator"] = "td_lambda"
+            variant += "+td-lambda"
+        return [
+            RunSpec(algo="frpo", seed=seed, divergence=divergence, variant=variant, kwargs=kwargs, **base) for seed in seeds
+        ]
     kwargs = zoo_entry(env_id)
     divergence = kwargs.pop("divergence", "pearson")
     if mode == "paper":
@@ -109,6 +124,20 @@ def specs(
     return [RunSpec(algo="frpo", seed=seed, divergence=divergence, variant=variant, kwargs=kwargs, **base) for seed in seeds]
 
 
+def awr_recipe(env_id: str) -> dict:
+    """``sb3_frpo.AWR_RECIPE`` as JSON (the optimizer by its name in ``torch.optim``, which the runner reads back), with
+    AWR's actor learning rate for ``env_id`` (awr_configs.py: Hopper 1e-4, HalfCheetah and Walker2d 5e-5)."""
+    import copy
+
+    from sb3_frpo import AWR_RECIPE
+
+    recipe = copy.deepcopy(AWR_RECIPE)
+    recipe["policy_kwargs"]["optimizer_class"] = recipe["policy_kwargs"]["optimizer_class"].__name__
+    if env_id.split("-")[0] in ("HalfCheetah", "Walker2d"):
+        recipe["learning_rate"] = 5e-5
+    return recipe
+
+
 def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[dict, str]:
     """The per-state step's arguments and the rows' label with the stability study's variant ``name`` (``"decided"``:
     the one its rule made the default) added; the base adds nothing."""
@@ -121,7 +150,13 @@ def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[d
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--mode", default="paper", help="'paper' (Algorithm 1), 'per-state' or 'sac' (the zoo's SAC)")
+    parser.add_argument(
+        "--mode",
+        default="paper",
+        help="'paper' (Algorithm 1), 'per-state', 'sac' (the zoo's SAC) or 'awr' (Algorithm 1 on AWR's recipe, #45)",
+    )
+    parser.add_argument("--divergence", default="pearson", help="--mode awr: the divergence (AWR itself: kl)")
+    parser.add_argument("--advantage", default="q", help="--mode awr: 'q' (Eq. 32) or 'td_lambda' (AWR's)")
     parser.add_argument(
         "--precision",
         default="float32",
@@ -171,6 +206,8 @@ def main() -> None:
             label,
             args.precision,
             args.checkpoint_freq,
+            args.divergence,
+            args.advantage,
         )
         codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):

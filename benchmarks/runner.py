@@ -450,6 +450,11 @@ def make_model(spec: RunSpec) -> Any:
 
         n_actions = gym.make(spec.env).action_space.shape[-1]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), noise_std * np.ones(n_actions))
+    optimizer = (kwargs.get("policy_kwargs") or {}).get("optimizer_class")
+    if isinstance(optimizer, str):  # a JSON-able spec names its optimizer (AWR's recipe: "SGD")
+        import torch as th
+
+        kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "optimizer_class": getattr(th.optim, optimizer)}
     common = dict(seed=spec.seed, verbose=0)
     if spec.algo == "frpo":
         return FRPO("MlpPolicy", spec.env, divergence=spec.divergence, **common, **kwargs)

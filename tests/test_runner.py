@@ -312,7 +312,13 @@ def test_the_paper_table_runs_keep_their_ids():
         for env in ("Hopper-v5", "Walker2d-v5")
         for run in specs("per-state", env, [1, 2], 1_000_000, 10_000, 10, kwargs, {}, label, "float32", 10_000)
     } | {run.run_id for run in specs("sac", "Walker2d-v5", [1], 1_000_000, 10_000, 10, checkpoint_freq=10_000)}
+    for divergence, advantage in (("kl", "td_lambda"), ("pearson", "q"), ("pearson", "td_lambda")):  # issue #45's
+        (run,) = specs("awr", "Hopper-v5", [1], 1_000_000, 10_000, 10, None, {}, "", "float32", 10_000, divergence, advantage)
+        lanes.add(run.run_id)
     assert lanes >= {
+        "frpo-kl-awr-recipe+td-lambda-Hopper-v5-s1-1000000-2a6b21ecca",
+        "frpo-pearson-awr-recipe-Hopper-v5-s1-1000000-41dd42a137",
+        "frpo-pearson-awr-recipe+td-lambda-Hopper-v5-s1-1000000-331c49c88d",
         "frpo-pearson-policy+compile+float32-Hopper-v5-s2-1000000-1b2dfb27d5",
         "frpo-pearson-policy+compile+float32-Walker2d-v5-s1-1000000-1033a7db3e",
         "sac-Walker2d-v5-s1-1000000-9e7de67c2c",

@@ -299,8 +299,30 @@ class FRPOBase(OffPolicyAlgorithm):
         assert self.replay_buffer is not None
         n_before = self._n_updates
         self.policy_step.before_train(self)  # e.g. AWR's returns over the buffer, once per data-collection iteration
+        phases = getattr(self, "gradient_phases", None)
+        if phases is None:  # Algorithm 1's step: every network at once, gradient_steps times
+            self._gradient_steps(losses, gradient_steps, batch_size)
+        else:  # AWR's data loop: the critics' steps, the returns again with the new V, then the actor's steps
+            critic_steps, actor_steps = phases
+            self._gradient_steps(losses, critic_steps, batch_size, groups=("critic", "value"))
+            self.policy_step.before_train(self)
+            self._gradient_steps(losses, actor_steps, batch_size, groups=("actor",))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
+            self._train_stats.check_finite(self._n_updates)
+
+    def _gradient_steps(self, losses: Any, steps: int, batch_size: int, groups: tuple[str, ...] | None = None) -> None:
+        """
+        ``steps`` gradient steps of Algorithm 1 (lines 7-15). ``groups``: only the optimizer's parameter groups of
+        these names move (AWR's separate critic and actor phases): the others' gradients are dropped before the
+        optimizer's step, which skips parameters without one, and the step's new state (λ, the advantage scale) is
+        kept only in a phase that moves the actor.
+        """
+        assert self.replay_buffer is not None
         mixed = self._mixed_precision()
-        for _ in range(gradient_steps):
+        frozen = [] if groups is None else [g for g in self.policy.optimizer.param_groups if g.get("name") not in groups]
+        keep_state = groups is None or "actor" in groups
+        for _ in range(steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
             with mixed:  # the networks return float32: every loss and target is formed in float32
                 targets = self.policy_step.targets(self, data)
@@ -311,8 +333,12 @@ class FRPOBase(OffPolicyAlgorithm):
             # gradient, so one backward of their sum gives each network exactly its own loss's gradient.
             self.policy.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            for group in frozen:
+                for param in group["params"]:
+                    param.grad = None
             self.policy.optimizer.step()
-            self._set_step_state(state)  # λ (line 11), the advantage scale, τ and σ's reference: the step's new state
+            if keep_state:
+                self._set_step_state(state)  # λ (line 11), the advantage scale, τ and σ's reference: the new state
             self._n_updates += 1
             self.policy_step.after_update(self)  # the per-state step's π̂ (ours, after acme's MPO), if it has one
             if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
@@ -320,10 +346,6 @@ class FRPOBase(OffPolicyAlgorithm):
                     th._foreach_lerp_(self._target_params, self._online_params, self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
             self._train_stats.add(**stats)
-
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
-            self._train_stats.check_finite(self._n_updates)
 
     def _mixed_precision(self) -> th.autocast:
         """

@@ -619,3 +619,22 @@ def z_scored_advantages(returns: th.Tensor, values: th.Tensor, eps: float = AWR_
     """
     adv = returns - values
     return (adv - adv.mean()) / (adv.std(unbiased=False) + eps)
+
+
+def action_bound_loss(mean: th.Tensor, low: float = -1.0, high: float = 1.0) -> th.Tensor:
+    """
+    AWR's penalty on a linear Gaussian mean outside the action bounds (xbpeng/awr, ``learning/rl_agent.py``:
+    ``_action_bound_loss``; AWR weighs it by 10): ``0.5·E[Σ_d min(μ_d − low, 0)² + max(μ_d − high, 0)²]``.
+
+    :param mean: ``μ(s)``, ``(B, d)``, in the scaled action space
+    """
+    violation = th.clamp(mean - low, max=0.0).pow(2).sum(-1) + th.clamp(mean - high, min=0.0).pow(2).sum(-1)
+    return 0.5 * violation.mean()
+
+
+def scaled_value_loss(values: th.Tensor, targets: th.Tensor, scale: float, mask: th.Tensor | None = None) -> th.Tensor:
+    """
+    AWR's critic loss on values normalized by ``scale`` (``1/(1 − γ)``; ``learning/awr_agent.py``: ``_build_losses``):
+    ``0.5·E[((G − V)/scale)²]`` over the entries where ``mask`` is 1.
+    """
+    return 0.5 * masked_mse(values / scale, targets / scale, mask)

@@ -32,6 +32,8 @@ from sb3_frpo.common.torch_layers import (
     Float32OutputSequential,
     FusedContinuousCritic,
     FusedDiscreteCritic,
+    NormalizedExtractor,
+    ObservationNormalizer,
     SB3ContinuousCritic,
     float32_output,
 )
@@ -85,6 +87,13 @@ class GaussianActor(BasePolicy):
     :param log_std_min: lower clip of the learned ``log σ``
     :param log_std_max: upper clip of the learned ``log σ``
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param squash_mean: ``μ = tanh(MLP)`` (IQL's, the default); ``False``: AWR's linear mean ``μ = MLP``, held
+        near ``[-1, 1]`` by an action-bound penalty instead (``FRPO(action_bound_penalty=...)``; xbpeng/awr
+        ``learning/rl_agent.py``: ``_build_action_pd``, ``_action_bound_loss``)
+    :param clip_actions: clip sampled actions to ``[-1, 1]`` (the default); ``False`` keeps them as drawn, as AWR
+        stores them (the env clips what it applies)
+    :param init_output_scale: initialize the mean's output layer uniformly in ``[-s, s]`` with a zero bias (AWR:
+        ``actor_init_output_scale`` 0.01); ``None``: PyTorch's default initialization
     """
 
     def __init__(
@@ -100,6 +109,9 @@ class GaussianActor(BasePolicy):
         log_std_min: float = LOG_STD_MIN,
         log_std_max: float = LOG_STD_MAX,
         normalize_images: bool = True,
+        squash_mean: bool = True,
+        clip_actions: bool = True,
+        init_output_scale: float | None = None,
     ):
         super().__init__(
             observation_space,
@@ -119,11 +131,19 @@ class GaussianActor(BasePolicy):
         self.fixed_std = fixed_std
         self.log_std_min = log_std_min
         self.log_std_max = log_std_max
+        if init_output_scale is not None and not (math.isfinite(init_output_scale) and init_output_scale > 0):
+            raise ValueError(f"init_output_scale must be a positive number or None, got {init_output_scale!r}")
+        self.squash_mean = bool(squash_mean)
+        self.clip_actions = bool(clip_actions)
+        self.init_output_scale = init_output_scale
 
         action_dim = get_action_dim(self.action_space)
         self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
         last_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
         self.mu = nn.Linear(last_dim, action_dim)
+        if init_output_scale is not None:  # AWR's: uniform in [-s, s], zero bias (rl_agent.py, _build_action_pd)
+            nn.init.uniform_(self.mu.weight, -init_output_scale, init_output_scale)
+            nn.init.zeros_(self.mu.bias)
         if fixed_std is None:
             self.log_std = nn.Parameter(th.full((action_dim,), float(log_std_init)))
         else:
@@ -140,6 +160,9 @@ class GaussianActor(BasePolicy):
                 fixed_std=self.fixed_std,
                 log_std_min=self.log_std_min,
                 log_std_max=self.log_std_max,
+                squash_mean=self.squash_mean,
+                clip_actions=self.clip_actions,
+                init_output_scale=self.init_output_scale,
                 features_extractor=self.features_extractor,
             )
         )
@@ -151,7 +174,9 @@ class GaussianActor(BasePolicy):
         :return: ``(mean, log σ)``, shapes ``(B, d)`` and ``(d,)``
         """
         features = self.extract_features(obs, self.features_extractor)
-        mean = th.tanh(float32_output(self.mu, self.latent_pi(features)))  # float32 under bf16 autocast too (#43)
+        mean = float32_output(self.mu, self.latent_pi(features))  # float32 under bf16 autocast too (#43)
+        if self.squash_mean:  # IQL's tanh; AWR's mean is linear
+            mean = th.tanh(mean)
         log_std: th.Tensor = self.log_std
         if self.fixed_std is None:
             log_std = log_std.clamp(self.log_std_min, self.log_std_max)
@@ -185,7 +210,8 @@ class GaussianActor(BasePolicy):
         mean, log_std = self.mean_log_std(obs)
         if deterministic:
             return mean
-        return th.clamp(mean + th.exp(log_std) * th.randn_like(mean), -1.0, 1.0)
+        sample = mean + th.exp(log_std) * th.randn_like(mean)
+        return th.clamp(sample, -1.0, 1.0) if self.clip_actions else sample
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic)
@@ -314,6 +340,9 @@ class ValueNetwork(BaseModel):
         critic with a shared extractor)
     :param layer_norm: a LayerNorm after each hidden layer, before its activation (as the critics with
         ``critic_layer_norm``)
+    :param output_scale: ``V(s) = output_scale · MLP(s)``: the network learns values in units of ``output_scale``
+        (AWR's value normalizer, std ``1/(1 − γ)``; xbpeng/awr ``learning/rl_agent.py``: ``_build_normalizer_val``);
+        ``None``: the MLP's output itself
     """
 
     def __init__(
@@ -327,6 +356,7 @@ class ValueNetwork(BaseModel):
         normalize_images: bool = True,
         share_features_extractor: bool = False,
         layer_norm: bool = False,
+        output_scale: float | None = None,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -334,13 +364,17 @@ class ValueNetwork(BaseModel):
         self.share_features_extractor = share_features_extractor
         post: list[type[nn.Module]] | None = [nn.LayerNorm] if layer_norm else None
         self.v_net = Float32OutputSequential(*create_mlp(features_dim, 1, net_arch, activation_fn, post_linear_modules=post))
+        if output_scale is not None and not (math.isfinite(output_scale) and output_scale > 0):
+            raise ValueError(f"value_output_scale must be a positive number or None, got {output_scale!r}")
+        self.output_scale = output_scale
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
         """:return: ``V(s)``, shape ``(B, 1)``"""
         assert self.features_extractor is not None
         with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        return self.v_net(features)  # its output layer in float32 under bf16 autocast too (issue #43)
+        values = self.v_net(features)  # its output layer in float32 under bf16 autocast too (issue #43)
+        return values if self.output_scale is None else values * self.output_scale
 
 
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]]) -> tuple[list[int], list[int], list[int]]:
@@ -392,6 +426,15 @@ class FRPOPolicy(BasePolicy):
     :param target_actor: build ``actor_target``, a lagged copy of the actor (the target policy π̂ of FRPO's
         ``target_policy_interval``/``target_policy_tau``, which set it)
     :param act_with_target_actor: ``predict`` (and so the rollouts) use ``actor_target``
+    :param squash_mean: the Gaussian's mean through tanh (default) or linear (AWR's; see :class:`GaussianActor`)
+    :param clip_actions: clip sampled actions to ``[-1, 1]`` (default) or keep them as drawn (AWR's)
+    :param actor_init_output_scale: AWR's uniform ``[-s, s]`` initialization of the mean's output layer (AWR: 0.01)
+    :param value_output_scale: ``V = s·MLP`` and V's loss in units of ``s`` (AWR: ``1/(1 − γ)``; see
+        :class:`ValueNetwork`)
+    :param normalize_observations: AWR's running observation normalizer before every network
+        (:class:`~sb3_frpo.common.torch_layers.ObservationNormalizer`; FRPO records the observations it collects and
+        folds them in at each ``train()``), saved with the policy
+    :param normalizer_samples: observations recorded before the normalizer freezes (AWR: 300k)
 
     All parameters are trained by one optimizer (``policy.optimizer``) with three parameter groups, ``actor``,
     ``critic`` and ``value`` (when V is built) in that order: Adam is per-parameter, so this is the arithmetic of
@@ -428,6 +471,12 @@ class FRPOPolicy(BasePolicy):
         critic_layer_norm: bool = False,
         target_actor: bool = False,
         act_with_target_actor: bool = False,
+        squash_mean: bool = True,
+        clip_actions: bool = True,
+        actor_init_output_scale: float | None = None,
+        value_output_scale: float | None = None,
+        normalize_observations: bool = False,
+        normalizer_samples: int = 300_000,
     ):
         if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
             optimizer_kwargs = {"fused": True}
@@ -480,7 +529,15 @@ class FRPOPolicy(BasePolicy):
                 )
             self.actor_kwargs = dict(common, net_arch=actor_arch)
         else:
-            self.actor_kwargs = dict(common, net_arch=actor_arch, log_std_init=log_std_init, fixed_std=fixed_std)
+            self.actor_kwargs = dict(
+                common,
+                net_arch=actor_arch,
+                log_std_init=log_std_init,
+                fixed_std=fixed_std,
+                squash_mean=squash_mean,
+                clip_actions=clip_actions,
+                init_output_scale=actor_init_output_scale,
+            )
         if min_std is not None and not self.discrete:
             self.actor_kwargs["log_std_min"] = math.log(min_std)
         self.share_features_extractor = share_features_extractor
@@ -491,8 +548,20 @@ class FRPOPolicy(BasePolicy):
             share_features_extractor=share_features_extractor,
             layer_norm=critic_layer_norm,
         )
+        self.squash_mean, self.clip_actions = squash_mean, clip_actions
+        self.normalize_observations, self.normalizer_samples = normalize_observations, normalizer_samples
+        self.obs_normalizer: ObservationNormalizer | None = None
+        if normalize_observations:  # AWR's: one normalizer before every network's extractor, saved with the policy
+            if not isinstance(self.observation_space, spaces.Box):
+                raise ValueError(f"normalize_observations needs a Box observation space, got {self.observation_space!r}")
+            self.obs_normalizer = ObservationNormalizer(tuple(self.observation_space.shape), normalizer_samples)
+        self.actor_init_output_scale, self.value_output_scale = actor_init_output_scale, value_output_scale
         self.value_kwargs = dict(
-            common, net_arch=value_arch, share_features_extractor=share_features_extractor, layer_norm=critic_layer_norm
+            common,
+            net_arch=value_arch,
+            share_features_extractor=share_features_extractor,
+            layer_norm=critic_layer_norm,
+            output_scale=value_output_scale,
         )
         self._build(lr_schedule)
 
@@ -548,6 +617,12 @@ class FRPOPolicy(BasePolicy):
                 critic_layer_norm=self.critic_layer_norm,
                 target_actor=self.target_actor,
                 act_with_target_actor=self.act_with_target_actor,
+                squash_mean=self.squash_mean,
+                clip_actions=self.clip_actions,
+                actor_init_output_scale=self.actor_init_output_scale,
+                value_output_scale=self.value_output_scale,
+                normalize_observations=self.normalize_observations,
+                normalizer_samples=self.normalizer_samples,
                 value_network=self.value_network,
                 lr_schedule=self._dummy_schedule,
                 optimizer_class=self.optimizer_class,
@@ -557,6 +632,12 @@ class FRPOPolicy(BasePolicy):
             )
         )
         return data
+
+    def make_features_extractor(self) -> BaseFeaturesExtractor:
+        inner = super().make_features_extractor()
+        if self.obs_normalizer is None:
+            return inner
+        return NormalizedExtractor(self.observation_space, inner, self.obs_normalizer)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> GaussianActor | CategoricalActor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)

@@ -35,6 +35,7 @@ from sb3_frpo.common.objectives import (
     MEAN_TRUST_INIT_LOG_MULTIPLIER,
     TEMPERATURE_DUAL_LR,
     Weights,
+    action_bound_loss,
     advantage,
     candidate_advantages,
     mean_trust_region_penalty,
@@ -261,6 +262,14 @@ class ReplayStep(PolicyStep):
     def get_constructor_parameters(self) -> dict[str, Any]:
         return {"advantage": self.advantage, "td_lambda": self.td_lambda}
 
+    @classmethod
+    def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
+        mine: dict[str, Any] = {k: arguments.pop(k) for k in ("advantage_estimator", "td_lambda") if k in arguments}
+        super().from_flat_arguments(**arguments)  # refuses the per-state step's
+        if "advantage_estimator" in mine:
+            mine["advantage"] = mine.pop("advantage_estimator")
+        return cls(**mine)
+
     def initial_state(self, algo: StepAlgorithm) -> State:
         return {"adv_running_var": th.ones((), device=algo.device), "adv_update_count": th.zeros((), device=algo.device)}
 
@@ -336,6 +345,10 @@ class ReplayStep(PolicyStep):
         advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=targets.advantages)
         value_loss = algo._value_loss(values, q_targets, targets)  # line 12: Eq. (33) online, Eq. (35) offline
         actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
+        penalty = getattr(algo, "action_bound_penalty", None)
+        if penalty is not None and isinstance(algo.action_space, spaces.Box):  # AWR's, with its linear mean
+            mean, _ = cast("GaussianActor", algo.actor).mean_log_std(observations)
+            actor_loss = actor_loss + penalty * action_bound_loss(mean)
         stats = {
             "actor_loss": actor_loss.detach(),
             "value_loss": value_loss.detach(),
@@ -473,6 +486,9 @@ class PerStateStep(PolicyStep):
 
     @classmethod
     def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
+        other = sorted(set(arguments) - set(cls.FLAT_ARGUMENTS))
+        if other:
+            raise ValueError(f"{', '.join(other)}: an argument of the replay step; it needs policy_actions='replay'")
         return cls(**{cls.FLAT_ARGUMENTS[name]: value for name, value in arguments.items()})
 
     @property

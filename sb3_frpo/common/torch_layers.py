@@ -35,6 +35,8 @@ __all__ = [
     "Float32OutputSequential",
     "FusedContinuousCritic",
     "FusedDiscreteCritic",
+    "NormalizedExtractor",
+    "ObservationNormalizer",
     "SB3ContinuousCritic",
     "float32_output",
 ]
@@ -310,3 +312,81 @@ class SB3ContinuousCritic(ContinuousCritic):
         features = self.extract_features(obs, self.features_extractor)
         x = th.cat([features.repeat_interleave(n, dim=0), actions.reshape(b * n, -1)], dim=1)
         return th.cat([q_net(x) for q_net in self.q_networks], dim=1).reshape(b, n, -1)
+
+
+class ObservationNormalizer(nn.Module):
+    """
+    AWR's state normalizer (xbpeng/awr, ``util/normalizer.py``; ``learning/rl_agent.py``: ``_build_normalizer_state``,
+    ``_record_normalizers``, ``_update_normalizers``): ``(s − mean)/std`` with the mean and std of every observation
+    recorded so far (count-weighted, not a moving average), the std floored at ``eps``; :meth:`record` collects the
+    observations of the data as they come and :meth:`update` folds them in once per iteration; a batch is recorded
+    whole while fewer than ``samples`` observations have been (AWR records whole paths), and the statistics are frozen
+    from then on. Starts at mean 0, std 1 (AWR's, for an
+    unbounded observation space). Its statistics are buffers: saved with the model.
+
+    :param shape: the observation's shape
+    :param samples: observations recorded before the statistics freeze (AWR: 300k on MuJoCo)
+    :param eps: the floor on the std (AWR's 0.01)
+    """
+
+    mean: th.Tensor
+    mean_sq: th.Tensor
+    std: th.Tensor
+    count: th.Tensor
+    recorded: th.Tensor
+    new_count: th.Tensor
+    new_sum: th.Tensor
+    new_sum_sq: th.Tensor
+
+    def __init__(self, shape: tuple[int, ...], samples: int = 300_000, eps: float = 0.01):
+        super().__init__()
+        if type(samples) is not int or samples < 1:
+            raise ValueError(f"normalizer_samples must be a positive integer, got {samples!r}")
+        self.samples, self.eps = samples, float(eps)
+        f64 = th.float64
+        self.register_buffer("mean", th.zeros(shape, dtype=f64))
+        self.register_buffer("mean_sq", th.ones(shape, dtype=f64))
+        self.register_buffer("std", th.ones(shape, dtype=f64))
+        for name in ("count", "recorded", "new_count"):
+            self.register_buffer(name, th.zeros((), dtype=f64))
+        self.register_buffer("new_sum", th.zeros(shape, dtype=f64))
+        self.register_buffer("new_sum_sq", th.zeros(shape, dtype=f64))
+
+    def record(self, observations: Any) -> None:
+        """Collect a batch of observations ``(N, *shape)`` (nothing once ``samples`` have been recorded)."""
+        if float(self.recorded) >= self.samples:
+            return
+        x = th.as_tensor(observations, dtype=th.float64, device=self.mean.device).reshape(-1, *self.mean.shape)
+        self.new_count += x.shape[0]
+        self.recorded += x.shape[0]
+        self.new_sum += x.sum(0)
+        self.new_sum_sq += x.pow(2).sum(0)
+
+    def update(self) -> None:
+        """Fold the recorded observations into the mean and std (AWR's ``Normalizer.update``)."""
+        if float(self.new_count) == 0:
+            return
+        total = self.count + self.new_count
+        w_old, w_new = self.count / total, self.new_count / total
+        self.mean.copy_(w_old * self.mean + w_new * self.new_sum / self.new_count)
+        self.mean_sq.copy_(w_old * self.mean_sq + w_new * self.new_sum_sq / self.new_count)
+        self.count.copy_(total)
+        self.std.copy_(th.sqrt(th.clamp(self.mean_sq - self.mean.pow(2), min=0.0)).clamp(min=self.eps))
+        self.new_count.zero_()
+        self.new_sum.zero_()
+        self.new_sum_sq.zero_()
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return (observations - self.mean.to(observations.dtype)) / self.std.to(observations.dtype)
+
+
+class NormalizedExtractor(BaseFeaturesExtractor):
+    """A features extractor behind an :class:`ObservationNormalizer` that the policy's networks share."""
+
+    def __init__(self, observation_space: spaces.Space, inner: BaseFeaturesExtractor, normalizer: ObservationNormalizer):
+        super().__init__(observation_space, inner.features_dim)
+        self.inner = inner
+        self.normalizer = normalizer
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.inner(self.normalizer(observations))

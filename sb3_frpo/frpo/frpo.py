@@ -6,6 +6,7 @@ import io
 import pathlib
 from typing import Any, TypeVar
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -21,13 +22,13 @@ from sb3_frpo.common.buffers import (
 )
 from sb3_frpo.common.frpo_base import FRPOBase
 from sb3_frpo.common.lambda_controllers import LambdaController
-from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN, monte_carlo_value_loss
+from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN, monte_carlo_value_loss, scaled_value_loss
 from sb3_frpo.common.policies import FRPOPolicy
 from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PerStateStep, PolicyStep, ReplayStep, Targets, make_policy_step
-from sb3_frpo.common.utils import concat_obs
+from sb3_frpo.common.utils import check_finite_scalar, concat_obs
 from sb3_frpo.divergences import Divergence
 
-__all__ = ["FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "ReplayStep"]
+__all__ = ["AWR_RECIPE", "FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "ReplayStep"]
 
 #: The setting the docs recommend for online use: the per-state policy step with its defaults, bf16 where the device
 #: has it natively (the per-state step's rows on docs/results.md; the online suite and its stability study there
@@ -35,6 +36,49 @@ __all__ = ["FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "R
 #: ``FRPO(...)``'s own default is the same step since issue #46, in float32 (``precision="auto"`` is the one key it
 #: adds); the paper's Algorithm 1 as written is ``policy_actions="replay"``.
 RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "auto"}
+
+#: AWR's implementation (Peng et al., 2019; xbpeng/awr, ``awr_configs.py`` "Hopper-v2") as FRPO's arguments (issue
+#: #45): with it, ``FRPO(...)`` runs the paper's Algorithm 1 (the replay step, Eq. 32's advantage unless
+#: ``advantage_estimator="td_lambda"``) on AWR's recipe; ``{**AWR_RECIPE, "divergence": "kl", "advantage_estimator":
+#: "td_lambda"}`` is AWR itself. Each choice, with its source: replay 50k (``replay_buffer_size``), 2048 env steps
+#: per iteration (``samples_per_iter``, ``train_freq``), then 200 critic and 1000 actor steps of batch 256
+#: (``critic_steps``, ``actor_steps``; ``learning/awr_agent.py``: ``_update``), SGD with momentum 0.9 (``*_momentum``),
+#: actor lr 1e-4 (Hopper's ``actor_stepsize``; 5e-5 on HalfCheetah and Walker2d) and critic lr 1e-2
+#: (``critic_stepsize``) on values in units of 1/(1 − γ) (``learning/rl_agent.py``: ``_build_normalizer_val``),
+#: [128, 64] ReLU networks, the actor's output layer initialised in [-0.01, 0.01] (``actor_init_output_scale``),
+#: σ fixed at 0.4 (``action_std``), a linear mean with the action-bound penalty of weight 10 and actions stored as
+#: drawn (``rl_agent.py``: ``_build_action_pd``, ``_action_bound_loss``; ``awr_agent.py``: ``_actor_bound_loss_weight``),
+#: observations normalised by running statistics frozen after 300k samples (``normalizer_samples``; saved with the
+#: model), weights capped at 20 (``weight_clip``), τ = 1 (``temp``), γ 0.99, no random warm-up (AWR acts with its
+#: policy from the start). Evaluation with the mean action is ``predict(deterministic=True)``. Where the zoo's
+#: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``.
+AWR_RECIPE: dict[str, Any] = {
+    "policy_actions": "replay",
+    "buffer_size": 50_000,
+    "train_freq": 2048,
+    "learning_starts": 0,
+    "critic_gradient_steps": 200,
+    "actor_gradient_steps": 1000,
+    "batch_size": 256,
+    "learning_rate": 1e-4,
+    "critic_learning_rate": 1e-2,
+    "gamma": 0.99,
+    "temperature": 1.0,
+    "max_weight": 20.0,
+    "action_bound_penalty": 10.0,
+    "policy_kwargs": {
+        "net_arch": [128, 64],
+        "optimizer_class": th.optim.SGD,
+        "optimizer_kwargs": {"momentum": 0.9},
+        "fixed_std": 0.4,
+        "actor_init_output_scale": 0.01,
+        "squash_mean": False,
+        "clip_actions": False,
+        "value_output_scale": 100.0,
+        "normalize_observations": True,
+        "normalizer_samples": 300_000,
+    },
+}
 
 #: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).
 POLICY_MODE_MIN_STD = PER_STATE_MIN_STD
@@ -153,6 +197,23 @@ class FRPO(FRPOBase):
     :param target_policy_tau: see ``n_policy_samples``
     :param act_with_target_policy: see ``n_policy_samples``
     :param mean_trust_region: see ``n_policy_samples``
+    :param advantage_estimator: the replay step's advantage, given flat (``ReplayStep(advantage=...)``): ``"q"``
+        (Eq. 32, the default) or ``"td_lambda"`` (AWR's ``R^λ − V`` over the buffer; see
+        :class:`~sb3_frpo.common.policy_steps.ReplayStep`). ``None``: the step's default
+    :param td_lambda: the replay step's λ of AWR's TD(λ) returns (``ReplayStep(td_lambda=...)``; AWR: 0.95)
+    :param critic_learning_rate: the learning rate of Q and V (their optimizer groups) when it differs from the
+        actor's ``learning_rate`` (AWR: critic 1e-2, actor 1e-4 on Hopper; xbpeng/awr ``awr_configs.py``). ``None``:
+        ``learning_rate`` for all
+    :param critic_gradient_steps: with ``actor_gradient_steps``, AWR's data loop (``learning/awr_agent.py``:
+        ``_update``): each ``train()`` takes this many steps of Q and V only, recomputes what the step reads from the
+        buffer (AWR's returns with the new V), then ``actor_gradient_steps`` steps of the actor only, instead of
+        ``gradient_steps`` steps of every network at once (AWR: 200 and 1000 per 2048 env steps, ``train_freq``).
+        ``None``: Algorithm 1's joint step
+    :param actor_gradient_steps: see ``critic_gradient_steps``
+    :param action_bound_penalty: with the replay step and Box actions, add AWR's penalty on the mean outside
+        ``[-1, 1]``, ``w·0.5·E[Σ_d (out-of-bound part of μ_d)²]``, to the actor's loss (AWR: w = 10 with a linear
+        mean, ``policy_kwargs=dict(squash_mean=False)``; ``learning/rl_agent.py``: ``_action_bound_loss``). ``None``:
+        no penalty
     :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's hidden layers in bfloat16
         (``torch.autocast``), where the CPU (AVX512-BF16/AMX) or GPU has native bfloat16; elsewhere float32, with a
         warning. The output layers of Q, Q̂, V, V̂ and the actor (its mean, or its logits) compute in float32 on
@@ -210,6 +271,12 @@ class FRPO(FRPOBase):
         target_policy_tau: float | None = None,
         act_with_target_policy: bool = False,
         mean_trust_region: float | None = None,
+        advantage_estimator: str | None = None,
+        td_lambda: float | None = None,
+        critic_learning_rate: float | None = None,
+        critic_gradient_steps: int | None = None,
+        actor_gradient_steps: int | None = None,
+        action_bound_penalty: float | None = None,
         precision: str = "float32",
         _init_setup_model: bool = True,
     ):
@@ -224,7 +291,25 @@ class FRPO(FRPOBase):
             target_policy_tau=target_policy_tau,
             act_with_target_policy=act_with_target_policy,
             mean_trust_region=mean_trust_region,
+            advantage_estimator=advantage_estimator,
+            td_lambda=td_lambda,
         )
+        if critic_learning_rate is not None:
+            check_finite_scalar("critic_learning_rate", critic_learning_rate, 0.0)
+        if (critic_gradient_steps is None) != (actor_gradient_steps is None):
+            raise ValueError(
+                f"critic_gradient_steps ({critic_gradient_steps!r}) and actor_gradient_steps ({actor_gradient_steps!r}) "
+                "go together (AWR's data loop): give both or neither"
+            )
+        for name, value in (("critic_gradient_steps", critic_gradient_steps), ("actor_gradient_steps", actor_gradient_steps)):
+            if value is not None and (type(value) is not int or value < 1):
+                raise ValueError(f"{name} must be a positive integer or None, got {value!r}")
+        if action_bound_penalty is not None:
+            check_finite_scalar("action_bound_penalty", action_bound_penalty, 0.0)
+        self.critic_learning_rate = critic_learning_rate
+        #: AWR's data loop: the critics' and V's steps, then the actor's, per train() (None: every network at once)
+        self.gradient_phases = None if critic_gradient_steps is None else (critic_gradient_steps, actor_gradient_steps)
+        self.action_bound_penalty = action_bound_penalty
         super().__init__(
             policy,
             env,
@@ -299,9 +384,45 @@ class FRPO(FRPOBase):
         return Targets(next_values, returns, data.returns_mask)
 
     def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
-        """Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33)."""
+        """
+        Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33) (or AWR's R^λ, the step's
+        target); with ``policy_kwargs=dict(value_output_scale=s)`` in AWR's units, ``0.5·E[((G − V)/s)²]``.
+        """
         assert targets.value_targets is not None
+        scale = getattr(self.policy, "value_output_scale", None)
+        if scale is not None:  # AWR's critic loss on normalized values (awr_agent.py, _build_losses)
+            return scaled_value_loss(values, targets.value_targets, scale, targets.value_mask)
         return monte_carlo_value_loss(values, targets.value_targets, targets.value_mask)  # Eq. (33)
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        normalizer = getattr(self.policy, "obs_normalizer", None)
+        if normalizer is not None:  # AWR: the states of the new data folded in before each iteration's updates
+            normalizer.update()
+        super().train(gradient_steps, batch_size)
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        normalizer = getattr(self.policy, "obs_normalizer", None)
+        if normalizer is not None:  # AWR records the states of its paths (before VecNormalize's, if any)
+            raw = self._last_original_obs if self._last_original_obs is not None else self._last_obs
+            normalizer.record(raw)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        # SB3's (every group at the schedule's lr), then the critics' and V's groups at critic_learning_rate
+        super()._update_learning_rate(optimizers)
+        if self.__dict__.get("critic_learning_rate") is not None:
+            for group in self.policy.optimizer.param_groups:
+                if group.get("name") in ("critic", "value"):
+                    group["lr"] = self.critic_learning_rate
+            self.logger.record("train/critic_learning_rate", self.critic_learning_rate)
 
     def _setup_learn(
         self,

@@ -1,0 +1,31 @@
+# The paper's Algorithm 1 on AWR's implementation (issue #45): sb3_frpo.AWR_RECIPE in the RL Zoo's format, where every
+# choice is cited (xbpeng/awr awr_configs.py, learning/awr_agent.py, learning/rl_agent.py). Train it with
+#     python -m sb3_frpo.zoo train --algo frpo --env Hopper-v5 -f logs/ --conf-file <this file>
+# AWR itself: -params divergence:"'kl'" advantage_estimator:"'td_lambda'". The actor's learning rate is AWR's per env
+# (Hopper 1e-4; HalfCheetah and Walker2d 5e-5).
+Hopper-v5: &awr-recipe
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  divergence: 'pearson'
+  policy_actions: 'replay'
+  buffer_size: 50000
+  train_freq: 2048
+  learning_starts: 0
+  critic_gradient_steps: 200
+  actor_gradient_steps: 1000
+  batch_size: 256
+  learning_rate: !!float 1e-4
+  critic_learning_rate: !!float 1e-2
+  gamma: 0.99
+  temperature: 1.0
+  max_weight: 20.0
+  action_bound_penalty: 10.0
+  policy_kwargs: "dict(net_arch=[128, 64], optimizer_class=th.optim.SGD, optimizer_kwargs=dict(momentum=0.9), fixed_std=0.4, actor_init_output_scale=0.01, squash_mean=False, clip_actions=False, value_output_scale=100.0, normalize_observations=True, normalizer_samples=300000)"
+
+HalfCheetah-v5:
+  <<: *awr-recipe
+  learning_rate: !!float 5e-5
+
+Walker2d-v5:
+  <<: *awr-recipe
+  learning_rate: !!float 5e-5
