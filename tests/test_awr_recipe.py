@@ -57,6 +57,14 @@ def test_the_recipe_trains_in_awr_s_phases_with_its_own_learning_rates(tmp_path)
     }
     assert not all(th.equal(a, b) for a, b in zip(actor_before, model.actor.parameters(), strict=True))
     assert float(model.policy.obs_normalizer.count) == 256  # the iteration's observations folded in
+    # Q and V in AWR's value units (1/(1 − γ) = 100): with SGD at 1e-2 on raw targets Hopper's critics diverged
+    assert model.critic.output_scale == model.value_net.output_scale == 100.0
+    x = th.as_tensor(model.replay_buffer.observations[:4, 0])
+    a = th.as_tensor(model.replay_buffer.actions[:4, 0])
+    scaled = model.critic.q_values(x, a)
+    model.critic.output_scale = None  # the MLP's own output
+    assert th.allclose(scaled, 100.0 * model.critic.q_values(x, a))
+    model.critic.output_scale = 100.0
     stored = model.replay_buffer.actions[: model.replay_buffer.pos, 0]
     obs = th.as_tensor(model.replay_buffer.observations[:8, 0])
     mean, _ = model.actor.mean_log_std(obs)

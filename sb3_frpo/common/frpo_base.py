@@ -389,7 +389,12 @@ class FRPOBase(OffPolicyAlgorithm):
             ending in ``_max`` are logged as maxima) and the policy step's new state
         """
         q_values = self.critic.q_values(observations, actions)
-        critic_loss_value = critic_loss(q_values, q_target(rewards, dones, targets.next_values, self.gamma))  # Eq. (34)
+        y = q_target(rewards, dones, targets.next_values, self.gamma)
+        scale = self.policy.value_output_scale
+        if scale is None:
+            critic_loss_value = critic_loss(q_values, y)  # Eq. (34)
+        else:  # Eq. (34) in AWR's value units (policy_kwargs value_output_scale), with AWR's 0.5
+            critic_loss_value = 0.5 * critic_loss(q_values / scale, y / scale)
         step_loss, stats, new_state = self.policy_step.losses(self, observations, actions, targets, state)
         return step_loss + critic_loss_value, {"critic_loss": critic_loss_value.detach(), **stats}, new_state
 

@@ -429,8 +429,8 @@ class FRPOPolicy(BasePolicy):
     :param squash_mean: the Gaussian's mean through tanh (default) or linear (AWR's; see :class:`GaussianActor`)
     :param clip_actions: clip sampled actions to ``[-1, 1]`` (default) or keep them as drawn (AWR's)
     :param actor_init_output_scale: AWR's uniform ``[-s, s]`` initialization of the mean's output layer (AWR: 0.01)
-    :param value_output_scale: ``V = s·MLP`` and V's loss in units of ``s`` (AWR: ``1/(1 − γ)``; see
-        :class:`ValueNetwork`)
+    :param value_output_scale: ``V = s·MLP`` and ``Q = s·MLP``, their losses in units of ``s`` (AWR: ``1/(1 − γ)``;
+        see :class:`ValueNetwork`): with AWR's SGD at lr 1e-2 the critics' raw targets (hundreds) diverge
     :param normalize_observations: AWR's running observation normalizer before every network
         (:class:`~sb3_frpo.common.torch_layers.ObservationNormalizer`; FRPO records the observations it collects and
         folds them in at each ``train()``), saved with the policy
@@ -547,6 +547,7 @@ class FRPOPolicy(BasePolicy):
             n_critics=n_critics,
             share_features_extractor=share_features_extractor,
             layer_norm=critic_layer_norm,
+            output_scale=value_output_scale,
         )
         self.squash_mean, self.clip_actions = squash_mean, clip_actions
         self.normalize_observations, self.normalizer_samples = normalize_observations, normalizer_samples

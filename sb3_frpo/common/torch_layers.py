@@ -172,10 +172,12 @@ class BatchedMLP(BaseModel):
         n_critics: int = 2,
         share_features_extractor: bool = False,
         layer_norm: bool = False,
+        output_scale: float | None = None,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
+        self.output_scale = output_scale  # Q = output_scale · MLP (AWR's value units, FRPOPolicy's value_output_scale)
         self.share_features_extractor = share_features_extractor
         self.n_critics = n_critics
         input_dim, output_dim = self.mlp_sizes(features_dim, action_space)
@@ -206,7 +208,8 @@ class BatchedMLP(BaseModel):
             if self.layer_norm:
                 h = self.norms[i](h)
             h = self.activation(h)
-        return float32_output(output, h)  # float32 under bf16 autocast too (issue #43)
+        out = float32_output(output, h)  # float32 under bf16 autocast too (issue #43)
+        return out if self.output_scale is None else out * self.output_scale
 
 
 class FusedContinuousCritic(BatchedMLP):
@@ -282,9 +285,10 @@ class SB3ContinuousCritic(ContinuousCritic):
     Each MLP's output layer runs in float32 under bf16 autocast (:class:`Float32OutputSequential`, issue #43).
     """
 
-    def __init__(self, layer_norm: bool = False, **kwargs: Any):  # SB3's arguments, by keyword as FRPOPolicy passes them
+    def __init__(self, layer_norm: bool = False, output_scale: float | None = None, **kwargs: Any):  # SB3's, by keyword
         super().__init__(**kwargs)
         self.layer_norm = layer_norm
+        self.output_scale = output_scale  # Q = output_scale · MLP (AWR's value units)
         if layer_norm:
             input_dim = kwargs["features_dim"] + get_action_dim(self.action_space)
             activation_fn = kwargs.get("activation_fn", nn.ReLU)
@@ -300,6 +304,10 @@ class SB3ContinuousCritic(ContinuousCritic):
             self.add_module(f"qf{idx}", q_net)
             self.q_networks.append(q_net)
 
+    def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        q = super().forward(obs, actions)  # type: ignore[arg-type]  # SB3 annotates a Tensor; Dict observations work
+        return q if self.output_scale is None else tuple(v * self.output_scale for v in q)
+
     def q_values(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """:return: every critic's ``Q(s, a)``, shape ``(B, n_critics)``"""
         return th.cat(self(obs, actions), dim=1)
@@ -311,7 +319,8 @@ class SB3ContinuousCritic(ContinuousCritic):
         b, n = actions.shape[:2]
         features = self.extract_features(obs, self.features_extractor)
         x = th.cat([features.repeat_interleave(n, dim=0), actions.reshape(b * n, -1)], dim=1)
-        return th.cat([q_net(x) for q_net in self.q_networks], dim=1).reshape(b, n, -1)
+        q = th.cat([q_net(x) for q_net in self.q_networks], dim=1).reshape(b, n, -1)
+        return q if self.output_scale is None else q * self.output_scale
 
 
 class ObservationNormalizer(nn.Module):
