@@ -34,3 +34,15 @@ html_static_path = ["_static"]
 html_css_files = ["custom.css"]  # table cells wrap inside the page width
 nitpicky = False
 suppress_warnings = ["myst.header"]
+
+
+def hide_private_parameters(app, what, name, obj, options, signature, return_annotation):
+    """SB3's ``_init_setup_model`` is an internal switch of ``load``: not part of the signature a user reads (#47)."""
+    if signature and "_init_setup_model" in signature:
+        parts = [p for p in signature.strip("()").split(", ") if not p.startswith("_init_setup_model")]
+        signature = "(" + ", ".join(parts) + ")"
+    return signature, return_annotation
+
+
+def setup(app):
+    app.connect("autodoc-process-signature", hide_private_parameters)
