@@ -95,3 +95,18 @@ def test_frpo_trains_algorithm_1_on_awr_s_advantage():
     assert th.equal(targets.value_targets, data.td_returns) and th.equal(targets.advantages, data.td_advantages)
     with pytest.raises(ValueError, match="unknown advantage 'gae'"):
         ReplayStep(advantage="gae")
+
+
+def test_awr_s_advantages_are_not_scaled_twice():
+    """AWR's advantages come z-scored over the buffer: advantage_normalization (Eq. 32's scaling) leaves them alone."""
+    from sb3_frpo import FRPO, ReplayStep
+
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_step=ReplayStep(advantage="td_lambda"), seed=0)
+    assert model.advantage_normalization == "running_std"
+    given = th.tensor([[2.0], [-1.0], [0.5]])
+    state = model._get_step_state()
+    q, v = th.zeros(3, 2), th.zeros(3, 1)
+    advantages, weights, new_state = model.policy_step.weights(model, q, v, state, given=given)
+    assert th.equal(advantages, given) and th.equal(new_state["adv_running_var"], state["adv_running_var"])
+    _, from_q, moved = model.policy_step.weights(model, q + 1.0, v, state)  # Eq. (32)'s path still scales
+    assert not th.equal(moved["adv_update_count"], state["adv_update_count"])

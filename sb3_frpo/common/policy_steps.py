@@ -228,8 +228,8 @@ class ReplayStep(PolicyStep):
     **The paper's Algorithm 1 as written** (``policy_actions="replay"``): the replayed actions, the advantage
     ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32), the weights of Eq. (22) with the clip of line 10, λ by Eq. (31), the
     weighted log-likelihood of Eq. (27), V on its algorithm's target (Eq. 33 online, Eq. 35 offline) and the critics
-    on ``r + γV̂(s')``. No arguments of its own: τ, C_target, β, the clip margin, the weight cap and the advantage
-    scaling are the algorithm's (the per-state step shares some of them).
+    on ``r + γV̂(s')``. Its own arguments choose the advantage (Eq. 32's, or AWR's); τ, C_target, β, the clip margin,
+    the weight cap and the advantage scaling are the algorithm's (the per-state step shares some of them).
     """
 
     name = "replay"
@@ -246,16 +246,16 @@ class ReplayStep(PolicyStep):
             advantage (Peng et al., 2019; xbpeng/awr ``learning/awr_agent.py``, ``_update``): at every
             data-collection iteration (each ``train()`` call: use it with AWR's data loop, ``train_freq`` of
             thousands of steps) the TD(λ) return ``R^λ`` of every row of the buffer is recomputed with the current V,
-            ``A = R^λ(s) − V(s)`` is z-scored over the buffer and held for the iteration's gradient steps, and V
-            regresses on ``R^λ`` instead of Eq. (33)'s Monte-Carlo return (AWR's critic). Online only
+            ``A = R^λ(s) − V(s)`` is z-scored over the buffer (AWR's scaling: the algorithm's
+            ``advantage_normalization`` applies to Eq. (32)'s advantage only) and held for the iteration's gradient
+            steps, and V regresses on ``R^λ`` instead of Eq. (33)'s Monte-Carlo return (AWR's critic). Online only
             (:class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer`)
         :param td_lambda: λ of the TD(λ) returns in [0, 1] (AWR: 0.95; 1 is the Monte-Carlo return)
         """
         if advantage not in self.ADVANTAGES:
             raise ValueError(f"unknown advantage {advantage!r}; choose one of {list(self.ADVANTAGES)}")
-        check_finite_scalar("td_lambda", td_lambda, -1e-12, 1.0 + 1e-12)
-        if not 0.0 <= td_lambda <= 1.0:
-            raise ValueError(f"td_lambda must lie in [0, 1], got {td_lambda!r}")
+        if isinstance(td_lambda, bool) or not isinstance(td_lambda, int | float) or not 0.0 <= td_lambda <= 1.0:
+            raise ValueError(f"td_lambda must be a number in [0, 1], got {td_lambda!r}")
         self.advantage = advantage
         self.td_lambda = float(td_lambda)
 
@@ -320,10 +320,14 @@ class ReplayStep(PolicyStep):
         :return: the advantages, the weights and the new state
         """
         with th.no_grad():
-            advantages = advantage(q_targets, values.detach()) if given is None else given  # Eq. (32), or AWR's
-            scaled, running_var, count = scale_advantages(
-                advantages, algo.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
-            )
+            if given is None:
+                advantages = advantage(q_targets, values.detach())  # Eq. (32)
+                scaled, running_var, count = scale_advantages(
+                    advantages, algo.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
+                )
+            else:  # AWR's, already z-scored over the buffer (awr_agent.py: _calc_adv): no second scaling
+                advantages, scaled = given, given
+                running_var, count = state["adv_running_var"], state["adv_update_count"]
             weights = regression_weights(  # Eq. (22) with line 10's clip and the weight cap
                 scaled,
                 state["lambda"],

@@ -49,7 +49,8 @@ RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "
 #: σ fixed at 0.4 (``action_std``), a linear mean with the action-bound penalty of weight 10 and actions stored as
 #: drawn (``rl_agent.py``: ``_build_action_pd``, ``_action_bound_loss``; ``awr_agent.py``: ``_actor_bound_loss_weight``),
 #: observations normalised by running statistics frozen after 300k samples (``normalizer_samples``; saved with the
-#: model), weights capped at 20 (``weight_clip``), τ = 1 (``temp``), γ 0.99, no random warm-up (AWR acts with its
+#: model), weights capped at 20 (``weight_clip``), τ = 1 (``temp``), γ 0.99, AWR's advantages z-scored over the
+#: buffer (Eq. 32's keep FRPO's ``advantage_normalization``), no random warm-up (AWR acts with its
 #: policy from the start). Evaluation with the mean action is ``predict(deterministic=True)``. Where the zoo's
 #: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``.
 AWR_RECIPE: dict[str, Any] = {
