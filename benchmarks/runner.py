@@ -415,7 +415,9 @@ def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
     if model.replay_buffer.size() <= model.batch_size:
         return {}
     data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
-    read = model.policy_step.diagnostics(model, data.observations, data.actions)
+    td = getattr(data, "td_advantages", None)  # AWR's advantage (ReplayStep(advantage="td_lambda")): its weights
+    extra = {} if td is None else {"advantages": td}
+    read = model.policy_step.diagnostics(model, data.observations, data.actions, **extra)
     out: dict[str, Any] = {k: round(float(read[k]), 4) for k in DIAG_FIELDS if k in read}
     if hasattr(model.actor, "get_std"):
         out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4)
@@ -651,7 +653,9 @@ class _Greedy:
 def offline_frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
     """λ, C, the capped share, the mean weight and τ on a fresh batch of the dataset, read without moving any state."""
     data = model.replay_buffer.sample(min(n, model.replay_buffer.size))
-    read = model.policy_step.diagnostics(model, data.observations, data.actions)
+    td = getattr(data, "td_advantages", None)  # AWR's advantage (ReplayStep(advantage="td_lambda")): its weights
+    extra = {} if td is None else {"advantages": td}
+    read = model.policy_step.diagnostics(model, data.observations, data.actions, **extra)
     return {k: round(float(read[k]), 4) for k in OFFLINE_DIAG_FIELDS if k in read}
 
 

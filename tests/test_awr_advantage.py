@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch as th
 
@@ -93,6 +95,18 @@ def test_frpo_trains_algorithm_1_on_awr_s_advantage():
     data = buffer.sample(32)
     targets = model.policy_step.targets(model, data)
     assert th.equal(targets.value_targets, data.td_returns) and th.equal(targets.advantages, data.td_advantages)
+    # the evaluations' diagnostics read the weights of AWR's advantages, not Eq. (32)'s
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    from runner import frpo_diagnostics
+
+    th.manual_seed(0)
+    read = frpo_diagnostics(model, n=256)
+    data = buffer.sample(256)
+    eq32 = model.policy_step.diagnostics(model, data.observations, data.actions)
+    awr = model.policy_step.diagnostics(model, data.observations, data.actions, advantages=data.td_advantages)
+    assert set(read) >= {"weight_mean", "clip_ratio"} and awr["weight_mean"] != eq32["weight_mean"]
     with pytest.raises(ValueError, match="unknown advantage 'gae'"):
         ReplayStep(advantage="gae")
 
@@ -106,7 +120,7 @@ def test_awr_s_advantages_are_not_scaled_twice():
     given = th.tensor([[2.0], [-1.0], [0.5]])
     state = model._get_step_state()
     q, v = th.zeros(3, 2), th.zeros(3, 1)
-    advantages, weights, new_state = model.policy_step.weights(model, q, v, state, given=given)
+    advantages, _, new_state = model.policy_step.weights(model, q, v, state, given=given)
     assert th.equal(advantages, given) and th.equal(new_state["adv_running_var"], state["adv_running_var"])
-    _, from_q, moved = model.policy_step.weights(model, q + 1.0, v, state)  # Eq. (32)'s path still scales
+    _, _, moved = model.policy_step.weights(model, q + 1.0, v, state)  # Eq. (32)'s path still scales
     assert not th.equal(moved["adv_update_count"], state["adv_update_count"])

@@ -366,11 +366,16 @@ class ReplayStep(PolicyStep):
         }
         return value_loss + actor_loss, stats, new_state
 
-    def diagnostics(self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor) -> dict[str, float]:
+    def diagnostics(
+        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, advantages: th.Tensor | None = None
+    ) -> dict[str, float]:
+        """As :meth:`PolicyStep.diagnostics`; ``advantages``: the batch's AWR advantages (``advantage="td_lambda"``:
+        the sampled rows' ``td_advantages``), read in place of Eq. (32)'s."""
         assert algo.value_net is not None
         with th.no_grad():
             q_targets, values = algo._target_q_values(observations, actions), algo.value_net(observations)
-            _, weights, _ = self.weights(algo, q_targets, values, self.get_state(algo), update=False)
+            state = self.get_state(algo)
+            _, weights, _ = self.weights(algo, q_targets, values, state, update=False, given=advantages)
         return {
             "lambda": algo.lambda_,
             "clip_ratio": float(weights.clip_ratio),
