@@ -21,14 +21,17 @@ import sys
 import tempfile
 
 RUN = r"""
-import sys, torch as th
+import inspect, sys, torch as th
 th.set_num_threads(1)
 from sb3_frpo import FRPO
+# the replay step, named where FRPO has a choice of steps (its default since issue #46 is the per-state one; the
+# reference commits before the per-state step have no such argument and train only Algorithm 1)
+step = {"policy_actions": "replay"} if "policy_actions" in inspect.signature(FRPO.__init__).parameters else {}
 states = {}
 for divergence in ("pearson", "neyman", "kl"):
     for memory in (False, True):
         model = FRPO("MlpPolicy", "Pendulum-v1", divergence=divergence, learning_starts=100, buffer_size=3000, seed=0,
-                     policy_actions="replay", optimize_memory_usage=memory, policy_kwargs=dict(net_arch=[64, 64]))
+                     optimize_memory_usage=memory, policy_kwargs=dict(net_arch=[64, 64]), **step)
         model.learn(600)
         state = {k: v.clone() for k, v in model.policy.state_dict().items()}
         state["lambda"] = model.lambda_controller.lambda_.clone()

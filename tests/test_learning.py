@@ -28,10 +28,11 @@ def mean_return(model, env_id: str, n_episodes: int = 10, seed: int = 123) -> fl
 
 def test_frpo_learns_pendulum():
     """
-    FRPO (Pearson, the paper's online settings) learns Pendulum-v1 at the zoo's SAC budget: its mean return over 10
-    evaluation episodes must beat a random policy's (about -1200) by three standard errors of the random returns, a
-    difference a policy that learned nothing does not show. FRPO does not reach SAC at this budget (seed 0 here: about
-    -750 at 20k steps, SAC about -160); benchmarks/learning.py reports that comparison rather than a test asserting it.
+    FRPO (Pearson, its defaults: the per-state step since issue #46) learns Pendulum-v1 at the zoo's SAC budget: its
+    mean return over 10 evaluation episodes must beat a random policy's (about -1200) by three standard errors of the
+    random returns, a difference a policy that learned nothing does not show. How it compares with SAC (the per-state
+    step about -120 at 10k steps, SAC alike; the paper's mode about -750 at 20k) is benchmarks/learning.py's to
+    report, not a test's to assert.
     """
     model = FRPO("MlpPolicy", "Pendulum-v1", seed=0)
     model.learn(ONLINE_BUDGET)
