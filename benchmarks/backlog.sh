@@ -10,8 +10,8 @@
 # The lanes share the runs both list (the runner's claim: a run another process is running is waited for, not run
 # twice, and a command's other runs go on meanwhile), so each 1M-step command below is listed in both lanes:
 # lane 1: the suite's FRPO Hopper-v5 seeds 0-2 in float32 (#43: their bf16 rows rounded Q and V), AWR itself on its
-#         recipe (#45's run (a)), then the 1M-step per-state runs on Walker2d-v5 (#44) and the zoo's SAC beside them,
-#         then Hopper-v5's;
+#         recipe (#45's run (a)), then #45's runs (b) and (c), then the 1M-step per-state runs on Walker2d-v5 (#44)
+#         and the zoo's SAC beside them, then Hopper-v5's;
 # lane 2: the suite's seed 1 beside lane 1's (lane 1 takes the other two, #43 first), then the 1M-step
 #         per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1 exists), the zoo's SAC beside them,
 #         then Walker2d-v5's;
@@ -58,7 +58,12 @@ spare() {
 
 lane1() {
     suite_float32 0 1 2
-    awr kl td_lambda 1 # (a): AWR itself, cheap; it decides how to read the others ((b), (c) wait for its reading)
+    awr kl td_lambda 1 # (a): AWR itself, cheap; it decides how to read the others
+    # (b) seed 1, (c), then (b)'s other seeds: about 75 minutes each, so each ends inside the session that starts it
+    # (the checkpoints have not survived the gap between sessions: a 5.5-hour per-state run is lost whole there)
+    awr pearson q 1
+    awr pearson td_lambda 1
+    awr pearson q 2 3
     per_state Walker2d-v5 1 2 3
     sac Walker2d-v5 1
     per_state Hopper-v5 2 3
@@ -94,7 +99,7 @@ case "${1:-both}" in
         # takes another trajectory) and the wall times (bf16 is emulated without AVX512-BF16/AMX)
         [ -f docs/results/machines.csv ] || echo "date,commit,cpu,cores,native_bf16" >docs/results/machines.csv
         echo "$(date -u +%FT%TZ),$(git rev-parse --short HEAD),$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 |
-            sed 's/^ *//; s/,/ /g'),$(nproc),$(grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo && echo yes || echo no)" \
+            sed 's/^ *//; s/,/ /g'),$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc),$(grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo && echo yes || echo no)" \
             >>docs/results/machines.csv
         setsid nohup bash "$0" lane1 >>"$CACHE/lane1.log" 2>&1 </dev/null &
         setsid nohup bash "$0" lane2 >>"$CACHE/lane2.log" 2>&1 </dev/null &

@@ -104,6 +104,31 @@ class RowFormat:
         return tuple(str(row.get(k) or "") for k in self.key_fields)
 
 
+#: The replay step's readings of each evaluation (#45; sb3_frpo.common.diagnostics), in their own CSV beside
+#: ``diag_csv`` (``step_diagnostics.csv``; the diagnostics' columns stay as their committed rows have them): the
+#: correlation of the weights with G − V, the between-state share of the advantage's variance, and the shares of
+#: the policy's mean actions and of the replay actions at the bounds.
+STEP_DIAG_FIELDS = [
+    "commit",
+    "algo",
+    "divergence",
+    "variant",
+    "env",
+    "seed",
+    "step",
+    "weight_return_corr",
+    "between_state_share",
+    "mean_action_at_bounds",
+    "replay_action_at_bounds",
+]
+STEP_DIAG_FILE = "step_diagnostics.csv"
+
+
+def step_diag_path(diag_csv_path: str) -> str:
+    """Where the replay step's readings of the runs whose diagnostics go to ``diag_csv_path`` go."""
+    return os.path.join(os.path.dirname(diag_csv_path), STEP_DIAG_FILE)
+
+
 ONLINE = RowFormat(tuple(FIELDS), tuple(DIAG_FIELDS), ("algo", "divergence", "variant", "env", "seed"), "step")
 OFFLINE = RowFormat(
     tuple(OFFLINE_FIELDS),
@@ -426,6 +451,50 @@ def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
     return out
 
 
+def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> dict[str, Any]:
+    """
+    The replay step's readings (#45, :data:`STEP_DIAG_FIELDS`) on a fresh replay batch, read without moving any
+    state: the correlation of the step's weights with ``G − V`` (rows whose episode has ended; a truncated one
+    bootstraps from V, as the buffer's Eq. (33) does), the between-state share of its advantage (Eq. (32)'s
+    ``min Q̂ − V``, or AWR's ``R^λ − V``; ``b(s) = E_{a~π}[min Q̂(s, a)] − V(s)`` over ``n_actions`` actions of the
+    policy, as it acts), the share of the policy's mean actions and of the replay actions at the bounds. Empty for a
+    step without V (the per-state step) or a buffer without returns.
+    """
+    import torch as th
+
+    from sb3_frpo.common.diagnostics import between_state_share, correlation, share_at_bounds
+
+    if getattr(model, "value_net", None) is None or model.replay_buffer.size() <= model.batch_size:
+        return {}
+    data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
+    if getattr(data, "returns", None) is None:
+        return {}
+    obs, actions = data.observations, data.actions
+    with th.no_grad():
+        values = model.value_net(obs)
+        q_targets = model._target_q_values(obs, actions)
+        td = getattr(data, "td_advantages", None)
+        state = model.policy_step.get_state(model)
+        _, weights, _ = model.policy_step.weights(model, q_targets, values, state, update=False, given=td)
+        returns = data.returns.clone()
+        if len(data.bootstrap_rows):
+            rows = data.bootstrap_rows.long()
+            returns[rows] += data.bootstrap_discounts * model.value_net(data.bootstrap_observations)
+        known = data.returns_mask.flatten() > 0
+        raw = (q_targets.min(dim=1, keepdim=True).values if td is None else data.td_returns) - values
+        policy_q = th.stack(
+            [model.critic_target.q_values(obs, model.actor(obs)).min(dim=1, keepdim=True).values for _ in range(n_actions)]
+        ).mean(dim=0)
+        mean_actions, _ = model.actor.mean_log_std(obs)
+    out = {
+        "weight_return_corr": correlation(weights.weights.flatten()[known], (returns - values).flatten()[known]),
+        "between_state_share": between_state_share(raw, policy_q - values),
+        "mean_action_at_bounds": share_at_bounds(mean_actions),
+        "replay_action_at_bounds": share_at_bounds(actions),
+    }
+    return {k: round(v, 4) for k, v in out.items()}
+
+
 def zoo_schedule(value: Any) -> Any:
     """``"lin_<x>"``: the RL Zoo's linear schedule from x to 0 (``progress_remaining * x``); anything else as it is."""
     if isinstance(value, str) and value.startswith("lin_"):
@@ -532,7 +601,10 @@ def prepare_run(spec: RunSpec | OfflineRunSpec, csv_path: str, diag_csv_path: st
     checkpoint = load_checkpoint(run_dir)
     start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
     wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
-    for path, fields in ((csv_path, list(fmt.fields)), (diag_csv_path, list(fmt.diag_fields))):
+    csvs = [(csv_path, list(fmt.fields)), (diag_csv_path, list(fmt.diag_fields))]
+    if fmt is ONLINE:  # the replay step's readings (#45), where a run writes them
+        csvs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS))
+    for path, fields in csvs:
         own = os.path.join(run_dir, os.path.basename(path))
         for target in (path, own):
             dropped = drop_rows(target, fields, spec.key, start_step, fmt)
@@ -616,7 +688,11 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
             row = dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
             diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
             diag_row = {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
-            write_rows(run_dir, [(csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)])
+            pairs = [(csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)]
+            step_diag = replay_step_diagnostics(self.model) if spec.algo == "frpo" else {}
+            if step_diag:
+                pairs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS, {**ids, **step_diag}))
+            write_rows(run_dir, pairs)
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
                 save_checkpoint(run_dir, self.model, step, wall)
             return True
