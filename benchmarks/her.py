@@ -4,7 +4,7 @@ Goal-conditioned learning with HER: FRPO (both policy steps) against SB3's SAC, 
 installs from PyPI without a display; gymnasium-robotics' FetchReach does not run on this machine's MuJoCo 4).
 
 Every ``--eval-freq`` steps each run is evaluated (deterministic, ``--eval-episodes`` episodes) and a row with the
-success rate and the mean return is appended to ``--csv``. The command behind docs/results.md's HER table:
+success rate and the mean return is appended to ``--csv``. The command behind docs/results_discrete_her.md's HER table:
 
     python benchmarks/her.py --bits 10 --steps 20000 --eval-freq 2000 --seeds 0 1 --algos frpo-replay frpo-policy sac
 """

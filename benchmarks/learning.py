@@ -271,7 +271,9 @@ def plot(csv_path: str, sanity_path: str) -> None:
     with open(sanity_path) as f:
         rows = list(csv.DictReader(f))
     for env_id in sorted({r["env"] for r in rows}):
-        fig, axes = plt.subplots(1, 6, figsize=(21, 3.4))
+        # 2 rows of 3: a strip of 6 in the page's column was ~120 px high, unreadable (#47)
+        fig, grid = plt.subplots(2, 3, figsize=(14, 7.4))
+        axes = grid.flatten()
         for key, ax in zip(
             ["lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "policy_divergence", "policy_std"],
             axes,

@@ -235,7 +235,9 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
         sel = [r for r in diag if r["env"] == env]
         if not sel:
             continue
-        fig, axes = plt.subplots(1, len(DIAG_KEYS), figsize=(5 * len(DIAG_KEYS), 3.6))
+        # 2 rows of 2: a strip of 4 in the page's column was ~150 px high, unreadable (#47)
+        fig, grid = plt.subplots(2, 2, figsize=(11, 7.2))
+        axes = grid.flatten()
         for key, ax in zip(DIAG_KEYS, axes, strict=False):
             for variant in sorted({r.get("variant") or "" for r in sel}):
                 for seed in sorted({int(r["seed"]) for r in sel}):

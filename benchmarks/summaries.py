@@ -54,6 +54,12 @@ def _paper_table_investigation(folder: str) -> None:
     _paper_table(folder, 300_000, reference)
 
 
+def _answer(folder: str) -> None:
+    from answer import write_answer
+
+    write_answer(folder)  # read from its sibling folders (suite, paper_table, offline_protocol)
+
+
 def _offline_protocol(folder: str) -> None:
     from offline_protocol import write_summary
 
@@ -67,6 +73,7 @@ SUMMARIES: dict[str, tuple[tuple[str, ...], Callable[[str], None]]] = {
     "paper_table": (("table.md",), _paper_table),
     "paper_table_investigation": (("table.md",), _paper_table_investigation),
     "offline_protocol": (("summary.md",), _offline_protocol),
+    "answer": (("answer.md",), _answer),
 }
 
 
@@ -76,8 +83,9 @@ def stale(names: list[str] | None = None) -> dict[str, list[str]]:
     for name in names or list(SUMMARIES):
         files, write = SUMMARIES[name]
         with tempfile.TemporaryDirectory() as tmp:
-            copy = os.path.join(tmp, name)
-            shutil.copytree(os.path.join(RESULTS, name), copy)
+            # the whole of docs/results: a summary may read its siblings' rows (the answer box reads three folders)
+            shutil.copytree(RESULTS, os.path.join(tmp, "results"))
+            copy = os.path.join(tmp, "results", name)
             write(copy)
             for file in files:
                 with open(os.path.join(RESULTS, name, file)) as a, open(os.path.join(copy, file)) as b:
@@ -98,7 +106,7 @@ def write_staged(names: list[str]) -> list[str]:
         with tempfile.TemporaryDirectory() as tmp:
             folder = os.path.join("docs", "results", name)
             tracked = subprocess.run(
-                ["git", "ls-files", "-z", "--", folder, os.path.join("docs", "results", "paper_table")],
+                ["git", "ls-files", "-z", "--", os.path.join("docs", "results")],  # siblings too (the answer box)
                 cwd=root,
                 check=True,
                 capture_output=True,

@@ -16,3 +16,16 @@ from summaries import SUMMARIES, stale  # noqa: E402
 @pytest.mark.parametrize("name", sorted(SUMMARIES))
 def test_the_committed_summary_is_its_csvs_regenerated(name):
     assert stale([name]) == {}, f"run: python benchmarks/summaries.py {name} (then commit the summary with its rows)"
+
+
+def test_the_answer_box_has_five_lines_each_linking_to_its_section():
+    """The Results page opens with the answer (issue #47): five lines or fewer, each with its section's link."""
+    from answer import RESULTS, answer
+
+    items = [line for line in answer(RESULTS).splitlines() if line.startswith("- ")]
+    assert 1 <= len(items) <= 5, items
+    for line in items:
+        assert "](results_" in line, line
+    with open(os.path.join(os.path.dirname(RESULTS), "results.md")) as f:
+        first_screen = f.read()[:600]
+    assert "{include} results/answer/answer.md" in first_screen

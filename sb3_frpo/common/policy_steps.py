@@ -114,7 +114,7 @@ class StepAlgorithm(Protocol):
 #: The state a step carries, as ``name -> tensor`` (λ is ``"lambda"``).
 State = dict[str, th.Tensor]
 #: The floor on σ that the per-state step puts on a Box action space's Gaussian unless ``policy_kwargs`` sets
-#: ``min_std`` (``None``: no floor) or ``fixed_std`` (ours; chosen by the exploration study of docs/results.md).
+#: ``min_std`` (``None``: no floor) or ``fixed_std`` (ours; chosen by the exploration study of docs/results_online.md).
 PER_STATE_MIN_STD = 0.1
 
 
@@ -393,7 +393,7 @@ class PerStateStep(PolicyStep):
     evaluate the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``. Where the paper is silent the
     choices follow MPO (Abdolmaleki et al., 2018), the sampled-action step it is closest to, as acme implements it.
 
-    :param n_samples: actions sampled per state (Box actions), at least 2 (acme's MPO: 20; ours 8, docs/results.md)
+    :param n_samples: actions sampled per state (Box actions), at least 2 (acme's MPO: 20; ours 8, docs/results_online.md)
     :param target_divergence: read Eq. (19) in its constrained form: τ (starting at the algorithm's ``temperature``)
         takes a dual step toward ``D_f(π*‖π_k) = target_divergence`` at each gradient step, (P5), as MPO's
         temperature (acme: ε = 0.1). ``None``: τ fixed
@@ -520,7 +520,7 @@ class PerStateStep(PolicyStep):
         # No V and no Monte-Carlo returns in this step: any SB3 replay buffer works (HerReplayBuffer too).
         kwargs = {"value_network": False, **policy_kwargs}
         if isinstance(action_space, spaces.Box) and "fixed_std" not in kwargs:
-            # Without a floor the fit shrinks σ to 0.015 by 40k Hopper-v5 steps (docs/results.md, "Exploration")
+            # Without a floor the fit shrinks σ to 0.015 by 40k Hopper-v5 steps (docs/results_online.md, "Exploration")
             kwargs.setdefault("min_std", PER_STATE_MIN_STD)
         if self.uses_target_policy:  # π̂: a lagged copy of the actor (MPO as acme implements it), built by the policy
             kwargs.update(target_actor=True, act_with_target_actor=self.act_with_target_policy)

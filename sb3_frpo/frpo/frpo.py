@@ -31,7 +31,7 @@ from sb3_frpo.divergences import Divergence
 __all__ = ["AWR_RECIPE", "FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "ReplayStep"]
 
 #: The setting the docs recommend for online use: the per-state policy step with its defaults, bf16 where the device
-#: has it natively (the per-state step's rows on docs/results.md; the online suite and its stability study there
+#: has it natively (the per-state step's rows on docs/results_online.md; the online suite and its stability study there
 #: settle the step's defaults). ``sb3-frpo train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it;
 #: ``FRPO(...)``'s own default is the same step since issue #46, in float32 (``precision="auto"`` is the one key it
 #: adds); the paper's Algorithm 1 as written is ``policy_actions="replay"``.
@@ -96,7 +96,7 @@ class FRPO(FRPOBase):
     - **the per-state step** (``policy_actions="policy"``, the default since issue #46;
       :class:`~sb3_frpo.common.policy_steps.PerStateStep`, ours, docs/objective.md): at each replayed state, N actions
       of the current policy, weighted by Eq. (22) with λ(s) solved exactly per state, the policy fitted by Eq. (27)
-      on them; the critics evaluate the current policy; no V. It is the step that learns (docs/results.md: Hopper-v5
+      on them; the critics evaluate the current policy; no V. It is the step that learns (docs/results_online.md: Hopper-v5
       at 1M steps 3282 against the replay step's 357 ± 45);
     - **the paper's Algorithm 1 as written** (``policy_actions="replay"``,
       :class:`~sb3_frpo.common.policy_steps.ReplayStep`). Each gradient step samples a mini-batch from a replay

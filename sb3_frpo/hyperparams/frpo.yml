@@ -15,7 +15,7 @@ default:
   lambda_lr: 0.1
 
 # Discrete actions (categorical policy): every action weighted with its exact per-state normalization
-# (policy_actions: policy), as in the CartPole/Acrobot runs of docs/results.md. CartPole-v1 takes a learning rate
+# (policy_actions: policy), as in the CartPole/Acrobot runs of docs/results_discrete_her.md. CartPole-v1 takes a learning rate
 # from 1e-3 decaying linearly to 0 (with the constant default 3e-4 one seed of two fell from 500 to 371 at the last
 # evaluation, and lin_3e-4 learned too slowly: 208 at 50k); Acrobot-v1 FRPO's defaults.
 CartPole-v1:
@@ -79,7 +79,7 @@ InvertedDoublePendulum-v5:
 
 # MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries. These entries train the
 # setting the docs recommend online (sb3_frpo.RECOMMENDED_ONLINE: the per-state policy step, bf16 where the CPU or
-# GPU has it natively; the per-state step's rows on docs/results.md, whose online suite settles its defaults).
+# GPU has it natively; the per-state step's rows on docs/results_online.md, whose online suite settles its defaults).
 # The paper's Algorithm 1 is one -params away: -params policy_actions:"'replay'" precision:"'float32'"
 # (temperature, target_clip_ratio and lambda_lr are the paper's; the per-state step uses the temperature and
 # solves lambda per state).

@@ -37,7 +37,7 @@ OFFLINE_TEMPERATURE = 1.0 / 15.0
 KL_TEMPERATURE = 1.0 / 3.0
 ACTOR_LR_SCHEDULES = ("cosine", "constant")
 #: The divergences whose critics and V get a LayerNorm after each hidden layer unless ``policy_kwargs`` says
-#: ``critic_layer_norm`` (the offline protocol's rule on hopper-medium and -medium-expert, docs/results.md;
+#: ``critic_layer_norm`` (the offline protocol's rule on hopper-medium and -medium-expert, docs/results_offline.md;
 #: LayerNorm in Q and V is IDQL's IQL and ReBRAC's critic). The other divergences keep plain MLPs: no rows decided them.
 LAYER_NORM_DIVERGENCES: tuple[Divergence, ...] = (ReverseKL(),)
 

@@ -1,0 +1,182 @@
+"""
+The answer box at the top of the Results page (issue #47), written from the committed CSVs alone, by the functions
+that write the summaries it points to (the same scores, the same intervals):
+
+- which setting to use online and offline;
+- against SAC at 100k steps (the MuJoCo suite, rliable over 5 seeds × 3 envs);
+- against SAC at 1M steps (the paper-budget runs; pending until they are in);
+- Table 2: reproduced or not, by which mode;
+- offline against d3rlpy's IQL (Table 3's protocol).
+
+    python benchmarks/answer.py            # writes docs/results/answer/answer.md
+    python benchmarks/summaries.py         # writes it with every other summary (and --check compares it)
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+RESULTS = os.path.join(os.path.dirname(HERE), "docs", "results")
+#: where each line links to (the Results pages' section anchors)
+LINKS = {
+    "suite": "results_online.md#frpo-against-sac-the-mujoco-100k-suite",
+    "table2": "results_online.md#the-paper-s-budget-hopper-v5-at-1m-steps-table-2-s-protocol",
+    "offline": "results_offline.md#offline-with-the-paper-s-protocol-table-3-s-form-three-seeds",
+    "modes": "results_online.md#which-mode-when",
+}
+
+
+def _ci(point: float, interval: tuple[float, float]) -> str:
+    return f"{point:.3f} ({interval[0]:.3f}–{interval[1]:.3f})"
+
+
+def suite_line(folder: str, reps: int = 2000) -> str:
+    """FRPO against SAC at 100k: the suite's normalized IQM of each, P(FRPO > SAC) (``_suite``'s aggregates)."""
+    from _suite import SUITES, aggregates, score_matrices, summary_inputs
+
+    _, random_returns, envs, scores = summary_inputs(
+        os.path.join(folder, "learning.csv"), os.path.join(folder, "random.csv"), SUITES["mujoco-100k"]["steps"]
+    )
+    matrices = score_matrices(scores, random_returns, envs)
+    frpo = [k for k in matrices if k.startswith("FRPO")]
+    if "SAC" not in matrices or not frpo:
+        return f"**Against SAC at 100k steps**: pending (the suite's runs are not all in). [→]({LINKS['suite']})"
+    points, intervals, improvement = aggregates(matrices, reps=reps)  # as the suite's summary.md: the same draws
+    ours, sac = frpo[0], "SAC"
+    p, p_ci = improvement[f"{ours} > {sac}"]
+    verdict = "behind" if points[ours][0] < points[sac][0] else "ahead of"
+    runs = matrices[ours].shape[0]
+    return (
+        f"**Against SAC at 100k steps**: {verdict} SAC — IQM {_ci(points[ours][0], intervals[ours][0])} against "
+        f"{_ci(points[sac][0], intervals[sac][0])}, P(FRPO > SAC) {_ci(p, p_ci)} ({runs} seeds × {len(envs)} envs, "
+        f"normalized by the zoo's SAC at 1M). [→]({LINKS['suite']})"
+    )
+
+
+def _scores(folder: str, budget: int = 1_000_000) -> tuple[dict, dict]:
+    from paper_table_report import runs_of, scores_of
+    from runner import read_rows
+
+    runs = runs_of(read_rows(os.path.join(folder, "learning.csv")))
+    return runs, {key: scores_of(seeds, budget) for key, seeds in runs.items()}
+
+
+def _mean_std(values: list[float]) -> str:
+    """mean ± std over seeds (ddof=0, as the tables); one seed's score alone."""
+    return f"{values[0]:.0f}" if len(values) == 1 else f"{np.mean(values):.0f} ± {np.std(values):.0f}"
+
+
+def sac_1m_line(folder: str) -> str:
+    """The per-state step against SAC at 1M, per env where both have runs (paper_table's rows)."""
+    from paper_table_report import PER_STATE_LABEL, learner_label
+
+    runs, scores = _scores(folder)
+    sac = learner_label("sac", "", "")
+    parts = []
+    for env in sorted({env for env, label in runs if label == PER_STATE_LABEL}):
+        ours, theirs = list(scores.get((env, PER_STATE_LABEL), {}).values()), list(scores.get((env, sac), {}).values())
+        if not ours or not theirs:
+            parts.append(
+                f"{env}: pending (per-state {len(ours)} of 3 seeds, SAC {len(theirs)} of 1 at 1M)"
+                + (f", per-state so far {_mean_std(ours)}" if ours else "")
+            )
+            continue
+        verdict = "ahead of" if np.mean(ours) > np.mean(theirs) else "behind"
+        parts.append(f"{env}: {_mean_std(ours)} ({len(ours)} seeds), {verdict} SAC's {_mean_std(theirs)}")
+    return f"**Against SAC at 1M steps** (the per-state step): {'; '.join(parts) or 'pending'}. [→]({LINKS['table2']})"
+
+
+def table2_line(folder: str) -> str:
+    """Table 2 on Hopper: the paper mode's score, the per-state step's, AWR's recipe's, against the paper's."""
+    from paper_table_report import PAPER_FLOOR, PAPER_TABLE2, PER_STATE_LABEL
+
+    runs, scores = _scores(folder)
+    paper_mean, paper_std = PAPER_TABLE2["Hopper"]["fRPO Pearson"]
+    paper = [
+        v
+        for (env, label), s in scores.items()
+        if env == "Hopper-v5" and label.endswith("[paper+compile+bf16]")
+        for v in s.values()
+    ]
+    per_state = list(scores.get(("Hopper-v5", PER_STATE_LABEL), {}).values())
+    parts = []
+    if paper:
+        parts.append(f"the paper mode (Algorithm 1 as written) {_mean_std(paper)} ({len(paper)} seeds), **not reproduced**")
+    if per_state:
+        reached = "above" if np.mean(per_state) >= PAPER_FLOOR else "below"
+        parts.append(
+            f"the per-state step (FRPO's default) {_mean_std(per_state)} ({len(per_state)} of 3 seeds), {reached} the "
+            f"paper's mean minus one std ({PAPER_FLOOR:.0f})"
+        )
+    awr = {label: list(s.values()) for (env, label), s in scores.items() if env == "Hopper-v5" and "awr-recipe" in label}
+    done = {label: v for label, v in awr.items() if v}
+    if done:
+        parts += [f"{label} {_mean_std(v)} ({len(v)} seed{'s' if len(v) > 1 else ''})" for label, v in sorted(done.items())]
+    elif any(label for (env, label) in runs if "awr-recipe" in label):
+        parts.append("Algorithm 1 on AWR's recipe: running")
+    return (
+        f"**Table 2** (Hopper, 1M steps; paper {paper_mean:.0f} ± {paper_std:.0f}): {'; '.join(parts) or 'pending'}. "
+        f"[→]({LINKS['table2']})"
+    )
+
+
+def offline_line(folder: str, reps: int = 2000) -> str:
+    """OfflineFRPO's default (reverse KL with LayerNorm) against d3rlpy's IQL per dataset (offline_protocol's rows)."""
+    from _suite import aggregates
+    from offline_protocol import run_scores, score_matrices
+    from runner import read_rows
+
+    scores = run_scores(read_rows(os.path.join(folder, "learning.csv")), 100_000)
+    tasks = sorted({t for per_task in scores.values() for t in per_task})
+    ours, iql = "OfflineFRPO reverse_kl +layernorm", "d3rlpy IQL"
+    parts = []
+    for task in tasks:
+        matrices = score_matrices(scores, [task])
+        if ours not in matrices or iql not in matrices:
+            continue
+        points, intervals, improvement = aggregates(matrices, reps=reps, baseline=iql)  # as summary.md's per dataset
+        p, _ = improvement[f"{ours} > {iql}"]
+        verdict = "ahead of" if points[ours][0] > points[iql][0] else "behind"
+        parts.append(
+            f"{task.split(' ', 1)[1]}: IQM {_ci(points[ours][0], intervals[ours][0])}, {verdict} IQL's "
+            f"{_ci(points[iql][0], intervals[iql][0])}, P(> IQL) {p:.2f}"
+        )
+    return (
+        f"**Offline** (Hopper-v5 data built here, 100k gradient steps, 3 seeds, D4RL-normalized / 100): "
+        f"{'; '.join(parts) or 'pending'}. [→]({LINKS['offline']})"
+    )
+
+
+def answer(results: str = RESULTS) -> str:
+    """The box's Markdown (a MyST admonition)."""
+    lines = [
+        '**Use** `FRPO("MlpPolicy", env)` online: its default, the per-state step (`policy_actions="policy"`); '
+        '`policy_actions="replay"` is the paper\'s Algorithm 1 as written, far behind here. Offline, '
+        '`OfflineFRPO(..., divergence="reverse_kl")`, its default, with LayerNorm in Q and V. '
+        f"[→]({LINKS['modes']})",
+        suite_line(os.path.join(results, "suite")),
+        sac_1m_line(os.path.join(results, "paper_table")),
+        table2_line(os.path.join(results, "paper_table")),
+        offline_line(os.path.join(results, "offline_protocol")),
+    ]
+    body = "\n".join(f"- {line}" for line in lines)
+    return f":::{{admonition}} The answer, from the committed rows\n:class: answer\n\n{body}\n:::\n"
+
+
+def write_answer(folder: str) -> str:
+    """``answer.md`` in ``folder`` (``docs/results/answer``), read from its sibling folders; returns the Markdown."""
+    text = answer(os.path.dirname(os.path.abspath(folder)))
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, "answer.md"), "w") as f:
+        f.write(text)
+    return text
+
+
+if __name__ == "__main__":
+    print(write_answer(os.path.join(RESULTS, "answer")))
