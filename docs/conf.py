@@ -25,7 +25,7 @@ myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_heading_anchors = 3
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 # docs/results/**.md are fragments the pages include ({include}); built on their own they were 17 untitled pages
-exclude_patterns = ["_build", "results/**"]
+exclude_patterns = ["_build", "results/**", "screenshots/**"]
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"
 autodoc_mock_imports = []

@@ -104,6 +104,7 @@ class _Links(HTMLParser):
 
 @pytest.mark.slow
 def test_docs_build_lists_only_real_pages_and_bundle_mathjax(tmp_path):
+    """The build, then the reader's checks of #47 on it (headless Chromium: Debian's chromium, .ci/run installs it)."""
     out = tmp_path / "html"
     build = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", DOCS, str(out)],
@@ -120,3 +121,118 @@ def test_docs_build_lists_only_real_pages_and_bundle_mathjax(tmp_path):
         html = (out / page).read_text()
         assert "_static/mathjax/tex-chtml.js" in html and "cdn.jsdelivr" not in html, page
     assert "white-space: normal" in (out / "_static" / "custom.css").read_text()
+    check_built_html(str(out))
+
+
+def api_listing() -> list[str]:
+    """The objects api.md documents, in the order it lists them (``automodule`` ``:members:`` lists)."""
+    with open(os.path.join(DOCS, "api.md")) as f:
+        text = f.read()
+    names = []
+    for module, members in re.findall(r"\.\. automodule:: (\S+)\n(?:   :[\w-]+:\n)*   :members: ([^\n]+)", text):
+        names += [f"{module}.{m.strip()}" for m in members.split(",")]
+    return names
+
+
+def check_built_html(html_dir: str) -> None:
+    """The built docs in headless Chromium at 1300 px (tests/html_check.py, #47): every page titled, every local
+    link landing, no table wider than the content column, the Results page's answer on its first screen, and the API
+    page in api.md's order."""
+    import html_check
+
+    assert html_check.untitled_pages(html_dir) == []
+    assert html_check.broken_local_anchors(html_dir) == []
+    with open(os.path.join(html_dir, "api.html")) as f:
+        ids = re.findall(r'<dt class="sig sig-object py" id="([\w.]+)"', f.read())
+    listed = api_listing()
+    assert [i for i in ids if i in set(listed)] == listed
+    driver = html_check.browser()
+    try:
+        assert html_check.wide_tables(html_dir, driver) == []
+        assert html_check.answer_on_first_screen(html_dir, driver)
+    finally:
+        driver.quit()
+
+
+FENCE_BASH = re.compile(r"^```bash\n(.*?)^```", re.M | re.S)
+SCRIPT = re.compile(r"(?:python|bash)\s+(benchmarks/[\w/]+\.(?:py|sh))")
+
+
+def benchmark_commands(text: str) -> list[tuple[str, list[str]]]:
+    """``(script, [--flags])`` of every ``python benchmarks/X.py ...`` / ``bash benchmarks/X.sh`` command in the bash
+    blocks of a page (continuation lines joined, comments dropped)."""
+    import shlex
+
+    commands = []
+    for block in FENCE_BASH.findall(text):
+        joined = re.sub(r"\\\n\s*", " ", block)
+        for line in joined.splitlines():
+            line = line.split("  #")[0].split(" # ")[0]
+            for part in re.split(r";\s*|&&", line):
+                match = SCRIPT.search(part)
+                if not match:
+                    continue
+                tokens = shlex.split(part[match.end() :], posix=True)
+                commands.append((match.group(1), [t.split("=")[0] for t in tokens if t.startswith("--")]))
+    return commands
+
+
+def test_the_command_reader_finds_scripts_and_flags():
+    text = (
+        "```bash\npython benchmarks/a.py --x 1 \\\n    --y '{\"k\": 1}'   # --not-a-flag\n"
+        'for s in 0; do\n  python benchmarks/b.py --z "$s"; done\n```\n'
+    )
+    assert benchmark_commands(text) == [("benchmarks/a.py", ["--x", "--y"]), ("benchmarks/b.py", ["--z"])]
+
+
+def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
+    """The benchmark commands of the Results and Performance pages (hours of compute, skipped by the examples' run,
+    conftest.py) name a script that exists and only flags that script (or the modules it shares) defines."""
+    helpers = ""
+    for name in sorted(os.listdir(os.path.join(ROOT, "benchmarks"))):
+        if name.startswith("_") and name.endswith(".py"):
+            with open(os.path.join(ROOT, "benchmarks", name)) as f:
+                helpers += f.read()
+    pages = ["performance.md", "results.md", *sorted(p for p in os.listdir(DOCS) if p.startswith("results_"))]
+    problems, seen = [], 0
+    for page in pages:
+        with open(os.path.join(DOCS, page)) as f:
+            commands = benchmark_commands(f.read())
+        for script, flags in commands:
+            seen += 1
+            path = os.path.join(ROOT, script)
+            if not os.path.exists(path):
+                problems.append(f"{page}: {script} does not exist")
+                continue
+            with open(path) as f:
+                source = f.read() + helpers
+            problems += [f"{page}: {script} has no flag {flag}" for flag in flags if f'"{flag}"' not in source]
+    assert seen >= 30, seen
+    assert not problems, "\n".join(problems)
+
+
+def test_the_docs_fast_setting_caps_the_budgets_and_undoes_itself():
+    """conftest.py runs the docs' examples with every training budget capped, then restores it for the other tests."""
+    import importlib.util
+
+    from stable_baselines3 import SAC
+
+    from sb3_frpo.datasets import collect
+
+    path = os.path.join(ROOT, "tests", "docs_fast", "sitecustomize.py")
+    spec = importlib.util.spec_from_file_location("docs_fast_under_test", path)
+    fast = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fast)
+    fast.install(30)
+    try:
+        from sb3_frpo.datasets import collect as capped_collect
+
+        model = SAC("MlpPolicy", "Pendulum-v1", learning_starts=10)
+        assert model.learn(200).num_timesteps == 30
+        assert len(capped_collect("Pendulum-v1", "random", 200)) == 30
+    finally:
+        fast.uninstall()
+    from sb3_frpo.datasets import collect as restored
+
+    assert restored is collect and len(restored("Pendulum-v1", "random", 60)) == 60
+    assert SAC("MlpPolicy", "Pendulum-v1", learning_starts=10).learn(60).num_timesteps == 60
