@@ -3,14 +3,40 @@
 from __future__ import annotations
 
 import csv
+import fcntl
 import os
 import subprocess
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 
 #: RL Zoo entry keys that are not constructor arguments (learning.py and paper_table.py read zoo entries).
 ZOO_ONLY_KEYS = frozenset({"n_timesteps", "policy", "n_envs", "env_wrapper", "frame_stack", "normalize", "callback"})
+
+
+#: The repository's root: the benchmarks run from it as ``python -m benchmarks.<study>``.
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def package_env(**extra: str) -> dict[str, str]:
+    """This process's environment, with the repository's root first on ``PYTHONPATH``: a child process started as
+    ``python -m benchmarks.<module>`` finds the package whatever its working directory."""
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": ROOT + (os.pathsep + path if path else ""), **extra}
+
+
+@contextmanager
+def locked(path: str) -> Iterator[None]:
+    """An exclusive lock on ``path + '.lock'`` (runs in other processes append to the same CSV)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def git_commit() -> str:
@@ -33,24 +59,28 @@ def git_commit() -> str:
 
 def append_csv(path: str, fields: list[str], row: dict, echo: bool = False) -> None:
     """
-    Append ``row`` (Unix line ends); a file written with other columns (an older version) is first rewritten with
-    ``fields``. ``echo``: print the row too, for the run's log.
+    The benchmarks' one row writer: append ``row`` under the file's lock (other processes append to the same CSV),
+    flushed to disk, Unix line ends, the header first when the file is new or empty; a file written with other
+    columns (an older version) is first rewritten with ``fields``. ``echo``: print the row too, for the run's log.
     """
-    new = not os.path.exists(path)
-    if not new:
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            old_fields, old_rows = list(reader.fieldnames or []), list(reader)
-        if old_fields != fields:
-            with open(path, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+    with locked(path):
+        new = not os.path.exists(path) or os.path.getsize(path) == 0
+        if not new:
+            with open(path, newline="") as f:
+                reader = csv.DictReader(f)
+                old_fields, old_rows = list(reader.fieldnames or []), list(reader)
+            if old_fields != fields:
+                with open(path, "w", newline="") as f:
+                    writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+                    writer.writeheader()
+                    writer.writerows({k: r.get(k, "") for k in fields} for r in old_rows)
+        with open(path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+            if new:
                 writer.writeheader()
-                writer.writerows({k: r.get(k, "") for k in fields} for r in old_rows)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
+            writer.writerow(row)
+            f.flush()
+            os.fsync(f.fileno())
     if echo:
         print(row, flush=True)
 

@@ -11,16 +11,12 @@ benchmarks/suite.py.
 from __future__ import annotations
 
 import os
-import sys
 from collections import defaultdict
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from _common import append_csv, git_commit, plot_bands  # noqa: E402
-from runner import RunSpec, locked, read_rows  # noqa: E402
+from benchmarks._common import append_csv, git_commit, plot_bands
+from benchmarks.runner import RunSpec, locked, read_rows
 
 #: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md): the normalization's 1.0.
 ZOO_SAC_1M = {"Hopper-v5": 2326.0, "Walker2d-v5": 3863.0, "HalfCheetah-v5": 9536.0, "Ant-v5": 4616.0}

@@ -8,19 +8,17 @@ that write the summaries it points to (the same scores, the same intervals):
 - Table 2: reproduced or not, by which mode;
 - offline against d3rlpy's IQL (Table 3's protocol).
 
-    python benchmarks/answer.py            # writes docs/results/answer/answer.md
-    python benchmarks/summaries.py         # writes it with every other summary (and --check compares it)
+    python -m benchmarks.answer            # writes docs/results/answer/answer.md
+    python -m benchmarks.summaries         # writes it with every other summary (and --check compares it)
 """
 
 from __future__ import annotations
 
 import os
-import sys
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
 
 RESULTS = os.path.join(os.path.dirname(HERE), "docs", "results")
 #: where each line links to (the Results pages' section anchors)
@@ -38,7 +36,7 @@ def _ci(point: float, interval: tuple[float, float]) -> str:
 
 def suite_line(folder: str, reps: int = 2000) -> str:
     """FRPO against SAC at 100k: the suite's normalized IQM of each, P(FRPO > SAC) (``_suite``'s aggregates)."""
-    from _suite import SUITES, aggregates, score_matrices, summary_inputs
+    from benchmarks._suite import SUITES, aggregates, score_matrices, summary_inputs
 
     _, random_returns, envs, scores = summary_inputs(
         os.path.join(folder, "learning.csv"), os.path.join(folder, "random.csv"), SUITES["mujoco-100k"]["steps"]
@@ -60,8 +58,8 @@ def suite_line(folder: str, reps: int = 2000) -> str:
 
 
 def _scores(folder: str, budget: int = 1_000_000) -> tuple[dict, dict]:
-    from paper_table_report import runs_of, scores_of
-    from runner import read_rows
+    from benchmarks.paper_table_report import runs_of, scores_of
+    from benchmarks.runner import read_rows
 
     runs = runs_of(read_rows(os.path.join(folder, "learning.csv")))
     return runs, {key: scores_of(seeds, budget) for key, seeds in runs.items()}
@@ -74,7 +72,7 @@ def _mean_std(values: list[float]) -> str:
 
 def sac_1m_line(folder: str) -> str:
     """The per-state step against SAC at 1M, per env where both have runs (paper_table's rows)."""
-    from paper_table_report import PER_STATE_LABEL, learner_label
+    from benchmarks.paper_table_report import PER_STATE_LABEL, learner_label
 
     runs, scores = _scores(folder)
     sac = learner_label("sac", "", "")
@@ -94,7 +92,7 @@ def sac_1m_line(folder: str) -> str:
 
 def table2_line(folder: str) -> str:
     """Table 2 on Hopper: the paper mode's score, the per-state step's, AWR's recipe's, against the paper's."""
-    from paper_table_report import PAPER_FLOOR, PAPER_TABLE2, PER_STATE_LABEL
+    from benchmarks.paper_table_report import PAPER_FLOOR, PAPER_TABLE2, PER_STATE_LABEL
 
     runs, scores = _scores(folder)
     paper_mean, paper_std = PAPER_TABLE2["Hopper"]["fRPO Pearson"]
@@ -128,9 +126,9 @@ def table2_line(folder: str) -> str:
 
 def offline_line(folder: str, reps: int = 2000) -> str:
     """OfflineFRPO's default (reverse KL with LayerNorm) against d3rlpy's IQL per dataset (offline_protocol's rows)."""
-    from _suite import aggregates
-    from offline_protocol import run_scores, score_matrices
-    from runner import read_rows
+    from benchmarks._suite import aggregates
+    from benchmarks.offline_protocol import run_scores, score_matrices
+    from benchmarks.runner import read_rows
 
     scores = run_scores(read_rows(os.path.join(folder, "learning.csv")), 100_000)
     tasks = sorted({t for per_task in scores.values() for t in per_task})

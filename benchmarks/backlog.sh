@@ -28,24 +28,24 @@ EVERY=10000
 # suite_float32 SEED...: the suite's rows that ran in bf16 (#43), again in float32: the suite's own command, its
 # decided setting (a seed that the other lane runs is waited for)
 suite_float32() {
-    python benchmarks/suite.py --suite mujoco-100k --setting decided --learners frpo --envs Hopper-v5 --seeds "$@" \
+    python -m benchmarks.suite --suite mujoco-100k --setting decided --learners frpo --envs Hopper-v5 --seeds "$@" \
         --jobs 1
 }
 
 # per_state ENV SEED...: the per-state step at the paper's budget, float32, the study's decided setting (#44)
 per_state() {
-    python benchmarks/paper_table.py --mode per-state --env "$1" --seeds "${@:2}" --per-state-setting decided \
+    python -m benchmarks.paper_table --mode per-state --env "$1" --seeds "${@:2}" --per-state-setting decided \
         --checkpoint-freq "$EVERY" --jobs 1
 }
 
 # sac ENV SEED...: the zoo's SAC at 1M steps, the same protocol (#44)
 sac() {
-    python benchmarks/paper_table.py --mode sac --env "$1" --seeds "${@:2}" --checkpoint-freq "$EVERY" --jobs 1
+    python -m benchmarks.paper_table --mode sac --env "$1" --seeds "${@:2}" --checkpoint-freq "$EVERY" --jobs 1
 }
 
 # awr DIVERGENCE ADVANTAGE SEED...: Algorithm 1 on AWR's recipe at 1M on Hopper-v5 (#45; (a) is kl td_lambda 1)
 awr() {
-    python benchmarks/paper_table.py --mode awr --env Hopper-v5 --divergence "$1" --advantage "$2" --seeds "${@:3}" \
+    python -m benchmarks.paper_table --mode awr --env Hopper-v5 --divergence "$1" --advantage "$2" --seeds "${@:3}" \
         --checkpoint-freq "$EVERY" --jobs 1
 }
 
@@ -84,7 +84,7 @@ lane2() {
 # go on appending meanwhile: the summaries are written from the staged copy, benchmarks/summaries.py --staged)
 rows() {
     git add docs/results
-    mapfile -t written < <(python benchmarks/summaries.py --staged | grep '^docs/results/')
+    mapfile -t written < <(python -m benchmarks.summaries --staged | grep '^docs/results/')
     git add -- "${written[@]}"
     git commit -q -m "${1:-Rows}" && git log --oneline -1
 }

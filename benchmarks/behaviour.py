@@ -18,7 +18,7 @@ saved) is not run again.
 
 The run behind docs/results/offline_datasets.md (one torch thread; about 80 minutes with a second run beside it):
 
-    python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0
+    python -m benchmarks.behaviour --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0
 """
 
 from __future__ import annotations
@@ -32,13 +32,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from _common import append_csv, git_commit
-from runner import RowFormat, drop_rows
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from benchmarks._common import append_csv, git_commit
+from benchmarks.runner import RowFormat, drop_rows
 from sb3_frpo.common.checkpoints import atomic_write
 
 FIELDS = ["commit", "env", "seed", "step", "deterministic_return", "stochastic_return", "normalized_stochastic", "wall_s"]

@@ -6,7 +6,7 @@ installs from PyPI without a display; gymnasium-robotics' FetchReach does not ru
 Every ``--eval-freq`` steps each run is evaluated (deterministic, ``--eval-episodes`` episodes) and a row with the
 success rate and the mean return is appended to ``--csv``. The command behind docs/results_discrete_her.md's HER table:
 
-    python benchmarks/her.py --bits 10 --steps 20000 --eval-freq 2000 --seeds 0 1 --algos frpo-replay frpo-policy sac
+    python -m benchmarks.her --bits 10 --steps 20000 --eval-freq 2000 --seeds 0 1 --algos frpo-replay frpo-policy sac
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 import torch as th
-from _common import append_csv, git_commit
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.envs import BitFlippingEnv
 
+from benchmarks._common import append_csv, git_commit
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]

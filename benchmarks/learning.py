@@ -12,19 +12,19 @@ offline benchmark takes one as its expert).
 On this 2-core machine (one process per core at most, one torch thread each; a Hopper-v5 run of 100k steps took
 35-51 min for FRPO and 53 min for SAC with two runs side by side, see ``wall_s`` in docs/results/learning.csv):
 
-    python benchmarks/learning.py --envs Pendulum-v1 --steps 10000 --eval-freq 2000 --seeds 0 1 --plot
-    python benchmarks/learning.py --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \
+    python -m benchmarks.learning --envs Pendulum-v1 --steps 10000 --eval-freq 2000 --seeds 0 1 --plot
+    python -m benchmarks.learning --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \
         --divergences pearson --learning-starts 1000 --plot
-    python benchmarks/learning.py --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \
+    python -m benchmarks.learning --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \
         --divergences pearson --learning-starts 10000 --save-dir benchmarks/models --plot
-    python benchmarks/learning.py --envs CartPole-v1 Acrobot-v1 --steps 50000 --eval-freq 5000 --seeds 0 1 \
+    python -m benchmarks.learning --envs CartPole-v1 Acrobot-v1 --steps 50000 --eval-freq 5000 --seeds 0 1 \
         --algos frpo dqn qrdqn --divergences pearson --variant policy --frpo-kwargs '{"policy_actions": "policy"}'
 
 DQN and QR-DQN take the RL Zoo's tuned hyperparameters for the env (``--learning-starts`` is not passed to them).
 
 The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
 
-    python benchmarks/learning.py --envs Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5 Humanoid-v5 \\
+    python -m benchmarks.learning --envs Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5 Humanoid-v5 \\
         --steps 1000000 --eval-freq 10000 --seeds 1 2 3 --learning-starts 10000 --plot
 """
 
@@ -39,12 +39,12 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
-from _common import ZOO_ONLY_KEYS, append_csv, git_commit, plot_bands
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from benchmarks._common import ZOO_ONLY_KEYS, append_csv, git_commit, plot_bands
 from sb3_frpo import FRPO
 
 FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
@@ -168,7 +168,7 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
 
 def zoo_schedules(kwargs: dict) -> dict:
     """``"lin_<x>"`` values made linear schedules from x to 0, as the RL Zoo reads them (also in ``--frpo-kwargs``)."""
-    from runner import zoo_schedule
+    from benchmarks.runner import zoo_schedule
 
     return {k: zoo_schedule(v) for k, v in kwargs.items()}
 

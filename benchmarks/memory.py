@@ -3,7 +3,7 @@ Memory of a 1M-transition replay buffer for Humanoid-v5 (348-dim observations, 1
 buffer in SB3's memory-saving layout against SB3's own ``optimize_memory_usage=True`` buffer, each filled in a
 fresh process (so every page is touched), reporting the arrays' bytes and the process's peak RSS.
 
-    python benchmarks/memory.py --size 1000000
+    python -m benchmarks.memory --size 1000000
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import subprocess
 import sys
 
 import numpy as np
+
+from benchmarks._common import package_env
 
 OBS_DIM, ACT_DIM = 348, 17  # Humanoid-v5
 
@@ -55,7 +57,11 @@ def main() -> None:
     results = {}
     for kind in ("sb3", "frpo"):
         out = subprocess.run(
-            [sys.executable, __file__, "--size", str(args.size), "--child", kind], capture_output=True, text=True, check=True
+            [sys.executable, "-m", "benchmarks.memory", "--size", str(args.size), "--child", kind],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=package_env(),
         )
         results[kind] = json.loads(out.stdout.strip().splitlines()[-1])
     sb3, frpo = results["sb3"], results["frpo"]

@@ -12,26 +12,26 @@ normalized scores (D4RL's hopper references) and gradient steps per second.
 
 On this 2-core machine (about 15 minutes):
 
-    python benchmarks/offline.py --behaviour-steps 20000 --dataset-steps 20000 --gradient-steps 3000
+    python -m benchmarks.offline --behaviour-steps 20000 --dataset-steps 20000 --gradient-steps 3000
 
 With the D4RL-strength datasets of ``benchmarks/offline_datasets.py`` (``--dataset-dir``), one learner and seed per
 process (``--learners``: ``frpo:<divergence>``, ``iql`` for d3rlpy's IQL, ``td3bc`` for d3rlpy's TD3+BC), an evaluation
 every ``--eval-every`` gradient steps into ``--curve-csv`` and the final one, with the run's wall time, into ``--csv``:
 
-    python benchmarks/offline.py --dataset-dir benchmarks/data/d4rl --datasets medium medium-expert \
+    python -m benchmarks.offline --dataset-dir benchmarks/data/d4rl --datasets medium medium-expert \
         --learners frpo:reverse_kl --seeds 0 --gradient-steps 100000 --eval-every 10000 --eval-episodes 10 \
         --csv docs/results/offline_d4rl.csv --curve-csv docs/results/offline_d4rl_curves.csv
 
 The paper's protocol (Table 3: three seeds, an evaluation every 5k gradient steps, each run scored by the mean of
 its last 10 evaluations, rliable's intervals; resumable runs) is benchmarks/offline_protocol.py, which
-``python benchmarks/offline.py --protocol ...`` also runs:
+``python -m benchmarks.offline --protocol ...`` also runs:
 
-    python benchmarks/offline.py --protocol --datasets medium medium-expert \
+    python -m benchmarks.offline --protocol --datasets medium medium-expert \
         --learners frpo:reverse_kl frpo:kl iql --seeds 1 2 3 --jobs 2
 
 The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/3 of expert):
 
-    python benchmarks/offline.py --behaviour-steps 300000 --dataset-steps 1000000 --gradient-steps 1000000 \\
+    python -m benchmarks.offline --behaviour-steps 300000 --dataset-steps 1000000 --gradient-steps 1000000 \\
         --eval-episodes 10 --seeds 1 2 3
 """
 
@@ -45,10 +45,10 @@ import time
 
 import numpy as np
 import torch as th
-from _common import append_csv, d3rlpy_learner, git_commit, plot_bands
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
+from benchmarks._common import append_csv, d3rlpy_learner, git_commit, plot_bands
 from sb3_frpo import OfflineFRPO
 from sb3_frpo.datasets import (
     Dataset,
@@ -328,7 +328,7 @@ def provenance_lines(args: argparse.Namespace, datasets: dict) -> list[str]:
 
 def main() -> None:
     if "--protocol" in sys.argv[1:]:  # the paper's protocol: benchmarks/offline_protocol.py's arguments
-        import offline_protocol
+        from benchmarks import offline_protocol
 
         sys.argv.remove("--protocol")
         offline_protocol.main()

@@ -9,7 +9,7 @@ Checks of the offline protocol's data and evaluation, beside the learners' rows 
 
 Writes a markdown table (``--out``)::
 
-    python benchmarks/offline_data_check.py --data-dir ~/.cache/sb3-frpo/data/d4rl \
+    python -m benchmarks.offline_data_check --data-dir ~/.cache/sb3-frpo/data/d4rl \
         --out docs/results/offline_protocol/data_check.md
 """
 
@@ -21,9 +21,9 @@ import os
 
 import numpy as np
 import torch
-from _common import git_commit
-from offline_datasets import pick_checkpoints
 
+from benchmarks._common import git_commit
+from benchmarks.offline_datasets import pick_checkpoints
 from sb3_frpo.datasets import evaluate_normalized, load_dataset, load_policy
 
 
@@ -40,7 +40,7 @@ def main() -> None:
     with open(os.path.join(args.behaviour_dir, "behaviour.csv"), newline="") as f:  # the rows the datasets were picked by
         medium_step, expert_step = pick_checkpoints([r for r in csv.DictReader(f) if r["env"] == args.env])
     lines = [
-        f"Written at commit {git_commit()} by `python benchmarks/offline_data_check.py --env {args.env}` "
+        f"Written at commit {git_commit()} by `python -m benchmarks.offline_data_check --env {args.env}` "
         f"(the behaviour checkpoints D4RL's rule picks, `pick_checkpoints`; deterministic evaluation over "
         f"{args.episodes} episodes, seed 123; actions compared on the first {args.sample} transitions).",
         "",

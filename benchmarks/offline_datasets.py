@@ -15,7 +15,7 @@ buffer. The two checkpoints of the offline protocol's datasets and the behaviour
 ``benchmarks/behaviour_policies/`` (the run's buffer, hundreds of MB, is not), so medium, expert and medium-expert are
 rebuilt from them without a new behaviour run:
 
-    python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step auto --expert-step auto \\
+    python -m benchmarks.offline_datasets --env Hopper-v5 --seed 0 --medium-step auto --expert-step auto \\
         --steps 1000000 --behaviour-dir benchmarks/behaviour_policies \\
         --behaviour-csv benchmarks/behaviour_policies/behaviour.csv
 
@@ -23,8 +23,8 @@ The HDF5 files (``{out}/{env}-{kind}.hdf5``) are not committed; the summary (``-
 returns, normalized returns, a SHA-256 of the arrays) is, so a rebuilt dataset can be checked against it. The command
 behind docs/results/offline_datasets.md:
 
-    python benchmarks/behaviour.py --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0
-    python benchmarks/offline_datasets.py --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \\
+    python -m benchmarks.behaviour --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0
+    python -m benchmarks.offline_datasets --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \\
         --steps 1000000
 """
 
@@ -38,8 +38,8 @@ import pickle
 import shutil
 
 import numpy as np
-from _common import git_commit
 
+from benchmarks._common import git_commit
 from sb3_frpo.datasets import collect, from_replay_buffer, load_policy, medium_expert, normalized_score, save_hdf5
 from sb3_frpo.datasets.core import Dataset
 
@@ -143,7 +143,7 @@ def main() -> None:
     else:
         print(f"medium-replay left out: no replay buffer {replay} (benchmarks/behaviour.py saves it)", flush=True)
     lines = [
-        f"Built at commit {commit} by `python benchmarks/offline_datasets.py --env {args.env} --seed {args.seed} "
+        f"Built at commit {commit} by `python -m benchmarks.offline_datasets --env {args.env} --seed {args.seed} "
         f"--medium-step {args.medium_step} --expert-step {args.expert_step} --steps {args.steps}` from the behaviour "
         f"run of `benchmarks/behaviour.py` (SAC, seed {args.seed}); normalized with D4RL's hopper references.",
         "",

@@ -11,11 +11,11 @@ benchmarks/offline_datasets.py (D4RL's recipes; the checksums of the data these 
 docs/results/offline_protocol/datasets.md, ``bash benchmarks/backlog.sh``'s build), the data dir ``--data-dir``,
 ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``.
 
-    python benchmarks/offline_protocol.py --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \\
+    python -m benchmarks.offline_protocol --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \\
         --seeds 1 2 3 --jobs 2
-    python benchmarks/offline_protocol.py --datasets medium-expert --learners frpo:reverse_kl+layernorm --seeds 1 2 3
-    python benchmarks/offline_protocol.py --confirm   # the defaults' rule: its best medium-expert passer on medium
-    python benchmarks/offline_protocol.py --summary-only
+    python -m benchmarks.offline_protocol --datasets medium-expert --learners frpo:reverse_kl+layernorm --seeds 1 2 3
+    python -m benchmarks.offline_protocol --confirm   # the defaults' rule: its best medium-expert passer on medium
+    python -m benchmarks.offline_protocol --summary-only
 
 Rows in ``docs/results/offline_protocol/`` (``learning.csv``, ``diagnostics.csv``); ``summary.md`` and the curves are
 written from them, with the reading of the rule that picks OfflineFRPO's defaults among the variants (``RULE_*``,
@@ -27,15 +27,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from collections import defaultdict
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from runner import OfflineRunSpec, read_rows, run_all  # noqa: E402
+from benchmarks.runner import OfflineRunSpec, read_rows, run_all
 
 OUT = os.path.join("docs", "results", "offline_protocol")
 LAST_N = 10
@@ -157,8 +153,8 @@ def read_defaults_rule(
     variants named as in ``VARIANTS`` (``"base"``: OfflineFRPO's defaults), each compared on the runs of a dataset
     whose ``RULE_SEEDS`` seeds have all finished.
     """
-    from _suite import aggregates
-    from stability import pick_default
+    from benchmarks._suite import aggregates
+    from benchmarks.stability import pick_default
 
     base = f"OfflineFRPO {RULE_DIVERGENCE}"
     names = {base: "base", **{f"{base} +{v}": v for v in VARIANTS}}
@@ -205,8 +201,7 @@ def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[st
 
 def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 2000, baseline: str = "d3rlpy IQL") -> str:
     """``summary.md`` and the curves in ``out``, from the CSV alone; returns the Markdown."""
-    sys.path.insert(0, HERE)
-    from _suite import aggregate_lines
+    from benchmarks._suite import aggregate_lines
 
     rows = read_rows(csv_path)
     scores = run_scores(rows, budget)
@@ -272,7 +267,7 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
 
 def plot_curves(rows: list[dict], out: str) -> None:
     """One PNG per dataset: each learner's normalized score against gradient steps, mean and min..max over seeds."""
-    from _common import plot_bands
+    from benchmarks._common import plot_bands
 
     for env_id, kind in sorted({(r["env"], r["dataset"]) for r in rows}):
         curves: dict[str, list[tuple[int, float]]] = defaultdict(list)
@@ -313,7 +308,7 @@ def main() -> None:
             raise SystemExit(f"runs failed: {json.dumps(codes)}")
 
     if args.confirm:  # the rule's next variant on the confirming dataset (with the defaults' runs), until it waits for none
-        from stability import confirm_until_decided
+        from benchmarks.stability import confirm_until_decided
 
         confirm_until_decided(
             lambda: read_defaults_rule(read_rows(csv_path), args.env, args.gradient_steps, reps=200)[::2],

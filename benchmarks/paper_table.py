@@ -15,13 +15,13 @@ The runs are resumable (benchmarks/runner.py): run the same command again after 
 unfinished run from its last checkpoint (every 50k steps, in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
 skips the finished ones. Two at a time, one torch thread each:
 
-    python benchmarks/paper_table.py --mode per-state --env Walker2d-v5 --seeds 1 2 3 --per-state-setting decided --jobs 2
-    python benchmarks/paper_table.py --mode sac --env Walker2d-v5 --seeds 1 --jobs 1
-    python benchmarks/paper_table.py --table-only     # the table, curves and diagnostics from the CSVs
+    python -m benchmarks.paper_table --mode per-state --env Walker2d-v5 --seeds 1 2 3 --per-state-setting decided --jobs 2
+    python -m benchmarks.paper_table --mode sac --env Walker2d-v5 --seeds 1 --jobs 1
+    python -m benchmarks.paper_table --table-only     # the table, curves and diagnostics from the CSVs
 
 An investigation's run (one choice where the paper is silent, one seed, 300k steps, rows of its own):
 
-    python benchmarks/paper_table.py --mode paper --seeds 1 --steps 300000 --label fixed-std \\
+    python -m benchmarks.paper_table --mode paper --seeds 1 --steps 300000 --label fixed-std \\
         --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out docs/results/paper_table_investigation
 
 Rows: ``docs/results/paper_table/learning.csv`` (the columns of docs/results/learning.csv) and ``diagnostics.csv``
@@ -32,18 +32,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 import yaml
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from _common import ZOO_ONLY_KEYS  # noqa: E402
-from runner import RunSpec, read_rows, run_all  # noqa: E402
+from benchmarks._common import ROOT, ZOO_ONLY_KEYS
+from benchmarks.runner import RunSpec, read_rows, run_all
 
 OUT = os.path.join("docs", "results", "paper_table")
-ZOO_YAML = os.path.join(os.path.dirname(HERE), "hyperparams", "frpo.yml")
+ZOO_YAML = os.path.join(ROOT, "hyperparams", "frpo.yml")
 SPEED = {"compile_update": True}
 PRECISIONS = ("float32", "bf16")
 MODES = ("paper", "per-state", "sac", "awr")
@@ -141,7 +137,7 @@ def awr_recipe(env_id: str) -> dict:
 def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[dict, str]:
     """The per-state step's arguments and the rows' label with the stability study's variant ``name`` (``"decided"``:
     the one its rule made the default) added; the base adds nothing."""
-    from stability import VARIANTS, decided_setting, setting
+    from benchmarks.stability import VARIANTS, decided_setting, setting
 
     name = decided_setting() if name == "decided" else name
     setting(name)  # an unknown name is an error naming the study's variants
@@ -213,7 +209,7 @@ def main() -> None:
         if any(codes.values()):
             raise SystemExit(f"runs failed: {codes}")
     if read_rows(csv_path):
-        from paper_table_report import write_report
+        from benchmarks.paper_table_report import write_report
 
         reference = None if os.path.abspath(args.out) == os.path.abspath(OUT) else os.path.join(OUT, "learning.csv")
         write_report(csv_path, diag_path, args.out, budget=args.steps, reference_csv=reference)

@@ -8,22 +8,18 @@ The reading of the paper-budget runs (benchmarks/paper_table.py), written from t
 - ``diagnostics_<env>.png``: λ, the clipping ratio C, σ and the advantage scale over the run, one line per seed;
 - ``memory_<env>.png``: the process's resident memory at each evaluation (flat once the replay buffer is full).
 
-    python benchmarks/paper_table.py --table-only
+    python -m benchmarks.paper_table --table-only
 """
 
 from __future__ import annotations
 
 import os
-import sys
 from collections import defaultdict
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from _common import plot_seed_band  # noqa: E402
-from runner import read_rows  # noqa: E402
+from benchmarks._common import plot_seed_band
+from benchmarks.runner import read_rows
 
 #: Table 2 of the paper (v2 envs, seeds 1-3, mean ± std over seeds of each seed's last-5 mean; its AWR and SAC columns
 #: are "from AWR paper Peng et al. (2019)"; the paper states no budget, 1M env steps is the reading of issue #44).

@@ -3,7 +3,7 @@ Draw the FRPO training metrics of a tensorboard run (train/lambda, train/clip_ra
 rollout/ep_rew_mean) into one PNG, as tensorboard's scalar dashboard shows them.
 
     sb3-frpo train --timesteps 20000 --log-dir runs
-    python benchmarks/plot_tensorboard.py runs/tensorboard/Pendulum-v1_pearson_seed0_1 docs/_static/metrics_pendulum.png
+    python -m benchmarks.plot_tensorboard runs/tensorboard/Pendulum-v1_pearson_seed0_1 docs/_static/metrics_pendulum.png
 """
 
 import argparse

@@ -11,8 +11,8 @@ actor loss (P3), the critic forward and loss (Eq. 34), backward, the optimizer s
 
 Run it alone on the machine, one thread:
 
-    python benchmarks/profile_per_state.py --env Hopper-v5 --samples 8 --repeats 200 --threads 1
-    python benchmarks/profile_per_state.py --env Hopper-v5 --samples 8 --repeats 200 --threads 1 --precision bf16
+    python -m benchmarks.profile_per_state --env Hopper-v5 --samples 8 --repeats 200 --threads 1
+    python -m benchmarks.profile_per_state --env Hopper-v5 --samples 8 --repeats 200 --threads 1 --precision bf16
 """
 
 from __future__ import annotations

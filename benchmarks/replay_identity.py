@@ -3,13 +3,13 @@ The paper's mode (``policy_actions="replay"``) stays bit for bit what a referenc
 trainings (Pendulum-v1, three divergences, both buffer layouts) run in a git worktree of ``--against`` and in this
 tree, and every parameter, λ and the advantage scale must be identical (``torch.equal``), not just close.
 
-    python benchmarks/replay_identity.py --against 2892970
+    python -m benchmarks.replay_identity --against 2892970
 
 (2892970 is the last commit before the redesign of issue 14: this script proves the redesign and the modes added
 after it left Algorithm 1's arithmetic alone.) ``--policy-actions policy`` runs the same check on the per-state step
 (Pendulum-v1 and CartPole-v1, its τ dual and σ trust region on), against a commit that has that step:
 
-    python benchmarks/replay_identity.py --policy-actions policy --against c1c91c3
+    python -m benchmarks.replay_identity --policy-actions policy --against c1c91c3
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ Run the same command again and each run
 The run id names the learner, env, seed and budget, plus a hash of the whole spec: changing any argument makes a new
 run. The checkpoint root is ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``.
 
-    python benchmarks/runner.py --spec '{"algo": "frpo", "env": "Pendulum-v1", "seed": 0, "steps": 2000, ...}' \
+    python -m benchmarks.runner --spec '{"algo": "frpo", "env": "Pendulum-v1", "seed": 0, "steps": 2000, ...}' \
         --csv rows.csv --diag-csv diag.csv
 
 runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at a time (``paper_table.py``,
@@ -44,21 +44,17 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import fcntl
+import fcntl  # the claims
 import hashlib
 import json
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import Any
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from _common import git_commit  # noqa: E402
+from benchmarks._common import append_csv, git_commit, locked, package_env
 
 #: The columns of docs/results/learning.csv.
 FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
@@ -290,18 +286,6 @@ def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
 # --- the result CSVs, shared by runs that write at the same time ---------------------------------------------------
 
 
-@contextmanager
-def locked(path: str) -> Iterator[None]:
-    """An exclusive lock on ``path + '.lock'`` (runs in other processes append to the same CSV)."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path + ".lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
 #: The exit code of a run that another process is running (its claim is held): ``run_all`` waits for that process.
 CLAIMED = 75
 CLAIM_FILE = "claim.lock"
@@ -344,21 +328,6 @@ def row_key(row: dict) -> tuple[str, ...]:
     return ONLINE.key_of(row)
 
 
-def append_row(path: str, fields: list[str], row: dict, echo: bool = True) -> None:
-    """Append ``row`` under the lock (the header first when the file is new); ``echo``: print it too."""
-    with locked(path):
-        new = not os.path.exists(path) or os.path.getsize(path) == 0
-        with open(path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-            f.flush()
-            os.fsync(f.fileno())
-    if echo:
-        print(row, flush=True)
-
-
 def drop_rows(path: str, fields: list[str], key: tuple, after_step: int, fmt: RowFormat = ONLINE) -> int:
     """Remove the rows of run ``key`` with ``step > after_step`` (atomically, under the lock); how many went."""
     with locked(path):
@@ -389,7 +358,7 @@ def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_
         r for r in read_rows(own_copy) if fmt.key_of(r) == key and int(r[step]) <= up_to_step and int(r[step]) not in have
     ]
     for r in sorted(missing, key=lambda r: int(r[step])):
-        append_row(path, fields, {k: r.get(k, "") for k in fields}, echo=False)
+        append_csv(path, fields, {k: r.get(k, "") for k in fields}, echo=False)
     return len(missing)
 
 
@@ -414,7 +383,7 @@ def adopt_rows(spec: RunSpec, pairs: list[tuple[str, str, list[str]]]) -> bool:
             rows = sorted((r for r in read_rows(from_csv) if row_key(r) == spec.key), key=lambda r: int(r["step"]))
             for r in rows:
                 if int(r["step"]) <= spec.steps:
-                    append_row(to_csv, fields, {k: r.get(k, "") for k in fields}, echo=False)
+                    append_csv(to_csv, fields, {k: r.get(k, "") for k in fields}, echo=False)
     return True
 
 
@@ -622,9 +591,9 @@ def prepare_run(spec: RunSpec | OfflineRunSpec, csv_path: str, diag_csv_path: st
 def write_rows(run_dir: str, pairs: list[tuple[str, list[str], dict]]) -> None:
     """Append each ``(csv, fields, row)`` to its CSV and to the run's own copy beside its checkpoint."""
     for path, fields, values in pairs:
-        append_row(path, fields, values)
+        append_csv(path, fields, values, echo=True)
         # the run's own copy: a work tree laid anew (rows not committed) loses none
-        append_row(os.path.join(run_dir, os.path.basename(path)), fields, values, echo=False)
+        append_csv(os.path.join(run_dir, os.path.basename(path)), fields, values, echo=False)
 
 
 def finish_run(run_dir: str) -> None:
@@ -807,8 +776,9 @@ def run_one_offline(
         model.learn(spec.gradient_steps - start_step, callback=Evaluate(), reset_num_timesteps=checkpoint is None)
     else:
         import d3rlpy
-        from _common import d3rlpy_learner
         from d3rlpy.algos.utility import build_scalers_with_transition_picker
+
+        from benchmarks._common import d3rlpy_learner
 
         d3rlpy.seed(seed)
         algo, mdp = d3rlpy_learner(spec.learner, dataset, spec.gradient_steps)
@@ -874,7 +844,8 @@ def run_all(
             log = open(os.path.join(root, spec.run_id, "log.txt"), "a")
             cmd = [
                 sys.executable,
-                os.path.abspath(__file__),
+                "-m",
+                "benchmarks.runner",
                 "--spec",
                 spec.to_json(),
                 "--csv",
@@ -889,7 +860,7 @@ def run_all(
             if data_dir:
                 cmd += ["--data-dir", data_dir]
             print(f"{spec.run_id}: running (log {log.name})", flush=True)
-            env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+            env = {**package_env(), "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
             running.append((spec, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
         time.sleep(1.0)
         for item in list(running):

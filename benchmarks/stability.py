@@ -12,9 +12,9 @@ Variants (each beside today's defaults, ``base``: the per-state step with bf16):
 - ``layernorm``: LayerNorm in the critics (RLPD, SimBa, BRO);
 - ``polyak``: π̂ as a Polyak average (rate 0.005) instead of a copy.
 
-    python benchmarks/stability.py --env Hopper-v5 --seeds 0 1 2 --variants base target target+mean1e-2 layernorm
-    python benchmarks/stability.py --confirm      # the confirmation: base and the best Hopper-v5 passer on Walker2d-v5
-    python benchmarks/stability.py --summary-only
+    python -m benchmarks.stability --env Hopper-v5 --seeds 0 1 2 --variants base target target+mean1e-2 layernorm
+    python -m benchmarks.stability --confirm      # the confirmation: base and the best Hopper-v5 passer on Walker2d-v5
+    python -m benchmarks.stability --summary-only
 
 Rows in ``docs/results/stability/`` (``learning.csv``, ``diagnostics.csv``, ``random.csv``); ``summary.md`` is
 written from them (:func:`write_study_summary`): per env the IQM and mean of each variant with their intervals and
@@ -31,13 +31,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from collections.abc import Callable
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from _suite import (  # noqa: E402
+from benchmarks._suite import (
     STUDY_BASE,
     SUITES,
     aggregate_lines,
@@ -50,7 +46,7 @@ from _suite import (  # noqa: E402
     suite_specs,
     summary_inputs,
 )
-from runner import run_all  # noqa: E402
+from benchmarks.runner import run_all
 
 OUT = os.path.join("docs", "results", "stability")
 VARIANTS: dict[str, dict] = {
@@ -238,7 +234,7 @@ def decided_setting(out: str = OUT) -> str:
     """The variant the rule has made the default (the suite's ``--setting decided``); an error while undecided."""
     default, awaiting, _, _ = read_study(out, reps=200)  # the rule reads point estimates: few resamples suffice
     if default is None:
-        wait = f"{awaiting} on {CONFIRM_ENV} (python benchmarks/stability.py --confirm)" if awaiting else "its runs"
+        wait = f"{awaiting} on {CONFIRM_ENV} (python -m benchmarks.stability --confirm)" if awaiting else "its runs"
         raise SystemExit(f"the stability study has not decided yet: it waits for {wait}")
     return default
 

@@ -20,8 +20,8 @@ Scores: a run's score is the mean of its last 5 evaluations (the paper's protoco
 stratified-bootstrap 95% intervals, P(FRPO > SAC) with its interval, per-env scores, a performance profile and
 per-env curves (mean and min..max band over seeds).
 
-    python benchmarks/suite.py --suite mujoco-100k --setting decided --jobs 2  # runs what is missing, then the summary
-    python benchmarks/suite.py --summary-only                        # the summary from the CSVs
+    python -m benchmarks.suite --suite mujoco-100k --setting decided --jobs 2  # runs what is missing, then the summary
+    python -m benchmarks.suite --summary-only                        # the summary from the CSVs
 """
 
 from __future__ import annotations
@@ -29,14 +29,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-
-from _suite import PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary  # noqa: E402
-from runner import run_all  # noqa: E402
-from stability import decided_setting, setting  # noqa: E402
+from benchmarks._suite import PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary
+from benchmarks.runner import run_all
+from benchmarks.stability import decided_setting, setting
 
 OUT = os.path.join("docs", "results", "suite")
 

@@ -1,9 +1,9 @@
 """
 Every committed summary of the benchmarks, written again from its CSVs alone (issue #44: a stale summary must fail CI).
 
-    python benchmarks/summaries.py            # write them all in place
-    python benchmarks/summaries.py --check    # write each into a copy of its folder and compare; exit 1 on a difference
-    python benchmarks/summaries.py --staged   # write them from the rows staged in git (what the commit will hold)
+    python -m benchmarks.summaries            # write them all in place
+    python -m benchmarks.summaries --check    # write each into a copy of its folder and compare; exit 1 on a difference
+    python -m benchmarks.summaries --staged   # write them from the rows staged in git (what the commit will hold)
 
 ``--staged`` is for committing rows while the lanes append more (benchmarks/backlog.sh rows): each summary is
 written from the index's copy of its folder and copied back into the work tree, so the commit's summaries are the
@@ -18,30 +18,28 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import sys
 import tempfile
 from collections.abc import Callable
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
 RESULTS = os.path.join(os.path.dirname(HERE), "docs", "results")
 
 
 def _suite(folder: str) -> None:
-    from _suite import SUITES, write_summary
+    from benchmarks._suite import SUITES, write_summary
 
     csv_path, random_path = os.path.join(folder, "learning.csv"), os.path.join(folder, "random.csv")
     write_summary(csv_path, random_path, folder, SUITES["mujoco-100k"]["steps"])
 
 
 def _stability(folder: str) -> None:
-    from stability import write_study_summary
+    from benchmarks.stability import write_study_summary
 
     write_study_summary(folder)
 
 
 def _paper_table(folder: str, budget: int = 1_000_000, reference: str | None = None) -> None:
-    from paper_table_report import write_report
+    from benchmarks.paper_table_report import write_report
 
     csv_path, diag_path = os.path.join(folder, "learning.csv"), os.path.join(folder, "diagnostics.csv")
     write_report(csv_path, diag_path, folder, budget=budget, reference_csv=reference)
@@ -55,13 +53,13 @@ def _paper_table_investigation(folder: str) -> None:
 
 
 def _answer(folder: str) -> None:
-    from answer import write_answer
+    from benchmarks.answer import write_answer
 
     write_answer(folder)  # read from its sibling folders (suite, paper_table, offline_protocol)
 
 
 def _offline_protocol(folder: str) -> None:
-    from offline_protocol import write_summary
+    from benchmarks.offline_protocol import write_summary
 
     write_summary(os.path.join(folder, "learning.csv"), folder)
 
@@ -133,7 +131,7 @@ def main() -> None:
     if args.check:
         different = stale(args.names)
         for name, files in different.items():
-            print(f"docs/results/{name}: {', '.join(files)} differ from a regeneration (python benchmarks/summaries.py)")
+            print(f"docs/results/{name}: {', '.join(files)} differ from a regeneration (python -m benchmarks.summaries)")
         raise SystemExit(1 if different else 0)
     if args.staged:
         print("\n".join(write_staged(args.names or list(SUMMARIES))))

@@ -7,14 +7,14 @@ Same environment, network sizes, batch size, train_freq, gradient_steps and lear
 then ``--steps`` steps are timed, each with one gradient step. Learners alternate over ``--repeats`` rounds so that
 machine noise hits all of them alike; the median is reported.
 
-    python benchmarks/throughput.py --env Hopper-v5 --steps 2000 --repeats 3
+    python -m benchmarks.throughput --env Hopper-v5 --steps 2000 --repeats 3
 
 ``--scaling`` adds FRPO's time per gradient step against the plain-torch floor at batch 256, 1024 and 4096 and with
 ``gradient_steps`` 1 and 8; ``--offline`` adds OfflineFRPO's gradient steps per second (with and without
 ``compile_update``) against d3rlpy's IQL on the same dataset and shapes; ``--memory`` runs ``benchmarks/memory.py``
 (the 1M-transition Humanoid-v5 buffer). Every figure of docs/performance.md's main table comes from one run of
 
-    python benchmarks/throughput.py --env Hopper-v5 --steps 500 --repeats 7 --offline-steps 500 --scaling --offline --memory
+    python -m benchmarks.throughput --env Hopper-v5 --steps 500 --repeats 7 --offline-steps 500 --scaling --offline --memory
 """
 
 from __future__ import annotations
@@ -137,8 +137,8 @@ def offline_rates(env_id: str, steps: int, repeats: int, device: str, data_dir: 
     import glob
 
     import d3rlpy
-    from _common import d3rlpy_fit, d3rlpy_iql
 
+    from benchmarks._common import d3rlpy_fit, d3rlpy_iql
     from sb3_frpo import OfflineFRPO
     from sb3_frpo.datasets import collect, load_dataset
 
@@ -513,8 +513,10 @@ def main() -> None:
         import subprocess
         import sys
 
+        from benchmarks._common import package_env
+
         print(flush=True)
-        subprocess.run([sys.executable, os.path.join(os.path.dirname(os.path.abspath(__file__)), "memory.py")], check=True)
+        subprocess.run([sys.executable, "-m", "benchmarks.memory"], check=True, env=package_env())
 
 
 if __name__ == "__main__":

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 import torch as th
 
@@ -96,10 +94,7 @@ def test_frpo_trains_algorithm_1_on_awr_s_advantage():
     targets = model.policy_step.targets(model, data)
     assert th.equal(targets.value_targets, data.td_returns) and th.equal(targets.advantages, data.td_advantages)
     # the evaluations' diagnostics read the weights of AWR's advantages, not Eq. (32)'s
-    import sys
-
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-    from runner import frpo_diagnostics
+    from benchmarks.runner import frpo_diagnostics
 
     th.manual_seed(0)
     read = frpo_diagnostics(model, n=256)

@@ -20,7 +20,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def run_script(name: str, *args: str, timeout: int = 600) -> str:
     proc = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "benchmarks", name), *args],
+        [sys.executable, "-m", "benchmarks." + name.removesuffix(".py"), *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -157,8 +157,7 @@ def test_offline_curves_and_table(tmp_path):
 
 def test_learning_reads_zoo_schedules(monkeypatch):
     pytest.importorskip("rl_zoo3")
-    monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
-    from learning import zoo_schedules
+    from benchmarks.learning import zoo_schedules
 
     kwargs = zoo_schedules({"learning_rate": "lin_3e-4", "policy_actions": "policy"})
     assert kwargs["policy_actions"] == "policy"
@@ -169,10 +168,9 @@ def test_offline_provenance_is_no_markdown_heading(monkeypatch):
     """offline.py's output is pasted into the docs: its provenance lines must not be headings there."""
     import argparse
 
-    monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
-    from offline import provenance_lines
     from test_docs import markdown_headings
 
+    from benchmarks.offline import provenance_lines
     from sb3_frpo.datasets import collect
 
     args = argparse.Namespace(env="Hopper-v5", behaviour_steps=300, gradient_steps=20, seeds=[0], datasets=["medium"])
@@ -191,7 +189,7 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
     out, rows = tmp_path / "behaviour", tmp_path / "behaviour.csv"
     args = ["--env", "Hopper-v5", "--steps", "1200", "--checkpoint-freq", "200", "--learning-starts", "100",
             "--eval-episodes", "1", "--seed", "3", "--out", str(out), "--csv", str(rows)]  # fmt: skip
-    command = [sys.executable, os.path.join(ROOT, "benchmarks", "behaviour.py"), *args]
+    command = [sys.executable, "-m", "benchmarks.behaviour", *args]
     with open(rows, "w") as f:  # a row of another run, and one of a run of this one that left no checkpoint
         f.write("commit,env,seed,step,deterministic_return,stochastic_return,normalized_stochastic,wall_s\n")
         f.write("x,Hopper-v5,4,200,0,0,0,0\nx,Hopper-v5,3,200,0,0,0,0\n")
@@ -221,8 +219,7 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
 
 def test_offline_datasets_pick_the_checkpoints_by_d4rls_rule(monkeypatch):
     """The expert is the best checkpoint, the medium the earlier one nearest a third of its return (the old picks)."""
-    monkeypatch.syspath_prepend(os.path.join(ROOT, "benchmarks"))
-    from offline_datasets import pick_checkpoints
+    from benchmarks.offline_datasets import pick_checkpoints
 
     rows = read_csv(os.path.join(ROOT, "docs", "results", "behaviour.csv"))
     assert pick_checkpoints(rows) == (260000, 300000)  # the steps behind docs/results/offline_datasets.md
@@ -271,7 +268,8 @@ def test_offline_refuses_medium_expert_without_an_expert(tmp_path):
     proc = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "benchmarks", "offline.py"),
+            "-m",
+            "benchmarks.offline",
             "--behaviour-steps",
             "200",
             "--dataset-steps",

@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import math
-import os
-import sys
 
 import pytest
 import torch as th
 
+from benchmarks.runner import STEP_DIAG_FIELDS, RunSpec, read_rows, run_one, step_diag_path
 from sb3_frpo.common.diagnostics import between_state_share, correlation, share_at_bounds
-
-BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCH)
-
-from runner import STEP_DIAG_FIELDS, RunSpec, read_rows, run_one, step_diag_path  # noqa: E402
 
 
 def test_correlation_by_hand():

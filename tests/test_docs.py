@@ -155,11 +155,11 @@ def check_built_html(html_dir: str) -> None:
 
 
 FENCE_BASH = re.compile(r"^```bash\n(.*?)^```", re.M | re.S)
-SCRIPT = re.compile(r"(?:python|bash)\s+(benchmarks/[\w/]+\.(?:py|sh))")
+SCRIPT = re.compile(r"python -m benchmarks\.(\w+)|bash (benchmarks/\w+\.sh)")
 
 
 def benchmark_commands(text: str) -> list[tuple[str, list[str]]]:
-    """``(script, [--flags])`` of every ``python benchmarks/X.py ...`` / ``bash benchmarks/X.sh`` command in the bash
+    """``(script, [--flags])`` of every ``python -m benchmarks.X ...`` / ``bash benchmarks/X.sh`` command in the bash
     blocks of a page (continuation lines joined, comments dropped)."""
     import shlex
 
@@ -173,14 +173,15 @@ def benchmark_commands(text: str) -> list[tuple[str, list[str]]]:
                 if not match:
                     continue
                 tokens = shlex.split(part[match.end() :], posix=True)
-                commands.append((match.group(1), [t.split("=")[0] for t in tokens if t.startswith("--")]))
+                script = f"benchmarks/{match.group(1)}.py" if match.group(1) else match.group(2)
+                commands.append((script, [t.split("=")[0] for t in tokens if t.startswith("--")]))
     return commands
 
 
 def test_the_command_reader_finds_scripts_and_flags():
     text = (
-        "```bash\npython benchmarks/a.py --x 1 \\\n    --y '{\"k\": 1}'   # --not-a-flag\n"
-        'for s in 0; do\n  python benchmarks/b.py --z "$s"; done\n```\n'
+        "```bash\npython -m benchmarks.a --x 1 \\\n    --y '{\"k\": 1}'   # --not-a-flag\n"
+        'for s in 0; do\n  python -m benchmarks.b --z "$s"; done\n```\n'
     )
     assert benchmark_commands(text) == [("benchmarks/a.py", ["--x", "--y"]), ("benchmarks/b.py", ["--z"])]
 

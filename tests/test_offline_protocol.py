@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import csv
-import os
-import sys
 
 import pytest
 
-BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCH)
-
 pytest.importorskip("rliable")
-from offline_protocol import VARIANTS, parse_learner, protocol_specs, read_defaults_rule, write_summary  # noqa: E402
-from runner import OFFLINE_FIELDS  # noqa: E402
+from benchmarks.offline_protocol import VARIANTS, parse_learner, protocol_specs, read_defaults_rule, write_summary
+from benchmarks.runner import OFFLINE_FIELDS
 
 
 def test_learners_and_their_runs():

@@ -7,11 +7,10 @@ import subprocess
 import sys
 
 import pytest
+from test_runner import kill_when
 
-BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCH)
-
-from runner import (  # noqa: E402
+from benchmarks._common import package_env
+from benchmarks.runner import (
     OFFLINE,
     OfflineRunSpec,
     is_finished,
@@ -20,9 +19,7 @@ from runner import (  # noqa: E402
     run_one_offline,
     spec_from_json,
 )
-from test_runner import kill_when  # noqa: E402
-
-from sb3_frpo.datasets import collect, save_hdf5  # noqa: E402
+from sb3_frpo.datasets import collect, save_hdf5
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +82,7 @@ def test_offline_sigkill_then_the_same_command_resumes(tmp_path, data_dir, learn
     """
     s = spec(learner)
     csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
-    cmd = [sys.executable, os.path.join(BENCH, "runner.py"), "--spec", s.to_json(), "--csv", csv_path]
+    cmd = [sys.executable, "-m", "benchmarks.runner", "--spec", s.to_json(), "--csv", csv_path]
     cmd += ["--diag-csv", diag_path, "--checkpoint-root", root, "--data-dir", data_dir]
     run_dir = os.path.join(root, s.run_id)
 
@@ -96,7 +93,7 @@ def test_offline_sigkill_then_the_same_command_resumes(tmp_path, data_dir, learn
     kept = [r for r in read_rows(csv_path) if int(r["gradient_steps"]) <= ckpt_step]
     assert 100 <= ckpt_step < s.gradient_steps and kept
 
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=package_env())
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert out.stdout.strip().endswith("resumed")
     rows = read_rows(csv_path)
@@ -109,6 +106,6 @@ def test_offline_sigkill_then_the_same_command_resumes(tmp_path, data_dir, learn
     assert is_finished(s, csv_path) and load_checkpoint(run_dir) is None
     assert all(OFFLINE.key_of(r) == s.key for r in rows)
 
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=package_env())
     assert again.returncode == 0 and again.stdout.strip().endswith("finished")
     assert read_rows(csv_path) == rows

@@ -13,10 +13,8 @@ import time
 
 import pytest
 
-BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCH)
-
-from runner import CLAIMED, FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_all, run_one  # noqa: E402
+from benchmarks._common import package_env
+from benchmarks.runner import CLAIMED, FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_all, run_one
 
 SPEC = RunSpec(
     algo="frpo",
@@ -34,7 +32,7 @@ SPEC = RunSpec(
 
 def kill_when(cmd: list[str], ready, run_dir: str, timeout: float = 240) -> int:
     """Start ``cmd``, SIGKILL it once ``ready(latest checkpoint or None)``; the checkpoint's step after the kill."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=package_env())
     deadline = time.time() + timeout
     while time.time() < deadline and not ready(load_checkpoint(run_dir)):
         assert proc.poll() is None, proc.stdout.read().decode()
@@ -49,7 +47,8 @@ def runner_cmd(spec: RunSpec, csv_path: str, diag_path: str, root: str) -> list[
     """The command that runs ``spec`` in a process of its own (benchmarks/runner.py)."""
     return [
         sys.executable,
-        os.path.join(BENCH, "runner.py"),
+        "-m",
+        "benchmarks.runner",
         *("--spec", spec.to_json(), "--csv", csv_path, "--diag-csv", diag_path, "--checkpoint-root", root),
     ]
 
@@ -118,7 +117,7 @@ def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path)
     kept = [r for r in rows_of(csv_path) if r[0] <= ckpt_step]
     assert 200 <= ckpt_step < SPEC.steps and kept
 
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=package_env())
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"resumed at step {ckpt_step}" in out.stdout and out.stdout.strip().endswith("resumed")
     rows = rows_of(csv_path)
@@ -129,7 +128,7 @@ def test_sigkill_then_the_same_command_resumes_and_skips_when_finished(tmp_path)
     assert all(float(r["rss_mb"]) > 0 for r in diag) and diag[-1]["lambda"] != "" and diag[-1]["policy_std"] != ""
     assert is_finished(SPEC, csv_path) and load_checkpoint(run_dir) is None  # the large files are gone
 
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=package_env())
     assert again.returncode == 0 and again.stdout.strip().endswith("finished")
     assert rows_of(csv_path) == rows
 
@@ -146,15 +145,18 @@ def test_a_run_claimed_by_another_process_is_waited_for_not_run_twice(tmp_path, 
         [
             sys.executable,
             "-c",
-            f"import sys; sys.path.insert(0, {BENCH!r}); from runner import claim; "
+            f"import sys; from benchmarks.runner import claim; "
             f"fd = claim({run_dir!r}); print(fd is not None, flush=True); sys.stdin.read()",
         ],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
+        env=package_env(),
     )
     assert holder.stdout.readline().strip() == "True"
-    by_hand = subprocess.run(runner_cmd(short, csv_path, diag_path, root), capture_output=True, text=True, timeout=120)
+    by_hand = subprocess.run(
+        runner_cmd(short, csv_path, diag_path, root), capture_output=True, text=True, timeout=120, env=package_env()
+    )
     assert by_hand.returncode == CLAIMED and "running in another process" in by_hand.stdout, by_hand.stdout
     assert read_rows(csv_path) == []
 
@@ -197,7 +199,7 @@ def test_a_lost_checkpoint_costs_a_restart_not_a_wrong_row(tmp_path):
 
 def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
     """Table 2's form from the CSV: a seed's score is the mean of its last 5 evaluations; an unfinished run is listed."""
-    from paper_table_report import write_report
+    from benchmarks.paper_table_report import write_report
 
     csv_path, diag_path = str(tmp_path / "learning.csv"), str(tmp_path / "diagnostics.csv")
     with open(csv_path, "w", newline="") as f:
@@ -219,7 +221,7 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
                         wall_s=0,
                     )
                 )
-    from runner import DIAG_FIELDS
+    from benchmarks.runner import DIAG_FIELDS
 
     with open(diag_path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=DIAG_FIELDS, lineterminator="\n")
@@ -250,7 +252,7 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
 
 def test_paper_table_report_groups_the_per_state_runs_and_reads_the_targets(tmp_path):
     """#44's report: the per-state seeds whatever their precision label are one learner, beside SAC, with the targets."""
-    from paper_table_report import write_report
+    from benchmarks.paper_table_report import write_report
 
     csv_path, diag_path = str(tmp_path / "learning.csv"), str(tmp_path / "diagnostics.csv")
     runs = [  # (algo, divergence, variant, env, seed, constant return)
@@ -281,7 +283,7 @@ def test_paper_table_report_groups_the_per_state_runs_and_reads_the_targets(tmp_
 
 
 def test_the_per_state_run_takes_a_setting_of_the_stability_study():
-    from paper_table import specs, with_study_setting
+    from benchmarks.paper_table import specs, with_study_setting
 
     kwargs, label = with_study_setting("target+mean1e-2", {}, "")
     (run,) = specs("per-state", "Hopper-v5", [1], 1_000_000, 10_000, 10, kwargs, None, label)
@@ -298,7 +300,7 @@ def test_the_paper_table_runs_keep_their_ids():
     ``--precision bf16`` before issue #43) and the lanes' runs of issue #44 (benchmarks/backlog.sh), whose
     checkpoints wait outside the repository.
     """
-    from paper_table import specs, with_study_setting
+    from benchmarks.paper_table import specs, with_study_setting
 
     (seed1,) = specs("paper", "Hopper-v5", [1], 1_000_000, 10_000, 10, precision="bf16")
     assert seed1.run_id == "frpo-pearson-paper+compile+bf16-Hopper-v5-s1-1000000-afe253d5e7"
@@ -331,7 +333,8 @@ def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
     spec = RunSpec(**{**SPEC.__dict__, "seed": 4})
     cmd = [
         sys.executable,
-        os.path.join(BENCH, "runner.py"),
+        "-m",
+        "benchmarks.runner",
         "--spec",
         spec.to_json(),
         "--csv",
@@ -346,7 +349,7 @@ def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
     before = [r for r in rows_of(csv_path) if r[0] <= ckpt_step]
     os.remove(csv_path)  # the repository's copy of the rows is gone; the run's own copy is not
     os.remove(diag_path)
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=package_env())
     assert out.returncode == 0 and "restored" in out.stdout, out.stdout + out.stderr
     rows = rows_of(csv_path)
     assert [step for step, _ in rows] == list(range(100, spec.steps + 1, 100))

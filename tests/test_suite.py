@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import csv
-import os
 import sys
 
 import pytest
 
-BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCH)
-
 pytest.importorskip("rliable")  # the tests extra has it; CI runs these
-from _suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, score_matrices, suite_specs, write_summary  # noqa: E402
-from runner import FIELDS, read_rows  # noqa: E402
+from benchmarks._common import package_env
+from benchmarks._suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, score_matrices, suite_specs, write_summary
+from benchmarks.runner import FIELDS, read_rows
 
 ENVS = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 RANDOM = {"Hopper-v5": 20.0, "Walker2d-v5": 0.0, "HalfCheetah-v5": -300.0}
@@ -107,7 +104,7 @@ def test_the_suite_s_runs_and_the_random_policy(tmp_path):
 
 
 def test_the_stability_study_s_runs():
-    from stability import BASELINE, study_specs
+    from benchmarks.stability import BASELINE, study_specs
 
     specs = study_specs("Hopper-v5", [0, 1, 2], ["base", "target+mean1e-2", "layernorm"])
     assert len(specs) == 9 and {s.variant for s in specs} == {
@@ -126,9 +123,9 @@ def test_the_stability_study_s_runs():
 
 
 def test_the_suite_s_float32_setting_is_not_the_study_s_bf16_run_and_adopted_rows_come_once(tmp_path):
-    from _suite import PER_STATE_BASE
-    from runner import DIAG_FIELDS, adopt_rows
-    from stability import setting, study_specs
+    from benchmarks._suite import PER_STATE_BASE
+    from benchmarks.runner import DIAG_FIELDS, adopt_rows
+    from benchmarks.stability import setting, study_specs
 
     kwargs, label = setting("target")
     (suite_spec,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [1], kwargs, label)
@@ -170,7 +167,7 @@ def test_the_suite_s_float32_setting_is_not_the_study_s_bf16_run_and_adopted_row
 
 
 def test_the_study_s_rule_picks_the_best_variant_that_passes_both_envs():
-    from stability import pick_default
+    from benchmarks.stability import pick_default
 
     variants = ["base", "a", "b", "c"]
     iqm = {"base": 0.20, "a": 0.25, "b": 0.30, "c": 0.10}
@@ -193,7 +190,7 @@ def test_the_study_s_rule_picks_the_best_variant_that_passes_both_envs():
 
 
 def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
-    from stability import decided_setting, read_study, write_study_summary
+    from benchmarks.stability import decided_setting, read_study, write_study_summary
 
     random_path, csv_path = str(tmp_path / "random.csv"), str(tmp_path / "learning.csv")
     with open(random_path, "w", newline="") as f:
@@ -235,7 +232,8 @@ def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
     import subprocess
 
     done = subprocess.run(
-        [sys.executable, os.path.join(BENCH, "stability.py"), "--confirm", "--out", str(tmp_path), "--reps", "50"],
+        [sys.executable, "-m", "benchmarks.stability", "--confirm", "--out", str(tmp_path), "--reps", "50"],
+        env=package_env(),
         capture_output=True,
         text=True,
         check=True,

@@ -3,24 +3,20 @@
 from __future__ import annotations
 
 import os
-import sys
 
 import pytest
 
-BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCH)
-
-from summaries import SUMMARIES, stale  # noqa: E402
+from benchmarks.summaries import SUMMARIES, stale
 
 
 @pytest.mark.parametrize("name", sorted(SUMMARIES))
 def test_the_committed_summary_is_its_csvs_regenerated(name):
-    assert stale([name]) == {}, f"run: python benchmarks/summaries.py {name} (then commit the summary with its rows)"
+    assert stale([name]) == {}, f"run: python -m benchmarks.summaries {name} (then commit the summary with its rows)"
 
 
 def test_the_answer_box_has_five_lines_each_linking_to_its_section():
     """The Results page opens with the answer (issue #47): five lines or fewer, each with its section's link."""
-    from answer import RESULTS, answer
+    from benchmarks.answer import RESULTS, answer
 
     items = [line for line in answer(RESULTS).splitlines() if line.startswith("- ")]
     assert 1 <= len(items) <= 5, items
