@@ -282,6 +282,81 @@ def cut_at(rows: list[dict], budget: int) -> list[dict]:
     return [{**r, "variant": f"{r.get('variant') or ''}, to {to}"} for r in rows if int(r["step"]) <= budget]
 
 
+#: The replay step's readings (benchmarks.runner.STEP_DIAG_FIELDS, #45), in the order the table shows them.
+READINGS = ("weight_return_corr", "between_state_share", "mean_action_at_bounds", "replay_action_at_bounds")
+READING_STEPS = (100_000, 300_000)
+
+
+def readings_table(step_rows: list[dict]) -> str:
+    """The replay step's readings per run: at 100k and 300k (AWR's logs' points) and the mean of the last 5
+    evaluations (Markdown; empty without rows)."""
+    if not step_rows:
+        return ""
+    runs: dict = defaultdict(dict)
+    for r in step_rows:
+        key = (r["env"], learner_label(r["algo"], r["divergence"], r.get("variant") or ""), int(r["seed"]))
+        runs[key][int(r["step"])] = r
+
+    def cell(values: list[str]) -> str:
+        numbers = [float(v) for v in values if v not in ("", "nan")]
+        return f"{np.mean(numbers):.2f}" if numbers else "–"
+
+    at = " / ".join(f"{s // 1000}k" for s in READING_STEPS)
+    lines = [
+        "",
+        "The replay step's readings at each evaluation (`step_diagnostics.csv`, on a fresh replay batch of 1024): the "
+        "correlation of the weights with G − V (rows whose episode ended), the between-state share of the advantage's "
+        "variance (Var b / (Var b + Var(A − b)), b(s) = E_π[min Q̂(s, a)] − V(s)), the shares of the policy's mean "
+        f"actions and of the replay actions at the bounds; each cell {at} / the mean of the last {LAST_N} "
+        "evaluations so far.",
+        "",
+        "| env | learner | seed | at step | " + " | ".join(READINGS) + " |",
+        "|---|---|---|---|" + "---|" * len(READINGS),
+    ]
+    for (env, label, seed), by_step in sorted(runs.items()):
+        steps = sorted(by_step)
+        last = [by_step[s] for s in steps[-LAST_N:]]
+        cells = []
+        for name in READINGS:
+            points = [cell([by_step[s][name]]) if s in by_step else "–" for s in READING_STEPS]
+            cells.append(" / ".join([*points, cell([r[name] for r in last])]))
+        lines.append(f"| {env} | {label} | {seed} | {steps[-1] // 1000}k | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_readings(step_rows: list[dict], out: str) -> list[str]:
+    """``readings_<env>.png``: the four readings over the run, one line per run (2 × 2)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for env in sorted({r["env"] for r in step_rows}):
+        fig, grid = plt.subplots(2, 2, figsize=(11, 7.2))
+        for name, ax in zip(READINGS, grid.flatten(), strict=False):
+            runs = sorted({(r["divergence"], r.get("variant") or "", r["seed"]) for r in step_rows if r["env"] == env})
+            for div, variant, seed in runs:
+                pts = [
+                    (int(r["step"]), float(r[name]))
+                    for r in step_rows
+                    if r["env"] == env
+                    and (r["divergence"], r.get("variant") or "", r["seed"]) == (div, variant, seed)
+                    and r[name] not in ("", "nan")
+                ]
+                if pts:
+                    ax.plot(*zip(*sorted(pts), strict=False), label=f"{div} [{variant}] s{seed}", alpha=0.8)
+            ax.set_title(name)
+            ax.set_xlabel("env steps")
+        grid[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        path = os.path.join(out, f"readings_{env}.png")
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
 def write_report(
     csv_path: str, diag_path: str, out: str, budget: int = 1_000_000, reference_csv: str | None = None
 ) -> list[str]:
@@ -290,8 +365,10 @@ def write_report(
     rows, diag = read_rows(csv_path), read_rows(diag_path)
     if reference_csv and os.path.exists(reference_csv):
         rows = rows + cut_at(read_rows(reference_csv), budget)
+    step_csv = os.path.join(os.path.dirname(diag_path), "step_diagnostics.csv")
+    step_rows = read_rows(step_csv)  # the replay step's readings, where the runs wrote them (#45)
     path = os.path.join(out, "table.md")
     with open(path, "w") as f:
-        f.write(table(rows, budget))
+        f.write(table(rows, budget) + readings_table(step_rows))
     print(open(path).read())
-    return [path, *plots(rows, diag, out)]
+    return [path, *plots(rows, diag, out), *plot_readings(step_rows, out)]
