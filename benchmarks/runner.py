@@ -441,7 +441,7 @@ def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> di
     obs, actions = data.observations, data.actions
     with th.no_grad():
         values = model.value_net(obs)
-        q_targets = model._target_q_values(obs, actions)
+        q_targets = model.critic_target.q_values(obs, actions)
         td = getattr(data, "td_advantages", None)
         state = model.policy_step.get_state(model)
         _, weights, _ = model.policy_step.weights(model, q_targets, values, state, update=False, given=td)

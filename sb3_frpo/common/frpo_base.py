@@ -50,6 +50,7 @@ from sb3_frpo.common.policies import (
 from sb3_frpo.common.policy_steps import POLICY_STEPS, PerStateStep, PolicyStep, ReplayStep, Targets
 from sb3_frpo.common.train_stats import TrainStats
 from sb3_frpo.common.utils import PRECISIONS, check_action_space, check_finite_scalar, resolve_precision
+from sb3_frpo.common.value_objectives import ValueObjective
 from sb3_frpo.divergences import Divergence, get_divergence
 
 __all__ = ["ADVANTAGE_EMA_RATE", "ADVANTAGE_NORMALIZATIONS", "FRPOBase", "Targets"]
@@ -176,6 +177,7 @@ class FRPOBase(OffPolicyAlgorithm):
         self.value_net = self.policy.value_net
         self.value_target = self.policy.value_target
         self.actor_target = getattr(self.policy, "actor_target", None)
+        self.value_objective = self._value_objective()  # rebuilt from the arguments on load, not saved
         # Which side of dom f* clips (Algorithm 1, line 10) and λ's sign (Sec. 3.5) are fixed by the divergence: once.
         self._clip_bounds = clip_bounds(self.divergence.domain, self.clip_margin)
         controller_class, controller_kwargs = self.lambda_controller_spec
@@ -363,14 +365,10 @@ class FRPOBase(OffPolicyAlgorithm):
         """Apply the policy step's new state (returned by :meth:`_losses`)."""
         self.policy_step.set_state(self, state)
 
-    def _replay_targets(self, data: Any) -> Targets:
-        """
-        The targets of Algorithm 1's step: the critics bootstrap from ``V̂(s')`` (Eq. 34); the algorithm adds V's own
-        target where it has one (FRPO online: the Monte-Carlo return of Eq. 33).
-        """
-        assert self.value_target is not None
-        with th.no_grad():
-            return Targets(self.value_target(data.next_observations))
+    def _value_objective(self) -> ValueObjective:
+        """V's objective for the replay step (Algorithm 1, line 12; the critics' bootstrap, Eq. 34): each algorithm
+        builds its own from its arguments (Eq. 33 online, Eq. 35 offline; sb3_frpo.common.value_objectives)."""
+        raise NotImplementedError
 
     def _losses(
         self,
@@ -397,10 +395,6 @@ class FRPOBase(OffPolicyAlgorithm):
             critic_loss_value = 0.5 * critic_loss(q_values / scale, y / scale)
         step_loss, stats, new_state = self.policy_step.losses(self, observations, actions, targets, state)
         return step_loss + critic_loss_value, {"critic_loss": critic_loss_value.detach(), **stats}, new_state
-
-    def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
-        """V's loss (Algorithm 1, line 12); each algorithm defines its own (Eq. 33 online, Eq. 35 offline)."""
-        raise NotImplementedError
 
     def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""
@@ -462,6 +456,7 @@ class FRPOBase(OffPolicyAlgorithm):
             "_target_params",
             "actor_target",
             "_compiled_losses",
+            "value_objective",
             "_autocast_dtype",
             "policy_step",
             "_legacy_state_scratch",

@@ -54,6 +54,7 @@ if TYPE_CHECKING:
     from sb3_frpo.common.lambda_controllers import LambdaController
     from sb3_frpo.common.objectives import PerStateWeights
     from sb3_frpo.common.policies import CategoricalActor, Critic, GaussianActor, ValueNetwork
+    from sb3_frpo.common.value_objectives import ValueObjective
     from sb3_frpo.divergences import Divergence
 
 __all__ = [
@@ -89,6 +90,9 @@ class StepAlgorithm(Protocol):
     actor: GaussianActor | CategoricalActor
     critic_target: Critic
     value_net: ValueNetwork | None
+    value_target: ValueNetwork | None
+    #: V's targets and loss, the online/offline axis (sb3_frpo.common.value_objectives): the replay step's
+    value_objective: ValueObjective
     lambda_controller: LambdaController
     divergence: Divergence
     temperature: float
@@ -103,12 +107,6 @@ class StepAlgorithm(Protocol):
 
     @property
     def lambda_(self) -> float: ...
-
-    def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor: ...
-
-    def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor: ...
-
-    def _replay_targets(self, data: Any) -> Targets: ...
 
 
 #: The state a step carries, as ``name -> tensor`` (λ is ``"lambda"``).
@@ -296,7 +294,8 @@ class ReplayStep(PolicyStep):
         buffer.compute_td_lambda(values, self.td_lambda, env=getattr(algo, "_vec_normalize_env", None))
 
     def targets(self, algo: StepAlgorithm, data: Any) -> Targets:
-        targets = algo._replay_targets(data)
+        assert algo.value_target is not None
+        targets = algo.value_objective.targets(algo.value_target, data)
         if self.advantage != "td_lambda":
             return targets
         # AWR: V regresses on R^λ, the advantage is the buffer's z-scored R^λ − V (fixed for the iteration)
@@ -345,9 +344,10 @@ class ReplayStep(PolicyStep):
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
         assert algo.value_net is not None
         values = algo.value_net(observations)
-        q_targets = algo._target_q_values(observations, actions)
+        with th.no_grad():
+            q_targets = algo.critic_target.q_values(observations, actions)  # Q̂_i(s, a), every target critic
         advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=targets.advantages)
-        value_loss = algo._value_loss(values, q_targets, targets)  # line 12: Eq. (33) online, Eq. (35) offline
+        value_loss = algo.value_objective.loss(values, q_targets, targets)  # line 12: Eq. (33) online, (35) offline
         actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
         penalty = getattr(algo, "action_bound_penalty", None)
         if penalty is not None and isinstance(algo.action_space, spaces.Box):  # AWR's, with its linear mean
@@ -373,7 +373,7 @@ class ReplayStep(PolicyStep):
         the sampled rows' ``td_advantages``), read in place of Eq. (32)'s."""
         assert algo.value_net is not None
         with th.no_grad():
-            q_targets, values = algo._target_q_values(observations, actions), algo.value_net(observations)
+            q_targets, values = algo.critic_target.q_values(observations, actions), algo.value_net(observations)
             state = self.get_state(algo)
             _, weights, _ = self.weights(algo, q_targets, values, state, update=False, given=advantages)
         return {

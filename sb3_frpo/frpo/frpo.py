@@ -22,10 +22,11 @@ from sb3_frpo.common.buffers import (
 )
 from sb3_frpo.common.frpo_base import FRPOBase
 from sb3_frpo.common.lambda_controllers import LambdaController
-from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN, monte_carlo_value_loss, scaled_value_loss
+from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN
 from sb3_frpo.common.policies import FRPOPolicy
-from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PerStateStep, PolicyStep, ReplayStep, Targets, make_policy_step
-from sb3_frpo.common.utils import check_finite_scalar, concat_obs
+from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PerStateStep, PolicyStep, ReplayStep, make_policy_step
+from sb3_frpo.common.utils import check_finite_scalar
+from sb3_frpo.common.value_objectives import MonteCarloValue
 from sb3_frpo.divergences import Divergence
 
 __all__ = ["AWR_RECIPE", "FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "ReplayStep"]
@@ -370,30 +371,10 @@ class FRPO(FRPOBase):
             )
         self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
 
-    def _replay_targets(self, data: Any) -> Targets:
-        """
-        ``V̂(s')`` for the critics (Eq. 34) and the Monte-Carlo return ``G(s)`` for V (Eq. 33): the stored reward sum,
-        plus ``γ^(T-t+1)·V̂(s_{T+1})`` where the episode was truncated, with one forward of V̂ for the B rows of s' and
-        the K truncated rows' s_{T+1}.
-        """
-        assert self.value_target is not None
-        with th.no_grad():
-            all_values = self.value_target(concat_obs(data.next_observations, data.bootstrap_observations))
-            n = data.rewards.shape[0]
-            next_values, bootstrap_values = all_values[:n], all_values[n:]
-            returns = data.returns.index_add(0, data.bootstrap_rows, data.bootstrap_discounts * bootstrap_values)
-        return Targets(next_values, returns, data.returns_mask)
-
-    def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
-        """
-        Algorithm 1, line 12 (online): regress V on the Monte-Carlo return, Eq. (33) (or AWR's R^λ, the step's
-        target); with ``policy_kwargs=dict(value_output_scale=s)`` in AWR's units, ``0.5·E[((G − V)/s)²]``.
-        """
-        assert targets.value_targets is not None
-        scale = getattr(self.policy, "value_output_scale", None)
-        if scale is not None:  # AWR's critic loss on normalized values (awr_agent.py, _build_losses)
-            return scaled_value_loss(values, targets.value_targets, scale, targets.value_mask)
-        return monte_carlo_value_loss(values, targets.value_targets, targets.value_mask)  # Eq. (33)
+    def _value_objective(self) -> MonteCarloValue:
+        """Algorithm 1, line 12 (online): V on the Monte-Carlo return, Eq. (33) (or AWR's R^λ, the replay step's
+        target); with ``policy_kwargs=dict(value_output_scale=s)`` in AWR's units, ``0.5·E[((G − V)/s)²]``."""
+        return MonteCarloValue(getattr(self.policy, "value_output_scale", None))
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         normalizer = getattr(self.policy, "obs_normalizer", None)

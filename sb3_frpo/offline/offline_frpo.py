@@ -15,12 +15,13 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import configure_logger
 
-from sb3_frpo.common.frpo_base import FRPOBase, Targets
+from sb3_frpo.common.frpo_base import FRPOBase
 from sb3_frpo.common.lambda_controllers import LambdaController
-from sb3_frpo.common.objectives import DEFAULT_CLIP_MARGIN, IQL_MAX_WEIGHT, advantage, expectile_loss
+from sb3_frpo.common.objectives import DEFAULT_CLIP_MARGIN, IQL_MAX_WEIGHT
 from sb3_frpo.common.policies import FRPOPolicy
 from sb3_frpo.common.policy_steps import ReplayStep
 from sb3_frpo.common.utils import check_action_space, check_finite_scalar, scale_action
+from sb3_frpo.common.value_objectives import ExpectileValue
 from sb3_frpo.datasets.core import Dataset, DatasetError
 from sb3_frpo.datasets.formats import load_dataset
 from sb3_frpo.divergences import KL, Divergence, ReverseKL, get_divergence
@@ -326,9 +327,9 @@ class OfflineFRPO(FRPOBase):
             self.replay_buffer = MissingDataset()  # type: ignore[assignment]
         super()._setup_model()
 
-    def _value_loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
+    def _value_objective(self) -> ExpectileValue:
         """Algorithm 1, line 12 (offline): V by the expectile loss on ``min_i Q̂_i(s, a) - V(s)``, Eq. (35)."""
-        return expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
+        return ExpectileValue(self.expectile)
 
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         # Mirrors BaseAlgorithm._update_learning_rate (every group at the schedule's lr, logged as train/learning_rate),
