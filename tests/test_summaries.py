@@ -15,10 +15,12 @@ def test_the_committed_summary_is_its_csvs_regenerated(name):
 
 
 def test_the_answer_box_has_five_lines_each_linking_to_its_section():
-    """The Results page opens with the answer (issue #47): five lines or fewer, each with its section's link."""
-    from benchmarks.answer import RESULTS, answer
+    """The Results page opens with the answer (issue #47): five lines or fewer, each with its section's link (the
+    committed box; the test above holds it to the CSVs)."""
+    from benchmarks.answer import RESULTS
 
-    items = [line for line in answer(RESULTS).splitlines() if line.startswith("- ")]
+    with open(os.path.join(RESULTS, "answer", "answer.md")) as f:
+        items = [line for line in f.read().splitlines() if line.startswith("- ")]
     assert 1 <= len(items) <= 5, items
     for line in items:
         assert "](results_" in line, line
