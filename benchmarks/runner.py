@@ -105,13 +105,7 @@ class RowFormat:
 #: correlation of the weights with G − V, the between-state share of the advantage's variance, and the shares of
 #: the policy's mean actions and of the replay actions at the bounds.
 STEP_DIAG_FIELDS = [
-    "commit",
-    "algo",
-    "divergence",
-    "variant",
-    "env",
-    "seed",
-    "step",
+    *DIAG_FIELDS[:7],  # the row's identity: commit, algo, divergence, variant, env, seed, step
     "weight_return_corr",
     "between_state_share",
     "mean_action_at_bounds",
