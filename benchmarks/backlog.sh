@@ -12,9 +12,9 @@
 # lane 1: the suite's FRPO Hopper-v5 seeds 0-2 in float32 (#43: their bf16 rows rounded Q and V), AWR itself on its
 #         recipe (#45's run (a)), then #45's runs (b) and (c), then the 1M-step per-state runs on Walker2d-v5 (#44)
 #         and the zoo's SAC beside them, then Hopper-v5's;
-# lane 2: the suite's seed 1 beside lane 1's (lane 1 takes the other two, #43 first), then the 1M-step
-#         per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1 exists), the zoo's SAC beside them,
-#         then Walker2d-v5's;
+# lane 2: the suite's seed 1 beside lane 1's (lane 1 takes the other two, #43 first), #45's run (c) and (b)'s
+#         seed 3 beside lane 1's (b), then the 1M-step per-state runs on Hopper-v5, seeds 2 and 3 (#44; seed 1
+#         exists), the zoo's SAC beside them, then Walker2d-v5's;
 # both, last (#44, item 3): FRPO on HalfCheetah-v5, then SAC's seeds 2-3.
 # The finished issues' steps (the paper mode's table, the stability study, the suite's SAC and TD3, the offline
 # protocol: all their rows are in) are in git history (benchmarks/backlog.sh before issue #44).
@@ -59,11 +59,13 @@ spare() {
 lane1() {
     suite_float32 0 1 2
     awr kl td_lambda 1 # (a): AWR itself, cheap; it decides how to read the others
-    # (b) seed 1, (c), then (b)'s other seeds: about 75 minutes each, so each ends inside the session that starts it
-    # (the checkpoints have not survived the gap between sessions: a 5.5-hour per-state run is lost whole there)
+    # (b) seed 1 here while lane 2 runs (c), then (b)'s other seeds: about 2.4 hours each beside another run, so
+    # each ends inside the 3-hour session that starts it (the checkpoints have not survived the gap between
+    # sessions: a 6-hour per-state run is lost whole there)
     awr pearson q 1
+    awr pearson q 2
     awr pearson td_lambda 1
-    awr pearson q 2 3
+    awr pearson q 3
     per_state Walker2d-v5 1 2 3
     sac Walker2d-v5 1
     per_state Hopper-v5 2 3
@@ -73,6 +75,8 @@ lane1() {
 
 lane2() {
     suite_float32 1 # seed 1 of the suite's three 1-hour runs, beside lane 1's (#43 first)
+    awr pearson td_lambda 1 # (c) beside lane 1's (b) seed 1 (#45 before #44: its runs end inside a session)
+    awr pearson q 3
     per_state Hopper-v5 2 3
     sac Hopper-v5 1
     per_state Walker2d-v5 1 2 3
