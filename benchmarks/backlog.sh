@@ -22,9 +22,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CACHE="${SB3_FRPO_CACHE:-$HOME/.cache/sb3-frpo}"
-# checkpoints every 10k steps: a stop costs at most 10k steps of a 1M-step run (about 5 minutes)
-EVERY=10000
-
 # suite_float32 SEED...: the suite's rows that ran in bf16 (#43), again in float32: the suite's own command, its
 # decided setting (a seed that the other lane runs is waited for)
 suite_float32() {
@@ -32,55 +29,45 @@ suite_float32() {
         --jobs 1
 }
 
-# per_state ENV SEED...: the per-state step at the paper's budget, float32, the study's decided setting (#44)
-per_state() {
-    python -m benchmarks.paper_table --mode per-state --env "$1" --seeds "${@:2}" --per-state-setting decided \
-        --checkpoint-freq "$EVERY" --jobs 1
-}
-
-# sac ENV SEED...: the zoo's SAC at 1M steps, the same protocol (#44)
-sac() {
-    python -m benchmarks.paper_table --mode sac --env "$1" --seeds "${@:2}" --checkpoint-freq "$EVERY" --jobs 1
-}
-
-# awr DIVERGENCE ADVANTAGE SEED...: Algorithm 1 on AWR's recipe at 1M on Hopper-v5 (#45; (a) is kl td_lambda 1)
-awr() {
-    python -m benchmarks.paper_table --mode awr --env Hopper-v5 --divergence "$1" --advantage "$2" --seeds "${@:3}" \
-        --checkpoint-freq "$EVERY" --jobs 1
+# table EXPERIMENT [--env ENV] [--seeds SEED...]: runs of a line of the paper table's study (benchmarks/paper_table.py
+# EXPERIMENTS: `python -m benchmarks.paper_table --list`), checkpointed every 10k steps (#44, #45: a stop costs at
+# most 10k steps, about 5 minutes)
+table() {
+    python -m benchmarks.paper_table --experiment "$@" --jobs 1
 }
 
 # if a lane would otherwise sit idle (#44, item 3)
 spare() {
-    per_state HalfCheetah-v5 1 2 3
-    sac Hopper-v5 2 3
-    sac Walker2d-v5 2 3
+    table per-state --env HalfCheetah-v5 --seeds 1 2 3
+    table sac --env Hopper-v5 --seeds 2 3
+    table sac --env Walker2d-v5 --seeds 2 3
 }
 
 lane1() {
     suite_float32 0 1 2
-    awr kl td_lambda 1 # (a): AWR itself, cheap; it decides how to read the others
+    table awr # (a): AWR itself, cheap; it decides how to read the others
     # (b) seed 1 here while lane 2 runs (c), then (b)'s other seeds: about 2.4 hours each beside another run, so
     # each ends inside the 3-hour session that starts it (the checkpoints have not survived the gap between
     # sessions: a 6-hour per-state run is lost whole there)
-    awr pearson q 1
-    awr pearson q 2
-    awr pearson td_lambda 1
-    awr pearson q 3
-    per_state Walker2d-v5 1 2 3
-    sac Walker2d-v5 1
-    per_state Hopper-v5 2 3
-    sac Hopper-v5 1
+    table awr-recipe --seeds 1
+    table awr-recipe --seeds 2
+    table awr-recipe+td-lambda
+    table awr-recipe --seeds 3
+    table per-state --env Walker2d-v5 --seeds 1 2 3
+    table sac --env Walker2d-v5 --seeds 1
+    table per-state --env Hopper-v5 --seeds 2 3
+    table sac --env Hopper-v5 --seeds 1
     spare
 }
 
 lane2() {
     suite_float32 1 # seed 1 of the suite's three 1-hour runs, beside lane 1's (#43 first)
-    awr pearson td_lambda 1 # (c) beside lane 1's (b) seed 1 (#45 before #44: its runs end inside a session)
-    awr pearson q 3
-    per_state Hopper-v5 2 3
-    sac Hopper-v5 1
-    per_state Walker2d-v5 1 2 3
-    sac Walker2d-v5 1
+    table awr-recipe+td-lambda # (c) beside lane 1's (b) seed 1 (#45 before #44: its runs end inside a session)
+    table awr-recipe --seeds 3
+    table per-state --env Hopper-v5 --seeds 2 3
+    table sac --env Hopper-v5 --seeds 1
+    table per-state --env Walker2d-v5 --seeds 1 2 3
+    table sac --env Walker2d-v5 --seeds 1
     spare
 }
 

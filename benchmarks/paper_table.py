@@ -11,15 +11,19 @@ per-state step with the defaults the online suite settles on (``--per-state-sett
 reading, benchmarks/stability.py); ``--mode sac`` SAC in the RL Zoo's MuJoCo setting (SB3's defaults and learning
 starts 10k), the same protocol: the same-machine context of the published SAC figures.
 
-The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it continues each
-unfinished run from its last checkpoint (every 50k steps, in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
-skips the finished ones. Two at a time, one torch thread each:
+The study's runs are data: :data:`EXPERIMENTS`, one line per experiment (its mode, envs and seeds, budget,
+precision, extra arguments, rows folder, and the issue that asked for it), run by name; ``--env`` and ``--seeds`` pick
+some of its runs. The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it
+continues each unfinished run from its last checkpoint (in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
+skips the finished ones. One torch thread each, ``--jobs`` at a time:
 
-    python -m benchmarks.paper_table --mode per-state --env Walker2d-v5 --seeds 1 2 3 --per-state-setting decided --jobs 2
-    python -m benchmarks.paper_table --mode sac --env Walker2d-v5 --seeds 1 --jobs 1
+    python -m benchmarks.paper_table --list                                   # the table of experiments
+    python -m benchmarks.paper_table --experiment per-state --env Walker2d-v5 --seeds 1 2 3 --jobs 2
+    python -m benchmarks.paper_table --experiment sac --env Walker2d-v5 --seeds 1 --jobs 1
     python -m benchmarks.paper_table --table-only     # the table, curves and diagnostics from the CSVs
 
-An investigation's run (one choice where the paper is silent, one seed, 300k steps, rows of its own):
+A run outside the table (a new choice where the paper is silent: one seed, 300k steps, rows of their own), by mode
+and arguments; once its rows are kept, its line goes into :data:`EXPERIMENTS`:
 
     python -m benchmarks.paper_table --mode paper --seeds 1 --steps 300000 --label fixed-std \\
         --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out docs/results/paper_table_investigation
@@ -31,6 +35,8 @@ Rows: ``docs/results/paper_table/learning.csv`` (the columns of docs/results/lea
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import os
 
 import yaml
@@ -39,12 +45,154 @@ from benchmarks._common import ROOT, ZOO_ONLY_KEYS
 from benchmarks.runner import RunSpec, read_rows, run_all
 
 OUT = os.path.join("docs", "results", "paper_table")
+#: The investigation's rows (single seeds, 300k steps, one choice where the paper is silent each; issue #23).
+INVESTIGATION_OUT = os.path.join("docs", "results", "paper_table_investigation")
 ZOO_YAML = os.path.join(ROOT, "hyperparams", "frpo.yml")
 SPEED = {"compile_update": True}
 PRECISIONS = ("float32", "bf16")
 MODES = ("paper", "per-state", "sac", "awr")
 #: The RL Zoo's SAC on MuJoCo (rl_zoo3/hyperparams/sac.yml, Hopper-v4 and the others): SB3's defaults but these.
 ZOO_SAC = {"learning_starts": 10_000}
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """
+    One line of the study's table: the runs of one setting (``mode`` and its arguments, as :func:`specs` takes them)
+    on each env's seeds, with the issue that asked for them. The runs' ids (hence their checkpoints) follow from these
+    fields alone: a line whose runs are unfinished or whose rows are committed is never changed, a new choice is a
+    new line (``tests/test_runner.py`` holds the lanes' ids and the committed rows to the table).
+    """
+
+    mode: str
+    #: (env, seeds) pairs: the runs, in the order the lanes want them.
+    runs: tuple[tuple[str, tuple[int, ...]], ...]
+    issue: str
+    divergence: str = "pearson"
+    advantage: str = "q"
+    per_state_setting: str | None = None
+    precision: str = "float32"
+    steps: int = 1_000_000
+    #: None: 50k where it divides ``steps`` (the rows before issue #44), else the evaluation frequency.
+    checkpoint_freq: int | None = 10_000
+    extra_kwargs: tuple[tuple[str, object], ...] = ()
+    label: str = ""
+    out: str = OUT
+
+    def run_specs(self, envs: list[str] | None = None, seeds: list[int] | None = None) -> list[RunSpec]:
+        """The line's runs, or those on ``envs`` with ``seeds`` (each one of the line's: anything else is an error)."""
+        table = dict(self.runs)
+        for env_id in envs or ():
+            if env_id not in table:
+                raise SystemExit(f"--env {env_id!r} is not one of this experiment's envs {list(table)}")
+        todo = []
+        for env_id, env_seeds in self.runs:
+            if envs and env_id not in envs:
+                continue
+            unknown = sorted(set(seeds or ()) - set(env_seeds))
+            if unknown and (envs or len(table) == 1):
+                raise SystemExit(f"--seeds {unknown} are not this experiment's seeds on {env_id}: {list(env_seeds)}")
+            picked = [seed for seed in env_seeds if not seeds or seed in seeds]
+            per_state_kwargs, label = {}, self.label
+            if self.per_state_setting:
+                per_state_kwargs, label = with_study_setting(self.per_state_setting, {}, self.label)
+            todo += specs(
+                self.mode,
+                env_id,
+                picked,
+                self.steps,
+                10_000,
+                10,
+                per_state_kwargs,
+                json.loads(json.dumps(dict(self.extra_kwargs))),
+                label,
+                self.precision,
+                self.checkpoint_freq,
+                self.divergence,
+                self.advantage,
+            )
+        if not todo:
+            raise SystemExit(f"--seeds {seeds} pick none of this experiment's runs: {dict(self.runs)}")
+        return todo
+
+
+def _investigation(label: str, issue: str, steps: int = 300_000, out: str = INVESTIGATION_OUT, **extra: object) -> Experiment:
+    """An investigation's line: Algorithm 1 with one choice of AWR's where the paper is silent, seed 1, in bf16 (the
+    precision of every row before issue #43)."""
+    return Experiment(
+        "paper",
+        (("Hopper-v5", (1,)),),
+        issue,
+        precision="bf16",
+        steps=steps,
+        checkpoint_freq=None,
+        extra_kwargs=tuple(extra.items()),
+        label=label,
+        out=out,
+    )
+
+
+_AWR_LOOP = {"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50_000}
+
+#: The study's runs by name (``--experiment NAME``; ``--list`` prints them). The rows of the ``bf16`` lines were
+#: written before issue #43; run again, they reproduce those rows on a CPU with native bf16 only.
+EXPERIMENTS: dict[str, Experiment] = {
+    "paper": Experiment(
+        "paper", (("Hopper-v5", (1, 2, 3)),), "#23: Table 2's Hopper row, Algorithm 1", precision="bf16", checkpoint_freq=None
+    ),
+    "per-state-bf16": Experiment(
+        "per-state",
+        (("Hopper-v5", (1,)),),
+        "#23: the per-state step at 1M",
+        per_state_setting="decided",
+        precision="bf16",
+        checkpoint_freq=None,
+    ),
+    "per-state": Experiment(
+        "per-state",
+        (("Hopper-v5", (2, 3)), ("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
+        "#44: the per-state step at 1M, three seeds (HalfCheetah-v5: item 3)",
+        per_state_setting="decided",
+    ),
+    "sac": Experiment(
+        "sac",
+        (("Hopper-v5", (1, 2, 3)), ("Walker2d-v5", (1, 2, 3))),
+        "#44: the zoo's SAC at 1M (seed 1 each; seeds 2-3: item 3)",
+    ),
+    "awr": Experiment(
+        "awr", (("Hopper-v5", (1,)),), "#45 (a): AWR itself (KL, AWR's advantage and recipe)", "kl", "td_lambda"
+    ),
+    "awr-recipe": Experiment(
+        "awr", (("Hopper-v5", (1, 2, 3)),), "#45 (b): Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe"
+    ),
+    "awr-recipe+td-lambda": Experiment(
+        "awr", (("Hopper-v5", (1,)),), "#45 (c): Pearson with AWR's advantage and recipe", advantage="td_lambda"
+    ),
+    "buffer50k": _investigation("buffer50k", "#23: AWR's 50k buffer", buffer_size=50_000),
+    "fixed-std": _investigation("fixed-std", "#23: AWR's fixed sigma 0.4", policy_kwargs={"fixed_std": 0.4}),
+    "adv-none": _investigation("adv-none", "#23: the raw advantage", advantage_normalization="none"),
+    "awr-loop": _investigation("awr-loop", "#23: AWR's data loop", **_AWR_LOOP),
+    "awr-loop-1m": _investigation("awr-loop", "#23: AWR's data loop to 1M", 1_000_000, OUT, **_AWR_LOOP),
+    "awr-loop+fixed-std": _investigation(
+        "awr-loop+fixed-std", "#23: AWR's data loop and fixed sigma", **_AWR_LOOP, policy_kwargs={"fixed_std": 0.4}
+    ),
+}
+
+
+def experiment(name: str) -> Experiment:
+    """The table's line ``name``; an unknown name is an error naming the table's."""
+    if name not in EXPERIMENTS:
+        raise SystemExit(f"--experiment must be one of {list(EXPERIMENTS)}, got {name!r}")
+    return EXPERIMENTS[name]
+
+
+def table_lines() -> list[str]:
+    """The table of experiments, one line each (``--list``)."""
+    lines = []
+    for name, line in EXPERIMENTS.items():
+        runs = "; ".join(f"{env_id} seeds {' '.join(map(str, seeds))}" for env_id, seeds in line.runs)
+        lines.append(f"{name:22} {line.mode:9} {line.steps // 1000}k {line.precision:7} {runs} -> {line.out} ({line.issue})")
+    return lines
 
 
 def zoo_entry(env_id: str) -> dict:
@@ -146,16 +294,19 @@ def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[d
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--experiment", default=None, help=f"a line of the study's table: one of {list(EXPERIMENTS)}")
+    parser.add_argument("--list", action="store_true", help="print the study's table of experiments and exit")
     parser.add_argument(
         "--mode",
-        default="paper",
-        help="'paper' (Algorithm 1), 'per-state', 'sac' (the zoo's SAC) or 'awr' (Algorithm 1 on AWR's recipe, #45)",
+        default=None,
+        help="a run outside the table: 'paper' (Algorithm 1, the default), 'per-state', 'sac' (the zoo's SAC) or "
+        "'awr' (Algorithm 1 on AWR's recipe, #45)",
     )
-    parser.add_argument("--divergence", default="pearson", help="--mode awr: the divergence (AWR itself: kl)")
-    parser.add_argument("--advantage", default="q", help="--mode awr: 'q' (Eq. 32) or 'td_lambda' (AWR's)")
+    parser.add_argument("--divergence", default=None, help="--mode awr: the divergence (default pearson; AWR itself: kl)")
+    parser.add_argument("--advantage", default=None, help="--mode awr: 'q' (Eq. 32, the default) or 'td_lambda' (AWR's)")
     parser.add_argument(
         "--precision",
-        default="float32",
+        default=None,
         help="FRPO's precision: 'float32' (default) or 'bf16' (the rows before issue #43; falls back to float32 with a "
         "warning where the CPU has no native bf16)",
     )
@@ -165,54 +316,77 @@ def main() -> None:
         default=None,
         help="env steps between checkpoints (default 50k where it divides --steps, else --eval-freq)",
     )
-    parser.add_argument("--env", default="Hopper-v5")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    parser.add_argument("--steps", type=int, default=1_000_000)
+    parser.add_argument("--env", default=None, help="the env (default Hopper-v5); with --experiment: some of its envs")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="the seeds (default 1 2 3); with --experiment: some of its seeds"
+    )
+    parser.add_argument("--steps", type=int, default=None, help="env steps per run (default 1M)")
     parser.add_argument("--eval-freq", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--out", default=OUT)
-    parser.add_argument("--per-state-kwargs", default="{}", help="JSON: the per-state step's arguments")
+    parser.add_argument("--out", default=None, help=f"the rows' folder (default {OUT}; an experiment's own)")
+    parser.add_argument("--per-state-kwargs", default=None, help="JSON: the per-state step's arguments")
     parser.add_argument(
         "--per-state-setting",
         default=None,
         help="with --mode per-state: a variant of the stability study (benchmarks/stability.py) or 'decided' (the one "
         "its rule made the default), its arguments added to --per-state-kwargs and its name to the rows' variant",
     )
-    parser.add_argument("--extra-kwargs", default="{}", help="JSON: more arguments, for an investigation (with --label)")
-    parser.add_argument("--label", default="", help="appended to the variant's name in the rows")
+    parser.add_argument("--extra-kwargs", default=None, help="JSON: more arguments, for an investigation (with --label)")
+    parser.add_argument("--label", default=None, help="appended to the variant's name in the rows")
     parser.add_argument("--table-only", action="store_true")
     args = parser.parse_args()
-    csv_path, diag_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "diagnostics.csv")
-    if not args.table_only:
-        import json
-
-        per_state_kwargs, label = json.loads(args.per_state_kwargs), args.label
-        if args.per_state_setting:
-            per_state_kwargs, label = with_study_setting(args.per_state_setting, per_state_kwargs, label)
-        todo = specs(
-            args.mode,
-            args.env,
-            args.seeds,
-            args.steps,
-            args.eval_freq,
-            args.eval_episodes,
-            per_state_kwargs,
-            json.loads(args.extra_kwargs),
-            label,
-            args.precision,
-            args.checkpoint_freq,
-            args.divergence,
-            args.advantage,
-        )
+    if args.list:
+        print("\n".join(table_lines()))
+        return
+    if args.experiment is not None:
+        # a line of the table is run as it is declared: only which of its runs, and how many at a time, are chosen
+        declared = "mode divergence advantage precision checkpoint_freq steps out per_state_kwargs per_state_setting"
+        declared += " extra_kwargs label"
+        given = [f"--{name.replace('_', '-')}" for name in declared.split() if getattr(args, name) is not None]
+        if given or (args.eval_freq, args.eval_episodes) != (10_000, 10):
+            raise SystemExit(
+                f"--experiment {args.experiment} runs its line of the table as declared; drop {given or '--eval-*'} "
+                "(a new setting is a new line, or a run outside the table with --mode)"
+            )
+        line = experiment(args.experiment)
+        out, budget = line.out, line.steps
+        todo = [] if args.table_only else line.run_specs([args.env] if args.env else None, args.seeds)
+    else:
+        out, budget = args.out or OUT, args.steps or 1_000_000
+        todo = [] if args.table_only else ad_hoc_specs(args)
+    csv_path, diag_path = os.path.join(out, "learning.csv"), os.path.join(out, "diagnostics.csv")
+    if todo:
         codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
         if any(codes.values()):
             raise SystemExit(f"runs failed: {codes}")
     if read_rows(csv_path):
         from benchmarks.paper_table_report import write_report
 
-        reference = None if os.path.abspath(args.out) == os.path.abspath(OUT) else os.path.join(OUT, "learning.csv")
-        write_report(csv_path, diag_path, args.out, budget=args.steps, reference_csv=reference)
+        reference = None if os.path.abspath(out) == os.path.abspath(OUT) else os.path.join(OUT, "learning.csv")
+        write_report(csv_path, diag_path, out, budget=budget, reference_csv=reference)
+
+
+def ad_hoc_specs(args: argparse.Namespace) -> list[RunSpec]:
+    """The runs of a command outside the table (``--mode`` and its arguments, each at its default where not given)."""
+    per_state_kwargs, label = json.loads(args.per_state_kwargs or "{}"), args.label or ""
+    if args.per_state_setting:
+        per_state_kwargs, label = with_study_setting(args.per_state_setting, per_state_kwargs, label)
+    return specs(
+        args.mode or "paper",
+        args.env or "Hopper-v5",
+        args.seeds or [1, 2, 3],
+        args.steps or 1_000_000,
+        args.eval_freq,
+        args.eval_episodes,
+        per_state_kwargs,
+        json.loads(args.extra_kwargs or "{}"),
+        label,
+        args.precision or "float32",
+        args.checkpoint_freq,
+        args.divergence or "pearson",
+        args.advantage or "q",
+    )
 
 
 if __name__ == "__main__":

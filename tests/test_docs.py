@@ -188,7 +188,10 @@ def test_the_command_reader_finds_scripts_and_flags():
 
 def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
     """The benchmark commands of the Results and Performance pages (hours of compute, skipped by the examples' run,
-    conftest.py) name a script that exists and only flags that script (or the modules it shares) defines."""
+    conftest.py) name a script that exists, only flags that script (or the modules it shares) defines, and only
+    experiments its table declares."""
+    from benchmarks.paper_table import EXPERIMENTS
+
     helpers = ""
     for name in sorted(os.listdir(os.path.join(ROOT, "benchmarks"))):
         if name.startswith("_") and name.endswith(".py"):
@@ -198,7 +201,11 @@ def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
     problems, seen = [], 0
     for page in pages:
         with open(os.path.join(DOCS, page)) as f:
-            commands = benchmark_commands(f.read())
+            text = f.read()
+        commands = benchmark_commands(text)
+        for name in re.findall(r"benchmarks\.paper_table --experiment (\S+)", text):
+            if name not in EXPERIMENTS:
+                problems.append(f"{page}: benchmarks/paper_table.py has no experiment {name}")
         for script, flags in commands:
             seen += 1
             path = os.path.join(ROOT, script)

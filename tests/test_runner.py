@@ -14,7 +14,18 @@ import time
 import pytest
 
 from benchmarks._common import package_env
-from benchmarks.runner import CLAIMED, FIELDS, RunSpec, drop_rows, is_finished, load_checkpoint, read_rows, run_all, run_one
+from benchmarks.runner import (
+    CLAIMED,
+    FIELDS,
+    RunSpec,
+    drop_rows,
+    is_finished,
+    load_checkpoint,
+    read_rows,
+    row_key,
+    run_all,
+    run_one,
+)
 
 SPEC = RunSpec(
     algo="frpo",
@@ -296,35 +307,59 @@ def test_the_per_state_run_takes_a_setting_of_the_stability_study():
 
 def test_the_paper_table_runs_keep_their_ids():
     """
-    The 1M-step runs resume by their id: the specs must not change under them — the paper mode's rows (run with
-    ``--precision bf16`` before issue #43) and the lanes' runs of issue #44 (benchmarks/backlog.sh), whose
-    checkpoints wait outside the repository.
+    The 1M-step runs resume by their id: the study's table must not change under them — the paper mode's rows (run
+    with ``--precision bf16`` before issue #43) and the lanes' runs of issues #44 and #45 (benchmarks/backlog.sh),
+    whose checkpoints wait outside the repository — and a command outside the table builds the same runs as its line.
     """
-    from benchmarks.paper_table import specs, with_study_setting
+    from benchmarks.paper_table import EXPERIMENTS, specs
 
-    (seed1,) = specs("paper", "Hopper-v5", [1], 1_000_000, 10_000, 10, precision="bf16")
-    assert seed1.run_id == "frpo-pearson-paper+compile+bf16-Hopper-v5-s1-1000000-afe253d5e7"
+    ids = {name: {run.run_id for run in line.run_specs()} for name, line in EXPERIMENTS.items()}
+    assert "frpo-pearson-paper+compile+bf16-Hopper-v5-s1-1000000-afe253d5e7" in ids["paper"]
+    assert ids["per-state"] >= {
+        "frpo-pearson-policy+compile+float32-Hopper-v5-s2-1000000-1b2dfb27d5",
+        "frpo-pearson-policy+compile+float32-Walker2d-v5-s1-1000000-1033a7db3e",
+    }
+    assert "sac-Walker2d-v5-s1-1000000-9e7de67c2c" in ids["sac"]
+    assert ids["awr"] == {"frpo-kl-awr-recipe+td-lambda-Hopper-v5-s1-1000000-2a6b21ecca"}
+    assert "frpo-pearson-awr-recipe-Hopper-v5-s1-1000000-41dd42a137" in ids["awr-recipe"]
+    assert ids["awr-recipe+td-lambda"] == {"frpo-pearson-awr-recipe+td-lambda-Hopper-v5-s1-1000000-331c49c88d"}
     (fixed,) = specs(
         "paper", "Hopper-v5", [1], 300_000, 10_000, 10, None, {"policy_kwargs": {"fixed_std": 0.4}}, "fixed-std", "bf16"
     )
-    assert fixed.variant == "paper+compile+bf16+fixed-std" and fixed.kwargs["policy_kwargs"] == {"fixed_std": 0.4}
-    kwargs, label = with_study_setting("decided", {}, "")
-    lanes = {
-        run.run_id
-        for env in ("Hopper-v5", "Walker2d-v5")
-        for run in specs("per-state", env, [1, 2], 1_000_000, 10_000, 10, kwargs, {}, label, "float32", 10_000)
-    } | {run.run_id for run in specs("sac", "Walker2d-v5", [1], 1_000_000, 10_000, 10, checkpoint_freq=10_000)}
-    for divergence, advantage in (("kl", "td_lambda"), ("pearson", "q"), ("pearson", "td_lambda")):  # issue #45's
-        (run,) = specs("awr", "Hopper-v5", [1], 1_000_000, 10_000, 10, None, {}, "", "float32", 10_000, divergence, advantage)
-        lanes.add(run.run_id)
-    assert lanes >= {
-        "frpo-kl-awr-recipe+td-lambda-Hopper-v5-s1-1000000-2a6b21ecca",
-        "frpo-pearson-awr-recipe-Hopper-v5-s1-1000000-41dd42a137",
-        "frpo-pearson-awr-recipe+td-lambda-Hopper-v5-s1-1000000-331c49c88d",
-        "frpo-pearson-policy+compile+float32-Hopper-v5-s2-1000000-1b2dfb27d5",
-        "frpo-pearson-policy+compile+float32-Walker2d-v5-s1-1000000-1033a7db3e",
-        "sac-Walker2d-v5-s1-1000000-9e7de67c2c",
-    }
+    assert ids["fixed-std"] == {fixed.run_id} and fixed.variant == "paper+compile+bf16+fixed-std"
+    assert fixed.kwargs["policy_kwargs"] == {"fixed_std": 0.4}
+    (walker,) = EXPERIMENTS["per-state"].run_specs(["Walker2d-v5"], [1])
+    assert walker.run_id.endswith("1033a7db3e") and walker.checkpoint_freq == 10_000
+
+
+def test_the_paper_table_declares_every_committed_run():
+    """Every run with rows in the study's committed CSVs is a line of its table (a row nobody can rerun by name fails),
+    in the folder the line writes to."""
+    from benchmarks._common import ROOT
+    from benchmarks.paper_table import EXPERIMENTS
+
+    declared: dict[str, set] = {}
+    for line in EXPERIMENTS.values():
+        declared.setdefault(line.out, set()).update(run.key for run in line.run_specs())
+    for out, keys in declared.items():
+        committed = {row_key(row) for row in read_rows(os.path.join(ROOT, out, "learning.csv"))}
+        assert committed and committed <= keys, f"{out}: runs not in the table: {sorted(committed - keys)}"
+
+
+def test_an_experiment_runs_as_declared_and_names_the_bad_choice():
+    from benchmarks.paper_table import EXPERIMENTS, experiment
+
+    assert [run.seed for run in EXPERIMENTS["awr-recipe"].run_specs(None, [2, 3])] == [2, 3]
+    assert {run.env for run in EXPERIMENTS["sac"].run_specs(None, [1])} == {"Hopper-v5", "Walker2d-v5"}
+    with pytest.raises(SystemExit, match=r"--experiment must be one of \['paper', .*got 'nope'"):
+        experiment("nope")
+    with pytest.raises(SystemExit, match=r"--env 'Ant-v5' is not one of this experiment's envs \['Hopper-v5'\]"):
+        EXPERIMENTS["awr"].run_specs(["Ant-v5"])
+    with pytest.raises(SystemExit, match=r"--seeds \[4\] are not this experiment's seeds on Hopper-v5: \[1, 2, 3\]"):
+        EXPERIMENTS["awr-recipe"].run_specs(None, [4])
+    cmd = [sys.executable, "-m", "benchmarks.paper_table", "--experiment", "awr", "--steps", "1000"]
+    done = subprocess.run(cmd, capture_output=True, text=True, env=package_env(), timeout=120)
+    assert done.returncode != 0 and "runs its line of the table as declared; drop ['--steps']" in done.stderr
 
 
 def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
