@@ -195,7 +195,7 @@ def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -
     policy = "CnnPolicy" if is_atari(env_id) else "MlpPolicy"
     env = make_env(env_id, seed)
     if algo == "frpo":
-        model = FRPO(policy, env, divergence=divergence, **common, **zoo_schedules(json.loads(args.frpo_kwargs)))
+        model = FRPO(policy, env, divergence=divergence, **common, **frpo_arguments(args.frpo_kwargs, args.variant))
     elif algo in ZOO_BASELINES:
         from sb3_contrib import QRDQN
         from stable_baselines3 import DQN
@@ -209,6 +209,24 @@ def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -
         # the trained agents double as behaviour/expert policies for the offline datasets (benchmarks/offline.py)
         os.makedirs(args.save_dir, exist_ok=True)
         model.save(os.path.join(args.save_dir, f"{algo}-{divergence}-{env_id}-seed{seed}-{args.steps}"))
+
+
+def frpo_arguments(frpo_kwargs: str, variant: str) -> dict:
+    """
+    FRPO's arguments of ``--frpo-kwargs``, with the step its rows' label names: the rows' convention (older than the
+    per-state step) is that a variant starting with ``policy`` is the per-state step and any other (``""`` included)
+    Algorithm 1, the replay step, so ``policy_actions`` is ``"replay"`` unless given, and a label that names the other
+    step is an error (FRPO's default is the per-state step since issue #46: the commands of the committed rows keep
+    training the step their rows name).
+    """
+    kwargs = zoo_schedules(json.loads(frpo_kwargs))
+    kwargs.setdefault("policy_actions", "replay")
+    if (kwargs["policy_actions"] == "policy") != variant.startswith("policy"):
+        raise SystemExit(
+            f"--variant {variant!r} with policy_actions={kwargs['policy_actions']!r}: the rows name the per-state step "
+            "by a variant starting with 'policy' and the replay step by any other; label the rows by the step they train"
+        )
+    return kwargs
 
 
 def learner(row: dict) -> tuple[str, str, str]:
@@ -325,6 +343,8 @@ def main() -> None:
         "e.g. '{\"buffer_size\": 2000}'",
     )
     args = parser.parse_args()
+    if "frpo" in args.algos:
+        frpo_arguments(args.frpo_kwargs, args.variant)  # a label that names the other step fails before any run
     th.set_num_threads(args.threads)
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
     if not args.plot_only:

@@ -198,6 +198,7 @@ def main() -> None:
     paper = FRPO(
         "MlpPolicy",
         args.env,
+        policy_actions="replay",  # Algorithm 1 (FRPO's default before issue #46)
         learning_starts=2000,
         batch_size=args.batch_size,
         precision=args.precision,

@@ -104,10 +104,12 @@ def floor_update_ms(obs_dim: int, act_dim: int, batch_size: int, net: list[int],
 
 
 def frpo_update_ms(env_id: str, batch_size: int, net: list[int], device: str, n: int = 200, gradient_steps: int = 1) -> float:
-    """FRPO's own ``train(gradient_steps)`` (sampling included) per gradient step, best of 3."""
+    """FRPO's own ``train(gradient_steps)`` of the replay step (Algorithm 1, what the plain-torch floor computes;
+    sampling included) per gradient step, best of 3."""
     model = FRPO(
         "MlpPolicy",
         env_id,
+        policy_actions="replay",
         learning_starts=1000,
         batch_size=batch_size,
         buffer_size=2000,
@@ -214,12 +216,13 @@ def update_times(env_id: str, net: list[int], device: str, rounds: int = 5, n: i
 
 
 def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile_update: bool = False) -> str:
-    """torch.profiler's table (self time, top 15 ops) of ``n`` FRPO gradient steps."""
+    """torch.profiler's table (self time, top 15 ops) of ``n`` FRPO gradient steps of the replay step."""
     from torch.profiler import ProfilerActivity, profile
 
     model = FRPO(
         "MlpPolicy",
         env_id,
+        policy_actions="replay",
         learning_starts=1000,
         buffer_size=2000,
         seed=0,
@@ -236,11 +239,13 @@ def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile
 
 
 #: Learners of the env-steps benchmark: FRPO variants by their constructor arguments, SB3's and SBX's SAC and TD3.
+#: FRPO's labels: ``frpo`` alone is Algorithm 1 (the replay step, FRPO's default before issue #46, so the committed
+#: figures keep their meaning), ``+policy`` the per-state step (the default since).
 FRPO_VARIANTS = {
-    "frpo": {},
-    "frpo+compile": {"compile_update": True},
-    "frpo+bf16": {"precision": "bf16"},
-    "frpo+compile+bf16": {"compile_update": True, "precision": "bf16"},
+    "frpo": {"policy_actions": "replay"},
+    "frpo+compile": {"policy_actions": "replay", "compile_update": True},
+    "frpo+bf16": {"policy_actions": "replay", "precision": "bf16"},
+    "frpo+compile+bf16": {"policy_actions": "replay", "compile_update": True, "precision": "bf16"},
     "frpo+policy": {"policy_actions": "policy"},
     "frpo+policy+compile": {"policy_actions": "policy", "compile_update": True},
     "frpo+policy+bf16": {"policy_actions": "policy", "precision": "bf16"},
@@ -305,7 +310,7 @@ def per_state_step_costs(
 ) -> dict[str, list[float]]:
     """ms per gradient step of FRPO's own ``train`` in the replay mode and with ``policy_actions="policy"`` at each
     ``n_policy_samples``, float32 and bf16, rounds alternating."""
-    learners = {"replay": {}, "replay bf16": {"precision": "bf16"}}
+    learners = {"replay": {"policy_actions": "replay"}, "replay bf16": {"policy_actions": "replay", "precision": "bf16"}}
     for n_samples in samples:
         learners[f"policy N={n_samples}"] = {"policy_actions": "policy", "n_policy_samples": n_samples}
         learners[f"policy N={n_samples} bf16"] = {

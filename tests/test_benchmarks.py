@@ -164,6 +164,21 @@ def test_learning_reads_zoo_schedules(monkeypatch):
     assert kwargs["learning_rate"](1.0) == pytest.approx(3e-4) and kwargs["learning_rate"](0.0) == 0.0
 
 
+def test_the_benchmarks_label_the_step_they_train():
+    """FRPO's default became the per-state step (#46): a benchmark's label for Algorithm 1 must still train it."""
+    from benchmarks.learning import frpo_arguments
+    from benchmarks.throughput import FRPO_VARIANTS
+
+    assert frpo_arguments("{}", "")["policy_actions"] == "replay"  # the rows' "" is the replay step
+    assert frpo_arguments('{"policy_actions": "policy"}', "policy+bf16")["policy_actions"] == "policy"
+    with pytest.raises(SystemExit, match=r"--variant 'bf16' with policy_actions='policy'"):
+        frpo_arguments('{"policy_actions": "policy"}', "bf16")
+    with pytest.raises(SystemExit, match=r"--variant 'policy' with policy_actions='replay'"):
+        frpo_arguments("{}", "policy")
+    for name, kwargs in FRPO_VARIANTS.items():
+        assert kwargs["policy_actions"] == ("policy" if "+policy" in name else "replay"), name
+
+
 def test_offline_provenance_is_no_markdown_heading(monkeypatch):
     """offline.py's output is pasted into the docs: its provenance lines must not be headings there."""
     import argparse
