@@ -1,23 +1,31 @@
 """
-Learning curves: FRPO with each divergence against SB3's SAC and TD3 at equal env-step budgets and seeds.
+Learning curves: FRPO with each divergence against SB3's SAC and TD3 (and DQN, QR-DQN on discrete tasks) at equal
+env-step budgets and seeds.
 
-Every ``--eval-freq`` steps each run is evaluated (deterministic, ``--eval-episodes`` episodes) and a row
-``(commit, algo, divergence, env, seed, step, mean_return, std_return)`` is appended to ``--csv``, so results
-accumulate over several runs. For FRPO the same evaluations also record the controller's state (``--sanity-csv``):
-λ, the clipping ratio C, the mean weight on a replay batch, the f-divergence between the policy now and at the
-previous evaluation (a Monte-Carlo estimate on replay states) and the policy's standard deviation. ``--plot`` draws
-the curves (mean and spread over seeds) to PNG files next to the CSV; ``--save-dir`` keeps the final models (the
-offline benchmark takes one as its expert).
+Each run is one process of the resumable runner (benchmarks/runner.py: a checkpoint every evaluation outside the
+repository, rows written as they come, finished runs skipped, a killed run resumed by the same command). Every
+``--eval-freq`` steps each run is evaluated on an env of its own (deterministic, ``--eval-episodes`` episodes, the
+env reseeded from the run's seed and the step) and a row ``(commit, algo, divergence, variant, env, seed, step,
+mean_return, std_return, wall_s)`` is appended to ``--csv``. For FRPO the same evaluations also record the
+controller's state (``--sanity-csv``, runner.SANITY_FIELDS): λ, the clipping ratio C, the mean weight on a replay
+batch, the f-divergence between the policy now and at the previous evaluation (a Monte-Carlo estimate on replay
+states) and the policy's standard deviation. ``--plot`` draws the curves (mean and spread over seeds) to PNG files
+next to the CSV; ``--save-dir`` keeps the final models (the offline benchmark takes one as its expert). The rows
+before issue #46 were written by this script's own loop, which evaluated on one env seeded once per run.
+
+The rows name FRPO's step by ``--variant``: a variant starting with ``policy`` is the per-state step, any other
+(``""`` included) Algorithm 1, the replay step, which the script trains unless ``--frpo-kwargs`` names
+``policy_actions`` (FRPO's own default is the per-state step since issue #46).
 
 On this 2-core machine (one process per core at most, one torch thread each; a Hopper-v5 run of 100k steps took
 35-51 min for FRPO and 53 min for SAC with two runs side by side, see ``wall_s`` in docs/results/learning.csv):
 
     python -m benchmarks.learning --envs Pendulum-v1 --steps 10000 --eval-freq 2000 --seeds 0 1 --plot
-    python -m benchmarks.learning --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \
+    python -m benchmarks.learning --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \\
         --divergences pearson --learning-starts 1000 --plot
-    python -m benchmarks.learning --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \
+    python -m benchmarks.learning --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \\
         --divergences pearson --learning-starts 10000 --save-dir benchmarks/models --plot
-    python -m benchmarks.learning --envs CartPole-v1 Acrobot-v1 --steps 50000 --eval-freq 5000 --seeds 0 1 \
+    python -m benchmarks.learning --envs CartPole-v1 Acrobot-v1 --steps 50000 --eval-freq 5000 --seeds 0 1 \\
         --algos frpo dqn qrdqn --divergences pearson --variant policy --frpo-kwargs '{"policy_actions": "policy"}'
 
 DQN and QR-DQN take the RL Zoo's tuned hyperparameters for the env (``--learning-starts`` is not passed to them).
@@ -25,7 +33,7 @@ DQN and QR-DQN take the RL Zoo's tuned hyperparameters for the env (``--learning
 The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
 
     python -m benchmarks.learning --envs Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5 Humanoid-v5 \\
-        --steps 1000000 --eval-freq 10000 --seeds 1 2 3 --learning-starts 10000 --plot
+        --steps 1000000 --eval-freq 10000 --seeds 1 2 3 --learning-starts 10000 --jobs 2 --plot
 """
 
 from __future__ import annotations
@@ -34,116 +42,11 @@ import argparse
 import csv
 import json
 import os
-import time
 
-import gymnasium as gym
 import numpy as np
-import torch as th
-from stable_baselines3 import SAC, TD3
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.monitor import Monitor
 
-from benchmarks._common import ZOO_ONLY_KEYS, append_csv, git_commit, plot_bands
-from sb3_frpo import FRPO
-
-FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
-SANITY_FIELDS = [
-    "commit",
-    "divergence",
-    "variant",
-    "env",
-    "seed",
-    "step",
-    "lambda",
-    "clip_ratio",
-    "weight_capped_ratio",
-    "weight_mean",
-    "policy_divergence",
-    "policy_std",
-    "weight_ess",
-    "temperature",
-]
-
-
-def policy_f_divergence(model: FRPO, old_actor: th.nn.Module, obs: th.Tensor, n_samples: int = 16) -> float:
-    """``E_s E_{a~π_old}[f(π_new(a|s)/π_old(a|s))]``, the paper's D_f(π_new || π_old) (Eq. 9), by sampling."""
-    with th.no_grad():
-        if not hasattr(old_actor, "mean_log_std"):  # categorical: the exact sum over actions
-            p_old = th.softmax(old_actor.logits(obs), dim=-1)
-            ratio = th.softmax(model.actor.logits(obs), dim=-1) / p_old.clamp(min=1e-12)
-            return float((p_old * model.divergence.f(ratio.clamp(1e-6, 1e6))).sum(-1).mean())
-        mean_old, log_std_old = old_actor.mean_log_std(obs)
-        actions = mean_old.unsqueeze(0) + th.exp(log_std_old) * th.randn((n_samples, *mean_old.shape))
-        flat_obs = obs.repeat(n_samples, 1)
-        flat_actions = actions.reshape(-1, actions.shape[-1])
-        ratio = th.exp(model.actor.log_prob(flat_obs, flat_actions) - old_actor.log_prob(flat_obs, flat_actions))
-        return float(model.divergence.f(ratio.clamp(1e-6, 1e6)).mean())
-
-
-class EvalRecorder(BaseCallback):
-    def __init__(self, args, algo: str, divergence: str, env_id: str, seed: int, commit: str):
-        super().__init__()
-        self.a, self.algo, self.divergence, self.env_id, self.seed, self.commit = args, algo, divergence, env_id, seed, commit
-        self.eval_env = make_env(env_id, seed=10_000 + seed, training=False)
-        if not is_atari(env_id):
-            self.eval_env.reset(seed=10_000 + seed)
-        self.start = time.perf_counter()
-        self.old_actor = None
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps % self.a.eval_freq != 0:
-            return True
-        mean, std = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.a.eval_episodes, deterministic=True)
-        variant = self.a.variant if self.algo == "frpo" else ""
-        row = dict(
-            commit=self.commit,
-            algo=self.algo,
-            divergence=self.divergence,
-            variant=variant,
-            env=self.env_id,
-            seed=self.seed,
-            step=self.num_timesteps,
-            mean_return=round(float(mean), 2),
-            std_return=round(float(std), 2),
-            wall_s=round(time.perf_counter() - self.start, 1),
-        )
-        append_csv(self.a.csv, FIELDS, row, echo=True)
-        if isinstance(self.model, FRPO) and self.model.replay_buffer.size() > self.model.batch_size:
-            self._sanity()
-        return True
-
-    def _sanity(self) -> None:
-        import copy
-
-        model: FRPO = self.model
-        data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
-        # the weights FRPO's state gives on a fresh batch; neither λ, τ nor the advantage scale moves
-        read = model.policy_step.diagnostics(model, data.observations, data.actions)
-        per_state = "weight_ess" in read  # the per-state step's effective sample size and τ (its dual variable)
-        extra = {k: round(read[k], 4) if per_state else "" for k in ("weight_ess", "temperature")}
-        div = policy_f_divergence(model, self.old_actor, data.observations) if self.old_actor is not None else float("nan")
-        self.old_actor = copy.deepcopy(model.actor)
-        append_csv(
-            self.a.sanity_csv,
-            SANITY_FIELDS,
-            dict(
-                commit=self.commit,
-                divergence=self.divergence,
-                variant=self.a.variant,
-                env=self.env_id,
-                seed=self.seed,
-                step=self.num_timesteps,
-                **{"lambda": round(read["lambda"], 4)},
-                clip_ratio=round(read["clip_ratio"], 4),
-                weight_capped_ratio=round(read["weight_capped_ratio"], 4),
-                weight_mean=round(read["weight_mean"], 4),
-                policy_divergence=round(div, 6),
-                policy_std=round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else "",
-                **extra,
-            ),
-        )
-
+from benchmarks._common import ZOO_ONLY_KEYS, plot_bands
+from benchmarks.runner import RunSpec, is_atari, run_all, zoo_schedule
 
 #: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
 ZOO_BASELINES = ("dqn", "qrdqn")
@@ -151,64 +54,24 @@ ZOO_BASELINES = ("dqn", "qrdqn")
 
 def zoo_hyperparameters(algo: str, env_id: str) -> dict:
     """The RL Zoo's hyperparameters of ``algo`` for ``env_id`` (its ``atari`` entry for ALE games), as constructor
-    arguments (``policy_kwargs`` evaluated, ``lin_`` schedules made linear as the zoo does)."""
+    arguments in JSON (``policy_kwargs`` evaluated; ``lin_`` schedules kept as the strings the runner reads)."""
     import rl_zoo3
     import yaml
 
     with open(os.path.join(os.path.dirname(rl_zoo3.__file__), "hyperparams", f"{algo}.yml")) as f:
         entries = yaml.safe_load(f)
-    entry = entries.get(env_id) or (entries["atari"] if "NoFrameskip" in env_id or env_id.startswith("ALE/") else None)
+    entry = entries.get(env_id) or (entries["atari"] if is_atari(env_id) else None)
     if entry is None:
         raise SystemExit(f"the RL Zoo has no {algo} hyperparameters for {env_id}")
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_ONLY_KEYS}
     if isinstance(kwargs.get("policy_kwargs"), str):
         kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])
-    return zoo_schedules(kwargs)
+    return kwargs
 
 
 def zoo_schedules(kwargs: dict) -> dict:
     """``"lin_<x>"`` values made linear schedules from x to 0, as the RL Zoo reads them (also in ``--frpo-kwargs``)."""
-    from benchmarks.runner import zoo_schedule
-
     return {k: zoo_schedule(v) for k, v in kwargs.items()}
-
-
-def is_atari(env_id: str) -> bool:
-    return "NoFrameskip" in env_id or env_id.startswith("ALE/")
-
-
-def make_env(env_id: str, seed: int, training: bool = True):
-    """The env as its id names it; an ALE game as the RL Zoo makes one (AtariWrapper, 4 stacked frames; the
-    evaluation env keeps the unclipped rewards, which Monitor reports)."""
-    if not is_atari(env_id):
-        return env_id if training else Monitor(gym.make(env_id))
-    import ale_py
-    from stable_baselines3.common.env_util import make_atari_env
-    from stable_baselines3.common.vec_env import VecFrameStack
-
-    gym.register_envs(ale_py)
-    return VecFrameStack(make_atari_env(env_id, n_envs=1, seed=seed), n_stack=4)
-
-
-def run(args, algo: str, divergence: str, env_id: str, seed: int, commit: str) -> None:
-    common = dict(seed=seed, learning_starts=args.learning_starts, verbose=0)
-    policy = "CnnPolicy" if is_atari(env_id) else "MlpPolicy"
-    env = make_env(env_id, seed)
-    if algo == "frpo":
-        model = FRPO(policy, env, divergence=divergence, **common, **frpo_arguments(args.frpo_kwargs, args.variant))
-    elif algo in ZOO_BASELINES:
-        from sb3_contrib import QRDQN
-        from stable_baselines3 import DQN
-
-        kwargs = {**zoo_hyperparameters(algo, env_id), **json.loads(args.baseline_kwargs)}
-        model = {"dqn": DQN, "qrdqn": QRDQN}[algo](policy, env, seed=seed, verbose=0, **kwargs)
-    else:
-        model = {"sac": SAC, "td3": TD3}[algo](policy, env, **common)
-    model.learn(args.steps, callback=EvalRecorder(args, algo, divergence, env_id, seed, commit))
-    if args.save_dir:
-        # the trained agents double as behaviour/expert policies for the offline datasets (benchmarks/offline.py)
-        os.makedirs(args.save_dir, exist_ok=True)
-        model.save(os.path.join(args.save_dir, f"{algo}-{divergence}-{env_id}-seed{seed}-{args.steps}"))
 
 
 def frpo_arguments(frpo_kwargs: str, variant: str) -> dict:
@@ -219,7 +82,7 @@ def frpo_arguments(frpo_kwargs: str, variant: str) -> dict:
     step is an error (FRPO's default is the per-state step since issue #46: the commands of the committed rows keep
     training the step their rows name).
     """
-    kwargs = zoo_schedules(json.loads(frpo_kwargs))
+    kwargs = json.loads(frpo_kwargs)
     kwargs.setdefault("policy_actions", "replay")
     if (kwargs["policy_actions"] == "policy") != variant.startswith("policy"):
         raise SystemExit(
@@ -227,6 +90,44 @@ def frpo_arguments(frpo_kwargs: str, variant: str) -> dict:
             "by a variant starting with 'policy' and the replay step by any other; label the rows by the step they train"
         )
     return kwargs
+
+
+def run_specs(args: argparse.Namespace) -> list[RunSpec]:
+    """
+    The runs of the command, env by env, seed by seed, learner by learner: FRPO with each divergence (its arguments:
+    ``--learning-starts``, then ``--frpo-kwargs``), SAC and TD3 (``--learning-starts``), DQN and QR-DQN (the RL Zoo's
+    hyperparameters for the env, then ``--baseline-kwargs``). Checkpoints every ``--checkpoint-freq`` env steps
+    (default: every evaluation; an ALE game's replay buffer is too large, so its runs keep none by default).
+    """
+    specs = []
+    for env_id in args.envs:
+        every = args.checkpoint_freq or (args.steps if is_atari(env_id) else args.eval_freq)
+        base = dict(env=env_id, steps=args.steps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes)
+        for seed in args.seeds:
+            for algo in args.algos:
+                if algo == "frpo":
+                    kwargs = {"learning_starts": args.learning_starts, **frpo_arguments(args.frpo_kwargs, args.variant)}
+                    for divergence in args.divergences:
+                        specs.append(
+                            RunSpec(
+                                algo="frpo",
+                                seed=seed,
+                                checkpoint_freq=every,
+                                divergence=divergence,
+                                variant=args.variant,
+                                kwargs=kwargs,
+                                **base,
+                            )
+                        )
+                elif algo in ZOO_BASELINES:
+                    kwargs = {**zoo_hyperparameters(algo, env_id), **json.loads(args.baseline_kwargs)}
+                    specs.append(RunSpec(algo=algo, seed=seed, checkpoint_freq=every, kwargs=kwargs, **base))
+                elif algo in ("sac", "td3"):
+                    kwargs = {"learning_starts": args.learning_starts}
+                    specs.append(RunSpec(algo=algo, seed=seed, checkpoint_freq=every, kwargs=kwargs, **base))
+                else:
+                    raise SystemExit(f"--algos: {algo!r} is none of frpo, sac, td3, {', '.join(ZOO_BASELINES)}")
+    return specs
 
 
 def learner(row: dict) -> tuple[str, str, str]:
@@ -328,7 +229,14 @@ def main() -> None:
     parser.add_argument("--sanity-csv", default=os.path.join("docs", "results", "sanity.csv"))
     parser.add_argument("--plot", action="store_true", help="draw the PNGs after the runs")
     parser.add_argument("--plot-only", action="store_true")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process each")
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=None,
+        help="env steps between checkpoints, a multiple of --eval-freq (default: every evaluation; ALE games: none)",
+    )
     parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
     parser.add_argument(
         "--baseline-kwargs",
@@ -345,15 +253,19 @@ def main() -> None:
     args = parser.parse_args()
     if "frpo" in args.algos:
         frpo_arguments(args.frpo_kwargs, args.variant)  # a label that names the other step fails before any run
-    th.set_num_threads(args.threads)
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
     if not args.plot_only:
-        commit = git_commit()
-        for env_id in args.envs:
-            for seed in args.seeds:
-                for algo in args.algos:
-                    for div in args.divergences if algo == "frpo" else ["-"]:
-                        run(args, algo, div, env_id, seed, commit)
+        codes = run_all(
+            run_specs(args),
+            args.csv,
+            args.sanity_csv,
+            jobs=args.jobs,
+            threads=args.threads,
+            diagnostics="sanity",
+            save_dir=args.save_dir,
+        )
+        if any(codes.values()):
+            raise SystemExit(f"runs failed: {codes}")
     if args.plot or args.plot_only:
         plot(args.csv, args.sanity_csv)
 

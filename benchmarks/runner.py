@@ -78,7 +78,7 @@ DIAG_FIELDS = [
 ]
 #: Names the run's last complete checkpoint (its step, the wall time so far, its directory, its files).
 LATEST_FILE = "latest.json"
-LEARNERS = ("frpo", "sac", "td3")
+LEARNERS = ("frpo", "sac", "td3", "dqn", "qrdqn")
 #: The offline rows (docs/results/offline_protocol/): D4RL normalized scores against gradient steps.
 #: What identifies an offline row: the run and the gradient step it was measured at.
 OFFLINE_IDS = ["commit", "learner", "divergence", "variant", "env", "dataset", "seed", "gradient_steps"]
@@ -128,6 +128,27 @@ OFFLINE = RowFormat(
 )
 
 
+#: The learning curves' diagnostics (benchmarks/learning.py's ``sanity.csv``; FRPO's runs only): λ, C, the capped
+#: share and the mean weight on a fresh replay batch, the f-divergence between the policy at this evaluation and at
+#: the previous one (:func:`policy_f_divergence`; NaN at a run's or a continuation's first), σ, and the per-state
+#: step's effective sample size and τ.
+SANITY_FIELDS = [
+    *DIAG_FIELDS[:7],
+    "lambda",
+    "clip_ratio",
+    "weight_capped_ratio",
+    "weight_mean",
+    "policy_divergence",
+    "policy_std",
+    "weight_ess",
+    "temperature",
+]
+SANITY = RowFormat(tuple(FIELDS), tuple(SANITY_FIELDS), ONLINE.key_fields, "step")
+#: The online runs' diagnostics by name (``run_all(..., diagnostics=NAME)``): the long runs' (``diag_csv`` in
+#: :data:`DIAG_FIELDS`, and the replay step's readings beside it) and the learning curves' (:data:`SANITY_FIELDS`).
+DIAGNOSTICS = {"runs": ONLINE, "sanity": SANITY}
+
+
 def default_checkpoint_root() -> str:
     return os.environ.get("SB3_FRPO_RUNS") or os.path.join(os.path.expanduser("~"), ".cache", "sb3-frpo", "runs")
 
@@ -149,8 +170,8 @@ class RunSpec:
     """
     One learning run.
 
-    :param algo: ``"frpo"``, ``"sac"`` or ``"td3"``
-    :param env: a gymnasium env id
+    :param algo: ``"frpo"``, ``"sac"``, ``"td3"``, ``"dqn"`` or ``"qrdqn"`` (sb3-contrib's)
+    :param env: a gymnasium env id (an ALE game's is made as the RL Zoo makes it, :func:`make_env`)
     :param seed: the run's seed (training; the evaluation env's seeds derive from it)
     :param steps: env steps in all
     :param eval_freq: evaluate every this many env steps
@@ -458,6 +479,82 @@ def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> di
     return {k: round(v, 4) for k, v in out.items()}
 
 
+def policy_f_divergence(model: Any, old_actor: Any, obs: Any, n_samples: int = 16, seed: int = 0) -> float:
+    """
+    ``E_s E_{a~π_old}[f(π_new(a|s)/π_old(a|s))]``, the paper's D_f(π_new || π_old) (Eq. 9), by sampling ``n_samples``
+    actions of the old policy per state (from a generator of its own, ``seed``: the run's generators do not move);
+    for a categorical policy the exact sum over actions.
+    """
+    import torch as th
+
+    with th.no_grad():
+        if not hasattr(old_actor, "mean_log_std"):  # categorical: the exact sum over actions
+            p_old = th.softmax(old_actor.logits(obs), dim=-1)
+            ratio = th.softmax(model.actor.logits(obs), dim=-1) / p_old.clamp(min=1e-12)
+            return float((p_old * model.divergence.f(ratio.clamp(1e-6, 1e6))).sum(-1).mean())  # Eq. (9)
+        mean_old, log_std_old = old_actor.mean_log_std(obs)
+        noise = th.randn((n_samples, *mean_old.shape), generator=th.Generator().manual_seed(seed)).to(mean_old)
+        actions = mean_old.unsqueeze(0) + th.exp(log_std_old) * noise
+        flat_obs = obs.repeat(n_samples, 1)
+        flat_actions = actions.reshape(-1, actions.shape[-1])
+        ratio = th.exp(model.actor.log_prob(flat_obs, flat_actions) - old_actor.log_prob(flat_obs, flat_actions))
+        return float(model.divergence.f(ratio.clamp(1e-6, 1e6)).mean())  # Eq. (9)
+
+
+class SanityReadings:
+    """
+    The learning curves' diagnostics (:data:`SANITY_FIELDS`) of an FRPO run at each evaluation: FRPO's state on a
+    fresh replay batch (the policy step's ``diagnostics``: neither λ, τ nor the advantage scale moves) and the
+    policy's f-divergence from its copy at the previous evaluation of this process.
+    """
+
+    def __init__(self) -> None:
+        self.old_actor: Any = None
+
+    def __call__(self, model: Any, step: int) -> dict[str, Any]:
+        import copy
+
+        if model.replay_buffer.size() <= model.batch_size:
+            return {}
+        data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
+        read = model.policy_step.diagnostics(model, data.observations, data.actions)
+        per_state = "weight_ess" in read  # the per-state step's effective sample size and τ (its dual variable)
+        out: dict[str, Any] = {k: round(float(read[k]), 4) if per_state else "" for k in ("weight_ess", "temperature")}
+        for k in ("lambda", "clip_ratio", "weight_capped_ratio", "weight_mean"):
+            out[k] = round(float(read[k]), 4)
+        old = self.old_actor
+        out["policy_divergence"] = (
+            round(policy_f_divergence(model, old, data.observations, seed=step), 6) if old is not None else float("nan")
+        )
+        self.old_actor = copy.deepcopy(model.actor)
+        out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else ""
+        return out
+
+
+def is_atari(env_id: str) -> bool:
+    return "NoFrameskip" in env_id or env_id.startswith("ALE/")
+
+
+def make_env(env_id: str, seed: int, training: bool = True) -> Any:
+    """
+    The env of a run: the id itself for training, a Monitor-wrapped env for evaluation; an ALE game as the RL Zoo
+    makes one (AtariWrapper, 4 stacked frames, a VecEnv either way; the evaluation env's Monitor reports the unclipped
+    rewards).
+    """
+    import gymnasium as gym
+
+    if not is_atari(env_id):
+        from stable_baselines3.common.monitor import Monitor
+
+        return env_id if training else Monitor(gym.make(env_id))
+    import ale_py
+    from stable_baselines3.common.env_util import make_atari_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    gym.register_envs(ale_py)
+    return VecFrameStack(make_atari_env(env_id, n_envs=1, seed=seed), n_stack=4)
+
+
 def zoo_schedule(value: Any) -> Any:
     """``"lin_<x>"``: the RL Zoo's linear schedule from x to 0 (``progress_remaining * x``); anything else as it is."""
     if isinstance(value, str) and value.startswith("lin_"):
@@ -472,7 +569,6 @@ def make_model(spec: RunSpec) -> Any:
     Gaussian action noise of that std, the zoo's ``noise_type: normal``).
     """
     import numpy as np
-    from stable_baselines3 import SAC, TD3
 
     from sb3_frpo import FRPO
 
@@ -490,17 +586,22 @@ def make_model(spec: RunSpec) -> Any:
 
         kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "optimizer_class": getattr(th.optim, optimizer)}
     common = dict(seed=spec.seed, verbose=0)
+    policy, env = "CnnPolicy" if is_atari(spec.env) else "MlpPolicy", make_env(spec.env, spec.seed)
     if spec.algo == "frpo":
-        return FRPO("MlpPolicy", spec.env, divergence=spec.divergence, **common, **kwargs)
-    return {"sac": SAC, "td3": TD3}[spec.algo]("MlpPolicy", spec.env, **common, **kwargs)
+        return FRPO(policy, env, divergence=spec.divergence, **common, **kwargs)
+    return algo_class(spec.algo)(policy, env, **common, **kwargs)
 
 
 def algo_class(algo: str) -> Any:
-    from stable_baselines3 import SAC, TD3
+    from stable_baselines3 import DQN, SAC, TD3
 
     from sb3_frpo import FRPO
 
-    return {"frpo": FRPO, "sac": SAC, "td3": TD3}[algo]
+    if algo == "qrdqn":
+        from sb3_contrib import QRDQN
+
+        return QRDQN
+    return {"frpo": FRPO, "sac": SAC, "td3": TD3, "dqn": DQN}[algo]
 
 
 #: The files of an online checkpoint (a latest.json without a "files" list names these).
@@ -550,13 +651,19 @@ def load_checkpoint(run_dir: str) -> dict | None:
     return latest if all(os.path.exists(p) for p in files) else None
 
 
-def prepare_run(spec: RunSpec | OfflineRunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: str | None) -> tuple:
+def prepare_run(
+    spec: RunSpec | OfflineRunSpec,
+    csv_path: str,
+    diag_csv_path: str,
+    checkpoint_root: str | None,
+    fmt: RowFormat | None = None,
+) -> tuple:
     """
     The run's directory (with its spec), its last checkpoint (or ``None``), the step and wall time it continues
     from, with the rows past that step removed from the CSVs and the run's own copies, and the rows up to it that the
-    CSVs lack restored from the copies.
+    CSVs lack restored from the copies. ``fmt``: the rows' format (default the spec's).
     """
-    fmt = spec.rows
+    fmt = fmt or spec.rows
     run_dir = os.path.join(checkpoint_root or default_checkpoint_root(), spec.run_id)
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "spec.json"), "w") as f:
@@ -606,20 +713,31 @@ def resume_seed(seed: int, start_step: int, eval_freq: int) -> int:
     return seed + 1_000_003 * (start_step // eval_freq)
 
 
-def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: str | None = None) -> str:
+def run_one(
+    spec: RunSpec,
+    csv_path: str,
+    diag_csv_path: str,
+    checkpoint_root: str | None = None,
+    diagnostics: str = "runs",
+    save_dir: str | None = None,
+) -> str:
     """
     Run ``spec`` to its end, from its checkpoint if there is one; ``"finished"`` (already done), ``"resumed"`` or
-    ``"started"``.
+    ``"started"``. ``diagnostics``: which diagnostics go to ``diag_csv_path`` (:data:`DIAGNOSTICS`); ``save_dir``:
+    where the final model is saved as ``<algo>-<divergence>-<env>-seed<seed>-<steps>.zip`` (offline.py takes one as
+    its expert).
     """
-    import gymnasium as gym
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import VecEnv
 
+    if diagnostics not in DIAGNOSTICS:
+        raise ValueError(f"diagnostics must be one of {list(DIAGNOSTICS)}, got {diagnostics!r}")
+    fmt = DIAGNOSTICS[diagnostics]
     if is_finished(spec, csv_path):
         return "finished"
-    run_dir, checkpoint, start_step, wall_before = prepare_run(spec, csv_path, diag_csv_path, checkpoint_root)
+    run_dir, checkpoint, start_step, wall_before = prepare_run(spec, csv_path, diag_csv_path, checkpoint_root, fmt)
 
     if checkpoint is None:
         model = make_model(spec)
@@ -627,14 +745,15 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
     else:
         # A fresh env and generators seeded from the run's seed and the step: the continuation is reproducible.
         seed = resume_seed(spec.seed, start_step, spec.eval_freq)
-        env = make_vec_env(spec.env, n_envs=1, seed=seed)
+        env = make_env(spec.env, seed) if is_atari(spec.env) else make_vec_env(spec.env, n_envs=1, seed=seed)
         model = algo_class(spec.algo).load(os.path.join(checkpoint["dir"], "model.zip"), env=env, device="cpu")
         model.set_random_seed(seed)
         model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
         status = "resumed"
         print(f"{spec.run_id}: resumed at step {start_step} from {checkpoint['dir']}", flush=True)
 
-    eval_env = Monitor(gym.make(spec.env))
+    eval_env = make_env(spec.env, 10_000 + spec.seed, training=False)
+    sanity = SanityReadings() if fmt is SANITY else None
     commit = git_commit()
     start = time.perf_counter()
 
@@ -643,24 +762,37 @@ def run_one(spec: RunSpec, csv_path: str, diag_csv_path: str, checkpoint_root: s
             step = self.num_timesteps
             if step % spec.eval_freq:
                 return True
-            eval_env.reset(seed=int(10_000 + spec.seed * 100_003 + step))  # the evaluation depends on the model alone
+            eval_seed = int(10_000 + spec.seed * 100_003 + step)  # the evaluation depends on the model alone
+            if isinstance(eval_env, VecEnv):
+                eval_env.seed(eval_seed)  # taken at the reset evaluate_policy makes
+            else:
+                eval_env.reset(seed=eval_seed)
             mean, std = evaluate_policy(self.model, eval_env, n_eval_episodes=spec.eval_episodes, deterministic=True)
             wall = round(wall_before + time.perf_counter() - start, 1)
             algo, divergence, variant, env_id, seed = spec.key
             ids = dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
             row = dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
-            diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
-            diag_row = {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
-            pairs = [(csv_path, FIELDS, row), (diag_csv_path, DIAG_FIELDS, diag_row)]
-            step_diag = replay_step_diagnostics(self.model) if spec.algo == "frpo" else {}
-            if step_diag:
-                pairs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS, {**ids, **step_diag}))
+            pairs = [(csv_path, FIELDS, row)]
+            if sanity is None:  # the long runs' diagnostics: every learner's memory, FRPO's state, the step's readings
+                diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
+                diag_row = {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
+                pairs.append((diag_csv_path, DIAG_FIELDS, diag_row))
+                step_diag = replay_step_diagnostics(self.model) if spec.algo == "frpo" else {}
+                if step_diag:
+                    pairs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS, {**ids, **step_diag}))
+            elif spec.algo == "frpo":  # the learning curves': FRPO's, once the buffer holds more than a batch
+                read = sanity(self.model, step)
+                if read:
+                    pairs.append((diag_csv_path, SANITY_FIELDS, {**{k: "" for k in SANITY_FIELDS}, **ids, **read}))
             write_rows(run_dir, pairs)
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
                 save_checkpoint(run_dir, self.model, step, wall)
             return True
 
     model.learn(spec.steps - start_step, callback=Evaluate(), reset_num_timesteps=checkpoint is None)
+    if save_dir:
+        os.makedirs(save_dir, exist_ok=True)
+        model.save(os.path.join(save_dir, f"{spec.algo}-{spec.divergence}-{spec.env}-seed{spec.seed}-{spec.steps}"))
     finish_run(run_dir)
     return status
 
@@ -809,11 +941,16 @@ def run_all(
     checkpoint_root: str | None = None,
     threads: int = 1,
     data_dir: str | None = None,
+    diagnostics: str = "runs",
+    save_dir: str | None = None,
 ) -> dict[str, int]:
     """
     Run every unfinished spec, each in its own process (its log in ``<checkpoint_root>/<run id>/log.txt``), at most
-    ``jobs`` at a time; returns each run's exit code (0 for the finished ones skipped).
+    ``jobs`` at a time; returns each run's exit code (0 for the finished ones skipped). ``diagnostics`` and
+    ``save_dir``: online runs, as :func:`run_one` takes them.
     """
+    if diagnostics not in DIAGNOSTICS:
+        raise ValueError(f"diagnostics must be one of {list(DIAGNOSTICS)}, got {diagnostics!r}")
     if jobs < 1:
         raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
     root = checkpoint_root or default_checkpoint_root()
@@ -836,23 +973,10 @@ def run_all(
                 continue
             os.makedirs(os.path.join(root, spec.run_id), exist_ok=True)
             log = open(os.path.join(root, spec.run_id, "log.txt"), "a")
-            cmd = [
-                sys.executable,
-                "-m",
-                "benchmarks.runner",
-                "--spec",
-                spec.to_json(),
-                "--csv",
-                csv_path,
-                "--diag-csv",
-                diag_csv_path,
-                "--checkpoint-root",
-                root,
-                "--threads",
-                str(threads),
-            ]
-            if data_dir:
-                cmd += ["--data-dir", data_dir]
+            cmd = [sys.executable, "-m", "benchmarks.runner", "--spec", spec.to_json(), "--csv", csv_path]
+            cmd += ["--diag-csv", diag_csv_path, "--checkpoint-root", root, "--threads", str(threads)]
+            options = {"--data-dir": data_dir, "--diagnostics": diagnostics if diagnostics != "runs" else None}
+            cmd += [x for flag, value in {**options, "--save-dir": save_dir}.items() if value for x in (flag, value)]
             print(f"{spec.run_id}: running (log {log.name})", flush=True)
             env = {**package_env(), "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
             running.append((spec, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
@@ -887,6 +1011,8 @@ def main() -> None:
     parser.add_argument("--checkpoint-root", default=None)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--data-dir", default=None, help="offline runs: where <env>-<dataset>.hdf5 lie")
+    parser.add_argument("--diagnostics", default="runs", help=f"online runs: one of {list(DIAGNOSTICS)}")
+    parser.add_argument("--save-dir", default=None, help="online runs: save the final model here")
     args = parser.parse_args()
     spec = spec_from_json(args.spec)
     import torch as th
@@ -899,7 +1025,7 @@ def main() -> None:
     if isinstance(spec, OfflineRunSpec):
         status = run_one_offline(spec, args.csv, args.diag_csv, args.checkpoint_root, args.data_dir)
     else:
-        status = run_one(spec, args.csv, args.diag_csv, args.checkpoint_root)
+        status = run_one(spec, args.csv, args.diag_csv, args.checkpoint_root, args.diagnostics, args.save_dir)
     print(f"{spec.run_id}: {status}", flush=True)
 
 

@@ -18,14 +18,16 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def run_script(name: str, *args: str, timeout: int = 600) -> str:
+def run_script(name: str, *args: str, timeout: int = 600, runs: str | None = None) -> str:
+    """``python -m benchmarks.<name> args``; ``runs``: the runner's checkpoint root (default: the user's cache)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **({"SB3_FRPO_RUNS": runs} if runs else {})}
     proc = subprocess.run(
         [sys.executable, "-m", "benchmarks." + name.removesuffix(".py"), *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=timeout,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        env=env,
         check=False,
     )
     assert proc.returncode == 0, f"{name} {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
@@ -65,6 +67,7 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
         str(sanity),
         "--save-dir",
         str(models),
+        runs=str(tmp_path / "runs"),
     )
     rows = read_csv(curves)
     assert sorted((r["algo"], int(r["step"])) for r in rows) == [("frpo", 150), ("frpo", 300), ("sac", 150), ("sac", 300)]
@@ -111,6 +114,44 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
     )
     table = run_script("offline.py", "--csv", str(out_csv), "--table-only")
     assert "| Hopper-v5 | medium-expert | OfflineFRPO pearson |" in table and "| 0, 1 |" in table
+
+
+def test_learning_runs_through_the_runner_and_resumes_by_the_same_command(tmp_path):
+    """learning.py's runs are the runner's (#46): rows and FRPO's sanity rows per evaluation, the zoo's DQN beside
+    FRPO, the final models saved, and the same command again runs nothing twice."""
+    curves, sanity, runs = tmp_path / "learning.csv", tmp_path / "sanity.csv", str(tmp_path / "runs")
+    args = ["--envs", "CartPole-v1", "--algos", "frpo", "dqn", "--divergences", "pearson", "kl", "--seeds", "3"]
+    args += ["--steps", "600", "--eval-freq", "300", "--eval-episodes", "1", "--learning-starts", "100"]
+    args += ["--frpo-kwargs", '{"buffer_size": 2000, "policy_kwargs": {"net_arch": [16]}}', "--csv", str(curves)]
+    args += ["--sanity-csv", str(sanity), "--save-dir", str(tmp_path / "models"), "--baseline-kwargs"]
+    args += ['{"learning_starts": 100, "policy_kwargs": {"net_arch": [16]}}']
+    run_script("learning.py", *args, runs=runs)
+    rows = read_csv(curves)
+    assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in rows) == [
+        ("dqn", "-", 300),
+        ("dqn", "-", 600),
+        ("frpo", "kl", 300),
+        ("frpo", "kl", 600),
+        ("frpo", "pearson", 300),
+        ("frpo", "pearson", 600),
+    ]
+    san = read_csv(sanity)
+    assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in san) == [
+        ("frpo", "kl", 300),
+        ("frpo", "kl", 600),
+        ("frpo", "pearson", 300),
+        ("frpo", "pearson", 600),
+    ]
+    first, second = (r for r in san if r["divergence"] == "pearson")
+    assert first["policy_divergence"] == "nan" and float(second["policy_divergence"]) >= 0.0
+    assert first["lambda"] != second["lambda"] and 0.0 <= float(second["clip_ratio"]) <= 1.0  # λ moved between them
+    assert sorted(os.listdir(tmp_path / "models")) == [
+        "dqn---CartPole-v1-seed3-600.zip",
+        "frpo-kl-CartPole-v1-seed3-600.zip",
+        "frpo-pearson-CartPole-v1-seed3-600.zip",
+    ]
+    again = run_script("learning.py", *args, runs=runs)
+    assert again.count(": finished (its step-600 row is in") == 3 and len(read_csv(curves)) == 6
 
 
 def test_learning_plots(tmp_path):
