@@ -47,10 +47,10 @@ from sb3_frpo.common.policies import (
     MultiInputPolicy,
     ValueNetwork,
 )
-from sb3_frpo.common.policy_steps import POLICY_STEPS, PerStateStep, PolicyStep, ReplayStep, Targets
+from sb3_frpo.common.policy_steps import POLICY_STEPS, PerStateStep, PolicyStep, ReplayStep
 from sb3_frpo.common.train_stats import TrainStats
 from sb3_frpo.common.utils import PRECISIONS, check_action_space, check_finite_scalar, resolve_precision
-from sb3_frpo.common.value_objectives import ValueObjective
+from sb3_frpo.common.value_objectives import Targets, ValueObjective
 from sb3_frpo.divergences import Divergence, get_divergence
 
 __all__ = ["ADVANTAGE_EMA_RATE", "ADVANTAGE_NORMALIZATIONS", "FRPOBase", "Targets"]

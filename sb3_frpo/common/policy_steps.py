@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, cast
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, cast
 
 import torch as th
 from gymnasium import spaces
@@ -49,6 +49,7 @@ from sb3_frpo.common.objectives import (
 )
 from sb3_frpo.common.torch_layers import Candidates
 from sb3_frpo.common.utils import check_finite_scalar
+from sb3_frpo.common.value_objectives import Targets  # re-exported: the steps' targets are V's objective's
 
 if TYPE_CHECKING:
     from sb3_frpo.common.lambda_controllers import LambdaController
@@ -68,20 +69,6 @@ __all__ = [
     "get_policy_step",
     "make_policy_step",
 ]
-
-
-class Targets(NamedTuple):
-    """The no-grad regression targets of one batch (:meth:`PolicyStep.targets`)."""
-
-    #: the bootstrap value of s' in the critics' target ``r + γ(1 - done)·next_value`` (Eq. 34), ``(B, 1)``
-    next_values: th.Tensor
-    #: V's regression target where it has one (the Monte-Carlo return of Eq. 33), ``(B, 1)``, else None
-    value_targets: th.Tensor | None = None
-    #: 1 where ``value_targets`` is known, ``(B, 1)``, else None
-    value_mask: th.Tensor | None = None
-    #: the batch's advantages where the step takes them from the data (AWR's, ``ReplayStep(advantage="td_lambda")``),
-    #: ``(B, 1)``; None: the step forms them itself (Eq. 32)
-    advantages: th.Tensor | None = None
 
 
 class StepAlgorithm(Protocol):

@@ -12,16 +12,29 @@ Each algorithm builds its own in ``_setup_model`` from its arguments (nothing of
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch as th
 from torch import nn
 
 from sb3_frpo.common.objectives import advantage, expectile_loss, monte_carlo_value_loss, scaled_value_loss
-from sb3_frpo.common.policy_steps import Targets
 from sb3_frpo.common.utils import concat_obs
 
-__all__ = ["ExpectileValue", "MonteCarloValue", "ValueObjective"]
+__all__ = ["ExpectileValue", "MonteCarloValue", "Targets", "ValueObjective"]
+
+
+class Targets(NamedTuple):
+    """The no-grad regression targets of one batch (``PolicyStep.targets``, from :meth:`ValueObjective.targets`)."""
+
+    #: the bootstrap value of s' in the critics' target ``r + γ(1 - done)·next_value`` (Eq. 34), ``(B, 1)``
+    next_values: th.Tensor
+    #: V's regression target where it has one (the Monte-Carlo return of Eq. 33), ``(B, 1)``, else None
+    value_targets: th.Tensor | None = None
+    #: 1 where ``value_targets`` is known, ``(B, 1)``, else None
+    value_mask: th.Tensor | None = None
+    #: the batch's advantages where the step takes them from the data (AWR's, ``ReplayStep(advantage="td_lambda")``),
+    #: ``(B, 1)``; None: the step forms them itself (Eq. 32)
+    advantages: th.Tensor | None = None
 
 
 class ValueObjective:
