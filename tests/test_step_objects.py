@@ -104,6 +104,27 @@ def test_a_user_defined_step_with_state_of_its_own_saves_and_loads(tmp_path):
     assert float(loaded.policy_step.hook_calls) == float(step.hook_calls) + 10
 
 
+def test_the_base_class_names_no_step_knob_and_shows_each_step_s_names():
+    """common/frpo_base.py names none of a step's arguments or state (#46); each step declares its own, and the
+    algorithm shows them under the flat names of earlier versions, read-only, for whichever step it trains."""
+    import re
+
+    import sb3_frpo.common.frpo_base as base
+
+    with open(base.__file__) as f:
+        source = f.read()
+    for step in (PerStateStep, ReplayStep):
+        named = [n for n in (*step.FLAT_ARGUMENTS, *step.state_names) if n != "lambda" and re.search(rf"\b{n}\b", source)]
+        assert not named, f"frpo_base.py names {step.__name__}'s {named}"
+    model = FRPO("MlpPolicy", "Pendulum-v1", policy_step=PerStateStep(n_samples=4, target_policy_interval=100))
+    assert model.n_policy_samples == 4 and model.target_policy_interval == 100 and model.mean_trust_region is None
+    assert model.log_temperature.shape == ()
+    replay = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay")
+    assert replay.n_policy_samples is None and float(replay.adv_running_var) == 1.0
+    with pytest.raises(AttributeError):
+        model.n_policy_samples = 16  # read-only: the step owns it
+
+
 def test_a_step_that_is_not_a_policy_step_subclass_is_refused():
     class Mine:
         name = "mine"

@@ -47,7 +47,7 @@ from sb3_frpo.common.policies import (
     MultiInputPolicy,
     ValueNetwork,
 )
-from sb3_frpo.common.policy_steps import POLICY_STEPS, PerStateStep, PolicyStep, ReplayStep
+from sb3_frpo.common.policy_steps import POLICY_STEPS, PolicyStep, ReplayStep
 from sb3_frpo.common.train_stats import TrainStats
 from sb3_frpo.common.utils import PRECISIONS, check_action_space, check_finite_scalar, resolve_precision
 from sb3_frpo.common.value_objectives import Targets, ValueObjective
@@ -218,12 +218,9 @@ class FRPOBase(OffPolicyAlgorithm):
             cls = saved.get("policy_step_class") or POLICY_STEPS[name]
             if cls.name != name:  # a file that names its step only by name
                 cls = POLICY_STEPS[name]
-            if cls is PerStateStep:
-                flat = {key: saved.get(key) for key in PerStateStep.FLAT_ARGUMENTS}
-                step = cls.from_flat_arguments(**{k: v for k, v in flat.items() if v is not None and v is not False})
-            else:
-                step = cls()
-            for key in ("policy_actions", "policy_step_class", *PerStateStep.FLAT_ARGUMENTS):
+            flat = {key: saved.get(key) for key in cls.FLAT_ARGUMENTS}
+            step = cls.from_flat_arguments(**{k: v for k, v in flat.items() if v is not None and v is not False})
+            for key in ("policy_actions", "policy_step_class", *_STEP_ARGUMENTS):
                 saved.pop(key, None)  # read: the step holds them now (the names are read-only properties)
             spec = (type(step), step.get_constructor_parameters())
             self.policy_step_spec = spec
@@ -239,37 +236,20 @@ class FRPOBase(OffPolicyAlgorithm):
         return self.policy_step.name
 
     def _step_argument(self, name: str) -> Any:
-        return self.policy_step.get_constructor_parameters().get(PerStateStep.FLAT_ARGUMENTS[name])
-
-    n_policy_samples = property(lambda self: self._step_argument("n_policy_samples"), doc="PerStateStep's n_samples")
-    target_divergence = property(lambda self: self._step_argument("target_divergence"), doc="PerStateStep's argument")
-    std_trust_region = property(lambda self: self._step_argument("std_trust_region"), doc="PerStateStep's argument")
-    target_policy_interval = property(
-        lambda self: self._step_argument("target_policy_interval"), doc="PerStateStep's argument"
-    )
-    target_policy_tau = property(lambda self: self._step_argument("target_policy_tau"), doc="PerStateStep's argument")
-    act_with_target_policy = property(
-        lambda self: bool(self._step_argument("act_with_target_policy")), doc="PerStateStep's argument"
-    )
-    mean_trust_region = property(lambda self: self._step_argument("mean_trust_region"), doc="PerStateStep's argument")
+        """The step's argument under the algorithm's flat name ``name``; None where the step has no such argument."""
+        return self.policy_step.get_constructor_parameters().get(type(self.policy_step).FLAT_ARGUMENTS.get(name, ""))
 
     def _step_state(self, name: str) -> th.Tensor:
         """
         The step's state tensor ``name``; for a name the step does not carry, a scratch tensor (files of earlier
-        versions saved all six names whatever the step, and SB3's ``load`` writes each into ``model.<name>.data``).
+        versions saved every step's names whatever the step, and SB3's ``load`` writes each into
+        ``model.<name>.data``).
         """
         value = getattr(self.policy_step, name, None)
         if value is None:
             scratch = self.__dict__.setdefault("_legacy_state_scratch", {})
             value = scratch.setdefault(name, th.zeros((), device=self.device))
         return value
-
-    adv_running_var = property(lambda self: self._step_state("adv_running_var"), doc="the step's advantage scale²")
-    adv_update_count = property(lambda self: self._step_state("adv_update_count"), doc="its update count")
-    log_temperature = property(lambda self: self._step_state("log_temperature"), doc="PerStateStep's log τ")
-    log_std_reference = property(lambda self: self._step_state("log_std_reference"), doc="PerStateStep's lagged log σ")
-    log_std_multiplier = property(lambda self: self._step_state("log_std_multiplier"), doc="PerStateStep's log α_σ")
-    log_mean_multiplier = property(lambda self: self._step_state("log_mean_multiplier"), doc="PerStateStep's log α_μ")
 
     @property
     def lambda_(self) -> float:
@@ -464,6 +444,35 @@ class FRPOBase(OffPolicyAlgorithm):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
-        # the step's state as policy_step.<name> (files of earlier versions: <name>, read through the properties above)
+        # the step's state as policy_step.<name> (files of earlier versions: <name>, read through the properties that
+        # _step_names_as_properties adds)
         state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
         return state_dicts, [f"policy_step.{name}" for name in self.policy_step.own_state_names]
+
+
+#: every registered step's flat arguments (the names of earlier versions; the zoo's yaml uses them)
+_STEP_ARGUMENTS = tuple(dict.fromkeys(name for step in POLICY_STEPS.values() for name in step.FLAT_ARGUMENTS))
+#: every registered step's own state tensors (files of earlier versions saved them on the algorithm)
+_STEP_STATE = tuple(dict.fromkeys(name for step in POLICY_STEPS.values() for name in step.state_names if name != "lambda"))
+
+
+def _step_names_as_properties(cls: type) -> None:
+    """
+    The registered steps' flat argument and state names as read-only properties of ``cls`` (the names earlier
+    versions kept on the algorithm, which their files and SB3's ``load`` use): the base names none of them itself,
+    each step declares its own (``PolicyStep.FLAT_ARGUMENTS``, ``PolicyStep.state_names``).
+    """
+
+    def argument(name: str) -> property:
+        return property(lambda self: self._step_argument(name), doc=f"the step's {name} (read-only)")
+
+    def state(name: str) -> property:
+        return property(lambda self: self._step_state(name), doc=f"the step's {name} (read-only)")
+
+    for name in _STEP_ARGUMENTS:
+        setattr(cls, name, argument(name))
+    for name in _STEP_STATE:
+        setattr(cls, name, state(name))
+
+
+_step_names_as_properties(FRPOBase)

@@ -119,6 +119,9 @@ class PolicyStep(ABC):
     name: ClassVar[str]
     uses_value_network: ClassVar[bool]
     state_names: ClassVar[tuple[str, ...]]
+    #: the algorithm's flat arguments of earlier versions that build this step (:meth:`from_flat_arguments`), by this
+    #: step's constructor name for them; the algorithm shows each as a read-only attribute of that name
+    FLAT_ARGUMENTS: ClassVar[dict[str, str]] = {}
 
     def get_constructor_parameters(self) -> dict[str, Any]:
         """The arguments that rebuild this step (``type(step)(**step.get_constructor_parameters())``)."""
