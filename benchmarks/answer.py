@@ -105,23 +105,56 @@ def table2_line(folder: str) -> str:
     per_state = list(scores.get(("Hopper-v5", PER_STATE_LABEL), {}).values())
     parts = []
     if paper:
-        parts.append(f"the paper mode (Algorithm 1 as written) {_mean_std(paper)} ({len(paper)} seeds), **not reproduced**")
+        parts.append(
+            f"the paper mode (Algorithm 1 as written, on SB3's off-policy defaults) {_mean_std(paper)} ({len(paper)} "
+            "seeds), **not reproduced**"
+        )
     if per_state:
         reached = "above" if np.mean(per_state) >= PAPER_FLOOR else "below"
         parts.append(
             f"the per-state step (FRPO's default) {_mean_std(per_state)} ({len(per_state)} of 3 seeds), {reached} the "
             f"paper's mean minus one std ({PAPER_FLOOR:.0f})"
         )
-    awr = {label: list(s.values()) for (env, label), s in scores.items() if env == "Hopper-v5" and "awr-recipe" in label}
-    done = {label: v for label, v in awr.items() if v}
-    if done:
-        parts += [f"{label} {_mean_std(v)} ({len(v)} seed{'s' if len(v) > 1 else ''})" for label, v in sorted(done.items())]
-    elif any(label for (env, label) in runs if "awr-recipe" in label):
-        parts.append("Algorithm 1 on AWR's recipe: running")
+    parts += awr_parts(runs, scores)
     return (
         f"**Table 2** (Hopper, 1M steps; paper {paper_mean:.0f} ± {paper_std:.0f}): {'; '.join(parts) or 'pending'}. "
         f"[→]({LINKS['table2']})"
     )
+
+
+#: issue #45's runs on AWR's recipe (benchmarks/paper_table.py's lines), as the box names them
+AWR_RUNS = {
+    "awr": "AWR itself in FRPO (KL, AWR's advantage)",
+    "awr-recipe": "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe",
+    "awr-recipe+td-lambda": "Pearson with AWR's advantage on AWR's recipe",
+}
+
+
+def awr_parts(runs: dict, scores: dict) -> list[str]:
+    """
+    Issue #45's runs on Hopper-v5, each by what it is, with its seeds at 1M of the seeds its line of the table
+    declares; once all are in, against the paper's mean minus one std (2008): reached or missed, by how much.
+    """
+    from benchmarks.paper_table import EXPERIMENTS
+    from benchmarks.paper_table_report import PAPER_FLOOR, learner_label
+
+    parts = []
+    for name, what in AWR_RUNS.items():
+        line = EXPERIMENTS[name]
+        (spec, *_) = line.run_specs()
+        label, planned = learner_label(spec.algo, spec.divergence, spec.variant), len(dict(line.runs)["Hopper-v5"])
+        done = list(scores.get(("Hopper-v5", label), {}).values())
+        if not done:
+            if ("Hopper-v5", label) in runs:
+                parts.append(f"{what}: running")
+            continue
+        text = f"{what} {_mean_std(done)} ({f'{len(done)} of {planned} seeds' if planned > 1 else '1 seed'})"
+        if len(done) == planned and planned > 1:
+            gap = np.mean(done) - PAPER_FLOOR
+            verdict = "reaches" if gap >= 0 else "misses"
+            text += f", **{verdict}** the paper's mean minus one std ({PAPER_FLOOR:.0f}) by {abs(gap):.0f}"
+        parts.append(text)
+    return parts
 
 
 def offline_line(folder: str, reps: int = 2000) -> str:

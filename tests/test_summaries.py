@@ -27,3 +27,21 @@ def test_the_answer_box_has_five_lines_each_linking_to_its_section():
     with open(os.path.join(os.path.dirname(RESULTS), "results.md")) as f:
         first_screen = f.read()[:600]
     assert "{include} results/answer/answer.md" in first_screen
+
+
+def test_the_answer_names_issue_45_s_runs_and_reads_the_target_once_all_seeds_are_in():
+    from benchmarks.answer import awr_parts
+
+    b, a = "FRPO pearson [awr-recipe]", "FRPO kl [awr-recipe+td-lambda]"
+    runs = {("Hopper-v5", b): {}, ("Hopper-v5", a): {}}
+    two = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0}, ("Hopper-v5", a): {1: 3359.0}})
+    assert two == [
+        "AWR itself in FRPO (KL, AWR's advantage) 3359 (1 seed)",
+        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 2000 ± 500 (2 of 3 seeds)",
+    ]
+    three = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0, 3: 1700.0}})
+    assert three == [
+        "AWR itself in FRPO (KL, AWR's advantage): running",
+        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 1900 ± 432 (3 of 3 seeds), **misses** the paper's "
+        "mean minus one std (2008) by 108",
+    ]
