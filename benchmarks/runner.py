@@ -201,7 +201,7 @@ class RunSpec:
             raise ValueError(f"divergence and variant name FRPO settings; {self.algo} takes divergence='-', variant=''")
 
     @property
-    def key(self) -> tuple[str, str, str, str, str]:
+    def key(self) -> tuple[str, ...]:
         """What identifies the run's rows in a CSV: (algo, divergence, variant, env, seed)."""
         return self.algo, self.divergence, self.variant, self.env, str(self.seed)
 
@@ -224,6 +224,104 @@ class RunSpec:
     @classmethod
     def from_json(cls, text: str) -> RunSpec:
         return cls(**json.loads(text))
+
+    # --- what a kind of run makes and measures (HerRunSpec makes its own) ---
+
+    @property
+    def policy(self) -> str:
+        return "CnnPolicy" if is_atari(self.env) else "MlpPolicy"
+
+    def training_env(self, seed: int) -> Any:
+        """The env of a new model (an id, or an env)."""
+        return make_env(self.env, seed)
+
+    def resumed_env(self, seed: int) -> Any:
+        """The env of a model continued from its checkpoint, seeded from the run's seed and the step."""
+        from stable_baselines3.common.env_util import make_vec_env
+
+        return make_env(self.env, seed) if is_atari(self.env) else make_vec_env(self.env, n_envs=1, seed=seed)
+
+    def evaluation_env(self) -> Any:
+        return make_env(self.env, 10_000 + self.seed, training=False)
+
+    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
+        algo, divergence, variant, env_id, seed = self.key
+        return dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
+
+    def evaluate(self, model: Any, env: Any, seed: int) -> dict[str, Any]:
+        """``eval_episodes`` deterministic episodes on ``env`` reseeded with ``seed``: the row's measured columns."""
+        from stable_baselines3.common.evaluation import evaluate_policy
+        from stable_baselines3.common.vec_env import VecEnv
+
+        if isinstance(env, VecEnv):
+            env.seed(seed)  # taken at the reset evaluate_policy makes
+        else:
+            env.reset(seed=seed)
+        mean, std = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=True)
+        return {"mean_return": round(float(mean), 2), "std_return": round(float(std), 2)}
+
+
+#: The goal-conditioned runs' columns (benchmarks/her.py, docs/results/her.csv).
+HER_FIELDS = ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]
+HER = RowFormat(tuple(HER_FIELDS), (), ("algo", "bits", "seed"), "step")
+
+
+@dataclasses.dataclass(frozen=True)
+class HerRunSpec(RunSpec):
+    """
+    A goal-conditioned run (benchmarks/her.py): SB3's ``BitFlippingEnv`` with ``n_bits`` bits, continuous actions and
+    ``n_bits`` steps per episode, the learner on the replay buffer its ``kwargs`` name (``"HerReplayBuffer"``: SB3's),
+    evaluated by the success rate and mean return of ``eval_episodes`` deterministic episodes. Its rows are
+    :data:`HER_FIELDS`, named ``frpo-<variant>`` (FRPO's step: ``replay`` or ``policy``) or the learner's name.
+    """
+
+    n_bits: int = 10
+    rows = HER
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        return (f"frpo-{self.variant}" if self.algo == "frpo" else self.algo), str(self.n_bits), str(self.seed)
+
+    @property
+    def policy(self) -> str:
+        return "MultiInputPolicy"
+
+    def _env(self) -> Any:
+        from stable_baselines3.common.envs import BitFlippingEnv
+
+        return BitFlippingEnv(n_bits=self.n_bits, continuous=True, max_steps=self.n_bits)
+
+    def training_env(self, seed: int) -> Any:
+        return self._env()
+
+    def resumed_env(self, seed: int) -> Any:
+        from stable_baselines3.common.env_util import make_vec_env
+
+        return make_vec_env(self._env, n_envs=1, seed=seed)
+
+    def evaluation_env(self) -> Any:
+        return self._env()
+
+    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
+        algo, bits, seed = self.key
+        return dict(commit=commit, algo=algo, bits=bits, seed=seed, step=step)
+
+    def evaluate(self, model: Any, env: Any, seed: int) -> dict[str, Any]:
+        import numpy as np
+
+        env.reset(seed=seed)
+        successes, returns = [], []
+        for _ in range(self.eval_episodes):
+            obs, _ = env.reset()
+            done, total, info, terminated = False, 0.0, {}, False
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += float(reward)
+                done = terminated or truncated
+            successes.append(float(info.get("is_success", terminated)))
+            returns.append(total)
+        return {"success_rate": round(float(np.mean(successes)), 3), "mean_return": round(float(np.mean(returns)), 2)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,8 +392,11 @@ class OfflineRunSpec:
 
 
 def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
-    """An online or an offline spec (an offline one names its dataset)."""
-    return OfflineRunSpec.from_json(text) if "dataset" in json.loads(text) else RunSpec.from_json(text)
+    """An online, goal-conditioned or offline spec (an offline one names its dataset, a goal-conditioned its bits)."""
+    fields = json.loads(text)
+    if "dataset" in fields:
+        return OfflineRunSpec.from_json(text)
+    return HerRunSpec.from_json(text) if "n_bits" in fields else RunSpec.from_json(text)
 
 
 # --- the result CSVs, shared by runs that write at the same time ---------------------------------------------------
@@ -580,13 +681,17 @@ def make_model(spec: RunSpec) -> Any:
 
         n_actions = gym.make(spec.env).action_space.shape[-1]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), noise_std * np.ones(n_actions))
+    if isinstance(kwargs.get("replay_buffer_class"), str):  # a JSON-able spec names SB3's buffer ("HerReplayBuffer")
+        import stable_baselines3
+
+        kwargs["replay_buffer_class"] = getattr(stable_baselines3, kwargs["replay_buffer_class"])
     optimizer = (kwargs.get("policy_kwargs") or {}).get("optimizer_class")
     if isinstance(optimizer, str):  # a JSON-able spec names its optimizer (AWR's recipe: "SGD")
         import torch as th
 
         kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "optimizer_class": getattr(th.optim, optimizer)}
     common = dict(seed=spec.seed, verbose=0)
-    policy, env = "CnnPolicy" if is_atari(spec.env) else "MlpPolicy", make_env(spec.env, spec.seed)
+    policy, env = spec.policy, spec.training_env(spec.seed)
     if spec.algo == "frpo":
         return FRPO(policy, env, divergence=spec.divergence, **common, **kwargs)
     return algo_class(spec.algo)(policy, env, **common, **kwargs)
@@ -671,7 +776,7 @@ def prepare_run(
     checkpoint = load_checkpoint(run_dir)
     start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
     wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
-    csvs = [(csv_path, list(fmt.fields)), (diag_csv_path, list(fmt.diag_fields))]
+    csvs = [(csv_path, list(fmt.fields))] + ([(diag_csv_path, list(fmt.diag_fields))] if fmt.diag_fields else [])
     if fmt is ONLINE:  # the replay step's readings (#45), where a run writes them
         csvs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS))
     for path, fields in csvs:
@@ -728,13 +833,10 @@ def run_one(
     its expert).
     """
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.vec_env import VecEnv
 
     if diagnostics not in DIAGNOSTICS:
         raise ValueError(f"diagnostics must be one of {list(DIAGNOSTICS)}, got {diagnostics!r}")
-    fmt = DIAGNOSTICS[diagnostics]
+    fmt = DIAGNOSTICS[diagnostics] if spec.rows is ONLINE else spec.rows  # a goal-conditioned run: its own rows
     if is_finished(spec, csv_path):
         return "finished"
     run_dir, checkpoint, start_step, wall_before = prepare_run(spec, csv_path, diag_csv_path, checkpoint_root, fmt)
@@ -745,14 +847,14 @@ def run_one(
     else:
         # A fresh env and generators seeded from the run's seed and the step: the continuation is reproducible.
         seed = resume_seed(spec.seed, start_step, spec.eval_freq)
-        env = make_env(spec.env, seed) if is_atari(spec.env) else make_vec_env(spec.env, n_envs=1, seed=seed)
+        env = spec.resumed_env(seed)
         model = algo_class(spec.algo).load(os.path.join(checkpoint["dir"], "model.zip"), env=env, device="cpu")
         model.set_random_seed(seed)
         model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
         status = "resumed"
         print(f"{spec.run_id}: resumed at step {start_step} from {checkpoint['dir']}", flush=True)
 
-    eval_env = make_env(spec.env, 10_000 + spec.seed, training=False)
+    eval_env = spec.evaluation_env()
     sanity = SanityReadings() if fmt is SANITY else None
     commit = git_commit()
     start = time.perf_counter()
@@ -763,24 +865,18 @@ def run_one(
             if step % spec.eval_freq:
                 return True
             eval_seed = int(10_000 + spec.seed * 100_003 + step)  # the evaluation depends on the model alone
-            if isinstance(eval_env, VecEnv):
-                eval_env.seed(eval_seed)  # taken at the reset evaluate_policy makes
-            else:
-                eval_env.reset(seed=eval_seed)
-            mean, std = evaluate_policy(self.model, eval_env, n_eval_episodes=spec.eval_episodes, deterministic=True)
+            measured = spec.evaluate(self.model, eval_env, eval_seed)
             wall = round(wall_before + time.perf_counter() - start, 1)
-            algo, divergence, variant, env_id, seed = spec.key
-            ids = dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
-            row = dict(**ids, mean_return=round(float(mean), 2), std_return=round(float(std), 2), wall_s=wall)
-            pairs = [(csv_path, FIELDS, row)]
-            if sanity is None:  # the long runs' diagnostics: every learner's memory, FRPO's state, the step's readings
+            ids = spec.row_ids(commit, step)
+            pairs = [(csv_path, list(fmt.fields), {**ids, **measured, "wall_s": wall})]
+            if fmt is ONLINE:  # the long runs' diagnostics: every learner's memory, FRPO's state, the step's readings
                 diag = frpo_diagnostics(self.model) if spec.algo == "frpo" else {}
                 diag_row = {**{k: "" for k in DIAG_FIELDS}, **ids, "rss_mb": resident_memory_mb(), **diag}
                 pairs.append((diag_csv_path, DIAG_FIELDS, diag_row))
                 step_diag = replay_step_diagnostics(self.model) if spec.algo == "frpo" else {}
                 if step_diag:
                     pairs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS, {**ids, **step_diag}))
-            elif spec.algo == "frpo":  # the learning curves': FRPO's, once the buffer holds more than a batch
+            elif sanity is not None and spec.algo == "frpo":  # the learning curves': once the buffer holds a batch
                 read = sanity(self.model, step)
                 if read:
                     pairs.append((diag_csv_path, SANITY_FIELDS, {**{k: "" for k in SANITY_FIELDS}, **ids, **read}))

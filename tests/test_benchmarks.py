@@ -399,3 +399,23 @@ def test_per_state_profile_names_every_stage():
         "plain-torch floor, gradient step",
     ):
         assert f"| {stage}" in out, stage
+
+
+def test_her_runs_through_the_runner_with_its_own_rows(tmp_path):
+    """her.py's runs are the runner's (#46): HER rows (success rate, mean return) per evaluation, resumable, and the
+    same command again runs nothing twice."""
+    rows_path, runs = tmp_path / "her.csv", str(tmp_path / "runs")
+    args = ["--bits", "4", "--steps", "400", "--eval-freq", "200", "--eval-episodes", "3", "--seeds", "5"]
+    args += ["--algos", "frpo-replay", "sac", "--learning-starts", "100", "--csv", str(rows_path)]
+    run_script("her.py", *args, runs=runs)
+    rows = read_csv(rows_path)
+    assert list(rows[0]) == ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]
+    assert sorted((r["algo"], r["bits"], r["seed"], int(r["step"])) for r in rows) == [
+        ("frpo-replay", "4", "5", 200),
+        ("frpo-replay", "4", "5", 400),
+        ("sac", "4", "5", 200),
+        ("sac", "4", "5", 400),
+    ]
+    assert all(0.0 <= float(r["success_rate"]) <= 1.0 and -4.0 <= float(r["mean_return"]) <= 0.0 for r in rows)
+    again = run_script("her.py", *args, runs=runs)
+    assert again.count(": finished (its step-400 row is in") == 2 and len(read_csv(rows_path)) == 4
