@@ -46,7 +46,7 @@ import os
 import numpy as np
 
 from benchmarks._common import ZOO_ONLY_KEYS, plot_bands
-from benchmarks.runner import RunSpec, is_atari, run_all, zoo_schedule
+from benchmarks.runner import RunSpec, is_atari, run_all
 
 #: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
 ZOO_BASELINES = ("dqn", "qrdqn")
@@ -67,11 +67,6 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
     if isinstance(kwargs.get("policy_kwargs"), str):
         kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])
     return kwargs
-
-
-def zoo_schedules(kwargs: dict) -> dict:
-    """``"lin_<x>"`` values made linear schedules from x to 0, as the RL Zoo reads them (also in ``--frpo-kwargs``)."""
-    return {k: zoo_schedule(v) for k, v in kwargs.items()}
 
 
 def frpo_arguments(frpo_kwargs: str, variant: str) -> dict:

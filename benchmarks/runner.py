@@ -515,22 +515,39 @@ def resident_memory_mb() -> float:
     return float("nan")
 
 
+def step_readings(model: Any, n: int = 1024) -> tuple[Any, dict[str, Any]] | None:
+    """
+    A fresh replay batch of up to ``n`` rows and what the policy step's ``diagnostics`` read on it (with AWR's
+    advantage where the buffer holds it, ``ReplayStep(advantage="td_lambda")``), without moving λ, τ or the advantage
+    scale; None while the buffer holds no more than a batch.
+    """
+    if model.replay_buffer.size() <= model.batch_size:
+        return None
+    data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
+    td = getattr(data, "td_advantages", None)
+    extra = {} if td is None else {"advantages": td}
+    return data, model.policy_step.diagnostics(model, data.observations, data.actions, **extra)
+
+
+def policy_std(model: Any) -> float | None:
+    """The policy's mean σ (None for a policy without one: a categorical actor)."""
+    return round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else None
+
+
 def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
     """
-    λ, C, the capped share, the mean weight, τ (the policy step's ``diagnostics``), σ and the advantage scale that
-    FRPO's current state gives on a fresh replay batch, read without moving any state.
+    λ, C, the capped share, the mean weight, τ (:func:`step_readings`), σ and the advantage scale that FRPO's current
+    state gives on a fresh replay batch, read without moving any state.
     """
     import torch as th
 
-    if model.replay_buffer.size() <= model.batch_size:
+    readings = step_readings(model, n)
+    if readings is None:
         return {}
-    data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
-    td = getattr(data, "td_advantages", None)  # AWR's advantage (ReplayStep(advantage="td_lambda")): its weights
-    extra = {} if td is None else {"advantages": td}
-    read = model.policy_step.diagnostics(model, data.observations, data.actions, **extra)
+    _, read = readings
     out: dict[str, Any] = {k: round(float(read[k]), 4) for k in DIAG_FIELDS if k in read}
-    if hasattr(model.actor, "get_std"):
-        out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4)
+    if policy_std(model) is not None:
+        out["policy_std"] = policy_std(model)
     if model.advantage_normalization == "running_std":
         out["advantage_scale"] = round(float(th.sqrt(model.adv_running_var)), 4)
     return out
@@ -615,10 +632,10 @@ class SanityReadings:
     def __call__(self, model: Any, step: int) -> dict[str, Any]:
         import copy
 
-        if model.replay_buffer.size() <= model.batch_size:
+        readings = step_readings(model)
+        if readings is None:
             return {}
-        data = model.replay_buffer.sample(min(1024, model.replay_buffer.size()))
-        read = model.policy_step.diagnostics(model, data.observations, data.actions)
+        data, read = readings
         per_state = "weight_ess" in read  # the per-state step's effective sample size and τ (its dual variable)
         out: dict[str, Any] = {k: round(float(read[k]), 4) if per_state else "" for k in ("weight_ess", "temperature")}
         for k in ("lambda", "clip_ratio", "weight_capped_ratio", "weight_mean"):
@@ -628,7 +645,8 @@ class SanityReadings:
             round(policy_f_divergence(model, old, data.observations, seed=step), 6) if old is not None else float("nan")
         )
         self.old_actor = copy.deepcopy(model.actor)
-        out["policy_std"] = round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else ""
+        std = policy_std(model)
+        out["policy_std"] = "" if std is None else std
         return out
 
 

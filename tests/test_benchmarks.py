@@ -126,22 +126,11 @@ def test_learning_runs_through_the_runner_and_resumes_by_the_same_command(tmp_pa
     args += ["--sanity-csv", str(sanity), "--save-dir", str(tmp_path / "models"), "--baseline-kwargs"]
     args += ['{"learning_starts": 100, "policy_kwargs": {"net_arch": [16]}}']
     run_script("learning.py", *args, runs=runs)
+    frpo = [("frpo", divergence, step) for divergence in ("kl", "pearson") for step in (300, 600)]
     rows = read_csv(curves)
-    assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in rows) == [
-        ("dqn", "-", 300),
-        ("dqn", "-", 600),
-        ("frpo", "kl", 300),
-        ("frpo", "kl", 600),
-        ("frpo", "pearson", 300),
-        ("frpo", "pearson", 600),
-    ]
+    assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in rows) == [("dqn", "-", 300), ("dqn", "-", 600), *frpo]
     san = read_csv(sanity)
-    assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in san) == [
-        ("frpo", "kl", 300),
-        ("frpo", "kl", 600),
-        ("frpo", "pearson", 300),
-        ("frpo", "pearson", 600),
-    ]
+    assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in san) == frpo
     first, second = (r for r in san if r["divergence"] == "pearson")
     assert first["policy_divergence"] == "nan" and float(second["policy_divergence"]) >= 0.0
     assert first["lambda"] != second["lambda"] and 0.0 <= float(second["clip_ratio"]) <= 1.0  # λ moved between them
@@ -197,10 +186,10 @@ def test_offline_curves_and_table(tmp_path):
 
 
 def test_learning_reads_zoo_schedules(monkeypatch):
-    pytest.importorskip("rl_zoo3")
-    from benchmarks.learning import zoo_schedules
+    """``lin_<x>`` in --frpo-kwargs and the zoo's entries: the runner reads them as the zoo does."""
+    from benchmarks.runner import zoo_schedule
 
-    kwargs = zoo_schedules({"learning_rate": "lin_3e-4", "policy_actions": "policy"})
+    kwargs = {k: zoo_schedule(v) for k, v in {"learning_rate": "lin_3e-4", "policy_actions": "policy"}.items()}
     assert kwargs["policy_actions"] == "policy"
     assert kwargs["learning_rate"](1.0) == pytest.approx(3e-4) and kwargs["learning_rate"](0.0) == 0.0
 
