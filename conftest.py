@@ -14,7 +14,9 @@ import subprocess
 import tempfile
 from typing import Any
 
+import pytest
 from sybil import Sybil
+from sybil.integration.pytest import SybilItem
 from sybil.parsers.myst import CodeBlockParser, PythonCodeBlockParser, SkipParser
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
@@ -77,6 +79,16 @@ def teardown(namespace: dict) -> None:
     _FAST.uninstall()  # the tests that share this process train at their own budgets
     os.chdir(namespace["__cwd__"])
     shutil.rmtree(namespace["__docs_dir__"], ignore_errors=True)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A page's examples run in order in one process: Sybil keeps a page's namespace and its skip directives in the
+    process that runs them, so a page split between two pytest-xdist workers loses both (a ``skip: next`` run on one
+    worker does not skip its block on the other). Each page is one ``xdist_group``, which ``--dist loadgroup``
+    (pyproject.toml) sends to one worker."""
+    for item in items:
+        if isinstance(item, SybilItem):
+            item.add_marker(pytest.mark.xdist_group(os.path.relpath(str(item.path), ROOT)))
 
 
 pytest_collect_file = Sybil(

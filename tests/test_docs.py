@@ -244,3 +244,46 @@ def test_the_docs_fast_setting_caps_the_budgets_and_undoes_itself():
 
     assert restored is collect and len(restored("Pendulum-v1", "random", 60)) == 60
     assert SAC("MlpPolicy", "Pendulum-v1", learning_starts=10).learn(60).num_timesteps == 60
+
+
+PAGE = """Each block needs the one before it, as a reader's paste would.
+
+```python
+x = 0
+```
+{steps}
+<!-- skip: next if(True, reason="stands for a block that needs a machine of the reader's") -->
+```python
+raise SystemExit("a skipped block ran")
+```
+"""
+
+
+def test_a_page_runs_in_one_worker_under_xdist(tmp_path):
+    """The root conftest's hook keeps each page on one pytest-xdist worker: two pages of thirteen chained examples each
+    and a ``skip: next`` pass with two workers (``--dist load`` alone splits them, and the chain and the skip break)."""
+    step = "\n```python\nassert x == {i}\nx = {j}\n```\n"
+    steps = "".join(step.format(i=i, j=i + 1) for i in range(12))
+    for name in ("a.md", "b.md"):
+        (tmp_path / name).write_text(PAGE.format(steps=steps))
+    (tmp_path / "conftest.py").write_text(
+        "import importlib.util\n"
+        "from sybil import Sybil\n"
+        "from sybil.parsers.myst import PythonCodeBlockParser, SkipParser\n"
+        f"spec = importlib.util.spec_from_file_location('sb3_frpo_root_conftest', {os.path.join(ROOT, 'conftest.py')!r})\n"
+        "root = importlib.util.module_from_spec(spec)\n"
+        "spec.loader.exec_module(root)\n"
+        "pytest_collection_modifyitems = root.pytest_collection_modifyitems\n"
+        "pytest_collect_file = Sybil(parsers=[PythonCodeBlockParser(), SkipParser()], patterns=['*.md']).pytest()\n"
+    )
+    (tmp_path / "pytest.ini").write_text("[pytest]\naddopts = -p no:cacheprovider\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-n", "2", "--dist", "loadgroup", "-q", "-rA", str(tmp_path)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    assert "28 passed, 2 skipped" in result.stdout, result.stdout[-2000:]
