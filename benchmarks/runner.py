@@ -11,7 +11,10 @@ env reseeded from the run's seed and the step, so an evaluation depends on the m
 
 Every ``checkpoint_freq`` env steps (a multiple of ``eval_freq``), after that step's rows, the model and its replay
 buffer are written to ``<checkpoint_root>/<run id>/ckpt-<step>/``, each file atomically (``atomic_write``, as
-``ResumableCheckpointCallback`` writes), and only then ``latest.json`` is pointed at it.
+``ResumableCheckpointCallback`` writes), and only then ``latest.json`` is pointed at it. SB3 stores a step's
+transition after that step's callback and trains after it, so the checkpoint of step ``t`` is written at the
+callback of step ``t + 1``: the model trained on and the buffer holding the first ``t`` transitions, as the run
+continues from ``t`` (nothing of the stopped run is lost but the episode it cut, which the resumed one starts anew).
 Run the same command again and each run
 
 - whose final row is in ``csv`` is skipped (finished);
@@ -260,6 +263,16 @@ class RunSpec:
         mean, std = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=True)
         return {"mean_return": round(float(mean), 2), "std_return": round(float(std), 2)}
 
+    def resumed(self, model: Any) -> None:
+        """After a checkpoint's model and buffer are loaded, before training goes on (``BehaviourRunSpec`` ends
+        the cut episode in SB3's buffer; FRPO's own buffer ends it itself)."""
+
+    def evaluated(self, model: Any, step: int) -> None:
+        """After the rows of the evaluation at ``step`` (``BehaviourRunSpec`` keeps the model of each)."""
+
+    def finished(self, model: Any) -> None:
+        """After the last env step, before the checkpoint is removed (``BehaviourRunSpec`` saves the buffer)."""
+
 
 #: The goal-conditioned runs' columns (benchmarks/her.py, docs/results/her.csv).
 HER_FIELDS = ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]
@@ -322,6 +335,96 @@ class HerRunSpec(RunSpec):
             successes.append(float(info.get("is_success", terminated)))
             returns.append(total)
         return {"success_rate": round(float(np.mean(successes)), 3), "mean_return": round(float(np.mean(returns)), 2)}
+
+
+#: The behaviour run's columns (benchmarks/behaviour.py, docs/results/behaviour.csv): one run per (env, seed).
+BEHAVIOUR_FIELDS = [
+    "commit", "env", "seed", "step", "deterministic_return", "stochastic_return", "normalized_stochastic", "wall_s",
+]  # fmt: skip
+BEHAVIOUR = RowFormat(tuple(BEHAVIOUR_FIELDS), (), ("env", "seed"), "step")
+
+
+def behaviour_model_path(out_dir: str, env_id: str, seed: int, step: int) -> str:
+    """The behaviour run's model at ``step`` (what ``offline_datasets.py --behaviour-dir`` picks from)."""
+    return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-{step}.zip")
+
+
+def behaviour_replay_path(out_dir: str, env_id: str, seed: int) -> str:
+    """The behaviour run's whole replay buffer (medium-replay is its first ``t`` transitions)."""
+    return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-replay.pkl")
+
+
+def mark_the_stop(buffer: Any) -> None:
+    """
+    A resumed run starts a new episode: the last stored transition of SB3's buffer ends the episode it was in, as SB3
+    stores an episode cut short (``done`` and ``timeout``: a time-limit truncation, which SAC's TD target bootstraps),
+    unless that episode had ended there anyway.
+    """
+    if not (buffer.full or buffer.pos > 0):
+        return
+    last = (buffer.pos - 1) % buffer.buffer_size
+    if not buffer.dones[last].all():
+        buffer.dones[last] = 1.0
+        if getattr(buffer, "handle_timeout_termination", False):
+            buffer.timeouts[last] = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class BehaviourRunSpec(RunSpec):
+    """
+    The behaviour agent of the offline datasets (benchmarks/behaviour.py; D4RL's recipe, Fu et al., 2020, Sec. 5): one
+    SAC run, its replay buffer never wrapped (``kwargs["buffer_size"]`` = ``steps``, so its first ``t`` transitions
+    are the run up to step ``t``). Each evaluation (every ``eval_freq`` steps) is ``eval_episodes`` episodes acted
+    deterministically and as many acted stochastically (D4RL's datasets act stochastically), a row of
+    :data:`BEHAVIOUR_FIELDS`, and the model saved to ``out`` (:func:`behaviour_model_path`); the end saves the buffer
+    (:func:`behaviour_replay_path`). A resumed run's buffer ends the episode the stop cut (:func:`mark_the_stop`).
+    """
+
+    out: str = os.path.join("benchmarks", "models")
+    rows = BEHAVIOUR
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.algo != "sac" or self.kwargs.get("buffer_size") != self.steps:
+            raise ValueError(
+                f"a behaviour run is SAC with buffer_size = steps (never wrapped); got algo={self.algo!r}, "
+                f"buffer_size={self.kwargs.get('buffer_size')!r}, steps={self.steps}"
+            )
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        return self.env, str(self.seed)
+
+    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
+        return dict(commit=commit, env=self.env, seed=self.seed, step=step)
+
+    def evaluate(self, model: Any, env: Any, seed: int) -> dict[str, Any]:
+        from stable_baselines3.common.evaluation import evaluate_policy
+
+        from sb3_frpo.datasets import normalized_score
+
+        env.reset(seed=seed)
+        det, _ = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=True)
+        sto, _ = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=False)
+        return {
+            "deterministic_return": round(float(det), 1),
+            "stochastic_return": round(float(sto), 1),
+            "normalized_stochastic": round(float(normalized_score(self.env, sto)), 1),
+        }
+
+    def resumed(self, model: Any) -> None:
+        mark_the_stop(model.replay_buffer)
+
+    def evaluated(self, model: Any, step: int) -> None:
+        from sb3_frpo.common.checkpoints import atomic_write
+
+        os.makedirs(self.out, exist_ok=True)
+        atomic_write(behaviour_model_path(self.out, self.env, self.seed, step), model.save)
+
+    def finished(self, model: Any) -> None:
+        from sb3_frpo.common.checkpoints import atomic_write
+
+        atomic_write(behaviour_replay_path(self.out, self.env, self.seed), model.save_replay_buffer)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -392,10 +495,13 @@ class OfflineRunSpec:
 
 
 def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
-    """An online, goal-conditioned or offline spec (an offline one names its dataset, a goal-conditioned its bits)."""
+    """An online, goal-conditioned, behaviour or offline spec (an offline one names its dataset, a goal-conditioned
+    its bits, a behaviour run its models' folder)."""
     fields = json.loads(text)
     if "dataset" in fields:
         return OfflineRunSpec.from_json(text)
+    if "out" in fields:
+        return BehaviourRunSpec.from_json(text)
     return HerRunSpec.from_json(text) if "n_bits" in fields else RunSpec.from_json(text)
 
 
@@ -691,7 +797,10 @@ def make_model(spec: RunSpec) -> Any:
 
     from sb3_frpo import FRPO
 
-    kwargs = {k: zoo_schedule(v) for k, v in spec.kwargs.items()}
+    import copy
+
+    # a copy: SB3 writes into the dicts it is given (policy_kwargs["use_sde"]), and the spec's run id hashes them
+    kwargs = {k: zoo_schedule(v) for k, v in copy.deepcopy(spec.kwargs).items()}
     noise_std = kwargs.pop("action_noise_std", None)
     if noise_std is not None:  # the zoo's noise_type 'normal' with noise_std, as a JSON-able argument
         import gymnasium as gym
@@ -869,6 +978,7 @@ def run_one(
         model = algo_class(spec.algo).load(os.path.join(checkpoint["dir"], "model.zip"), env=env, device="cpu")
         model.set_random_seed(seed)
         model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
+        spec.resumed(model)
         status = "resumed"
         print(f"{spec.run_id}: resumed at step {start_step} from {checkpoint['dir']}", flush=True)
 
@@ -877,9 +987,20 @@ def run_one(
     commit = git_commit()
     start = time.perf_counter()
 
+    pending: list[tuple[int, float]] = []  # the checkpoint of step t and its wall time, written at step t + 1
+
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
             step = self.num_timesteps
+            if pending and step == pending[0][0] + 1:
+                # step t's transition is stored and trained on now (SB3 stores it after step t's callback): the
+                # model and buffer as the run continues from t, saved under t
+                at, wall_at = pending.pop()
+                self.model.num_timesteps = at
+                try:
+                    save_checkpoint(run_dir, self.model, at, wall_at)
+                finally:
+                    self.model.num_timesteps = step
             if step % spec.eval_freq:
                 return True
             eval_seed = int(10_000 + spec.seed * 100_003 + step)  # the evaluation depends on the model alone
@@ -899,11 +1020,13 @@ def run_one(
                 if read:
                     pairs.append((diag_csv_path, SANITY_FIELDS, {**{k: "" for k in SANITY_FIELDS}, **ids, **read}))
             write_rows(run_dir, pairs)
+            spec.evaluated(self.model, step)
             if step % spec.checkpoint_freq == 0 and step < spec.steps:
-                save_checkpoint(run_dir, self.model, step, wall)
+                pending.append((step, wall))
             return True
 
     model.learn(spec.steps - start_step, callback=Evaluate(), reset_num_timesteps=checkpoint is None)
+    spec.finished(model)
     if save_dir:
         os.makedirs(save_dir, exist_ok=True)
         model.save(os.path.join(save_dir, f"{spec.algo}-{spec.divergence}-{spec.env}-seed{spec.seed}-{spec.steps}"))

@@ -225,41 +225,54 @@ def test_offline_provenance_is_no_markdown_heading(monkeypatch):
 
 
 def test_behaviour_run_resumes_after_sigkill(tmp_path):
-    """The behaviour run killed after its first checkpoint continues from it: every checkpoint's row once, the final
-    buffer the whole run in order (never wrapped), the resume files gone; run again, it does nothing."""
+    """The behaviour run (the runner's ``BehaviourRunSpec``) killed after its first checkpoint continues from it:
+    every checkpoint's row once and its model, the final buffer the whole run in order (never wrapped, no transition
+    lost at the stop) with the episode the stop cut ended at the stop's transition; run again, it does nothing."""
+    import glob
     import pickle
     import signal
     import time
 
-    out, rows = tmp_path / "behaviour", tmp_path / "behaviour.csv"
+    out, rows, runs = tmp_path / "behaviour", tmp_path / "behaviour.csv", tmp_path / "runs"
     args = ["--env", "Hopper-v5", "--steps", "1200", "--checkpoint-freq", "200", "--learning-starts", "100",
             "--eval-episodes", "1", "--seed", "3", "--out", str(out), "--csv", str(rows)]  # fmt: skip
-    command = [sys.executable, "-m", "benchmarks.behaviour", *args]
     with open(rows, "w") as f:  # a row of another run, and one of a run of this one that left no checkpoint
         f.write("commit,env,seed,step,deterministic_return,stochastic_return,normalized_stochastic,wall_s\n")
         f.write("x,Hopper-v5,4,200,0,0,0,0\nx,Hopper-v5,3,200,0,0,0,0\n")
-    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    marker = out / "Hopper-v5-sac-seed3-resume.json"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "SB3_FRPO_RUNS": str(runs)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "benchmarks.behaviour", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # the run's own process with it
+    )
     deadline = time.time() + 300
-    while not marker.exists() and proc.poll() is None and time.time() < deadline:
+    while not glob.glob(str(runs / "*" / "latest.json")) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
+    os.killpg(proc.pid, signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL, "the run ended before it could be killed"
-    with open(rows, "a") as f:  # a row past the marker, as a run stopped between its row and its marker leaves
+    with open(rows, "a") as f:  # a row past the checkpoint, as a run stopped between a row and its checkpoint leaves
         f.write("x,Hopper-v5,3,999999,0,0,0,0\n")
-    resumed = run_script("behaviour.py", *args)
-    assert "resuming the behaviour run from step" in resumed
+    run_script("behaviour.py", *args, runs=str(runs))
+    (log,) = glob.glob(str(runs / "*" / "log.txt"))
+    with open(log) as f:
+        resumed = f.read()
+    assert "resumed at step" in resumed, resumed[-2000:]
     assert [(r["seed"], int(r["step"])) for r in read_csv(str(rows))] == [("4", 200)] + [
         ("3", step) for step in (200, 400, 600, 800, 1000, 1200)
     ]
     assert read_csv(str(rows))[1]["commit"] != "x"
+    models = sorted(p.name for p in out.glob("*.zip"))
+    assert models == sorted(f"Hopper-v5-sac-seed3-{step}.zip" for step in (200, 400, 600, 800, 1000, 1200))
     with open(out / "Hopper-v5-sac-seed3-replay.pkl", "rb") as f:
         buffer = pickle.load(f)
     assert buffer.full and buffer.pos == 0 and buffer.buffer_size == 1200  # all 1200 transitions, none overwritten
-    stop = int(resumed.split("resuming the behaviour run from step ")[1].split()[0])
-    assert buffer.dones[stop - 1].all()  # the episode the stop cut ends at the stop's transition
-    assert not marker.exists() and sorted(p.name for p in out.glob("*.pkl")) == ["Hopper-v5-sac-seed3-replay.pkl"]
-    assert "the behaviour run is finished" in run_script("behaviour.py", *args)
+    stop = int(resumed.split("resumed at step ")[1].split()[0])
+    assert buffer.dones[stop - 1].all()  # the cut episode ends at the stop (or had ended there)
+    assert not glob.glob(str(runs / "*" / "ckpt-*"))  # the finished run's checkpoint is gone
+    assert "finished" in run_script("behaviour.py", *args, runs=str(runs))
 
 
 def test_offline_datasets_pick_the_checkpoints_by_d4rls_rule(monkeypatch):

@@ -181,6 +181,28 @@ def test_a_run_claimed_by_another_process_is_waited_for_not_run_twice(tmp_path, 
     assert [int(r["step"]) for r in read_rows(csv_path)] == [100, 200]
 
 
+def test_the_checkpoint_of_step_t_holds_t_transitions_and_their_training(tmp_path, monkeypatch):
+    """SB3 stores step t's transition and trains on it after step t's callback: the checkpoint of step t is the model
+    after t steps' gradient updates with t transitions in its buffer, saved as step t (not one transition short)."""
+    import benchmarks.runner as runner
+    from stable_baselines3 import SAC
+
+    monkeypatch.setattr(runner, "finish_run", lambda run_dir: None)  # keep the checkpoint to read it
+    spec = RunSpec(
+        algo="sac", env="Pendulum-v1", seed=0, steps=400, eval_freq=100, eval_episodes=1, checkpoint_freq=200,
+        kwargs={"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16]}},
+    )  # fmt: skip
+    root, run_id = str(tmp_path / "runs"), spec.run_id
+    assert run_one(spec, str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), root) == "started"
+    assert spec.run_id == run_id  # the learner built from the spec left its arguments as they were
+    checkpoint = load_checkpoint(os.path.join(root, run_id))
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 200
+    model = SAC.load(os.path.join(checkpoint["dir"], "model.zip"), device="cpu")
+    model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
+    assert model.num_timesteps == 200 and model.replay_buffer.pos == 200
+    assert model._n_updates == 200 - 50  # one gradient step after each of steps 51..200
+
+
 def test_a_lost_checkpoint_costs_a_restart_not_a_wrong_row(tmp_path):
     """With the checkpoint gone, the run's rows are removed and it starts again: no row of the lost trajectory stays."""
     csv_path, diag_path, root = str(tmp_path / "rows.csv"), str(tmp_path / "diag.csv"), str(tmp_path / "runs")
