@@ -8,7 +8,14 @@ stochastically; with ``--expert MODEL.zip`` (for instance a model saved by ``ben
 followed by expert. Every learner gets
 the same data, the same gradient-step budget, batch 256 and 256x256 networks; d3rlpy's IQL is configured as IQL's
 paper (expectile 0.7, β = 3, weight cap 100, reward scaling 1000/return range, cosine actor schedule). Prints D4RL
-normalized scores (D4RL's hopper references) and gradient steps per second.
+normalized scores (D4RL's hopper references) and gradient steps per second (evaluations included).
+
+Each (dataset, learner, seed) is one process of the resumable runner (benchmarks/runner.py, ``ComparisonRunSpec``:
+``--jobs`` at a time, checkpoints outside the repository at every evaluation, a killed run resumed by the same
+command, a finished run, its row in ``--csv`` or its last evaluation in ``--curve-csv``, skipped). Every evaluation is
+a row of ``--curve-csv`` (default ``offline_curves.csv`` in ``--data-dir``), each finished run a row of ``--csv``:
+the columns of the committed files, whose rows before issue #46 were written by this script's own loop (the
+evaluation env seeded with the run's seed + 100; now reseeded from the run's seed and the step).
 
 On this 2-core machine (about 15 minutes):
 
@@ -38,81 +45,48 @@ The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
-import time
 
 import numpy as np
 import torch as th
 from stable_baselines3 import SAC
-from stable_baselines3.common.callbacks import BaseCallback
 
-from benchmarks._common import append_csv, d3rlpy_learner, git_commit, plot_bands
-from sb3_frpo import OfflineFRPO
-from sb3_frpo.datasets import (
-    Dataset,
-    collect,
-    evaluate_normalized,
-    load_dataset,
-    load_policy,
-    medium_expert,
-    medium_replay,
-    save_hdf5,
-)
+from benchmarks._common import plot_bands
+from benchmarks.runner import COMPARISON, COMPARISON_FIELDS, COMPARISON_RUN_FIELDS, ComparisonRunSpec, read_rows, run_all
+from sb3_frpo.datasets import collect, load_dataset, load_policy, medium_expert, medium_replay, save_hdf5
 
 DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
-CSV_FIELDS = [
-    "commit",
-    "env",
-    "dataset",
-    "learner",
-    "seed",
-    "gradient_steps",
-    "normalized_score",
-    "gradient_steps_per_s",
-    "wall_s",
-    "frpo_kwargs",
-]
-CURVE_FIELDS = [
-    "commit",
-    "env",
-    "dataset",
-    "learner",
-    "seed",
-    "gradient_steps",
-    "normalized_score",
-    "normalized_std",
-    "wall_s",
-    "frpo_kwargs",
-]
+#: the columns of ``--csv`` (a row per finished run) and ``--curve-csv`` (a row per evaluation): the runner's
+#: ComparisonRunSpec writes them
+CSV_FIELDS = COMPARISON_RUN_FIELDS
+CURVE_FIELDS = COMPARISON_FIELDS
+D3RLPY_NAMES = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
 
 
-def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, Dataset]:
+def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, str]:
+    """``medium`` and ``medium-replay`` of a short behaviour SAC run, built once into ``out_dir``: their files."""
     paths = {
         kind: os.path.join(out_dir, f"{env_id}-{kind}-{behaviour_steps}-{dataset_steps}.hdf5")
         for kind in ("medium", "medium-replay")
     }
     if all(os.path.exists(p) for p in paths.values()):
-        return {kind: load_dataset(p) for kind, p in paths.items()}
+        return paths
     os.makedirs(out_dir, exist_ok=True)
     agent = SAC(
         "MlpPolicy", env_id, learning_starts=min(10_000, behaviour_steps // 10), buffer_size=behaviour_steps, seed=seed
     )
     agent.learn(behaviour_steps)
-    datasets = {
-        "medium": collect(env_id, agent, dataset_steps, deterministic=False, seed=seed, kind="medium"),
-        "medium-replay": medium_replay(agent, env_id),
-    }
-    for kind, ds in datasets.items():
-        save_hdf5(ds, paths[kind])
-    return datasets
+    save_hdf5(collect(env_id, agent, dataset_steps, deterministic=False, seed=seed, kind="medium"), paths["medium"])
+    save_hdf5(medium_replay(agent, env_id), paths["medium-replay"])
+    return paths
 
 
-def add_expert(
-    datasets: dict[str, Dataset], env_id: str, expert_path: str, dataset_steps: int, out_dir: str, seed: int
-) -> None:
-    """``expert`` from a saved model (its class read from the file name: sac-..., td3-..., else frpo) and ``medium-expert``."""
+def add_expert(paths: dict[str, str], env_id: str, expert_path: str, dataset_steps: int, out_dir: str, seed: int) -> None:
+    """``expert`` from a saved model (its class read from the file name: sac-..., td3-..., else frpo) and
+    ``medium-expert`` (medium followed by expert), built once into ``out_dir``: their files added to ``paths``."""
     name = os.path.basename(expert_path).removesuffix(".zip")
     path = os.path.join(out_dir, f"{env_id}-expert-{name}-{dataset_steps}.hdf5")
     if os.path.exists(path):
@@ -121,113 +95,73 @@ def add_expert(
         algo = name.split("-")[0] if name.split("-")[0] in ("sac", "td3") else "frpo"
         expert = collect(env_id, load_policy(expert_path, algo), dataset_steps, deterministic=False, seed=seed, kind="expert")
         save_hdf5(expert, path)
-    datasets["expert"] = expert
-    datasets["medium-expert"] = medium_expert(datasets["medium"], expert)
+    mixed = os.path.join(out_dir, f"{env_id}-medium-expert-{name}-{os.path.basename(paths['medium'])}")
+    if not os.path.exists(mixed):
+        save_hdf5(medium_expert(load_dataset(paths["medium"]), expert), mixed)
+    paths["expert"], paths["medium-expert"] = path, mixed
 
 
-class Curve:
-    """Evaluations every ``every`` gradient steps (deterministic, ``episodes`` episodes), as CSV rows."""
-
-    def __init__(self, args, kind: str, learner: str, seed: int, commit: str, frpo_kwargs: str = ""):
-        self.a, self.kind, self.learner, self.seed, self.commit, self.kwargs = args, kind, learner, seed, commit, frpo_kwargs
-        self.start = time.perf_counter()
-
-    def evaluate(self, policy, step: int) -> float:
-        result = evaluate_normalized(policy, self.a.env, n_episodes=self.a.eval_episodes, seed=self.seed + 100)
-        if self.a.curve_csv:
-            append_csv(
-                self.a.curve_csv,
-                CURVE_FIELDS,
-                dict(
-                    commit=self.commit,
-                    env=self.a.env,
-                    dataset=self.kind,
-                    learner=self.learner,
-                    seed=self.seed,
-                    gradient_steps=step,
-                    normalized_score=round(result["normalized_mean"], 2),
-                    normalized_std=round(result["normalized_std"], 2),
-                    wall_s=round(time.perf_counter() - self.start, 1),
-                    frpo_kwargs=self.kwargs,
-                ),
-            )
-            print(f"{self.kind} {self.learner} seed {self.seed} step {step}: {result['normalized_mean']:.1f}", flush=True)
-        return result["normalized_mean"]
+def runner_data_dir(env_id: str, paths: dict[str, str], out_dir: str) -> str:
+    """A folder of ``<env>-<kind>.hdf5`` links to ``paths`` (the names the runner reads), one per set of files."""
+    digest = hashlib.sha256(json.dumps(paths, sort_keys=True).encode()).hexdigest()[:10]
+    folder = os.path.join(out_dir, f"runs-{env_id}-{digest}")
+    os.makedirs(folder, exist_ok=True)
+    for kind, path in paths.items():
+        link = os.path.join(folder, f"{env_id}-{kind}.hdf5")
+        if not os.path.lexists(link):
+            os.symlink(os.path.abspath(path), link)
+    return folder
 
 
-class _EvalEvery(BaseCallback):
-    def __init__(self, curve: Curve, every: int):
-        super().__init__()
-        self.curve, self.every = curve, every
-
-    def _on_step(self) -> bool:
-        if self.every and self.num_timesteps % self.every == 0 and self.num_timesteps < self.locals["total_timesteps"]:
-            self.curve.evaluate(self.model, self.num_timesteps)
-        return True
-
-
-def run_frpo(
-    dataset: Dataset,
-    divergence: str,
-    steps: int,
-    seed: int,
-    episodes: int,
-    env_id: str,
-    curve: Curve | None = None,
-    every: int = 0,
-    extra: dict | None = None,
-) -> tuple[float, float]:
-    # OfflineFRPO's own temperature default follows the divergence (KL: 1/3, IQL's β = 3; others 1/15)
-    model = OfflineFRPO("MlpPolicy", None, dataset=dataset, divergence=divergence, seed=seed, **(extra or {}))
-    start = time.perf_counter()
-    model.learn(steps, callback=_EvalEvery(curve, every) if curve else None)
-    rate = steps / (time.perf_counter() - start)
-    if curve is not None:
-        return curve.evaluate(model, steps), rate
-    return evaluate_normalized(model, env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
-
-
-class _Greedy:
-    def __init__(self, algo):
-        self.algo = algo
-
-    def predict(self, obs, deterministic=True):
-        return self.algo.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
+def comparison_specs(args: argparse.Namespace, learners: list[str]) -> list[ComparisonRunSpec]:
+    """The runs of the command, dataset by dataset, learner by learner, seed by seed."""
+    extra = json.loads(args.frpo_kwargs)
+    every = args.eval_every or args.gradient_steps  # 0: the final evaluation alone
+    specs = []
+    for kind in args.datasets:
+        for learner in learners:
+            if learner.startswith("frpo:") and learner[5:]:
+                divergence = learner[5:]
+                setting = dict(learner="frpo", divergence=divergence, kwargs=extra, label=f"OfflineFRPO {divergence}")
+                setting["frpo_kwargs"] = args.frpo_kwargs if extra else ""
+            elif learner in D3RLPY_NAMES:
+                setting = dict(learner=learner, label=D3RLPY_NAMES[learner])
+            else:
+                raise SystemExit(f"unknown learner {learner!r}; choose frpo:<divergence>, iql or td3bc")
+            for seed in args.seeds:
+                specs.append(
+                    ComparisonRunSpec(
+                        env=args.env,
+                        dataset=kind,
+                        seed=seed,
+                        gradient_steps=args.gradient_steps,
+                        eval_freq=every,
+                        eval_episodes=args.eval_episodes,
+                        checkpoint_freq=every,
+                        run_csv=args.csv or "",
+                        **setting,
+                    )
+                )
+    return specs
 
 
-def run_d3rlpy(
-    name: str, dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str, curve: Curve | None = None, every: int = 0
-) -> tuple[float, float]:
-    """d3rlpy's IQL (``iql``) or TD3+BC (``td3bc``), 256x256, batch 256."""
-    import d3rlpy
-
-    d3rlpy.seed(seed)
-    algo, mdp = d3rlpy_learner(name, dataset, steps)
-    callback = None
-    if curve is not None and every:
-
-        def callback(algo_, epoch, total_step):  # d3rlpy's epoch_callback
-            if total_step < steps:
-                curve.evaluate(_Greedy(algo_), total_step)
-
-    start = time.perf_counter()
-    algo.fit(
-        mdp,
-        n_steps=steps,
-        n_steps_per_epoch=every or steps,
-        show_progress=False,
-        save_interval=10**9,
-        logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
-        epoch_callback=callback,
-    )
-    rate = steps / (time.perf_counter() - start)
-    if curve is not None:
-        return curve.evaluate(_Greedy(algo), steps), rate
-    return evaluate_normalized(_Greedy(algo), env_id, n_episodes=episodes, seed=seed + 100)["normalized_mean"], rate
-
-
-def run_d3rlpy_iql(dataset: Dataset, steps: int, seed: int, episodes: int, env_id: str) -> tuple[float, float]:
-    return run_d3rlpy("iql", dataset, steps, seed, episodes, env_id)
+def run_table(specs: list[ComparisonRunSpec], curve_csv: str) -> list[str]:
+    """The command's Markdown table: each (dataset, learner)'s final scores over seeds and gradient steps per second
+    (evaluations included), from the runs' rows."""
+    final: dict[tuple, dict] = {}
+    for row in read_rows(curve_csv):
+        final[(*COMPARISON.key_of(row), row["gradient_steps"])] = row
+    groups: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    for spec in specs:
+        row = final.get((*spec.key, str(spec.gradient_steps)))
+        if row is not None:
+            rate = spec.gradient_steps / max(float(row["wall_s"]), 1e-9)
+            groups.setdefault((spec.dataset, spec.label), []).append((float(row["normalized_score"]), rate))
+    lines = ["| dataset | learner | normalized score (mean ± std over seeds) | gradient steps/s |", "|---|---|---|---|"]
+    for (kind, label), runs in groups.items():
+        scores, rates = np.array(runs).T
+        lines.append(f"| {kind} | {label} | {scores.mean():.1f} ± {scores.std():.1f} | {rates.mean():.1f} |")
+    return lines
 
 
 def summarize(csv_path: str, curve_csv: str | None = None) -> str:
@@ -350,7 +284,7 @@ def run_comparison() -> None:
     parser.add_argument("--no-d3rlpy", action="store_true")
     parser.add_argument("--data-dir", default=os.path.join("benchmarks", "data"))
     parser.add_argument("--expert", default=None, help="a saved SB3/FRPO model (.zip): adds expert and medium-expert")
-    parser.add_argument("--csv", default=None, help="append one row per (dataset, learner, seed) to this CSV")
+    parser.add_argument("--csv", default=None, help="append one row per finished (dataset, learner, seed) to this CSV")
     parser.add_argument("--table-only", action="store_true", help="print the Markdown table of --csv and exit")
     parser.add_argument(
         "--dataset-dir",
@@ -364,8 +298,13 @@ def run_comparison() -> None:
         help="frpo:<divergence>, iql or td3bc (default: every --divergences and d3rlpy's IQL)",
     )
     parser.add_argument("--eval-every", type=int, default=0, help="evaluate every this many gradient steps (--curve-csv)")
-    parser.add_argument("--curve-csv", default=None, help="append the evaluations of --eval-every to this CSV")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--curve-csv",
+        default=None,
+        help="append every evaluation to this CSV (default: offline_curves.csv in --data-dir)",
+    )
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process each")
     parser.add_argument("--frpo-kwargs", default="{}", help="JSON dict of extra OfflineFRPO arguments (ablations)")
     parser.add_argument(
         "--plot-only",
@@ -383,79 +322,35 @@ def run_comparison() -> None:
             parser.error("--table-only needs --csv FILE (the rows to summarize)")
         print(summarize(args.csv, args.curve_csv), end="")
         return
-    commit = git_commit()
     th.set_num_threads(args.threads)
     needs_expert = [kind for kind in args.datasets if kind in ("expert", "medium-expert")]
     if args.dataset_dir:
-        datasets = {kind: load_dataset(os.path.join(args.dataset_dir, f"{args.env}-{kind}.hdf5")) for kind in args.datasets}
+        paths = {kind: os.path.join(args.dataset_dir, f"{args.env}-{kind}.hdf5") for kind in args.datasets}
+        data_dir = args.dataset_dir
     else:
         if needs_expert and not args.expert:
             parser.error(f"--datasets {needs_expert}: expert and medium-expert need --expert MODEL.zip")
-        datasets = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
+        paths = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
         if args.expert:
-            add_expert(datasets, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
-    missing = [kind for kind in args.datasets if kind not in datasets]
+            add_expert(paths, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
+        data_dir = runner_data_dir(args.env, paths, args.data_dir)
+    missing = [kind for kind in args.datasets if not os.path.exists(paths.get(kind, ""))]
     if missing:
-        parser.error(f"--datasets {missing} not available; built: {sorted(datasets)} (choose among them)")
-    print("\n".join(provenance_lines(args, datasets)))
-    print("\n| dataset | learner | normalized score (mean ± std over seeds) | gradient steps/s |")
-    print("|---|---|---|---|")
-    learner_ids = args.learners or [f"frpo:{d}" for d in args.divergences] + ([] if args.no_d3rlpy else ["iql"])
-    names = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
-    extra = json.loads(args.frpo_kwargs)
-    for kind in args.datasets:
-        for learner_id in learner_ids:
-            name = f"OfflineFRPO {learner_id.split(':', 1)[1]}" if learner_id.startswith("frpo:") else names[learner_id]
-            scores, rates = [], []
-            for seed in args.seeds:
-                start = time.perf_counter()
-                kwargs_label = args.frpo_kwargs if learner_id.startswith("frpo:") and extra else ""
-                curve = Curve(args, kind, name, seed, commit, kwargs_label) if args.curve_csv else None
-                if learner_id.startswith("frpo:"):
-                    score, rate = run_frpo(
-                        datasets[kind],
-                        learner_id.split(":", 1)[1],
-                        args.gradient_steps,
-                        seed,
-                        args.eval_episodes,
-                        args.env,
-                        curve,
-                        args.eval_every,
-                        extra,
-                    )
-                elif learner_id in names:
-                    score, rate = run_d3rlpy(
-                        learner_id,
-                        datasets[kind],
-                        args.gradient_steps,
-                        seed,
-                        args.eval_episodes,
-                        args.env,
-                        curve,
-                        args.eval_every,
-                    )
-                else:
-                    parser.error(f"unknown learner {learner_id!r}; choose frpo:<divergence>, iql or td3bc")
-                scores.append(score)
-                rates.append(rate)
-                if args.csv:
-                    append_csv(
-                        args.csv,
-                        CSV_FIELDS,
-                        dict(
-                            commit=commit,
-                            env=args.env,
-                            dataset=kind,
-                            learner=name,
-                            seed=seed,
-                            gradient_steps=args.gradient_steps,
-                            normalized_score=round(score, 2),
-                            gradient_steps_per_s=round(rate, 1),
-                            wall_s=round(time.perf_counter() - start, 1),
-                            frpo_kwargs=kwargs_label,
-                        ),
-                    )
-            print(f"| {kind} | {name} | {np.mean(scores):.1f} ± {np.std(scores):.1f} | {np.mean(rates):.1f} |", flush=True)
+        parser.error(f"--datasets {missing} not available; built: {sorted(paths)} (choose among them)")
+    learners = args.learners or [f"frpo:{d}" for d in args.divergences] + ([] if args.no_d3rlpy else ["iql"])
+    try:
+        specs = comparison_specs(args, learners)
+    except ValueError as error:  # a schedule the runner refuses, named with its values
+        parser.error(f"--gradient-steps {args.gradient_steps} and --eval-every {args.eval_every}: {error}")
+    curve_csv = args.curve_csv or os.path.join(args.data_dir, "offline_curves.csv")
+    for path in (curve_csv, args.csv):
+        if path:
+            os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    codes = run_all(specs, curve_csv, curve_csv, jobs=args.jobs, threads=args.threads, data_dir=data_dir)
+    print("\n".join(provenance_lines(args, {kind: load_dataset(paths[kind]) for kind in args.datasets})))
+    print("\n" + "\n".join(run_table(specs, curve_csv)), flush=True)
+    if any(codes.values()):
+        raise SystemExit(f"runs failed: {codes}")
 
 
 if __name__ == "__main__":

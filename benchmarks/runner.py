@@ -40,6 +40,10 @@ An :class:`OfflineRunSpec` is the same for a learner on a fixed dataset (Offline
 its budget, evaluations and checkpoints count gradient steps, its rows are D4RL normalized scores (``OFFLINE_FIELDS``),
 its checkpoint is the model with its optimizers and learning-rate schedules (the dataset is read again from
 ``--data-dir``, ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``); ``offline_protocol.py`` runs them.
+
+The kinds of run differ in what they make and write, each a spec class: :class:`HerRunSpec` (her.py, goal-conditioned
+rows), :class:`BehaviourRunSpec` (behaviour.py, the offline datasets' SAC run: its models and buffer),
+:class:`ComparisonRunSpec` (offline.py, that script's columns and one row per finished run).
 """
 
 from __future__ import annotations
@@ -493,11 +497,88 @@ class OfflineRunSpec:
     def from_json(cls, text: str) -> OfflineRunSpec:
         return cls(**json.loads(text))
 
+    # --- the rows of a kind of offline run (ComparisonRunSpec writes offline.py's) ---
+
+    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
+        learner, divergence, variant, env_id, dataset, seed = self.key
+        return dict(
+            commit=commit, learner=learner, divergence=divergence, variant=variant, env=env_id, dataset=dataset,
+            seed=seed, gradient_steps=step,
+        )  # fmt: skip
+
+    def measured(self, result: dict[str, float]) -> dict[str, Any]:
+        """The row's columns from :func:`~sb3_frpo.datasets.evaluate_normalized`'s result."""
+        return dict(
+            normalized_score=round(result["normalized_mean"], 2),
+            normalized_std=round(result["normalized_std"], 2),
+            return_mean=round(result["return_mean"], 2),
+        )
+
+    def final_rows(self, row: dict[str, Any]) -> list[tuple[str, list[str], dict]]:
+        """Rows written with the last evaluation's, before it (``ComparisonRunSpec``'s one row per run)."""
+        return []
+
+
+#: benchmarks/offline.py's columns: every evaluation (``--curve-csv``) and one row per finished run (``--csv``).
+COMPARISON_FIELDS = [
+    "commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "normalized_std", "wall_s",
+    "frpo_kwargs",
+]  # fmt: skip
+COMPARISON_RUN_FIELDS = [
+    "commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s",
+    "wall_s", "frpo_kwargs",
+]  # fmt: skip
+COMPARISON = RowFormat(tuple(COMPARISON_FIELDS), (), ("env", "dataset", "learner", "seed", "frpo_kwargs"), "gradient_steps")
+COMPARISON_RUN = RowFormat(tuple(COMPARISON_RUN_FIELDS), (), COMPARISON.key_fields, "gradient_steps")
+
+
+@dataclasses.dataclass(frozen=True)
+class ComparisonRunSpec(OfflineRunSpec):
+    """
+    A run of benchmarks/offline.py's comparison: an offline run whose rows are that script's (:data:`COMPARISON_FIELDS`
+    at every evaluation, the learner named ``label``, OfflineFRPO's extra arguments as ``frpo_kwargs``, their JSON),
+    and, with ``run_csv``, one row per finished run (:data:`COMPARISON_RUN_FIELDS`, with its gradient steps per
+    second, evaluations included).
+    """
+
+    label: str = ""
+    frpo_kwargs: str = ""
+    run_csv: str = ""
+    rows = COMPARISON
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.label:
+            raise ValueError("a comparison run names its learner (label), got ''")
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        return self.env, self.dataset, self.label, str(self.seed), self.frpo_kwargs
+
+    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
+        return dict(
+            commit=commit, env=self.env, dataset=self.dataset, learner=self.label, seed=self.seed,
+            gradient_steps=step, frpo_kwargs=self.frpo_kwargs,
+        )  # fmt: skip
+
+    def measured(self, result: dict[str, float]) -> dict[str, Any]:
+        return dict(normalized_score=round(result["normalized_mean"], 2), normalized_std=round(result["normalized_std"], 2))
+
+    def final_rows(self, row: dict[str, Any]) -> list[tuple[str, list[str], dict]]:
+        if not self.run_csv:
+            return []
+        drop_rows(self.run_csv, COMPARISON_RUN_FIELDS, self.key, 0, COMPARISON_RUN)  # a run resumed past its row
+        rate = round(self.gradient_steps / max(float(row["wall_s"]), 1e-9), 1)
+        run_row = {k: row.get(k, "") for k in COMPARISON_RUN_FIELDS} | {"gradient_steps_per_s": rate}
+        return [(self.run_csv, COMPARISON_RUN_FIELDS, run_row)]
+
 
 def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
     """An online, goal-conditioned, behaviour or offline spec (an offline one names its dataset, a goal-conditioned
     its bits, a behaviour run its models' folder)."""
     fields = json.loads(text)
+    if "label" in fields:
+        return ComparisonRunSpec.from_json(text)
     if "dataset" in fields:
         return OfflineRunSpec.from_json(text)
     if "out" in fields:
@@ -585,8 +666,11 @@ def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_
 
 
 def is_finished(spec: RunSpec | OfflineRunSpec, csv_path: str) -> bool:
-    fmt = spec.rows
-    return any(fmt.key_of(r) == spec.key and int(r[fmt.step_field]) == spec.budget for r in read_rows(csv_path))
+    """The run's final row is in ``csv_path`` (or, for a comparison run, its row in its ``run_csv``)."""
+    done = [(spec.rows, csv_path)] + ([(COMPARISON_RUN, spec.run_csv)] if isinstance(spec, ComparisonRunSpec) else [])
+    return any(
+        fmt.key_of(r) == spec.key and int(r[fmt.step_field]) == spec.budget for fmt, path in done for r in read_rows(path)
+    )
 
 
 def adopt_rows(spec: RunSpec, pairs: list[tuple[str, str, list[str]]]) -> bool:
@@ -793,11 +877,11 @@ def make_model(spec: RunSpec) -> Any:
     The learner of ``spec``, new (the zoo's ``lin_`` schedules read as the zoo reads them; ``action_noise_std``:
     Gaussian action noise of that std, the zoo's ``noise_type: normal``).
     """
+    import copy
+
     import numpy as np
 
     from sb3_frpo import FRPO
-
-    import copy
 
     # a copy: SB3 writes into the dicts it is given (policy_kwargs["use_sde"]), and the spec's run id hashes them
     kwargs = {k: zoo_schedule(v) for k, v in copy.deepcopy(spec.kwargs).items()}
@@ -1092,30 +1176,20 @@ def run_one_offline(
     run_dir, checkpoint, start_step, wall_before = prepare_run(spec, csv_path, diag_csv_path, checkpoint_root)
     dataset = load_dataset(path)
     seed = spec.seed if checkpoint is None else resume_seed(spec.seed, start_step, spec.eval_freq)
-    commit, start = git_commit(), time.perf_counter()
-    ids = dict(
-        commit=commit,
-        learner=spec.learner,
-        divergence=spec.divergence,
-        variant=spec.variant,
-        env=spec.env,
-        dataset=spec.dataset,
-        seed=spec.seed,
-    )
+    commit, start, fmt = git_commit(), time.perf_counter(), spec.rows
 
     def evaluate(policy: Any, step: int, diag: dict, writers: dict[str, Callable[[Any], Any]]) -> None:
         result = evaluate_normalized(policy, spec.env, n_episodes=spec.eval_episodes, seed=10_000 + spec.seed * 100_003 + step)
         wall = round(wall_before + time.perf_counter() - start, 1)
-        row = dict(
-            **ids,
-            gradient_steps=step,
-            normalized_score=round(result["normalized_mean"], 2),
-            normalized_std=round(result["normalized_std"], 2),
-            return_mean=round(result["return_mean"], 2),
-            wall_s=wall,
-        )
-        diag_row = {**{k: "" for k in OFFLINE_DIAG_FIELDS}, **ids, "gradient_steps": step, "rss_mb": resident_memory_mb()}
-        write_rows(run_dir, [(csv_path, OFFLINE_FIELDS, row), (diag_csv_path, OFFLINE_DIAG_FIELDS, {**diag_row, **diag})])
+        ids = spec.row_ids(commit, step)
+        row = {**ids, **spec.measured(result), "wall_s": wall}
+        pairs = [(csv_path, list(fmt.fields), row)]
+        if fmt.diag_fields:
+            diag_row = {**{k: "" for k in fmt.diag_fields}, **ids, "rss_mb": resident_memory_mb(), **diag}
+            pairs.append((diag_csv_path, list(fmt.diag_fields), diag_row))
+        if step == spec.gradient_steps:
+            pairs = spec.final_rows(row) + pairs  # before the row that finishes the run: a kill between re-writes them
+        write_rows(run_dir, pairs)
         if step % spec.checkpoint_freq == 0 and step < spec.gradient_steps:
             save_checkpoint(run_dir, None, step, wall, writers)
 

@@ -105,6 +105,7 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
         str(tmp_path / "data"),
         "--csv",
         str(out_csv),
+        runs=str(tmp_path / "runs"),
     )
     assert "| medium-expert | OfflineFRPO pearson |" in out
     assert not [line for line in out.splitlines() if line.startswith("#")]  # its output is included in the docs
@@ -112,8 +113,40 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
     assert sorted((r["dataset"], r["seed"]) for r in rows) == sorted(
         (d, s) for d in ("medium", "medium-replay", "medium-expert") for s in ("0", "1")
     )
+    curves = read_csv(tmp_path / "data" / "offline_curves.csv")  # the runner's rows (#46): the final evaluations
+    assert sorted((r["dataset"], r["seed"], r["gradient_steps"]) for r in curves) == sorted(
+        (r["dataset"], r["seed"], "20") for r in rows
+    )
     table = run_script("offline.py", "--csv", str(out_csv), "--table-only")
     assert "| Hopper-v5 | medium-expert | OfflineFRPO pearson |" in table and "| 0, 1 |" in table
+
+
+def test_offline_comparison_runs_through_the_runner_and_skips_finished_runs(tmp_path):
+    """offline.py's runs are the runner's (#46): every evaluation a row of --curve-csv, each finished run a row of
+    --csv in the committed files' columns; the same command again runs nothing; a schedule the runner cannot keep is
+    refused with its values."""
+    from benchmarks.offline import CSV_FIELDS, CURVE_FIELDS
+
+    runs, curves, final = str(tmp_path / "runs"), tmp_path / "curves.csv", tmp_path / "offline.csv"
+    args = ["--behaviour-steps", "300", "--dataset-steps", "300", "--gradient-steps", "40", "--eval-every", "20"]
+    args += ["--eval-episodes", "1", "--seeds", "0", "--learners", "frpo:kl", "--datasets", "medium"]
+    args += ["--data-dir", str(tmp_path / "data"), "--csv", str(final), "--curve-csv", str(curves)]
+    args += ["--frpo-kwargs", '{"batch_size": 32}']
+    out = run_script("offline.py", *args, runs=runs)
+    assert "| medium | OfflineFRPO kl |" in out
+    rows = read_csv(curves)
+    assert list(rows[0]) == CURVE_FIELDS and [int(r["gradient_steps"]) for r in rows] == [20, 40]
+    assert {r["frpo_kwargs"] for r in rows} == {'{"batch_size": 32}'} and rows[0]["learner"] == "OfflineFRPO kl"
+    (run,) = read_csv(final)
+    assert list(run) == CSV_FIELDS and run["normalized_score"] == rows[-1]["normalized_score"]
+    assert float(run["gradient_steps_per_s"]) > 0
+    again = run_script("offline.py", *args, runs=runs)
+    assert "finished" in again and read_csv(curves) == rows and len(read_csv(final)) == 1
+    bad = subprocess.run(
+        [sys.executable, "-m", "benchmarks.offline", *args[:6], "--eval-every", "30", *args[8:]],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, env={**os.environ, "SB3_FRPO_RUNS": runs},
+    )  # fmt: skip
+    assert bad.returncode == 2 and "--gradient-steps 40 and --eval-every 30" in bad.stderr, bad.stderr[-2000:]
 
 
 def test_learning_runs_through_the_runner_and_resumes_by_the_same_command(tmp_path):

@@ -184,8 +184,9 @@ def test_a_run_claimed_by_another_process_is_waited_for_not_run_twice(tmp_path, 
 def test_the_checkpoint_of_step_t_holds_t_transitions_and_their_training(tmp_path, monkeypatch):
     """SB3 stores step t's transition and trains on it after step t's callback: the checkpoint of step t is the model
     after t steps' gradient updates with t transitions in its buffer, saved as step t (not one transition short)."""
-    import benchmarks.runner as runner
     from stable_baselines3 import SAC
+
+    import benchmarks.runner as runner
 
     monkeypatch.setattr(runner, "finish_run", lambda run_dir: None)  # keep the checkpoint to read it
     spec = RunSpec(
