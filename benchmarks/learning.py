@@ -30,6 +30,12 @@ On this 2-core machine (one process per core at most, one torch thread each; a H
 
 DQN and QR-DQN take the RL Zoo's tuned hyperparameters for the env (``--learning-starts`` is not passed to them).
 
+The lines whose rows are committed are declared as data, :data:`EXPERIMENTS` (issue #46): ``--experiment NAME`` runs
+one (flags after it override its own), ``--list`` prints each line's full command:
+
+    python -m benchmarks.learning --experiment exploration-floor-hopper
+    python -m benchmarks.learning --list
+
 The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
 
     python -m benchmarks.learning --envs Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5 Humanoid-v5 \\
@@ -40,8 +46,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
+import sys
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +59,214 @@ from benchmarks.runner import RunSpec, is_atari, run_all
 
 #: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
 ZOO_BASELINES = ("dqn", "qrdqn")
+DIVERGENCES = ("pearson", "kl", "neyman", "reverse_kl", "hellinger")
+RESULTS = os.path.join("docs", "results")
+#: the learning curves' rows and FRPO's sanity rows (the default --csv and --sanity-csv)
+LEARNING = (os.path.join(RESULTS, "learning.csv"), os.path.join(RESULTS, "sanity.csv"))
+#: the per-state step's exploration study (docs/results_online.md, "Exploration")
+EXPLORATION = (os.path.join(RESULTS, "exploration", "learning.csv"), os.path.join(RESULTS, "exploration", "sanity.csv"))
+PER_STATE = {"policy_actions": "policy"}
+#: the σ floor the per-state step has by default since the exploration study chose it (min_std=0.1, policy_steps.py);
+#: the rows before it ran without one, and their lines say so to train as they did
+NO_FLOOR = {"policy_kwargs": {"min_std": None}}
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """
+    A line of the learning study, as data: the arguments of its command (:meth:`argv`), the files its rows go to.
+    Run today, a line trains the code of today on what it does not name; the rows' ``commit`` column names the code
+    that wrote them, and ``note`` what differs.
+    """
+
+    envs: tuple[str, ...]
+    algos: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: int
+    eval_freq: int
+    divergences: tuple[str, ...] = ("pearson",)
+    variant: str = ""
+    frpo_kwargs: dict = dataclasses.field(default_factory=dict)
+    baseline_kwargs: dict = dataclasses.field(default_factory=dict)
+    learning_starts: int = 100
+    eval_episodes: int = 5
+    out: tuple[str, str] = LEARNING
+    note: str = ""
+
+    def argv(self) -> list[str]:
+        """The command line of the line (``python -m benchmarks.learning`` + these)."""
+        argv = ["--envs", *self.envs, "--algos", *self.algos, "--divergences", *self.divergences]
+        argv += ["--seeds", *map(str, self.seeds), "--steps", str(self.steps), "--eval-freq", str(self.eval_freq)]
+        argv += ["--eval-episodes", str(self.eval_episodes), "--learning-starts", str(self.learning_starts)]
+        argv += ["--variant", self.variant, "--frpo-kwargs", json.dumps(self.frpo_kwargs)]
+        argv += ["--baseline-kwargs", json.dumps(self.baseline_kwargs), "--csv", self.out[0], "--sanity-csv", self.out[1]]
+        return argv
+
+
+def _pendulum(
+    variant: str, kwargs: dict, seeds: tuple[int, ...] = (0, 1), algos: tuple[str, ...] = ("frpo",), **more: Any
+) -> Experiment:
+    return Experiment(("Pendulum-v1",), algos, seeds, 10_000, 2_000, variant=variant, frpo_kwargs=kwargs, **more)
+
+
+def _idp(
+    variant: str, kwargs: dict, seeds: tuple[int, ...] = (0,), algos: tuple[str, ...] = ("frpo",), **more: Any
+) -> Experiment:
+    return Experiment(
+        ("InvertedDoublePendulum-v5",), algos, seeds, 10_000, 2_000, variant=variant, frpo_kwargs=kwargs,
+        learning_starts=1_000, **more,
+    )  # fmt: skip
+
+
+def _hopper(algos: tuple[str, ...], seeds: tuple[int, ...], **more: Any) -> Experiment:
+    return Experiment(("Hopper-v5",), algos, seeds, 100_000, 10_000, learning_starts=10_000, **more)
+
+
+FLOOR = {**PER_STATE, "policy_kwargs": {"min_std": 0.1}}
+TAU = {**PER_STATE, **NO_FLOOR, "target_divergence": 0.05}
+#: Every line whose rows are committed, by name (``--experiment NAME``; ``--list``). The rows of Algorithm 1 (the
+#: replay step) carry an empty variant or one not starting with ``policy``; the per-state step's, ``policy...``.
+EXPERIMENTS: dict[str, Experiment] = {
+    # learning.csv: every divergence against SAC and TD3 (the replay step)
+    "pendulum": _pendulum("", {}, algos=("frpo", "sac", "td3"), divergences=DIVERGENCES),
+    "pendulum-baselines-s2": _pendulum("", {}, seeds=(2,), algos=("sac", "td3")),
+    "idp": _idp("", {}, seeds=(0, 1), algos=("frpo", "sac", "td3")),
+    "hopper": _hopper(("frpo", "sac", "td3"), (0, 1)),
+    "hopper-divergences": _hopper(("frpo",), (0,), divergences=("kl", "neyman")),
+    # learning.csv: the per-state step beside them (the exploration study's first lines, drawn with the others)
+    "per-state-pendulum": _pendulum("policy", {**PER_STATE, **NO_FLOOR}, seeds=(0, 1, 2)),
+    "per-state-idp": _idp("policy", {**PER_STATE, **NO_FLOOR}, seeds=(0, 1)),
+    "per-state-hopper": _hopper(("frpo",), (0, 1), variant="policy+floor", frpo_kwargs=FLOOR),
+    # learning.csv: discrete actions against the zoo's DQN and QR-DQN (docs/results_discrete_her.md)
+    "discrete": Experiment(
+        ("CartPole-v1", "Acrobot-v1"),
+        ("frpo", "dqn", "qrdqn"),
+        (0, 1),
+        50_000,
+        5_000,
+        variant="policy",
+        frpo_kwargs=PER_STATE,
+    ),
+    "discrete-lin": Experiment(
+        ("CartPole-v1",),
+        ("frpo",),
+        (0,),
+        50_000,
+        5_000,
+        variant="policy+lin",
+        frpo_kwargs={**PER_STATE, "learning_rate": "lin_3e-4", "compile_update": True},
+    ),
+    "discrete-lin1e-3": Experiment(
+        ("CartPole-v1",),
+        ("frpo",),
+        (0, 1),
+        50_000,
+        5_000,
+        variant="policy+lin1e-3",
+        frpo_kwargs={**PER_STATE, "learning_rate": "lin_1e-3", "compile_update": True},
+    ),
+    "breakout-frpo": Experiment(
+        ("BreakoutNoFrameskip-v4",),
+        ("frpo",),
+        (0,),
+        30_000,
+        10_000,
+        variant="policy+atari",
+        learning_starts=5_000,
+        frpo_kwargs={
+            **PER_STATE,
+            "batch_size": 32,
+            "buffer_size": 30_000,
+            "train_freq": 4,
+            "optimize_memory_usage": True,
+            "policy_kwargs": {"share_features_extractor": True},
+        },
+    ),
+    "breakout-dqn": Experiment(
+        ("BreakoutNoFrameskip-v4",),
+        ("dqn",),
+        (0,),
+        30_000,
+        10_000,
+        learning_starts=5_000,
+        baseline_kwargs={"learning_starts": 5_000, "buffer_size": 30_000},
+    ),
+    # exploration/: what keeps σ from collapsing in the per-state step (docs/results_online.md, "Exploration")
+    "exploration-policy": _pendulum(
+        "policy", {**PER_STATE, **NO_FLOOR}, seeds=(0, 1, 2), divergences=DIVERGENCES, out=EXPLORATION
+    ),
+    "exploration-policy-idp": _idp("policy", {**PER_STATE, **NO_FLOOR}, seeds=(0, 1), out=EXPLORATION),
+    "exploration-policy-hopper": _hopper(
+        ("frpo",),
+        (0,),
+        variant="policy",
+        frpo_kwargs={**PER_STATE, **NO_FLOOR},
+        out=EXPLORATION,
+        note="stopped at 40k (sigma 0.015 there)",
+    ),
+    "exploration-floor": _pendulum("policy+floor", FLOOR, out=EXPLORATION),
+    "exploration-floor-idp": _idp("policy+floor", FLOOR, out=EXPLORATION),
+    "exploration-floor-hopper": _hopper(("frpo",), (0, 1), variant="policy+floor", frpo_kwargs=FLOOR, out=EXPLORATION),
+    "exploration-tau": _pendulum("policy+tau", TAU, out=EXPLORATION),
+    "exploration-tau-idp": _idp("policy+tau", TAU, out=EXPLORATION),
+    "exploration-floor+tau": _pendulum("policy+floor+tau", {**FLOOR, "target_divergence": 0.05}, out=EXPLORATION),
+    "exploration-floor+tau-idp": _idp("policy+floor+tau", {**FLOOR, "target_divergence": 0.05}, out=EXPLORATION),
+    "exploration-floor+tau-hopper": _hopper(
+        ("frpo",),
+        (0,),
+        variant="policy+floor+tau",
+        frpo_kwargs={**FLOOR, "target_divergence": 0.05},
+        out=EXPLORATION,
+        note="stopped at 50k by a machine restart",
+    ),
+    "exploration-trust": _pendulum(
+        "policy+trust", {**PER_STATE, **NO_FLOOR, "std_trust_region": 0.01}, seeds=(0,), out=EXPLORATION
+    ),
+    "exploration-n32": _pendulum("policy+N32", {**PER_STATE, **NO_FLOOR, "n_policy_samples": 32}, seeds=(0,), out=EXPLORATION),
+    "exploration-clip-auto": _pendulum(
+        "clip-auto", {"clip_margin": "auto"}, divergences=("reverse_kl", "neyman", "hellinger"), out=EXPLORATION
+    ),
+    # exploration/ and performance: bfloat16 (these rows ran before #43 kept Q, V and log-probs in float32)
+    "bf16": _pendulum("bf16", {"precision": "bf16"}, out=EXPLORATION, note="bf16 before #43's float32 outputs"),
+    "per-state-bf16": _pendulum(
+        "policy+bf16",
+        {**PER_STATE, **NO_FLOOR, "precision": "bf16"},
+        out=EXPLORATION,
+        note="bf16 before #43's float32 outputs",
+    ),
+    "bf16-hopper": _hopper(
+        ("frpo",),
+        (0, 1),
+        variant="bf16",
+        frpo_kwargs={"precision": "bf16"},
+        out=EXPLORATION,
+        note="bf16 before #43's float32 outputs",
+    ),
+    "per-state-speed": _pendulum(
+        "policy+bf16",
+        {**PER_STATE, "precision": "bf16"},
+        seeds=(0, 1, 2),
+        out=(os.path.join(RESULTS, "per_state_speed", "learning.csv"), os.path.join(RESULTS, "per_state_speed", "sanity.csv")),
+        note="run before and after the speed work (6fc42f8 and after); the runner skips a finished line",
+    ),
+    # ablation/: Pendulum's replay step with a small buffer and a low temperature
+    "ablation-buffer2000": _pendulum(
+        "",
+        {"buffer_size": 2000},
+        out=(
+            os.path.join(RESULTS, "ablation", "pendulum_buffer2000.csv"),
+            os.path.join(RESULTS, "ablation", "pendulum_buffer2000_sanity.csv"),
+        ),
+    ),
+    "ablation-temperature0.2": _pendulum(
+        "",
+        {"temperature": 0.2},
+        out=(
+            os.path.join(RESULTS, "ablation", "pendulum_temperature0.2.csv"),
+            os.path.join(RESULTS, "ablation", "pendulum_temperature0.2_sanity.csv"),
+        ),
+    ),
+}
 
 
 def zoo_hyperparameters(algo: str, env_id: str) -> dict:
@@ -210,18 +427,65 @@ def plot(csv_path: str, sanity_path: str) -> None:
         plt.close(fig)
 
 
+def experiment_argv(argv: list[str]) -> list[str]:
+    """``--experiment NAME`` replaced by the line's arguments (the flags given after them win); ``--list`` prints the
+    lines and exits."""
+    if "--list" in argv:
+        for name, experiment in EXPERIMENTS.items():
+            note = f"   # {experiment.note}" if experiment.note else ""
+            print(f"{name}: python -m benchmarks.learning {' '.join(map(_quoted, experiment.argv()))}{note}")
+        raise SystemExit(0)
+    if "--experiment" not in argv:
+        return argv
+    at = argv.index("--experiment")
+    if at + 1 >= len(argv) or argv[at + 1] not in EXPERIMENTS:
+        given = argv[at + 1] if at + 1 < len(argv) else None
+        raise SystemExit(f"--experiment {given!r}: choose one of {', '.join(EXPERIMENTS)} (--list shows them)")
+    return EXPERIMENTS[argv[at + 1]].argv() + argv[:at] + argv[at + 2 :]
+
+
+def _quoted(word: str) -> str:
+    import shlex
+
+    return shlex.quote(word)
+
+
 def main() -> None:
+    parser = build_parser()
+    args = parser.parse_args(experiment_argv(sys.argv[1:]))
+    if "frpo" in args.algos:
+        frpo_arguments(args.frpo_kwargs, args.variant)  # a label that names the other step fails before any run
+    os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
+    if not args.plot_only:
+        codes = run_all(
+            run_specs(args),
+            args.csv,
+            args.sanity_csv,
+            jobs=args.jobs,
+            threads=args.threads,
+            diagnostics="sanity",
+            save_dir=args.save_dir,
+        )
+        if any(codes.values()):
+            raise SystemExit(f"runs failed: {codes}")
+    if args.plot or args.plot_only:
+        plot(args.csv, args.sanity_csv)
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--experiment", help="a line of EXPERIMENTS by name (--list: every line's command)")
+    parser.add_argument("--list", action="store_true", help="print every line of EXPERIMENTS and exit")
     parser.add_argument("--envs", nargs="+", default=["Pendulum-v1"])
     parser.add_argument("--algos", nargs="+", default=["frpo", "sac", "td3"])
-    parser.add_argument("--divergences", nargs="+", default=["pearson", "kl", "neyman", "reverse_kl", "hellinger"])
+    parser.add_argument("--divergences", nargs="+", default=list(DIVERGENCES))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--eval-freq", type=int, default=2_000)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--learning-starts", type=int, default=100)
-    parser.add_argument("--csv", default=os.path.join("docs", "results", "learning.csv"))
-    parser.add_argument("--sanity-csv", default=os.path.join("docs", "results", "sanity.csv"))
+    parser.add_argument("--csv", default=LEARNING[0])
+    parser.add_argument("--sanity-csv", default=LEARNING[1])
     parser.add_argument("--plot", action="store_true", help="draw the PNGs after the runs")
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
@@ -245,24 +509,7 @@ def main() -> None:
         help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "
         "e.g. '{\"buffer_size\": 2000}'",
     )
-    args = parser.parse_args()
-    if "frpo" in args.algos:
-        frpo_arguments(args.frpo_kwargs, args.variant)  # a label that names the other step fails before any run
-    os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
-    if not args.plot_only:
-        codes = run_all(
-            run_specs(args),
-            args.csv,
-            args.sanity_csv,
-            jobs=args.jobs,
-            threads=args.threads,
-            diagnostics="sanity",
-            save_dir=args.save_dir,
-        )
-        if any(codes.values()):
-            raise SystemExit(f"runs failed: {codes}")
-    if args.plot or args.plot_only:
-        plot(args.csv, args.sanity_csv)
+    return parser
 
 
 if __name__ == "__main__":

@@ -121,6 +121,40 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
     assert "| Hopper-v5 | medium-expert | OfflineFRPO pearson |" in table and "| 0, 1 |" in table
 
 
+def test_the_learning_study_declares_every_committed_run():
+    """Every run of learning.py's committed CSVs (algo, divergence, variant, env, seed) is a line of its EXPERIMENTS
+    writing that file, every line has rows there, and every line's command builds its runs (the step its variant
+    names); a line not declared is refused by name."""
+    import glob
+
+    from benchmarks.learning import EXPERIMENTS, build_parser, experiment_argv, run_specs
+    from benchmarks.runner import ONLINE
+
+    results = os.path.join(ROOT, "docs", "results")
+    files = [os.path.join(results, name) for name in ("learning.csv", "exploration/learning.csv")]
+    files += [os.path.join(results, "per_state_speed", "learning.csv")]
+    files += [p for p in glob.glob(os.path.join(results, "ablation", "*.csv")) if not p.endswith("_sanity.csv")]
+    declared: dict[str, set] = {}
+    for name, line in EXPERIMENTS.items():
+        specs = run_specs(build_parser().parse_args(experiment_argv(["--experiment", name])))
+        assert specs, name
+        declared.setdefault(os.path.join(ROOT, line.out[0]), set()).update((name, s.key) for s in specs)
+    problems = []
+    for path in files:
+        keys = {(k[0], k[1], k[2], k[3], k[4]) for _, k in declared.get(path, set())}
+        committed = {ONLINE.key_of(row) for row in read_csv(path)}
+        problems += [f"{os.path.relpath(path, ROOT)}: {key} is no line's run" for key in sorted(committed - keys)]
+        lines = {name for name, _ in declared.get(path, set())}
+        problems += [
+            f"{name} has no row in {os.path.relpath(path, ROOT)}"
+            for name in sorted(lines)
+            if not any((name, key) in declared[path] for key in committed)
+        ]
+    assert not problems, "\n".join(problems)
+    with pytest.raises(SystemExit, match="'nope': choose one of pendulum"):
+        experiment_argv(["--experiment", "nope"])
+
+
 def test_offline_comparison_runs_through_the_runner_and_skips_finished_runs(tmp_path):
     """offline.py's runs are the runner's (#46): every evaluation a row of --curve-csv, each finished run a row of
     --csv in the committed files' columns; the same command again runs nothing; a schedule the runner cannot keep is

@@ -190,6 +190,7 @@ def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
     """The benchmark commands of the Results and Performance pages (hours of compute, skipped by the examples' run,
     conftest.py) name a script that exists, only flags that script (or the modules it shares) defines, and only
     experiments its table declares."""
+    from benchmarks.learning import EXPERIMENTS as LEARNING_LINES
     from benchmarks.paper_table import EXPERIMENTS
 
     helpers = ""
@@ -206,6 +207,9 @@ def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
         for name in re.findall(r"benchmarks\.paper_table --experiment (\S+)", text):
             if name not in EXPERIMENTS:
                 problems.append(f"{page}: benchmarks/paper_table.py has no experiment {name}")
+        for name in re.findall(r"benchmarks\.learning --experiment (\S+)", text):
+            if name not in LEARNING_LINES:
+                problems.append(f"{page}: benchmarks/learning.py has no experiment {name}")
         for script, flags in commands:
             seen += 1
             path = os.path.join(ROOT, script)
