@@ -41,13 +41,15 @@ import os
 
 import yaml
 
-from benchmarks._common import ROOT, ZOO_ONLY_KEYS
+import sb3_frpo
+from benchmarks._common import ZOO_ONLY_KEYS
 from benchmarks.runner import RunSpec, read_rows, run_all
 
 OUT = os.path.join("docs", "results", "paper_table")
 #: The investigation's rows (single seeds, 300k steps, one choice where the paper is silent each; issue #23).
 INVESTIGATION_OUT = os.path.join("docs", "results", "paper_table_investigation")
-ZOO_YAML = os.path.join(ROOT, "hyperparams", "frpo.yml")
+#: the zoo entries the package ships (hyperparams/ in the repository links to them), as ``sb3_frpo.zoo`` reads them
+ZOO_YAML = os.path.join(os.path.dirname(sb3_frpo.__file__), "hyperparams", "frpo.yml")
 SPEED = {"compile_update": True}
 PRECISIONS = ("float32", "bf16")
 MODES = ("paper", "per-state", "sac", "awr")

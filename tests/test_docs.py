@@ -187,9 +187,9 @@ def test_the_command_reader_finds_scripts_and_flags():
 
 
 def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
-    """The benchmark commands of the Results and Performance pages (hours of compute, skipped by the examples' run,
-    conftest.py) name a script that exists, only flags that script (or the modules it shares) defines, and only
-    experiments its table declares."""
+    """The benchmark commands of the Results and Performance pages (hours of compute: those a page does not skip run
+    with ``-m slow`` on a copy of the committed rows, conftest.py) name a script that exists, only flags that script
+    (or the modules it shares) defines, and only experiments its table declares."""
     from benchmarks.learning import EXPERIMENTS as LEARNING_LINES
     from benchmarks.paper_table import EXPERIMENTS
 
