@@ -574,8 +574,8 @@ class ComparisonRunSpec(OfflineRunSpec):
 
 
 def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
-    """An online, goal-conditioned, behaviour or offline spec (an offline one names its dataset, a goal-conditioned
-    its bits, a behaviour run its models' folder)."""
+    """An online, goal-conditioned, behaviour, offline or comparison spec (an offline one names its dataset, a
+    comparison one its learner's label too, a goal-conditioned one its bits, a behaviour run its models' folder)."""
     fields = json.loads(text)
     if "label" in fields:
         return ComparisonRunSpec.from_json(text)
