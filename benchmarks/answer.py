@@ -189,7 +189,8 @@ def answer(results: str = RESULTS) -> str:
     lines = [
         '**Use** `FRPO("MlpPolicy", env)` online: its default, the per-state step (`policy_actions="policy"`); '
         "`policy_actions=\"replay\"` is the paper's Algorithm 1 as written, far behind here on FRPO's off-policy "
-        "defaults (with `AWR_RECIPE`, AWR's implementation around it: Table 2 below). Offline, "
+        'defaults; `FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)` runs it on AWR\'s implementation, '
+        "the paper mode's recipe for Table 2 (below). Offline, "
         '`OfflineFRPO(..., divergence="reverse_kl")`, its default, with LayerNorm in Q and V. '
         f"[→]({LINKS['modes']})",
         suite_line(os.path.join(results, "suite")),

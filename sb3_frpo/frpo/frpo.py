@@ -53,7 +53,10 @@ RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "
 #: model), weights capped at 20 (``weight_clip``), τ = 1 (``temp``), γ 0.99, AWR's advantages z-scored over the
 #: buffer (Eq. 32's keep FRPO's ``advantage_normalization``), no random warm-up (AWR acts with its
 #: policy from the start). Evaluation with the mean action is ``predict(deterministic=True)``. Where the zoo's
-#: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``.
+#: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``. **The paper mode's documented recipe** (issue #45's rule):
+#: ``FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)``, Algorithm 1 as written on AWR's implementation,
+#: reaches the paper's Table 2 on Hopper-v5 at 1M steps (2872 ± 640 over seeds 1-3 here, the paper's 2862 ± 854),
+#: where SB3's off-policy defaults around the same step plateau at 357 ± 45 (docs/results_online.md).
 AWR_RECIPE: dict[str, Any] = {
     "policy_actions": "replay",
     "buffer_size": 50_000,
@@ -184,7 +187,8 @@ class FRPO(FRPOBase):
         ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no Monte-Carlo return, so any SB3 replay buffer works
         (``HerReplayBuffer`` too). With Box actions this step floors the learned σ at ``PER_STATE_MIN_STD`` = 0.1
         unless ``policy_kwargs`` sets ``min_std`` (``None`` for no floor) or ``fixed_std``. ``"replay"``: **the
-        paper's Algorithm 1 as written**, the replayed actions (above). Files saved by earlier versions, whose default
+        paper's Algorithm 1 as written**, the replayed actions (above); with ``**AWR_RECIPE`` (AWR's implementation
+        around it) it reproduces the paper's Table 2 on Hopper-v5. Files saved by earlier versions, whose default
         was ``"replay"``, load with the step they were saved with
     :param policy_step: the step as an object instead, with its own arguments, e.g.
         ``PerStateStep(n_samples=16, target_divergence=0.1)`` or a user-defined
