@@ -47,8 +47,8 @@ lane1() {
     suite_float32 0 1 2
     table awr # (a): AWR itself, cheap; it decides how to read the others
     # (b) seed 1 here while lane 2 runs (c), then (b)'s other seeds: about 2.4 hours each beside another run, so
-    # each ends inside the 3-hour session that starts it (the checkpoints have not survived the gap between
-    # sessions: a 6-hour per-state run is lost whole there)
+    # each ends inside the 3-hour session that starts it (the checkpoints survived the gap between sessions once in
+    # six, 2026-12-22: a 6-hour per-state run is lost whole where they do not)
     table awr-recipe --seeds 1
     table awr-recipe --seeds 2
     table awr-recipe+td-lambda
