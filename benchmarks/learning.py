@@ -118,6 +118,10 @@ def _idp(
     )  # fmt: skip
 
 
+def _cartpole(variant: str, kwargs: dict, seeds: tuple[int, ...], **more: Any) -> Experiment:
+    return Experiment(("CartPole-v1",), ("frpo",), seeds, 50_000, 5_000, variant=variant, frpo_kwargs=kwargs, **more)
+
+
 def _hopper(algos: tuple[str, ...], seeds: tuple[int, ...], **more: Any) -> Experiment:
     return Experiment(("Hopper-v5",), algos, seeds, 100_000, 10_000, learning_starts=10_000, **more)
 
@@ -147,23 +151,9 @@ EXPERIMENTS: dict[str, Experiment] = {
         variant="policy",
         frpo_kwargs=PER_STATE,
     ),
-    "discrete-lin": Experiment(
-        ("CartPole-v1",),
-        ("frpo",),
-        (0,),
-        50_000,
-        5_000,
-        variant="policy+lin",
-        frpo_kwargs={**PER_STATE, "learning_rate": "lin_3e-4", "compile_update": True},
-    ),
-    "discrete-lin1e-3": Experiment(
-        ("CartPole-v1",),
-        ("frpo",),
-        (0, 1),
-        50_000,
-        5_000,
-        variant="policy+lin1e-3",
-        frpo_kwargs={**PER_STATE, "learning_rate": "lin_1e-3", "compile_update": True},
+    "discrete-lin": _cartpole("policy+lin", {**PER_STATE, "learning_rate": "lin_3e-4", "compile_update": True}, (0,)),
+    "discrete-lin1e-3": _cartpole(
+        "policy+lin1e-3", {**PER_STATE, "learning_rate": "lin_1e-3", "compile_update": True}, (0, 1)
     ),
     "breakout-frpo": Experiment(
         ("BreakoutNoFrameskip-v4",),
