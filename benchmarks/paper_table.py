@@ -162,10 +162,20 @@ EXPERIMENTS: dict[str, Experiment] = {
         "#44: the zoo's SAC at 1M (seed 1 each; seeds 2-3: item 3)",
     ),
     "awr": Experiment(
-        "awr", (("Hopper-v5", (1,)),), "#45 (a): AWR itself (KL, AWR's advantage and recipe)", "kl", "td_lambda"
+        "awr",
+        (("Hopper-v5", (1, 2, 3)),),
+        "#45 (a), #53: AWR itself (KL, AWR's advantage and recipe); seeds 2-3 pair it with the Pearson recipe's",
+        "kl",
+        "td_lambda",
     ),
     "awr-recipe": Experiment(
         "awr", (("Hopper-v5", (1, 2, 3)),), "#45 (b): Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe"
+    ),
+    "awr-recipe+fast-path": Experiment(
+        "awr",
+        (("Hopper-v5", (1,)),),
+        "#52: the Pearson recipe's seed 1 again, on the fast path of AWR's data loop (the same learning?)",
+        label="fast-path",
     ),
     "awr-recipe+td-lambda": Experiment(
         "awr", (("Hopper-v5", (1,)),), "#45 (c): Pearson with AWR's advantage and recipe", advantage="td_lambda"
@@ -244,8 +254,8 @@ def specs(
             raise SystemExit("--mode sac runs the zoo's SAC as it is: no --per-state-*, --extra-kwargs or --label")
         return [RunSpec(algo="sac", seed=seed, kwargs=dict(ZOO_SAC), **base) for seed in seeds]
     if mode == "awr":  # issue #45: Algorithm 1 on AWR's recipe (sb3_frpo.AWR_RECIPE), Eq. (32) or AWR's advantage
-        if per_state_kwargs or label:
-            raise SystemExit("--mode awr runs AWR's recipe: no --per-state-* or --label (--extra-kwargs adds to it)")
+        if per_state_kwargs:
+            raise SystemExit("--mode awr runs AWR's recipe: no --per-state-* (--extra-kwargs adds to it)")
         if advantage not in ("q", "td_lambda"):
             raise SystemExit(f"--advantage must be 'q' (Eq. 32) or 'td_lambda' (AWR's), got {advantage!r}")
         kwargs = {**awr_recipe(env_id), "precision": precision, **(extra_kwargs or {})}
@@ -253,6 +263,8 @@ def specs(
         if advantage == "td_lambda":
             kwargs["advantage_estimator"] = "td_lambda"
             variant += "+td-lambda"
+        if label:
+            variant += f"+{label}"
         return [
             RunSpec(algo="frpo", seed=seed, divergence=divergence, variant=variant, kwargs=kwargs, **base) for seed in seeds
         ]

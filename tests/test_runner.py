@@ -343,7 +343,7 @@ def test_the_paper_table_runs_keep_their_ids():
         "frpo-pearson-policy+compile+float32-Walker2d-v5-s1-1000000-1033a7db3e",
     }
     assert "sac-Walker2d-v5-s1-1000000-9e7de67c2c" in ids["sac"]
-    assert ids["awr"] == {"frpo-kl-awr-recipe+td-lambda-Hopper-v5-s1-1000000-2a6b21ecca"}
+    assert "frpo-kl-awr-recipe+td-lambda-Hopper-v5-s1-1000000-2a6b21ecca" in ids["awr"] and len(ids["awr"]) == 3
     assert "frpo-pearson-awr-recipe-Hopper-v5-s1-1000000-41dd42a137" in ids["awr-recipe"]
     assert ids["awr-recipe+td-lambda"] == {"frpo-pearson-awr-recipe+td-lambda-Hopper-v5-s1-1000000-331c49c88d"}
     (fixed,) = specs(

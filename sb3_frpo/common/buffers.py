@@ -31,12 +31,14 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from sb3_frpo.common.objectives import AWR_ADV_EPS, td_lambda_returns, z_scored_advantages
 
 __all__ = [
+    "BufferTensors",
     "DictMonteCarloReplayBuffer",
     "DictMonteCarloReplayBufferSamples",
     "HerMonteCarloReplayBuffer",
     "MonteCarloReplayBuffer",
     "MonteCarloReplayBufferSamples",
     "MonteCarloReturnsMixin",
+    "buffer_tensors",
     "discounted_reward_sums",
 ]
 
@@ -358,6 +360,12 @@ class MonteCarloReplayBuffer(MonteCarloReturnsMixin, ReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> MonteCarloReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        return self.samples_at(batch_inds, env_indices, env)
+
+    def samples_at(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> MonteCarloReplayBufferSamples:
+        """The transitions at rows ``batch_inds`` of envs ``env_indices`` (what :meth:`sample` draws), as tensors."""
         returns, mask, rows, discounts, bootstrap_inds = self._return_columns(batch_inds, env_indices, env)
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
@@ -550,3 +558,89 @@ class HerMonteCarloReplayBuffer(HerReplayBuffer):
         bootstrap = {key: arr[last[rows], env_inds[rows]].copy() for key, arr in self.next_observations.items()}
         bootstrap["desired_goal"] = goals[rows]
         return rewards.astype(np.float32), returns, rows, self.gamma ** steps_left[rows].astype(np.float64), bootstrap
+
+
+class BufferTensors:
+    """
+    Every transition a replay buffer holds, as tensors, for the many mini-batches drawn between two rollouts.
+
+    AWR's data loop (``critic_gradient_steps`` and ``actor_gradient_steps``) takes hundreds of gradient steps while the
+    buffer stays as it is; converting the buffer once per phase, then drawing each mini-batch as an index tensor,
+    replaces a numpy gather and a host copy per field and per mini-batch (``docs/performance.md``). The transitions
+    and their fields are exactly :meth:`~MonteCarloReplayBuffer.sample`'s (normalized by the VecNormalize statistics
+    of the moment, which do not move during training), each drawn uniformly; the draws come from the torch
+    ``generator`` given to :meth:`sample` instead of numpy's global stream.
+
+    Of a truncated episode's return (Eq. 33), every row carries its bootstrap discount (0 where there is none) and
+    observation, so a mini-batch has a fixed shape: the value target's bootstrap of a row without one adds exactly 0.
+
+    :param fields: name -> tensor with the transitions along the first axis (``None`` for a field the buffer lacks)
+    :param samples_class: the buffer's samples type, built from the gathered fields
+    """
+
+    def __init__(self, fields: dict[str, th.Tensor | None], samples_class: type[Any]):
+        present = [value for value in fields.values() if value is not None]
+        if not present or len({len(value) for value in present}) != 1:
+            raise ValueError("BufferTensors needs fields with the same, non-zero number of rows")
+        self.fields = fields
+        self.samples_class = samples_class
+        self.n_rows = len(present[0])
+
+    @property
+    def device(self) -> th.device:
+        return next(value for value in self.fields.values() if value is not None).device
+
+    def draw(self, batch_size: int, generator: th.Generator | None = None) -> th.Tensor:
+        """The rows of a mini-batch: ``batch_size`` drawn uniformly with replacement (as SB3's ``sample``)."""
+        return th.randint(0, self.n_rows, (batch_size,), generator=generator, device="cpu").to(self.device)
+
+    def gather(self, rows: th.Tensor) -> Any:
+        """The transitions at ``rows``, as the buffer's samples type."""
+        gathered = {name: None if value is None else value[rows] for name, value in self.fields.items()}
+        if "bootstrap_rows" in gathered:  # every row of the batch carries its (possibly zero) bootstrap
+            gathered["bootstrap_rows"] = th.arange(len(rows), device=self.device)
+        return self.samples_class(**gathered)
+
+    def sample(self, batch_size: int, generator: th.Generator | None = None) -> Any:
+        """``batch_size`` transitions drawn uniformly with replacement (as SB3's ``sample``)."""
+        return self.gather(self.draw(batch_size, generator))
+
+
+def buffer_tensors(buffer: Any, env: VecNormalize | None = None) -> BufferTensors | None:
+    """
+    The transitions of ``buffer`` as :class:`BufferTensors`, or ``None`` where its sampling is not a uniform draw of
+    stored rows that this function knows (Dict observations, HER's relabelling, SB3's memory-saving layout): the
+    caller then samples from the buffer as usual.
+    """
+    if type(buffer) not in (MonteCarloReplayBuffer, ReplayBuffer) or buffer.size() == 0:
+        return None
+    if type(buffer) is ReplayBuffer and buffer.optimize_memory_usage:  # SB3 skips the row its next obs overwrote
+        return None
+    n_rows, n_envs = buffer.size(), buffer.n_envs
+    rows, envs = np.repeat(np.arange(n_rows), n_envs), np.tile(np.arange(n_envs), n_rows)
+    if type(buffer) is ReplayBuffer:
+        samples = _replay_samples_at(buffer, rows, envs, env)
+        return BufferTensors(samples._asdict(), type(samples))
+    samples = buffer.samples_at(rows, envs, env)
+    fields: dict[str, th.Tensor | None] = samples._asdict()
+    # the K truncated rows' bootstrap, spread to every row: discount 0 and the row's own s' where there is none
+    discounts = th.zeros_like(samples.returns)
+    discounts[samples.bootstrap_rows] = samples.bootstrap_discounts
+    observations = samples.next_observations.clone()
+    observations[samples.bootstrap_rows] = samples.bootstrap_observations
+    fields.update(bootstrap_rows=None, bootstrap_discounts=discounts, bootstrap_observations=observations)
+    return BufferTensors(fields, MonteCarloReplayBufferSamples)
+
+
+def _replay_samples_at(buffer: ReplayBuffer, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None) -> Any:
+    """SB3's ``ReplayBuffer._get_samples`` at given env indices (it draws them at random itself)."""
+    from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+    data = (
+        buffer._normalize_obs(buffer.observations[rows, envs, :], env),
+        buffer.actions[rows, envs, :],
+        buffer._normalize_obs(buffer.next_observations[rows, envs, :], env),
+        (buffer.dones[rows, envs] * (1 - buffer.timeouts[rows, envs])).reshape(-1, 1),
+        buffer._normalize_reward(buffer.rewards[rows, envs].reshape(-1, 1), env),
+    )
+    return ReplayBufferSamples(*tuple(map(buffer.to_torch, data)))

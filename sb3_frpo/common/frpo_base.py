@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextvars
 from typing import Any, ClassVar
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -27,6 +28,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 
+from sb3_frpo.common.buffers import BufferTensors, buffer_tensors
+from sb3_frpo.common.fused import FusedActorUpdate
 from sb3_frpo.common.lambda_controllers import ClipRatioController, LambdaController
 from sb3_frpo.common.objectives import (
     ADVANTAGE_EMA_RATE,
@@ -142,6 +145,8 @@ class FRPOBase(OffPolicyAlgorithm):
         self.max_weight = None if max_weight is None else float(max_weight)
         self.advantage_normalization = advantage_normalization
         self.compile_update = compile_update
+        #: AWR's data loop: the actor's steps by sb3_frpo.common.fused where the model allows (same loss and update)
+        self.fused_actor_steps = True
         self.policy_step = policy_step  # the constructors build it (make_policy_step): its arguments are its own
         # What rebuilds the step on load (its class and arguments; its state tensors are saved as policy_step.<name>).
         # While load builds the model, the file's spec (if any) is what counts: a file without one is older.
@@ -286,12 +291,123 @@ class FRPOBase(OffPolicyAlgorithm):
             self._gradient_steps(losses, gradient_steps, batch_size)
         else:  # AWR's data loop: the critics' steps, the returns again with the new V, then the actor's steps
             critic_steps, actor_steps = phases
-            self._gradient_steps(losses, critic_steps, batch_size, groups=("critic", "value"))
+            self._phase_steps("critic", critic_steps, batch_size, losses)
             self.policy_step.before_train(self)
-            self._gradient_steps(losses, actor_steps, batch_size, groups=("actor",))
+            self._phase_steps("actor", actor_steps, batch_size, losses)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
-            self._train_stats.check_finite(self._n_updates)
+            for train_stats in self._all_train_stats():
+                train_stats.check_finite(self._n_updates)
+
+    def _all_train_stats(self) -> list[TrainStats]:
+        """The joint step's statistics and, in AWR's data loop, each phase's (their keys differ)."""
+        return [self._train_stats, *self.__dict__.get("_phase_stats", {}).values()]
+
+    def _phase_steps(self, phase: str, steps: int, batch_size: int, losses: Any) -> None:
+        """
+        ``steps`` gradient steps of one phase of AWR's data loop: ``"critic"`` (Q by Eq. 34 and the step's own
+        critic-side losses, e.g. V by Eq. 33) or ``"actor"`` (the step's policy loss, Eq. 27, with λ by Eq. 31).
+
+        Each phase forms only the losses of the networks it moves (:meth:`PolicyStep.critic_losses`,
+        :meth:`PolicyStep.actor_losses`): the gradients of the moved networks are those of the joint step's losses,
+        whose other parts the phase would drop. The mini-batches are drawn from the buffer converted once per phase
+        (:func:`~sb3_frpo.common.buffers.buffer_tensors`; a buffer it does not know is sampled as usual), with a
+        torch generator seeded from numpy's global stream, which SB3's ``seed`` sets. A step without
+        ``splits_phases`` trains each phase on its joint losses, the other networks' gradients dropped.
+        """
+        groups = ("critic", "value") if phase == "critic" else ("actor",)
+        if not self.policy_step.splits_phases:
+            self._gradient_steps(losses, steps, batch_size, groups=groups)
+            return
+        assert self.replay_buffer is not None
+        batches = buffer_tensors(self.replay_buffer, self._vec_normalize_env)
+        generator = th.Generator().manual_seed(int(np.random.randint(0, 2**31 - 1)))
+        stats_of = self.__dict__.setdefault("_phase_stats", {})
+        train_stats = stats_of.setdefault(phase, TrainStats())
+        if phase == "actor" and batches is not None and self.fused_actor_steps:
+            fused = FusedActorUpdate.for_model(self)
+            fused_step = getattr(self.policy_step, "fused_actor_step", None)
+            if fused is not None and fused_step is not None:
+                self._fused_actor_steps(fused, batches, generator, steps, batch_size, train_stats)
+                return
+        frozen = [p for g in self.policy.optimizer.param_groups if g.get("name") not in groups for p in g["params"]]
+        mixed = self._mixed_precision()
+        for _ in range(steps):
+            if batches is not None:
+                data = batches.sample(batch_size, generator)
+            else:
+                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
+            state = None
+            with mixed:  # the networks return float32: every loss and target is formed in float32
+                if phase == "critic":
+                    loss, stats = self._critic_phase_losses(data)
+                else:
+                    loss, stats, state = self.policy_step.actor_losses(self, data, self._get_step_state())
+            self.policy.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            for param in frozen:  # a features extractor shared with the actor is the actor's to train (as SAC)
+                param.grad = None
+            self.policy.optimizer.step()
+            if state is not None:
+                self._set_step_state(state)  # λ (line 11), the advantage scale
+            self._n_updates += 1
+            self.policy_step.after_update(self)
+            if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
+                with th.no_grad():
+                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            train_stats.add(**stats)
+
+    def _fused_actor_steps(
+        self,
+        fused: FusedActorUpdate,
+        batches: BufferTensors,
+        generator: th.Generator,
+        steps: int,
+        batch_size: int,
+        train_stats: TrainStats,
+    ) -> None:
+        """
+        The actor phase with the actor's step written out (:class:`~sb3_frpo.common.fused.FusedActorUpdate`): the
+        same losses and update as :meth:`PolicyStep.actor_losses` and SGD, without autograd. V(s) and the actor's
+        features of every row are computed once (neither moves in this phase); Q̂ moves (Polyak) and is read per step.
+        """
+        assert self.value_net is not None
+        fields = batches.fields
+        observations, actions = fields["observations"], fields["actions"]
+        assert isinstance(observations, th.Tensor) and isinstance(actions, th.Tensor)
+        with th.no_grad():
+            values = th.cat([self.value_net(chunk) for chunk in observations.split(8192)])
+        features = fused.features(observations)
+        given = fields.get("td_advantages") if getattr(self.policy_step, "advantage", "q") == "td_lambda" else None
+        step = self.policy_step.fused_actor_step  # type: ignore[attr-defined]
+        for _ in range(steps):
+            rows = batches.draw(batch_size, generator)  # Algorithm 1, line 7
+            stats, state = step(
+                self,
+                fused,
+                observations[rows],
+                features[rows],
+                actions[rows],
+                values[rows],
+                None if given is None else given[rows],
+                self._get_step_state(),
+            )
+            self._set_step_state(state)  # λ (line 11), the advantage scale
+            self._n_updates += 1
+            self.policy_step.after_update(self)
+            if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
+                with th.no_grad():
+                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            train_stats.add(**stats)
+
+    def _critic_phase_losses(self, data: Any) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """The critic phase's losses: the critics' (Eq. 34) and the step's own critic-side ones (V's, Eq. 33)."""
+        targets = self.policy_step.targets(self, data)
+        critic_loss_value = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, targets)
+        step_loss, stats = self.policy_step.critic_losses(self, data.observations, data.actions, targets)
+        return critic_loss_value + step_loss, {"critic_loss": critic_loss_value.detach(), **stats}
 
     def _gradient_steps(self, losses: Any, steps: int, batch_size: int, groups: tuple[str, ...] | None = None) -> None:
         """
@@ -366,15 +482,20 @@ class FRPOBase(OffPolicyAlgorithm):
         :return: the sum of the critics' and the policy step's losses, the step's statistics (0-dim tensors; keys
             ending in ``_max`` are logged as maxima) and the policy step's new state
         """
+        critic_loss_value = self._critic_loss(observations, actions, rewards, dones, targets)
+        step_loss, stats, new_state = self.policy_step.losses(self, observations, actions, targets, state)
+        return step_loss + critic_loss_value, {"critic_loss": critic_loss_value.detach(), **stats}, new_state
+
+    def _critic_loss(
+        self, observations: PyTorchObs, actions: th.Tensor, rewards: th.Tensor, dones: th.Tensor, targets: Targets
+    ) -> th.Tensor:
+        """The twin critics' loss on ``r + γ(1 - done)·next_value`` (Eq. 34)."""
         q_values = self.critic.q_values(observations, actions)
         y = q_target(rewards, dones, targets.next_values, self.gamma)
         scale = self.policy.value_output_scale
         if scale is None:
-            critic_loss_value = critic_loss(q_values, y)  # Eq. (34)
-        else:  # Eq. (34) in AWR's value units (policy_kwargs value_output_scale), with AWR's 0.5
-            critic_loss_value = 0.5 * critic_loss(q_values / scale, y / scale)
-        step_loss, stats, new_state = self.policy_step.losses(self, observations, actions, targets, state)
-        return step_loss + critic_loss_value, {"critic_loss": critic_loss_value.detach(), **stats}, new_state
+            return critic_loss(q_values, y)  # Eq. (34)
+        return 0.5 * critic_loss(q_values / scale, y / scale)  # Eq. (34) in AWR's value units, with AWR's 0.5
 
     def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""
@@ -390,7 +511,8 @@ class FRPOBase(OffPolicyAlgorithm):
         return super()._wrap_env(env, verbose, monitor_wrapper)
 
     def dump_logs(self) -> None:
-        self._train_stats.record(self.logger, prefix="train/", step=self._n_updates)
+        for train_stats in self._all_train_stats():
+            train_stats.record(self.logger, prefix="train/", step=self._n_updates)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         get_std = getattr(self.actor, "get_std", None)  # a Gaussian's σ
         if get_std is not None:
@@ -432,6 +554,7 @@ class FRPOBase(OffPolicyAlgorithm):
             "batch_norm_stats",
             "batch_norm_stats_target",
             "_train_stats",
+            "_phase_stats",
             "_online_params",
             "_target_params",
             "actor_target",

@@ -193,6 +193,11 @@ class GaussianActor(BasePolicy):
         mean, log_std = self.mean_log_std(obs)
         return gaussian_log_prob(mean, log_std, actions)
 
+    def log_prob_and_mean(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """:meth:`log_prob` and the mean it was formed from, of one forward pass (for a loss that reads both)."""
+        mean, log_std = self.mean_log_std(obs)
+        return gaussian_log_prob(mean, log_std, actions), mean
+
     def sample(self, mean: th.Tensor, log_std: th.Tensor, n: int) -> th.Tensor:
         """
         ``n`` actions per state from ``N(mean, diag σ²)``, *not* clipped to ``[-1, 1]`` (the caller clips where the
@@ -664,7 +669,10 @@ class FRPOPolicy(BasePolicy):
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3's BasePolicy.set_training_mode walks self.modules(), which includes the target networks: those stay in
-        # evaluation mode, as SAC's do.
+        # evaluation mode, as SAC's do. SB3 calls it before every action (predict) and every train(): the walk over
+        # the submodules is skipped while the mode is already set (nn.Module.train on the policy sets it too).
+        if self.training == mode and self.actor.training == mode:
+            return
         self.actor.set_training_mode(mode)
         self.critic.set_training_mode(mode)
         if self.value_net is not None:

@@ -52,6 +52,7 @@ from sb3_frpo.common.utils import check_finite_scalar
 from sb3_frpo.common.value_objectives import Targets  # re-exported: the steps' targets are V's objective's
 
 if TYPE_CHECKING:
+    from sb3_frpo.common.fused import FusedActorUpdate
     from sb3_frpo.common.lambda_controllers import LambdaController
     from sb3_frpo.common.objectives import PerStateWeights
     from sb3_frpo.common.policies import CategoricalActor, Critic, GaussianActor, ValueNetwork
@@ -177,6 +178,31 @@ class PolicyStep(ABC):
                 algo.lambda_controller.lambda_ = value
             else:
                 setattr(self, name, value)
+
+    #: whether the step forms its critic-side and its policy losses apart (:meth:`critic_losses`,
+    #: :meth:`actor_losses`), as AWR's data loop trains them in separate phases; without it each phase takes the
+    #: joint :meth:`losses` and drops the other networks' gradients
+    splits_phases: ClassVar[bool] = False
+
+    def critic_losses(
+        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets
+    ) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """
+        With :attr:`splits_phases`: the part of :meth:`losses` that trains networks other than the actor (V's, where
+        the step has one), for the critic phase of AWR's data loop, beside the critics' own loss (Eq. 34).
+
+        :return: the loss (0 where there is none) and its statistics
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not split its losses by phase (splits_phases)")
+
+    def actor_losses(self, algo: StepAlgorithm, data: Any, state: State) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        """
+        With :attr:`splits_phases`: the part of :meth:`losses` that trains the actor, on a batch ``data`` of the
+        buffer, with the other networks read without gradient (the actor phase of AWR's data loop).
+
+        :return: the actor's loss, its statistics and the step's new state
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not split its losses by phase (splits_phases)")
 
     def before_train(self, algo: StepAlgorithm) -> None:  # noqa: B027  (a hook: by default nothing)
         """Called at the start of each ``train()`` (each data-collection iteration), before its gradient steps."""
@@ -329,6 +355,8 @@ class ReplayStep(PolicyStep):
             new_lambda = algo.lambda_controller.next_lambda(weights.clip_ratio)  # Eq. (31)
         return advantages, weights, {"lambda": new_lambda, "adv_running_var": running_var, "adv_update_count": count}
 
+    splits_phases = True
+
     def losses(
         self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets, state: State
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
@@ -336,16 +364,85 @@ class ReplayStep(PolicyStep):
         values = algo.value_net(observations)
         with th.no_grad():
             q_targets = algo.critic_target.q_values(observations, actions)  # Q̂_i(s, a), every target critic
-        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=targets.advantages)
         value_loss = algo.value_objective.loss(values, q_targets, targets)  # line 12: Eq. (33) online, (35) offline
-        actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
+        actor_loss, stats, new_state = self._actor_loss(
+            algo, observations, actions, q_targets, values, state, targets.advantages
+        )
+        stats = {"actor_loss": stats.pop("actor_loss"), "value_loss": value_loss.detach(), **stats}
+        return value_loss + actor_loss, stats, new_state
+
+    def critic_losses(
+        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets
+    ) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        assert algo.value_net is not None
+        values = algo.value_net(observations)
+        q_targets = None
+        if algo.value_objective.reads_q_targets:  # Eq. (35)'s expectile of min Q̂ − V; Eq. (33) reads the return
+            with th.no_grad():
+                q_targets = algo.critic_target.q_values(observations, actions)
+        value_loss = algo.value_objective.loss(values, q_targets, targets)  # line 12: Eq. (33) online, (35) offline
+        return value_loss, {"value_loss": value_loss.detach()}
+
+    def actor_losses(self, algo: StepAlgorithm, data: Any, state: State) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        assert algo.value_net is not None
+        with th.no_grad():
+            values = algo.value_net(data.observations)
+            q_targets = algo.critic_target.q_values(data.observations, data.actions)  # Q̂_i(s, a), every target critic
+        given = data.td_advantages if self.advantage == "td_lambda" else None  # AWR's, over the buffer
+        return self._actor_loss(algo, data.observations, data.actions, q_targets, values, state, given)
+
+    def _actor_loss(
+        self,
+        algo: StepAlgorithm,
+        observations: PyTorchObs,
+        actions: th.Tensor,
+        q_targets: th.Tensor,
+        values: th.Tensor,
+        state: State,
+        given: th.Tensor | None,
+    ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        """Algorithm 1, lines 8-11 and 13: the weights, λ's new value and the weighted log-likelihood (Eq. 27)."""
+        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given)
         penalty = getattr(algo, "action_bound_penalty", None)
         if penalty is not None and isinstance(algo.action_space, spaces.Box):  # AWR's, with its linear mean
-            mean, _ = cast("GaussianActor", algo.actor).mean_log_std(observations)
+            log_prob, mean = cast("GaussianActor", algo.actor).log_prob_and_mean(observations, actions)
+            actor_loss = weighted_log_likelihood_loss(log_prob, weights.weights)  # Eq. (27)
             actor_loss = actor_loss + penalty * action_bound_loss(mean)
-        stats = {
+        else:
+            actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
+        return actor_loss, self._actor_stats(actor_loss, weights, advantages, new_state), new_state
+
+    def fused_actor_step(
+        self,
+        algo: StepAlgorithm,
+        update: FusedActorUpdate,
+        observations: th.Tensor,
+        features: th.Tensor,
+        actions: th.Tensor,
+        values: th.Tensor,
+        given: th.Tensor | None,
+        state: State,
+    ) -> tuple[dict[str, th.Tensor], State]:
+        """
+        The actor phase's gradient step of :meth:`actor_losses`, taken by ``update``
+        (:class:`~sb3_frpo.common.fused.FusedActorUpdate`: the same loss, its gradients in closed form, SGD applied):
+        the weights and λ as :meth:`actor_losses` forms them, from ``values`` ``V(s)`` read once per phase (V does
+        not move in the actor phase) and the actor's ``features`` of the batch.
+
+        :return: the step's statistics and its new state
+        """
+        with th.no_grad():
+            q_targets = algo.critic_target.q_values(observations, actions)  # Q̂_i(s, a), every target critic
+        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given)
+        penalty = getattr(algo, "action_bound_penalty", None)
+        loss = update.step(features, actions, weights.weights, penalty)  # Eq. (27), with AWR's penalty
+        return self._actor_stats(loss, weights, advantages, new_state), new_state
+
+    @staticmethod
+    def _actor_stats(actor_loss: th.Tensor, weights: Weights, advantages: th.Tensor, new_state: State) -> dict[str, th.Tensor]:
+        """The actor's statistics of a gradient step (0-dim tensors)."""
+        return {
             "actor_loss": actor_loss.detach(),
-            "value_loss": value_loss.detach(),
             "lambda": new_state["lambda"],
             "clip_ratio": weights.clip_ratio,
             "weight_mean": weights.weights.mean(),
@@ -354,7 +451,6 @@ class ReplayStep(PolicyStep):
             "advantage_std": advantages.std(unbiased=False),
             "weight_max": weights.weights.max(),
         }
-        return value_loss + actor_loss, stats, new_state
 
     def diagnostics(
         self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, advantages: th.Tensor | None = None
@@ -585,9 +681,25 @@ class PerStateStep(PolicyStep):
         new_state = {**state, "adv_running_var": running_var, "adv_update_count": count, "log_temperature": log_temperature}
         return candidates, advantages, weights, new_state
 
+    splits_phases = True
+
+    def critic_losses(
+        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets
+    ) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        return th.zeros((), device=algo.device), {}  # no V: the critics' own loss is the whole critic phase
+
+    def actor_losses(self, algo: StepAlgorithm, data: Any, state: State) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        return self._actor_loss(algo, data.observations, state)  # (P1)-(P7) read no target of the batch
+
     def losses(
         self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets, state: State
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        return self._actor_loss(algo, observations, state)
+
+    def _actor_loss(
+        self, algo: StepAlgorithm, observations: PyTorchObs, state: State
+    ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        """(P1)-(P3), with (P5)-(P7) where they are set: the per-state weights and the actor's loss."""
         candidates, advantages, weights, new_state = self.candidate_weights(algo, observations, state)
         actor_loss = per_state_actor_loss(candidates.log_prob, weights.weights, candidates.probs)  # (P3): Eq. (27)
         if self.std_trust_region is not None:  # (P6): σ held near its lagged average

@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 from typing import Any, NamedTuple, cast
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BaseModel, ContinuousCritic
@@ -50,6 +51,8 @@ def float32_output(layer: nn.Module, h: th.Tensor) -> th.Tensor:
     the differences between sampled actions (0.1-1) that the policy step acts on. ``h`` (bfloat16 out of a hidden
     layer) is cast up first; without autocast this is ``layer(h)`` with the same arithmetic.
     """
+    if not th.is_autocast_enabled(h.device.type):  # nothing to leave (entering a context costs more than the layer)
+        return layer(h.float())
     with th.autocast(h.device.type, enabled=False):
         return layer(h.float())
 
@@ -363,16 +366,40 @@ class ObservationNormalizer(nn.Module):
 
     def record(self, observations: Any) -> None:
         """Collect a batch of observations ``(N, *shape)`` (nothing once ``samples`` have been recorded)."""
-        if float(self.recorded) >= self.samples:
+        pending = self.__dict__.get("_pending")
+        if pending is None:  # (count, sum, sum of squares) since the last flush, kept in numpy: one env step is cheap
+            if float(self.recorded) >= self.samples:
+                return
+            pending = self.__dict__["_pending"] = [0, 0.0, 0.0]
+        elif float(self.recorded) + pending[0] >= self.samples:
             return
-        x = th.as_tensor(observations, dtype=th.float64, device=self.mean.device).reshape(-1, *self.mean.shape)
-        self.new_count += x.shape[0]
-        self.recorded += x.shape[0]
-        self.new_sum += x.sum(0)
-        self.new_sum_sq += x.pow(2).sum(0)
+        x = np.asarray(observations, dtype=np.float64).reshape(-1, *self.mean.shape)
+        pending[0] += x.shape[0]
+        pending[1] = pending[1] + x.sum(0)
+        pending[2] = pending[2] + np.square(x).sum(0)
+
+    def _flush(self) -> None:
+        """Add the observations recorded since the last flush to the statistics' buffers (``new_*``, ``recorded``)."""
+        pending = self.__dict__.pop("_pending", None)
+        if pending is None or pending[0] == 0:
+            return
+        to = th.as_tensor
+        self.new_count += pending[0]
+        self.recorded += pending[0]
+        self.new_sum += to(np.asarray(pending[1], dtype=np.float64).reshape(self.mean.shape), device=self.mean.device)
+        self.new_sum_sq += to(np.asarray(pending[2], dtype=np.float64).reshape(self.mean.shape), device=self.mean.device)
+
+    def _save_to_state_dict(self, destination: Any, prefix: str, keep_vars: bool) -> None:
+        self._flush()  # a model saved between two updates keeps what was recorded
+        super()._save_to_state_dict(destination, prefix, keep_vars)
+
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        self.__dict__.pop("_pending", None)  # the file's statistics replace what this one recorded
+        super()._load_from_state_dict(*args, **kwargs)
 
     def update(self) -> None:
         """Fold the recorded observations into the mean and std (AWR's ``Normalizer.update``)."""
+        self._flush()
         if float(self.new_count) == 0:
             return
         total = self.count + self.new_count
@@ -386,7 +413,16 @@ class ObservationNormalizer(nn.Module):
         self.new_sum_sq.zero_()
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        return (observations - self.mean.to(observations.dtype)) / self.std.to(observations.dtype)
+        mean, std = self._statistics(observations.dtype)
+        return (observations - mean) / std
+
+    def _statistics(self, dtype: th.dtype) -> tuple[th.Tensor, th.Tensor]:
+        """The mean and std in ``dtype``, converted once for each value they take (they change at :meth:`update`)."""
+        key = (dtype, id(self.mean), self.mean._version, id(self.std), self.std._version)
+        cached = self.__dict__.get("_cast")
+        if cached is None or cached[0] != key:
+            cached = self.__dict__["_cast"] = (key, self.mean.to(dtype), self.std.to(dtype))
+        return cached[1], cached[2]
 
 
 class NormalizedExtractor(BaseFeaturesExtractor):

@@ -40,12 +40,15 @@ class Targets(NamedTuple):
 class ValueObjective:
     """V's targets and loss for the replay step (the per-state step has no V and uses neither)."""
 
+    #: whether :meth:`loss` reads the target critics' ``Q̂_i(s, a)`` (a step may skip that forward where it does not)
+    reads_q_targets: bool = True
+
     def targets(self, value_target: nn.Module, data: Any) -> Targets:
         """The batch's no-grad targets: ``V̂(s')`` for the critics (Eq. 34), and V's own target where it has one."""
         with th.no_grad():
             return Targets(value_target(data.next_observations))
 
-    def loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
+    def loss(self, values: th.Tensor, q_targets: th.Tensor | None, targets: Targets) -> th.Tensor:
         """V's loss (Algorithm 1, line 12) from ``V(s)``, every target critic's ``Q̂_i(s, a)`` and the targets."""
         raise NotImplementedError
 
@@ -58,6 +61,8 @@ class MonteCarloValue(ValueObjective):
     :param value_output_scale: AWR's value units ``s`` (``policy_kwargs``): the loss ``0.5·E[((G − V)/s)²]``
         (xbpeng/awr, awr_agent.py, ``_build_losses``); None: Eq. (33) as written
     """
+
+    reads_q_targets = False
 
     def __init__(self, value_output_scale: float | None = None):
         self.value_output_scale = None if value_output_scale is None else float(value_output_scale)
@@ -75,7 +80,7 @@ class MonteCarloValue(ValueObjective):
             returns = data.returns.index_add(0, data.bootstrap_rows, data.bootstrap_discounts * bootstrap_values)
         return Targets(next_values, returns, data.returns_mask)
 
-    def loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
+    def loss(self, values: th.Tensor, q_targets: th.Tensor | None, targets: Targets) -> th.Tensor:
         assert targets.value_targets is not None
         if self.value_output_scale is not None:  # AWR's critic loss on normalized values
             return scaled_value_loss(values, targets.value_targets, self.value_output_scale, targets.value_mask)
@@ -92,5 +97,6 @@ class ExpectileValue(ValueObjective):
     def __init__(self, expectile: float):
         self.expectile = float(expectile)
 
-    def loss(self, values: th.Tensor, q_targets: th.Tensor, targets: Targets) -> th.Tensor:
+    def loss(self, values: th.Tensor, q_targets: th.Tensor | None, targets: Targets) -> th.Tensor:
+        assert q_targets is not None
         return expectile_loss(advantage(q_targets, values), self.expectile)  # Eq. (35)
