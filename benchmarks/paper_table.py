@@ -180,6 +180,33 @@ EXPERIMENTS: dict[str, Experiment] = {
     "awr-recipe+td-lambda": Experiment(
         "awr", (("Hopper-v5", (1,)),), "#45 (c): Pearson with AWR's advantage and recipe", advantage="td_lambda"
     ),
+    **{
+        f"awr-recipe+{label}": Experiment(
+            "awr",
+            (("Hopper-v5", (1, 2, 3)),),
+            f"#53: a control of the Pearson recipe, only its weights changed ({weighting})",
+            extra_kwargs=(("policy_step", "replay"), ("policy_step_kwargs", {"weighting": weighting})),
+            label=label,
+        )
+        for label, weighting in (
+            ("uniform-weights", "uniform"),
+            ("state-weights", "state"),
+            ("within-state-weights", "within_state"),
+            ("shuffled-weights", "shuffled"),
+        )
+    },
+    "awr-recipe-envs": Experiment(
+        "awr",
+        (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
+        "#53: the Pearson recipe on Walker2d-v5 and HalfCheetah-v5 (AWR's actor lr 5e-5 there)",
+    ),
+    "awr-envs": Experiment(
+        "awr",
+        (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
+        "#53: AWR itself on Walker2d-v5 and HalfCheetah-v5",
+        "kl",
+        "td_lambda",
+    ),
     "buffer50k": _investigation("buffer50k", "#23: AWR's 50k buffer", buffer_size=50_000),
     "fixed-std": _investigation("fixed-std", "#23: AWR's fixed sigma 0.4", policy_kwargs={"fixed_std": 0.4}),
     "adv-none": _investigation("adv-none", "#23: the raw advantage", advantage_normalization="none"),

@@ -109,14 +109,16 @@ class RowFormat:
 
 #: The replay step's readings of each evaluation (#45; sb3_frpo.common.diagnostics), in their own CSV beside
 #: ``diag_csv`` (``step_diagnostics.csv``; the diagnostics' columns stay as their committed rows have them): the
-#: correlation of the weights with G − V, the between-state share of the advantage's variance, and the shares of
-#: the policy's mean actions and of the replay actions at the bounds.
+#: correlation of the weights with G − V, the between-state share of the advantage's variance, the shares of
+#: the policy's mean actions and of the replay actions at the bounds, and the correlation of the advantage's
+#: within-state part ``A − b(s)`` with G − V (empty in the rows written before it was read).
 STEP_DIAG_FIELDS = [
     *DIAG_FIELDS[:7],  # the row's identity: commit, algo, divergence, variant, env, seed, step
     "weight_return_corr",
     "between_state_share",
     "mean_action_at_bounds",
     "replay_action_at_bounds",
+    "within_state_return_corr",
 ]
 STEP_DIAG_FILE = "step_diagnostics.csv"
 
@@ -767,7 +769,9 @@ def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> di
         q_targets = model.critic_target.q_values(obs, actions)
         td = getattr(data, "td_advantages", None)
         state = model.policy_step.get_state(model)
-        _, weights, _ = model.policy_step.weights(model, q_targets, values, state, update=False, given=td)
+        baseline_for = getattr(model.policy_step, "baseline_for", None)  # the controls' b(s), where the step has them
+        baseline = None if baseline_for is None else baseline_for(model, obs, values)
+        _, weights, _ = model.policy_step.weights(model, q_targets, values, state, update=False, given=td, baseline=baseline)
         returns = data.returns.clone()
         if len(data.bootstrap_rows):
             rows = data.bootstrap_rows.long()
@@ -783,6 +787,9 @@ def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> di
         "between_state_share": between_state_share(raw, policy_q - values),
         "mean_action_at_bounds": share_at_bounds(mean_actions),
         "replay_action_at_bounds": share_at_bounds(actions),
+        "within_state_return_corr": correlation(
+            (raw - (policy_q - values)).flatten()[known], (returns - values).flatten()[known]
+        ),
     }
     return {k: round(v, 4) for k, v in out.items()}
 

@@ -61,6 +61,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "POLICY_STEPS",
+    "STEP_NAMES",
     "PerStatePolicyStep",
     "PerStateStep",
     "PolicyStep",
@@ -254,7 +255,12 @@ class ReplayStep(PolicyStep):
     adv_running_var: th.Tensor
     adv_update_count: th.Tensor
 
-    def __init__(self, advantage: str = "q", td_lambda: float = AWR_TD_LAMBDA):
+    #: ``weighting``: the weights of Eq. (22) from the advantage (Algorithm 1), or one of the controls (ours)
+    WEIGHTINGS = ("advantage", "uniform", "state", "within_state", "shuffled")
+    #: actions of the policy per state in the controls' ``b(s) = E_{a~π}[min_i Q̂_i(s, a)] − V(s)``
+    STATE_BASELINE_ACTIONS = 8
+
+    def __init__(self, advantage: str = "q", td_lambda: float = AWR_TD_LAMBDA, weighting: str = "advantage"):
         """
         :param advantage: ``"q"`` (default): Eq. (32), ``A = min_i Q̂_i(s, a) − V(s)``. ``"td_lambda"``: AWR's
             advantage (Peng et al., 2019; xbpeng/awr ``learning/awr_agent.py``, ``_update``): at every
@@ -265,16 +271,61 @@ class ReplayStep(PolicyStep):
             steps, and V regresses on ``R^λ`` instead of Eq. (33)'s Monte-Carlo return (AWR's critic). Online only
             (:class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer`)
         :param td_lambda: λ of the TD(λ) returns in [0, 1] (AWR: 0.95; 1 is the Monte-Carlo return)
+        :param weighting: what the regression weights respond to. ``"advantage"`` (default): Algorithm 1, Eq. (22) of
+            the advantage. The others are controls (ours, docs/objective.md, "Controls of the weights"), each
+            changing only the weights: ``"uniform"``, ``w ≡ 1`` (behaviour cloning of the buffer; λ does not move);
+            ``"state"``, Eq. (22) of ``b(s) = E_{a~π}[min_i Q̂_i(s, a)] − V(s)`` alone (the part of Eq. (32)'s
+            advantage that depends on the state; ``STATE_BASELINE_ACTIONS`` actions of the policy as it acts);
+            ``"within_state"``, Eq. (22) of ``A − b(s)`` alone; ``"shuffled"``, the weights of the advantage
+            permuted across the mini-batch's rows (the same distribution, the pairing with the actions broken).
+            ``"state"`` and ``"within_state"`` need Eq. (32)'s advantage (``advantage="q"``) and Box actions
         """
         if advantage not in self.ADVANTAGES:
             raise ValueError(f"unknown advantage {advantage!r}; choose one of {list(self.ADVANTAGES)}")
         if isinstance(td_lambda, bool) or not isinstance(td_lambda, int | float) or not 0.0 <= td_lambda <= 1.0:
             raise ValueError(f"td_lambda must be a number in [0, 1], got {td_lambda!r}")
+        if weighting not in self.WEIGHTINGS:
+            raise ValueError(f"unknown weighting {weighting!r}; choose one of {list(self.WEIGHTINGS)}")
+        if weighting in ("state", "within_state") and advantage != "q":
+            raise ValueError(f"weighting={weighting!r} splits Eq. (32)'s advantage: it needs advantage='q', got {advantage!r}")
         self.advantage = advantage
         self.td_lambda = float(td_lambda)
+        self.weighting = weighting
 
     def get_constructor_parameters(self) -> dict[str, Any]:
-        return {"advantage": self.advantage, "td_lambda": self.td_lambda}
+        parameters: dict[str, Any] = {"advantage": self.advantage, "td_lambda": self.td_lambda}
+        if self.weighting != "advantage":  # the files of earlier versions' steps rebuild without it
+            parameters["weighting"] = self.weighting
+        return parameters
+
+    def configure_policy_kwargs(self, policy_kwargs: dict[str, Any], action_space: spaces.Space) -> dict[str, Any]:
+        if self.weighting in ("state", "within_state") and not isinstance(action_space, spaces.Box):
+            raise ValueError(f"weighting={self.weighting!r} samples the Gaussian policy's actions: it needs Box actions")
+        return super().configure_policy_kwargs(policy_kwargs, action_space)
+
+    def baseline_for(self, algo: StepAlgorithm, observations: PyTorchObs, values: th.Tensor) -> th.Tensor | None:
+        """The batch's :meth:`state_baseline` where ``weighting`` reads it, else ``None``."""
+        if self.weighting not in ("state", "within_state"):
+            return None
+        return self.state_baseline(algo, observations, values)
+
+    def state_baseline(self, algo: StepAlgorithm, observations: PyTorchObs, values: th.Tensor) -> th.Tensor:
+        """
+        ``b(s) = E_{a~π}[min_i Q̂_i(s, a)] − V(s)`` (ours, as the replay step's readings define it): the mean over
+        :attr:`STATE_BASELINE_ACTIONS` actions of the policy as it acts (``actor(s)``: clipped where it clips its
+        actions), shape ``(B, 1)``, no gradient.
+        """
+        n = self.STATE_BASELINE_ACTIONS
+        with th.no_grad():
+            actor = cast("GaussianActor", algo.actor)
+            mean, log_std = actor.mean_log_std(observations)
+            actions = actor.sample(mean, log_std, n)  # (B, n, d)
+            if actor.clip_actions:
+                actions = actions.clamp(-1.0, 1.0)
+            b, d = mean.shape
+            repeated = cast(th.Tensor, observations).repeat_interleave(n, dim=0)
+            q = algo.critic_target.q_values(repeated, actions.reshape(b * n, d)).min(dim=1).values.reshape(b, n)
+            return q.mean(dim=1, keepdim=True) - values.detach()
 
     @classmethod
     def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
@@ -326,17 +377,22 @@ class ReplayStep(PolicyStep):
         state: State,
         update: bool = True,
         given: th.Tensor | None = None,
+        baseline: th.Tensor | None = None,
     ) -> tuple[th.Tensor, Weights, State]:
         """
         Algorithm 1, lines 8-11: the advantage (Eq. 32, or ``given``: AWR's from the data), y, the clip, the
         weights, then λ's new value (Eq. 31). ``update=False`` reads the weights the current state gives (the
-        advantage scale does not move).
+        advantage scale does not move). ``baseline``: the batch's :meth:`state_baseline`, which the ``"state"`` and
+        ``"within_state"`` controls (``weighting``) weigh by instead of the advantage.
 
         :return: the advantages, the weights and the new state
         """
         with th.no_grad():
             if given is None:
                 advantages = advantage(q_targets, values.detach())  # Eq. (32)
+                if self.weighting in ("state", "within_state"):  # the controls: one part of Eq. (32)'s advantage
+                    assert baseline is not None, f"weighting={self.weighting!r} needs the batch's state baseline b(s)"
+                    advantages = baseline if self.weighting == "state" else advantages - baseline
                 scaled, running_var, count = scale_advantages(
                     advantages, algo.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
                 )
@@ -353,6 +409,13 @@ class ReplayStep(PolicyStep):
                 bounds=algo._clip_bounds,
             )
             new_lambda = algo.lambda_controller.next_lambda(weights.clip_ratio)  # Eq. (31)
+            if self.weighting == "uniform":  # the control: w ≡ 1, nothing clipped, λ where it was
+                zero = th.zeros((), device=weights.weights.device)
+                weights = Weights(th.ones_like(weights.weights), weights.y, zero, zero)
+                new_lambda = state["lambda"]
+            elif self.weighting == "shuffled":  # the control: the same weights, their rows permuted
+                order = th.randperm(weights.weights.shape[0], device=weights.weights.device)
+                weights = weights._replace(weights=weights.weights[order])
         return advantages, weights, {"lambda": new_lambda, "adv_running_var": running_var, "adv_update_count": count}
 
     splits_phases = True
@@ -402,7 +465,8 @@ class ReplayStep(PolicyStep):
         given: th.Tensor | None,
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
         """Algorithm 1, lines 8-11 and 13: the weights, λ's new value and the weighted log-likelihood (Eq. 27)."""
-        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given)
+        baseline = self.baseline_for(algo, observations, values)
+        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given, baseline=baseline)
         penalty = getattr(algo, "action_bound_penalty", None)
         if penalty is not None and isinstance(algo.action_space, spaces.Box):  # AWR's, with its linear mean
             log_prob, mean = cast("GaussianActor", algo.actor).log_prob_and_mean(observations, actions)
@@ -433,7 +497,8 @@ class ReplayStep(PolicyStep):
         """
         with th.no_grad():
             q_targets = algo.critic_target.q_values(observations, actions)  # Q̂_i(s, a), every target critic
-        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given)
+        baseline = self.baseline_for(algo, observations, values)
+        advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given, baseline=baseline)
         penalty = getattr(algo, "action_bound_penalty", None)
         loss = update.step(features, actions, weights.weights, penalty)  # Eq. (27), with AWR's penalty
         return self._actor_stats(loss, weights, advantages, new_state), new_state
@@ -461,7 +526,8 @@ class ReplayStep(PolicyStep):
         with th.no_grad():
             q_targets, values = algo.critic_target.q_values(observations, actions), algo.value_net(observations)
             state = self.get_state(algo)
-            _, weights, _ = self.weights(algo, q_targets, values, state, update=False, given=advantages)
+            baseline = self.baseline_for(algo, observations, values)
+            _, weights, _ = self.weights(algo, q_targets, values, state, update=False, given=advantages, baseline=baseline)
         return {
             "lambda": algo.lambda_,
             "clip_ratio": float(weights.clip_ratio),
@@ -768,14 +834,39 @@ def get_policy_step(policy_actions: str | PolicyStep) -> PolicyStep:
     )
 
 
+#: The steps by the name ``policy_step`` takes (``"policy"``: the per-state step's ``policy_actions`` name).
+STEP_NAMES: dict[str, type[PolicyStep]] = {"per_state": PerStateStep, "replay": ReplayStep, "policy": PerStateStep}
+
+
 def make_policy_step(
-    policy_step: PolicyStep | None, policy_actions: str | PolicyStep | None, default: str, **flat_arguments: Any
+    policy_step: PolicyStep | str | type[PolicyStep] | None,
+    policy_actions: str | PolicyStep | None,
+    default: str,
+    policy_step_kwargs: dict[str, Any] | None = None,
+    **flat_arguments: Any,
 ) -> PolicyStep:
     """
-    The step a constructor was given: ``policy_step`` (a :class:`PolicyStep`), or the step ``policy_actions`` names
-    (``default`` when neither is given) built from the flat arguments of earlier versions (``n_policy_samples=...``;
-    ``None`` and ``False`` mean "not given").
+    The step a constructor was given: ``policy_step`` (a :class:`PolicyStep`; or a step's name, ``"per_state"`` or
+    ``"replay"``, or a :class:`PolicyStep` subclass, built with ``policy_step_kwargs`` as SB3 builds
+    ``replay_buffer_class`` with ``replay_buffer_kwargs``), or the step ``policy_actions`` names (``default`` when
+    neither is given) built from the flat arguments of earlier versions (``n_policy_samples=...``; ``None`` and
+    ``False`` mean "not given").
     """
+    if isinstance(policy_step, str):
+        if policy_step not in STEP_NAMES:
+            raise ValueError(f"unknown policy_step {policy_step!r}; choose one of {list(STEP_NAMES)[:2]} or a PolicyStep")
+        policy_step = STEP_NAMES[policy_step]
+    if isinstance(policy_step, type):
+        if not issubclass(policy_step, PolicyStep):
+            raise TypeError(f"policy_step must be a sb3_frpo PolicyStep subclass, got {policy_step!r}")
+        if not isinstance(policy_step_kwargs, dict | None):
+            raise TypeError(f"policy_step_kwargs must be a dict, got {policy_step_kwargs!r}")
+        policy_step = policy_step(**(policy_step_kwargs or {}))
+    elif policy_step_kwargs:
+        raise ValueError(
+            f"policy_step_kwargs={policy_step_kwargs!r} build a step named by policy_step ('per_state', 'replay' or a "
+            f"PolicyStep subclass); got policy_step={policy_step!r}"
+        )
     given = {name: value for name, value in flat_arguments.items() if value is not None and value is not False}
     if isinstance(policy_actions, PolicyStep):  # earlier versions took the instance here
         policy_step, policy_actions = (policy_actions, None) if policy_step is None else (policy_step, policy_actions)

@@ -190,9 +190,13 @@ class FRPO(FRPOBase):
         paper's Algorithm 1 as written**, the replayed actions (above); with ``**AWR_RECIPE`` (AWR's implementation
         around it) it reproduces the paper's Table 2 on Hopper-v5. Files saved by earlier versions, whose default
         was ``"replay"``, load with the step they were saved with
-    :param policy_step: the step as an object instead, with its own arguments, e.g.
-        ``PerStateStep(n_samples=16, target_divergence=0.1)`` or a user-defined
-        :class:`~sb3_frpo.common.policy_steps.PolicyStep` (its state saves and loads with the model)
+    :param policy_step: the step by name, ``"per_state"`` or ``"replay"``, or a
+        :class:`~sb3_frpo.common.policy_steps.PolicyStep` subclass, built with ``policy_step_kwargs`` (as SB3 builds
+        ``replay_buffer_class`` with ``replay_buffer_kwargs``); or the step as an object, e.g.
+        ``PerStateStep(n_samples=16, target_divergence=0.1)`` or a user-defined step (its state saves and loads with
+        the model)
+    :param policy_step_kwargs: the arguments of the step ``policy_step`` names, e.g. ``dict(n_samples=4)`` for
+        ``"per_state"``, ``dict(advantage="td_lambda")`` or ``dict(weighting="uniform")`` for ``"replay"``
     :param n_policy_samples: the per-state step's ``n_samples`` (default 8), given flat as in earlier versions (and
         the zoo's yaml); likewise ``target_divergence``, ``std_trust_region``, ``target_policy_interval``,
         ``target_policy_tau``, ``act_with_target_policy`` and ``mean_trust_region``, documented on
@@ -269,7 +273,8 @@ class FRPO(FRPOBase):
         device: th.device | str = "auto",
         compile_update: bool = False,
         policy_actions: str | PolicyStep | None = None,
-        policy_step: PolicyStep | None = None,
+        policy_step: PolicyStep | str | type[PolicyStep] | None = None,
+        policy_step_kwargs: dict[str, Any] | None = None,
         n_policy_samples: int | None = None,
         target_divergence: float | None = None,
         std_trust_region: float | None = None,
@@ -290,6 +295,7 @@ class FRPO(FRPOBase):
             policy_step,
             policy_actions,
             default=PerStateStep.name,
+            policy_step_kwargs=policy_step_kwargs,
             n_policy_samples=n_policy_samples,
             target_divergence=target_divergence,
             std_trust_region=std_trust_region,
