@@ -119,3 +119,19 @@ def test_awr_s_advantages_are_not_scaled_twice():
     assert th.equal(advantages, given) and th.equal(new_state["adv_running_var"], state["adv_running_var"])
     _, _, moved = model.policy_step.weights(model, q + 1.0, v, state)  # Eq. (32)'s path still scales
     assert not th.equal(moved["adv_update_count"], state["adv_update_count"])
+
+
+@pytest.mark.parametrize("streams", [1, 3])
+def test_td_lambda_returns_on_the_host_equal_the_tensor_recursion_bit_for_bit(streams):
+    """The host loop does the tensor recursion's float64 operations in the same order: the same values, exactly."""
+    from sb3_frpo.common.objectives import _td_lambda_returns_by_row
+
+    g = th.Generator().manual_seed(streams)
+    rewards, values = (
+        th.randn(500, streams, dtype=th.float64, generator=g),
+        th.randn(500, streams, dtype=th.float64, generator=g),
+    )
+    continues = (th.rand(500, streams, generator=g) > 0.05).double()
+    continues[-1] = 0.0
+    ours = td_lambda_returns(rewards, values, continues, 0.99, 0.95)
+    assert ours.dtype == th.float64 and th.equal(ours, _td_lambda_returns_by_row(rewards, values, continues, 0.99, 0.95))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
 import torch as th
 
 from sb3_frpo.divergences import AlphaDivergence, Divergence, domain_clip_side, get_divergence
@@ -603,6 +604,33 @@ def td_lambda_returns(
     :param td_lambda: λ in [0, 1]
     :return: ``R_t``, ``(T, n)``
     """
+    # The recursion runs on the host, row by row, in the tensors' precision: the same operations in the same order as
+    # on tensors (so the same values), without a tensor operation's dispatch per row of a 50k-row buffer.
+    as_array = [x.detach().cpu().numpy() for x in (rewards, next_values, continues)]
+    r, v, c = (a.tolist() if a.shape[1:] == (1,) else a for a in as_array)
+    returns = np.empty(as_array[0].shape, dtype=as_array[0].dtype)
+    if isinstance(r, list):  # one stream: Python's floats are the float64 arithmetic of the tensors
+        if as_array[0].dtype != np.float64:
+            return _td_lambda_returns_by_row(rewards, next_values, continues, gamma, td_lambda)
+        following = 0.0
+        for t in range(len(r) - 1, -1, -1):
+            (ct,) = c[t]
+            bootstrap = v[t][0] * (1.0 - td_lambda * ct) + td_lambda * ct * following
+            following = r[t][0] + gamma * bootstrap  # AWR's _compute_return
+            returns[t, 0] = following
+    else:  # several streams: the rows in numpy, each row a vector over the streams
+        following = np.zeros_like(r[0])
+        for t in range(r.shape[0] - 1, -1, -1):
+            bootstrap = v[t] * (1.0 - td_lambda * c[t]) + td_lambda * c[t] * following
+            following = r[t] + gamma * bootstrap  # AWR's _compute_return
+            returns[t] = following
+    return th.as_tensor(returns, device=rewards.device)
+
+
+def _td_lambda_returns_by_row(
+    rewards: th.Tensor, next_values: th.Tensor, continues: th.Tensor, gamma: float, td_lambda: float
+) -> th.Tensor:
+    """:func:`td_lambda_returns` on tensors, one row at a time (for precisions other than float64)."""
     returns = th.empty_like(rewards)
     following = th.zeros_like(rewards[0])
     for t in range(rewards.shape[0] - 1, -1, -1):
