@@ -145,8 +145,10 @@ class FRPOBase(OffPolicyAlgorithm):
         self.max_weight = None if max_weight is None else float(max_weight)
         self.advantage_normalization = advantage_normalization
         self.compile_update = compile_update
-        #: AWR's data loop: the actor's steps by sb3_frpo.common.fused where the model allows (same loss and update)
-        self.fused_actor_steps = True
+        #: AWR's data loop on its fast path (each phase's own losses, mini-batches from the buffer as tensors, the
+        #: replay step's actor steps by sb3_frpo.common.fused where the model allows): the same losses and updates as
+        #: the plain path (False: the joint losses with the other networks' gradients dropped, SB3's sampling)
+        self.fast_data_loop = True
         self.policy_step = policy_step  # the constructors build it (make_policy_step): its arguments are its own
         # What rebuilds the step on load (its class and arguments; its state tensors are saved as policy_step.<name>).
         # While load builds the model, the file's spec (if any) is what counts: a file without one is older.
@@ -313,10 +315,11 @@ class FRPOBase(OffPolicyAlgorithm):
         whose other parts the phase would drop. The mini-batches are drawn from the buffer converted once per phase
         (:func:`~sb3_frpo.common.buffers.buffer_tensors`; a buffer it does not know is sampled as usual), with a
         torch generator seeded from numpy's global stream, which SB3's ``seed`` sets. A step without
-        ``splits_phases`` trains each phase on its joint losses, the other networks' gradients dropped.
+        ``splits_phases``, or a model with ``fast_data_loop = False``, trains each phase on its joint losses, the other
+        networks' gradients dropped, from SB3's ``sample``.
         """
         groups = ("critic", "value") if phase == "critic" else ("actor",)
-        if not self.policy_step.splits_phases:
+        if not (self.policy_step.splits_phases and self.__dict__.get("fast_data_loop", True)):
             self._gradient_steps(losses, steps, batch_size, groups=groups)
             return
         assert self.replay_buffer is not None
@@ -324,7 +327,7 @@ class FRPOBase(OffPolicyAlgorithm):
         generator = th.Generator().manual_seed(int(np.random.randint(0, 2**31 - 1)))
         stats_of = self.__dict__.setdefault("_phase_stats", {})
         train_stats = stats_of.setdefault(phase, TrainStats())
-        if phase == "actor" and batches is not None and self.fused_actor_steps:
+        if phase == "actor" and batches is not None:
             fused = FusedActorUpdate.for_model(self)
             fused_step = getattr(self.policy_step, "fused_actor_step", None)
             if fused is not None and fused_step is not None:
