@@ -10,6 +10,7 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from sb3_frpo.divergences import available_divergences
 
@@ -17,6 +18,45 @@ from sb3_frpo.divergences import available_divergences
 #: ``sb3_frpo.common.policy_steps.POLICY_STEPS``, written out so that ``--help`` does not import torch; a test holds
 #: them equal).
 POLICY_ACTIONS = ("policy", "replay")
+
+
+class UsageError(Exception):
+    """A bad argument or file: ``main`` prints its message on one line and exits with 2, leaving nothing on disk."""
+
+
+def set_threads(threads: int | None) -> int:
+    """
+    Torch's thread count for this process: ``threads``, or 1 where it is not given — every figure of the docs was
+    measured with one thread, and on a busy machine torch's threads spin against each other (docs/performance.md:
+    ``sb3-frpo train`` ran 5-6 env steps/s with torch's default threads beside another job, 28-32 with one).
+    """
+    import torch as th
+
+    if threads is not None and threads < 1:
+        raise UsageError(f"--threads must be a positive integer, got {threads}")
+    th.set_num_threads(threads or 1)
+    print(f"torch threads: {th.get_num_threads()} (--threads N to change)", flush=True)
+    return th.get_num_threads()
+
+
+def _check_env_id(env_id: str) -> None:
+    import gymnasium as gym
+
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as e:
+        raise UsageError(f"--env {env_id!r} is not a registered gymnasium environment ({e})") from None
+
+
+def _load_model(path: str, **kwargs: Any) -> Any:
+    from sb3_frpo import FRPO
+
+    if not os.path.exists(path):
+        raise UsageError(f"no model file at {path!r}")
+    try:
+        return FRPO.load(path, **kwargs)
+    except ValueError as e:  # FRPO.load names the file and what is wrong with it
+        raise UsageError(str(e)) from None
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -27,13 +67,22 @@ def _train(args: argparse.Namespace) -> int:
     from stable_baselines3.common.monitor import Monitor
 
     from sb3_frpo import FRPO
+    from sb3_frpo.divergences import get_divergence
 
+    set_threads(args.threads)
+    _check_env_id(args.env)
+    try:
+        get_divergence(args.divergence)
+    except ValueError as e:
+        raise UsageError(f"--divergence: {e}") from None
+    try:
+        hyperparams = json.loads(args.hyperparams) if args.hyperparams else {}
+    except json.JSONDecodeError as e:
+        raise UsageError(f"--hyperparams is not JSON ({e.msg} at column {e.colno}): {args.hyperparams!r}") from None
+    if not isinstance(hyperparams, dict):
+        raise UsageError(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
     run_name = args.name or f"{args.env}_{args.divergence}_seed{args.seed}"
     run_dir = os.path.join(args.log_dir, run_name)
-    os.makedirs(run_dir, exist_ok=True)
-    hyperparams = json.loads(args.hyperparams) if args.hyperparams else {}
-    if not isinstance(hyperparams, dict):
-        raise SystemExit(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
     setting = setting_of(args.policy_actions, hyperparams)
     print(describe_setting(str(setting["policy_actions"]), setting, args.device), flush=True)
 
@@ -45,7 +94,7 @@ def _train(args: argparse.Namespace) -> int:
     if args.resume and checkpoint is None:
         print(f"--resume: no checkpoint in {checkpoint_dir}, starting from scratch", flush=True)
     if checkpoint is not None:
-        model = FRPO.load(checkpoint["model"], env=env, device=args.device, verbose=args.verbose)
+        model = _load_model(checkpoint["model"], env=env, device=args.device, verbose=args.verbose)
         if checkpoint["replay_buffer"]:
             model.load_replay_buffer(checkpoint["replay_buffer"])
         print(
@@ -54,16 +103,20 @@ def _train(args: argparse.Namespace) -> int:
             flush=True,
         )
     else:
-        model = FRPO(
-            "MlpPolicy",
-            env,
-            divergence=args.divergence,
-            seed=args.seed,
-            device=args.device,
-            verbose=args.verbose,
-            tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
-            **setting,
-        )
+        try:
+            model = FRPO(
+                "MlpPolicy",
+                env,
+                divergence=args.divergence,
+                seed=args.seed,
+                device=args.device,
+                verbose=args.verbose,
+                tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
+                **setting,
+            )
+        except (TypeError, ValueError) as e:  # an argument of --hyperparams that FRPO refuses
+            raise UsageError(f"--hyperparams {args.hyperparams!r}: {e}") from None
+    os.makedirs(run_dir, exist_ok=True)
     callbacks: list[BaseCallback] = []
     if args.checkpoint_freq > 0:
         callbacks.append(ResumableCheckpointCallback(max(args.checkpoint_freq // args.n_envs, 1), checkpoint_dir))
@@ -148,11 +201,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    from sb3_frpo import FRPO
-
-    if not os.path.exists(args.model):
-        raise SystemExit(f"no model file at {args.model!r}")
-    model = FRPO.load(args.model, device=args.device)
+    set_threads(args.threads)
+    _check_env_id(args.env)
+    model: Any = _load_model(args.model, device=args.device)
     env: Monitor = Monitor(gym.make(args.env))
     env.reset(seed=args.seed)
     mean, std = evaluate_policy(model, env, n_eval_episodes=args.eval_episodes, deterministic=True)
@@ -183,6 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument("--hyperparams", default=None, help="FRPO arguments as JSON, e.g. '{\"temperature\": 0.5}'")
     train.add_argument("--device", default="auto")
+    train.add_argument("--threads", type=int, default=None, help="torch threads (default 1: see docs/performance.md)")
     train.add_argument("--verbose", type=int, default=0)
     train.add_argument("--no-progress-bar", action="store_true")
     train.add_argument(
@@ -197,13 +249,18 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--eval-episodes", type=int, default=10)
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--device", default="auto")
+    evaluate.add_argument("--threads", type=int, default=None, help="torch threads (default 1)")
     evaluate.set_defaults(func=_evaluate)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"sb3-frpo: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

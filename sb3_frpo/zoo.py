@@ -221,6 +221,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"error: {e}", file=sys.stderr)
                 return 2
 
+    if script in ("train", "enjoy") and _flag_value(args, "--num-threads", "-nt") is None:
+        # one torch thread, as every figure of the docs was measured: torch's threads spin against each other on a
+        # busy machine (an MLP policy on a CPU gains nothing from more); --num-threads N sets another count
+        args += ["--num-threads", "1"]
+        print("torch threads: 1 (--num-threads N to change)", file=sys.stderr)
     sys.argv = [f"rl_zoo3 {script}", *args]
     if script == "train":
         optional_import("rl_zoo3.train", "zoo").train()

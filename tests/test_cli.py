@@ -68,3 +68,72 @@ def test_precision_auto_resolves_to_what_the_device_has():
     assert (model._autocast_dtype is th.bfloat16) == (expected == "bf16")
     with pytest.raises(ValueError, match=r"unknown precision 'fp8'.*'float32', 'bf16', 'auto'"):
         FRPO("MlpPolicy", "Pendulum-v1", precision="fp8")
+
+
+def _cli(tmp_path, monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    """``sb3-frpo ARGS`` in ``tmp_path``, in this process: its exit code (``main``'s), stdout and stderr."""
+    from sb3_frpo.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered gymnasium environment"),
+        (["--divergence", "nonsense"], "--divergence: unknown divergence 'nonsense'; choose one of"),
+        (["--hyperparams", "{bad"], "--hyperparams is not JSON (Expecting property name"),
+        (["--hyperparams", '{"no_such_argument": 1}'], "unexpected keyword argument 'no_such_argument'"),
+        (["--threads", "0"], "--threads must be a positive integer, got 0"),
+    ],
+)
+def test_train_refuses_a_bad_argument_in_one_line_and_leaves_nothing(tmp_path, monkeypatch, capsys, args, says):
+    code, _, err = _cli(tmp_path, monkeypatch, capsys, "train", "--timesteps", "100", *args)
+    assert code == 2 and err.strip().splitlines() == [f"sb3-frpo: error: {err.split('sb3-frpo: error: ')[-1].strip()}"]
+    assert says in err, err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_evaluate_names_a_truncated_or_garbled_model_file(tmp_path, monkeypatch, capsys):
+    import zipfile
+
+    source = os.path.join(os.path.dirname(__file__), "fixtures", "models", "frpo_policy_box.zip")
+    with open(source, "rb") as f:
+        (tmp_path / "truncated.zip").write_bytes(f.read(2000))
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(tmp_path / "garbled.zip", "w") as out:
+        for name in src.namelist():
+            out.writestr(name, b"{not json" if name == "data" else src.read(name))
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(tmp_path / "no_data.zip", "w") as out:
+        for name in src.namelist():
+            if name != "data":
+                out.writestr(name, src.read(name))
+    for name in ("truncated.zip", "garbled.zip", "no_data.zip", "missing.zip"):
+        code, _, err = _cli(tmp_path, monkeypatch, capsys, "evaluate", name, "--eval-episodes", "1")
+        assert code == 2 and err.startswith("sb3-frpo: error: ") and name in err and err.count("\n") == 1, err
+
+
+def test_train_runs_on_one_torch_thread_unless_told(tmp_path, capsys):
+    import torch as th
+
+    from sb3_frpo.cli import set_threads
+
+    flags = ["--timesteps", "150", "--eval-freq", "0", "--eval-episodes", "1", "--no-progress-bar", "--checkpoint-freq", "0"]
+    done = subprocess.run(
+        [sys.executable, "-m", "sb3_frpo", "train", *flags],
+        cwd=tmp_path,
+        env={**os.environ, "OMP_NUM_THREADS": "2"},  # torch's default here would be 2
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "torch threads: 1 (--threads N to change)" in done.stdout
+    threads = th.get_num_threads()
+    try:
+        assert set_threads(2) == 2 and "torch threads: 2" in capsys.readouterr().out
+    finally:
+        th.set_num_threads(threads)

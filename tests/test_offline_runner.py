@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -74,7 +75,19 @@ def test_a_missing_dataset_is_named_with_how_to_build_it(tmp_path):
         run_one_offline(spec("frpo"), str(tmp_path / "a.csv"), str(tmp_path / "d.csv"), str(tmp_path), str(tmp_path))
 
 
-@pytest.mark.parametrize("learner", ["frpo", "iql"])
+@pytest.mark.parametrize(
+    "learner",
+    [
+        "frpo",
+        pytest.param(
+            "iql",
+            marks=pytest.mark.skipif(
+                importlib.util.find_spec("d3rlpy") is None,
+                reason="d3rlpy is the benchmarks extra's (it pins gymnasium 1.0): pip install -e '.[benchmarks]'",
+            ),
+        ),
+    ],
+)
 def test_offline_sigkill_then_the_same_command_resumes(tmp_path, data_dir, learner):
     """
     Killed after a checkpoint, the run resumes from it: rows up to it kept, rows past it measured again, each

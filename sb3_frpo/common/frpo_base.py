@@ -18,6 +18,8 @@ One gradient step (:meth:`FRPOBase.train`) reads top to bottom:
 from __future__ import annotations
 
 import contextvars
+import json
+import zipfile
 from typing import Any, ClassVar
 
 import numpy as np
@@ -533,10 +535,16 @@ class FRPOBase(OffPolicyAlgorithm):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> Any:
-        """SB3's ``load``; the policy step is the file's (its spec, or in older files what they saved of it)."""
+        """
+        SB3's ``load``; the policy step is the file's (its spec, or in older files what they saved of it). A file that
+        is not a whole model (truncated, or with a garbled entry) raises ``ValueError`` naming it.
+        """
         token = _LOADING_FILE.set(True)
         try:
             return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        except (AssertionError, json.JSONDecodeError, zipfile.BadZipFile, EOFError) as e:
+            what = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+            raise ValueError(f"{str(path)!r} is not a readable {cls.__name__} model file ({what})") from e
         finally:
             _LOADING_FILE.reset(token)
 
