@@ -8,6 +8,7 @@ gradients by hand) with no framework around it. One process, one thread, the lea
 built and warmed up once: its first iteration is not timed), the median over rounds:
 
     python -m benchmarks.speed --env Hopper-v5 --rounds 3
+    python -m benchmarks.speed --env Hopper-v5 --profile     # where the fast path's time goes
 
 Gradient steps per second are the env steps' rate times the learner's gradient steps per env step (the recipe:
 1200 per 2048). docs/performance.md keeps the figures with the command and commit that produced them.
@@ -16,6 +17,7 @@ Gradient steps per second are the env steps' rate times the learner's gradient s
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import time
 from collections.abc import Callable
@@ -74,7 +76,7 @@ def floor_rate(env_id: str, seed: int = 0, iterations: int = 2) -> float:
 
     def mlp(n_in: int, n_out: int) -> list[tuple[th.Tensor, th.Tensor]]:
         sizes = [n_in, 128, 64, n_out]
-        return [(th.randn(b, a) / a**0.5, th.zeros(b)) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+        return [(th.randn(b, a) / a**0.5, th.zeros(b)) for a, b in itertools.pairwise(sizes)]
 
     actor, value, value_target = mlp(obs_dim, act_dim), mlp(obs_dim, 1), mlp(obs_dim, 1)
     critics = [mlp(obs_dim + act_dim, 1) for _ in range(2)]
@@ -137,6 +139,70 @@ def floor_rate(env_id: str, seed: int = 0, iterations: int = 2) -> float:
     return 2048 * iterations / (time.perf_counter() - start)
 
 
+def _ms(fn: Callable[[], object], n: int) -> float:
+    for _ in range(max(n // 10, 5)):
+        fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - start) / n * 1e3
+
+
+def profile(env_id: str, seed: int = 1) -> list[tuple[str, float, float]]:
+    """
+    Where the fast path's time goes: (stage, ms per call, calls per 2048 env steps), each stage timed alone on a
+    model warmed up for two iterations — the rollout's action and env step, the critic phase's step, the actor
+    phase's step and its parts (the target critics' forward, the weights and λ, the hand-written actor update, the
+    statistics), and the mini-batch draw.
+    """
+    from sb3_frpo.common.buffers import buffer_tensors
+    from sb3_frpo.common.fused import FusedActorUpdate
+
+    model = FRPO("MlpPolicy", env_id, divergence="pearson", seed=seed, **AWR_RECIPE)
+    model.learn(4096)
+    model.policy.set_training_mode(True)
+    rows: list[tuple[str, float, float]] = []
+    rows.append(("critic phase: one gradient step", _ms(lambda: model._phase_steps("critic", 50, 256, None), 10) / 50, 200))
+    rows.append(("actor phase: one gradient step", _ms(lambda: model._phase_steps("actor", 50, 256, None), 10) / 50, 1000))
+    batches = buffer_tensors(model.replay_buffer)
+    assert batches is not None
+    generator = th.Generator().manual_seed(0)
+    fused = FusedActorUpdate.for_model(model)
+    assert fused is not None
+    step = model.policy_step
+    i = batches.draw(256, generator)
+    obs, act = batches.fields["observations"][i], batches.fields["actions"][i]  # type: ignore[index]
+    with th.no_grad():
+        values = model.value_net(obs)  # type: ignore[misc]
+        q = model.critic_target.q_values(obs, act)
+    features, state = fused.features(obs), model._get_step_state()
+    _, weights, _ = step.weights(model, q, values, state)  # type: ignore[attr-defined]
+    stats, _ = step.fused_actor_step(model, fused, obs, features, act, values, None, state)  # type: ignore[attr-defined]
+
+    def target_q() -> None:
+        with th.no_grad():
+            model.critic_target.q_values(obs, act)
+
+    rows += [
+        ("  of which the target critics' forward", _ms(target_q, 300), 1000),
+        ("  of which the weights and λ (Eq. 22, 31)", _ms(lambda: step.weights(model, q, values, state), 300), 1000),  # type: ignore[attr-defined]
+        ("  of which the actor's update by hand", _ms(lambda: fused.step(features, act, weights.weights, 10.0), 300), 1000),
+        ("  of which the statistics", _ms(lambda: model._train_stats.add(**stats), 300), 1000),
+        (
+            "  of which the mini-batch draw and gather",
+            _ms(lambda: batches.fields["observations"][batches.draw(256, generator)], 300),
+            1000,
+        ),  # type: ignore[index]
+    ]
+    env = model.env
+    assert env is not None
+    last = env.reset()
+    action, _ = model.predict(last)
+    rows.append(("rollout: predict (one state)", _ms(lambda: model.predict(last), 1000), 2048))
+    rows.append(("rollout: the env's step (VecEnv, Monitor, MuJoCo)", _ms(lambda: env.step(action), 1000), 2048))
+    return rows
+
+
 LEARNERS = ("recipe (fast path)", "recipe (plain path)", "SAC (SB3)", "SAC (SBX)", "per-state step (FRPO's defaults)")
 
 
@@ -146,8 +212,16 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=LEARNERS)
+    parser.add_argument("--profile", action="store_true", help="print where the fast path's time goes, and exit")
     args = parser.parse_args()
     th.set_num_threads(1)
+    if args.profile:
+        rows = profile(args.env, args.seed)
+        print("| stage (one thread) | ms per call | calls per 2048 env steps | s per 2048 env steps |")
+        print("|---|---|---|---|")
+        for name, ms, calls in rows:
+            print(f"| {name} | {ms:.3f} | {calls:.0f} | {ms * calls / 1e3:.2f} |")
+        return
     built = {name: _learner(name, args.env, args.seed) for name in args.learners}
     rates: dict[str, list[float]] = {name: [] for name in args.learners}
     floors: list[float] = []

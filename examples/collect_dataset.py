@@ -1,23 +1,15 @@
 """Collect D4RL-style datasets (random, medium, medium-replay, medium-expert) and write them as HDF5 and Minari."""
 
-import os
-
 from sb3_frpo import FRPO
 from sb3_frpo.datasets import collect, medium_expert, medium_replay, save_hdf5, save_minari
 
-
-def budget(full: int, tiny: int) -> int:
-    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
-    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
-
-
 env_id = "Pendulum-v1"
-random_data = collect(env_id, "random", budget(20_000, 300), seed=0, kind="random")
+random_data = collect(env_id, "random", 20_000, seed=0, kind="random")
 
 # "medium": a partly trained agent; "medium-replay": its replay buffer up to then
 agent = FRPO("MlpPolicy", env_id, seed=0)
-agent.learn(budget(10_000, 300))
-medium = collect(env_id, agent, budget(20_000, 300), seed=1, kind="medium")
+agent.learn(10_000)
+medium = collect(env_id, agent, 20_000, seed=1, kind="medium")
 replay = medium_replay(agent, env_id)
 mixed = medium_expert(medium, random_data)  # with a real expert in place of random_data
 

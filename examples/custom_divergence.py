@@ -1,17 +1,11 @@
 """Write your own f-divergence: subclass Divergence and give f, f', f*, (f*)' and the domain of y."""
 
 import math
-import os
 
 import torch as th
 
 from sb3_frpo import FRPO, AlphaDivergence, FixedLambda
 from sb3_frpo.divergences import Divergence
-
-
-def budget(full: int, tiny: int) -> int:
-    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
-    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
 
 
 class ScaledPearson(Divergence):
@@ -40,12 +34,20 @@ class ScaledPearson(Divergence):
         return (-2 * self.c, math.inf)
 
 
-# A user divergence (the λ controller flips its sign for a lower-bounded domain, Sec. 3.5) ...
-model = FRPO("MlpPolicy", "Pendulum-v1", divergence=ScaledPearson(c=2.0), seed=0)
-model.learn(budget(5_000, 200))
+# A user divergence in the paper's Algorithm 1, whose one λ (Eq. 31) flips its sign for a lower-bounded domain
+# (Sec. 3.5) ...
+model = FRPO("MlpPolicy", "Pendulum-v1", policy_step="replay", divergence=ScaledPearson(c=2.0), seed=0)
+model.learn(5_000)
 print(f"custom divergence: lambda {model.lambda_:.3f}, clip side {model.divergence.clip_side}")
 
 # ... any member of the alpha family, and a fixed lambda instead of Eq. (31)
-model = FRPO("MlpPolicy", "Pendulum-v1", divergence=AlphaDivergence(1.5), lambda_controller=FixedLambda(0.0), seed=0)
-model.learn(budget(5_000, 200))
+model = FRPO(
+    "MlpPolicy",
+    "Pendulum-v1",
+    policy_step="replay",
+    divergence=AlphaDivergence(1.5),
+    lambda_controller=FixedLambda(0.0),
+    seed=0,
+)
+model.learn(5_000)
 print(f"alpha=1.5 with a fixed lambda: {model.lambda_:.3f}")

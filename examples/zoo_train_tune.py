@@ -7,17 +7,10 @@ The same as the shell commands
         --storage logs/frpo_pendulum.log --study-name frpo-pendulum      # run it in several terminals
 """
 
-import os
 import subprocess
 import sys
 
-
-def budget(full: int, tiny: int) -> int:
-    """The full budget; the tiny one when the test suite runs this example (SB3_FRPO_EXAMPLE_TINY=1)."""
-    return tiny if os.environ.get("SB3_FRPO_EXAMPLE_TINY") == "1" else full
-
-
-steps = str(budget(20_000, 200))
+steps = str(20_000)
 run = [sys.executable, "-m", "sb3_frpo.zoo"]
 subprocess.run(
     [
@@ -50,7 +43,7 @@ tune = [
     "Pendulum-v1",
     "-optimize",
     "--n-trials",
-    str(budget(10, 1)),
+    "2",  # per worker, to show the shared study; a real search takes tens
     "--storage",
     "logs/frpo_pendulum.log",
     "--study-name",

@@ -21,8 +21,14 @@ def test_examples_are_found():
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_example_runs(script, tmp_path):
-    env = dict(os.environ, SB3_FRPO_EXAMPLE_TINY="1", MINARI_DATASETS_PATH=str(tmp_path / "minari"), OMP_NUM_THREADS="1")
-    env.pop("PYTHONPATH", None)
+    # as pasted, with every training budget capped (tests/docs_fast/sitecustomize.py, as for the docs' examples)
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(pathlib.Path(__file__).parent / "docs_fast"),
+        SB3_FRPO_DOCS_CAP="256",
+        MINARI_DATASETS_PATH=str(tmp_path / "minari"),
+        OMP_NUM_THREADS="1",
+    )
     copy = shutil.copy(EXAMPLES / script, tmp_path / script)  # alone: nothing else of examples/ next to it
     result = subprocess.run([sys.executable, copy], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]

@@ -67,8 +67,8 @@ def test_logs_the_per_state_statistics():
     model.set_logger(Logger(folder=None, output_formats=[capture]))
     model.learn(400, log_interval=1)  # a log dump at each episode end (200 steps)
     for key in (
-        "train/lambda",
-        "train/clip_ratio",
+        "train/state_lambda_mean",
+        "train/candidate_clip_share",
         "train/policy_divergence",
         "train/weight_ess",
         "train/std",
@@ -77,6 +77,7 @@ def test_logs_the_per_state_statistics():
     ):
         assert key in capture.seen, key
     assert 0 < capture.seen["train/weight_ess"] <= 1 and capture.seen["train/std"] > 0
+    assert "train/lambda" not in capture.seen and "train/clip_ratio" not in capture.seen  # the replay step's readings
 
 
 def test_temperature_follows_its_dual_step():

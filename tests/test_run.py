@@ -159,7 +159,7 @@ def test_tensorboard_and_progress_bar(tmp_path):
 
     acc = EventAccumulator(str(runs[0]))
     acc.Reload()
-    assert {"train/lambda", "train/clip_ratio", "train/actor_loss"} <= set(acc.Tags()["scalars"])
+    assert {"train/state_lambda_mean", "train/candidate_clip_share", "train/actor_loss"} <= set(acc.Tags()["scalars"])
 
 
 def test_learn_with_float_timesteps():

@@ -43,7 +43,7 @@ def test_a_step_object_and_the_flat_arguments_build_the_same_step():
     [
         (dict(policy_step=PerStateStep(), n_policy_samples=4), ValueError, "n_policy_samples: with policy_step="),
         (dict(policy_step=PerStateStep(), policy_actions="replay"), ValueError, "names another step"),
-        (dict(policy_step="policy"), TypeError, "policy_step must be a sb3_frpo PolicyStep"),
+        (dict(policy_step=42), TypeError, "policy_step must be a sb3_frpo PolicyStep"),
         (dict(policy_actions="replay", n_policy_samples=4), ValueError, "n_policy_samples controls the per-state"),
         (dict(policy_step=ReplayStep(), target_divergence=0.1), ValueError, "target_divergence: with policy_step="),
     ],

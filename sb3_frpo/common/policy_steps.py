@@ -789,10 +789,10 @@ class PerStateStep(PolicyStep):
             )
             actor_loss = actor_loss + penalty
             new_state["log_mean_multiplier"] = mean_multiplier
-        stats = {
+        stats = {  # the per-state step's own readings, under their own names (no scalar λ, no C_target here)
             "actor_loss": actor_loss.detach(),
-            "lambda": weights.extras.lambdas.mean(),
-            "clip_ratio": weights.extras.clip_ratio,
+            "state_lambda_mean": weights.extras.lambdas.mean(),
+            "candidate_clip_share": weights.extras.clip_ratio,
             "weight_capped_ratio": weights.extras.capped_ratio,
             "policy_divergence": weights.extras.divergence,
             "weight_ess": weights.extras.ess,
