@@ -24,11 +24,13 @@ table() {
 # The Table 2 campaign on AWR's recipe (fast path of AWR's data loop): about an hour per 1M-step run beside the
 # other lane, so each session starts one run per lane that ends inside it; the decisive runs first.
 lane1() {
-    table awr-recipe+fast-path # the Pearson recipe's seed 1 again on the fast path: does it learn the same?
+    table awr --seeds 2                              # AWR itself, seed 2: Pearson and AWR paired by seed
+    table awr-recipe+uniform-weights --seeds 1       # behaviour cloning of the buffer on the same recipe
 }
 
 lane2() {
-    table awr --seeds 2 # AWR itself, seed 2: Pearson and AWR paired by seed
+    table awr-recipe+fast-path                       # the Pearson recipe's seed 1 again on the fast path
+    table awr --seeds 3
 }
 
 # rows [MESSAGE]: commit the rows as they are now, with every summary written from exactly those rows (the lanes
