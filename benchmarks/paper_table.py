@@ -48,6 +48,10 @@ from benchmarks.runner import RunSpec, read_rows, run_all
 OUT = os.path.join("docs", "results", "paper_table")
 #: The investigation's rows (single seeds, 300k steps, one choice where the paper is silent each; issue #23).
 INVESTIGATION_OUT = os.path.join("docs", "results", "paper_table_investigation")
+#: the paper's C_target and β (Eq. 31), which this table's runs were declared with (the replay step's defaults; the
+#: zoo's entries leave them out since its default step, the per-state one, reads neither)
+PAPER_LAMBDA = {"target_clip_ratio": 0.15, "lambda_lr": 0.1}
+
 #: the zoo entries the package ships (hyperparams/ in the repository links to them), as ``sb3_frpo.zoo`` reads them
 ZOO_YAML = os.path.join(os.path.dirname(sb3_frpo.__file__), "hyperparams", "frpo.yml")
 SPEED = {"compile_update": True}
@@ -238,7 +242,8 @@ def zoo_entry(env_id: str) -> dict:
     """
     The constructor arguments of ``env_id``'s entry in hyperparams/frpo.yml but those of the recommended online
     setting (``RECOMMENDED_ONLINE``, which the MuJoCo entries carry): the paper's settings, which each mode then
-    completes with its own (so a change of the recommended setting changes no run of this table).
+    completes with its own (so a change of the recommended setting changes no run of this table), with the paper's
+    C_target and β (``PAPER_LAMBDA``).
     """
     from sb3_frpo import RECOMMENDED_ONLINE
 
@@ -246,7 +251,9 @@ def zoo_entry(env_id: str) -> dict:
         entries = yaml.safe_load(f)
     if env_id not in entries:
         raise SystemExit(f"hyperparams/frpo.yml has no entry for {env_id!r}; it has {sorted(entries)}")
-    return {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS and k not in RECOMMENDED_ONLINE}
+    entry = {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS and k not in RECOMMENDED_ONLINE}
+    entry.pop("policy_step", None)  # each mode names its own step
+    return {**PAPER_LAMBDA, **entry}
 
 
 def specs(

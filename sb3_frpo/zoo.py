@@ -51,15 +51,14 @@ ZOO_KEYS = {
 
 def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler for FRPO: the divergence, the paper's τ and C_target, and the usual off-policy knobs.
-    Returned in the zoo's form (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
+    Optuna sampler for FRPO's default (per-state) step: the divergence, the paper's τ and the usual off-policy knobs
+    (the step solves λ per state, so the replay step's C_target is not sampled). Returned in the zoo's form (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
     """
     convert_offpolicy_params = optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params
 
     params = {
         "divergence": trial.suggest_categorical("divergence", ["pearson", "kl", "neyman", "reverse_kl", "hellinger"]),
         "temperature": trial.suggest_float("temperature", 0.05, 5.0, log=True),
-        "target_clip_ratio": trial.suggest_float("target_clip_ratio", 0.05, 0.35),
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True),
         "learning_rate": trial.suggest_float("learning_rate", 1e-5, 2e-3, log=True),
         "batch_size_pow": trial.suggest_int("batch_size_pow", 6, 10),

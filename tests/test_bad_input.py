@@ -1,5 +1,7 @@
 """Bad input gets an error that names the value and what is allowed."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -7,6 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_frpo import FRPO
+from sb3_frpo.common.lambda_controllers import FixedLambda
 
 
 @pytest.mark.parametrize(
@@ -80,3 +83,26 @@ def test_bad_policy_kwargs():
         FRPO("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(fixed_std=-1.0))
     with pytest.raises(ValueError, match="net_arch dict takes the keys"):
         FRPO("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=dict(actor=[8])))
+
+
+@pytest.mark.parametrize(
+    "kwargs", [dict(target_clip_ratio=0.2), dict(lambda_lr=0.05, lambda_init=1.0), dict(lambda_controller=FixedLambda(0.0))]
+)
+def test_lambda_arguments_warn_with_the_per_state_step(kwargs):
+    with pytest.warns(UserWarning, match=f"{next(iter(kwargs))}.*not used by PerStateStep"):
+        FRPO("MlpPolicy", "Pendulum-v1", **kwargs)
+    with warnings.catch_warnings():  # the replay step reads them
+        warnings.simplefilter("error")
+        model = FRPO("MlpPolicy", "Pendulum-v1", policy_step="replay", **kwargs)
+    if "target_clip_ratio" in kwargs:
+        assert model.target_clip_ratio == 0.2
+
+
+def test_no_lambda_warning_by_default_nor_on_load(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model = FRPO("MlpPolicy", "Pendulum-v1")
+        model.save(tmp_path / "model")
+        FRPO.load(tmp_path / "model")
+        replay = FRPO("MlpPolicy", "Pendulum-v1", policy_step="replay")
+    assert (replay.target_clip_ratio, replay.lambda_lr, replay.lambda_init) == (0.15, 0.1, 0.0)  # the paper's

@@ -38,7 +38,8 @@ def test_train_says_its_setting_first_and_trains_it(tmp_path, flag, mode):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     result = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
-    first = result.stdout.splitlines()[0]
+    threads, first = result.stdout.splitlines()[:2]  # the thread count, then the setting
+    assert threads.startswith("torch threads: 1 ")
     assert first.startswith("Setting: " + ("the recommended online setting" if mode == "policy" else "the paper's"))
     model = FRPO.load(tmp_path / "runs" / "Pendulum-v1_pearson_seed0" / "model.zip")
     assert model.policy_actions == mode
@@ -50,11 +51,14 @@ def test_zoo_mujoco_entries_carry_the_recommended_setting_and_the_paper_s_is_one
     with open(os.path.join(ROOT, "hyperparams", "frpo.yml")) as f:
         entries = yaml.safe_load(f)
     for env_id in ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"):
-        assert {k: entries[env_id][k] for k in RECOMMENDED_ONLINE} == RECOMMENDED_ONLINE, env_id
-        paper = {**entries[env_id], "policy_actions": "replay", "precision": "float32"}  # the documented -params
-        assert paper["temperature"] == 1.0 and paper["target_clip_ratio"] == 0.15 and paper["lambda_lr"] == 0.1
+        entry = entries[env_id]
+        assert entry["policy_step"] == "per_state" and entry["precision"] == RECOMMENDED_ONLINE["precision"], env_id
+        paper = {**entry, "policy_step": "replay", "precision": "float32"}  # the documented -params
+        model = FRPO(paper.pop("policy"), env_id, _init_setup_model=False, **{k: paper[k] for k in paper if k != "n_timesteps"})
+        assert model.policy_actions == "replay" and model.temperature == 1.0
+        assert (model.target_clip_ratio, model.lambda_lr) == (0.15, 0.1)  # the paper's, the replay step's defaults
     with open(os.path.join(ROOT, "hyperparams", "frpo.yml")) as f:
-        assert "-params policy_actions:\"'replay'\" precision:\"'float32'\"" in f.read()
+        assert "-params policy_step:\"'replay'\" precision:\"'float32'\"" in f.read()
 
 
 def test_precision_auto_resolves_to_what_the_device_has():

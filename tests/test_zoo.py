@@ -37,10 +37,37 @@ def test_yaml_ships_with_the_package_and_reads_numbers():
     ]:
         entry = entries[env_id]
         assert entry["divergence"] == "pearson"
-        assert entry["temperature"] == 1.0 and entry["target_clip_ratio"] == 0.15 and entry["lambda_lr"] == 0.1
+        assert entry["temperature"] == 1.0
+        # the entries train the per-state step, which reads no λ controller: nothing it would ignore is passed
+        assert entry.get("policy_step") in (None, "per_state") and "target_clip_ratio" not in entry
+        assert "lambda_lr" not in entry
         assert isinstance(entry["n_timesteps"], (int, float)) and not isinstance(entry["n_timesteps"], bool)
         check_yaml_entry(path, env_id)
     assert entries["Hopper-v5"]["n_timesteps"] == 1e6
+
+
+@pytest.mark.parametrize("conf", ["frpo.yml", "frpo_awr.yml"])
+def test_every_entry_passes_only_what_its_step_reads(conf):
+    """Each shipped entry builds its model without FRPO's warning about arguments its step does not read."""
+    import warnings
+
+    import torch as th
+
+    from sb3_frpo.zoo import ZOO_KEYS
+
+    with open(os.path.join(HYPERPARAMS_DIR, conf)) as f:
+        entries = yaml.safe_load(f)
+    for env_id, entry in entries.items():
+        if env_id == "default":
+            continue
+        kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
+        if isinstance(entry.get("policy_kwargs"), str):
+            kwargs["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict, "th": th})  # the zoo's own reading
+        if isinstance(kwargs.get("learning_rate"), str):
+            kwargs.pop("learning_rate")  # lin_<x>: the zoo's schedule
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)
+            FRPO(entry["policy"], env_id, _init_setup_model=False, **kwargs)
 
 
 def test_train_params_enjoy(tmp_path):
@@ -112,7 +139,7 @@ def test_train_discrete_entries(env_id, tmp_path):
     model = FRPO.load(tmp_path / "logs" / "frpo" / f"{env_id}_1" / f"{env_id}.zip")
     with open(os.path.join(HYPERPARAMS_DIR, "frpo.yml")) as f:
         entry = yaml.safe_load(f)[env_id]
-    assert model.policy_actions == entry["policy_actions"] == "policy" and model.num_timesteps == 300
+    assert entry["policy_step"] == "per_state" and model.policy_actions == "policy" and model.num_timesteps == 300
     assert model.action_space.n == {"CartPole-v1": 2, "Acrobot-v1": 3}[env_id]
     if env_id == "CartPole-v1":  # lin_1e-3: the zoo's linear schedule from 1e-3 to 0
         assert model.lr_schedule(1.0) == pytest.approx(1e-3) and model.lr_schedule(0.5) == pytest.approx(5e-4)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import pathlib
+import warnings
 from typing import Any, TypeVar
 
 import numpy as np
@@ -85,6 +86,10 @@ AWR_RECIPE: dict[str, Any] = {
     },
 }
 
+#: C_target and β of Eq. (31), the paper's online values: the replay step's λ controller's defaults
+PAPER_TARGET_CLIP_RATIO = 0.15
+PAPER_LAMBDA_LR = 0.1
+
 #: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).
 POLICY_MODE_MIN_STD = PER_STATE_MIN_STD
 
@@ -156,12 +161,13 @@ class FRPO(FRPOBase):
         ``"reverse_kl"``, ``"neyman"``, ``"hellinger"``, ``"alpha:<a>"``, or a
         :class:`~sb3_frpo.divergences.Divergence` instance
     :param temperature: τ of Eq. (19) > 0, the strength of the divergence regularization; the paper uses 1 online
-    :param target_clip_ratio: C_target of Eq. (31) in (0, 1); the paper uses 0.15
-    :param lambda_lr: β of Eq. (31) > 0; the paper uses 0.1
-    :param lambda_init: initial λ
-    :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController` called at every
-        gradient step with C; when given, ``target_clip_ratio``, ``lambda_lr`` and ``lambda_init`` are not used.
-        Defaults to :class:`~sb3_frpo.common.lambda_controllers.ClipRatioController` (Eq. 31).
+    :param target_clip_ratio: the replay step's C_target of Eq. (31) in (0, 1); ``None``: the paper's 0.15
+    :param lambda_lr: the replay step's β of Eq. (31) > 0; ``None``: the paper's 0.1
+    :param lambda_init: the replay step's initial λ; ``None``: 0
+    :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController` the replay step calls at
+        every gradient step with C; when given, ``target_clip_ratio``, ``lambda_lr`` and ``lambda_init`` are not used.
+        Defaults to :class:`~sb3_frpo.common.lambda_controllers.ClipRatioController` (Eq. 31). The per-state step
+        solves λ per state and reads none of the four: giving one with it warns (``UserWarning``).
     :param clip_margin: ε > 0 below an upper domain bound (see above), or ``"auto"``: the ε at which the clipped
         weight equals ``max_weight`` (:func:`~sb3_frpo.common.objectives.matching_clip_margin`), so C counts the
         capped samples
@@ -257,9 +263,9 @@ class FRPO(FRPOBase):
         optimize_memory_usage: bool = False,
         divergence: str | float | Divergence = "pearson",
         temperature: float = 1.0,
-        target_clip_ratio: float = 0.15,
-        lambda_lr: float = 0.1,
-        lambda_init: float = 0.0,
+        target_clip_ratio: float | None = None,
+        lambda_lr: float | None = None,
+        lambda_init: float | None = None,
         lambda_controller: LambdaController | None = None,
         clip_margin: float = DEFAULT_CLIP_MARGIN,
         max_weight: float | None = AWR_MAX_WEIGHT,
@@ -306,6 +312,20 @@ class FRPO(FRPOBase):
             advantage_estimator=advantage_estimator,
             td_lambda=td_lambda,
         )
+        lambda_arguments = {
+            "target_clip_ratio": target_clip_ratio,
+            "lambda_lr": lambda_lr,
+            "lambda_init": lambda_init,
+            "lambda_controller": lambda_controller,
+        }
+        unused = [name for name, value in lambda_arguments.items() if value is not None]
+        if unused and "lambda" not in step.state_names:  # the step never reads the λ controller
+            warnings.warn(
+                f"{', '.join(unused)}: not used by {type(step).__name__}, which solves λ per state; they steer the "
+                "replay step's λ (Eq. 31, policy_step='replay')",
+                UserWarning,
+                stacklevel=2,
+            )
         if critic_learning_rate is not None:
             check_finite_scalar("critic_learning_rate", critic_learning_rate, 0.0)
         if (critic_gradient_steps is None) != (actor_gradient_steps is None):
@@ -327,9 +347,9 @@ class FRPO(FRPOBase):
             env,
             divergence=divergence,
             temperature=temperature,
-            target_clip_ratio=target_clip_ratio,
-            lambda_lr=lambda_lr,
-            lambda_init=lambda_init,
+            target_clip_ratio=PAPER_TARGET_CLIP_RATIO if target_clip_ratio is None else target_clip_ratio,
+            lambda_lr=PAPER_LAMBDA_LR if lambda_lr is None else lambda_lr,
+            lambda_init=0.0 if lambda_init is None else lambda_init,
             lambda_controller=lambda_controller,
             clip_margin=clip_margin,
             max_weight=max_weight,

@@ -1,9 +1,9 @@
 # FRPO hyperparameters in the RL Zoo's format (python -m sb3_frpo.zoo train --algo frpo --env ENV).
-# The paper's online settings everywhere: temperature (tau in the paper) 1.0, target_clip_ratio (C_target) 0.15,
-# lambda_lr (beta) 0.1, and Pearson, the divergence the paper found best online (Table 2). Everything else is FRPO's
-# constructor default (see the FRPO docstring), which follows AWR where the paper is silent; since issue #46 that
-# default is the per-state policy step (the paper's C_target and beta then go unused: it solves lambda per state),
-# and the paper's Algorithm 1 as written is -params policy_actions:"'replay'".
+# The paper's online settings: temperature (tau in the paper) 1.0 and Pearson, the divergence the paper found best
+# online (Table 2). Everything else is FRPO's constructor default (see the FRPO docstring), which follows AWR where
+# the paper is silent. That default is the per-state policy step, which solves lambda per state: the paper's
+# target_clip_ratio (C_target, 0.15) and lambda_lr (beta, 0.1) steer the replay step's lambda, and are its defaults,
+# so the paper's Algorithm 1 as written is -params policy_step:"'replay'".
 # Numbers are written so that PyYAML reads them as numbers (!!float for exponents).
 
 default:
@@ -11,25 +11,23 @@ default:
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
 
 # Discrete actions (categorical policy): every action weighted with its exact per-state normalization
-# (policy_actions: policy), as in the CartPole/Acrobot runs of docs/results_discrete_her.md. CartPole-v1 takes a learning rate
+# (policy_step: per_state), as in the CartPole/Acrobot runs of docs/results_discrete_her.md. CartPole-v1 takes a learning rate
 # from 1e-3 decaying linearly to 0 (with the constant default 3e-4 one seed of two fell from 500 to 371 at the last
 # evaluation, and lin_3e-4 learned too slowly: 208 at 50k); Acrobot-v1 FRPO's defaults.
 CartPole-v1:
   n_timesteps: !!float 5e4
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_actions: 'policy'
+  policy_step: 'per_state'
   learning_rate: lin_1e-3
 
 Acrobot-v1:
   n_timesteps: !!float 5e4
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_actions: 'policy'
+  policy_step: 'per_state'
 
 # Classic control
 Pendulum-v1:
@@ -37,16 +35,12 @@ Pendulum-v1:
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
 
 MountainCarContinuous-v0:
   n_timesteps: 50000
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
   learning_starts: 1000
 
 LunarLanderContinuous-v3:
@@ -54,8 +48,6 @@ LunarLanderContinuous-v3:
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
   learning_starts: 10000
   batch_size: 256
 
@@ -64,8 +56,6 @@ InvertedPendulum-v5:
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
   learning_starts: 1000
 
 InvertedDoublePendulum-v5:
@@ -73,27 +63,22 @@ InvertedDoublePendulum-v5:
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
   learning_starts: 1000
 
 # MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries. These entries train the
 # setting the docs recommend online (sb3_frpo.RECOMMENDED_ONLINE: the per-state policy step, bf16 where the CPU or
 # GPU has it natively; the per-state step's rows on docs/results_online.md, whose online suite settles its defaults).
-# The paper's Algorithm 1 is one -params away: -params policy_actions:"'replay'" precision:"'float32'"
-# (temperature, target_clip_ratio and lambda_lr are the paper's; the per-state step uses the temperature and
-# solves lambda per state).
+# The paper's Algorithm 1 is one -params away: -params policy_step:"'replay'" precision:"'float32'" (the replay
+# step's C_target and beta default to the paper's).
 HalfCheetah-v5: &mujoco-defaults
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   divergence: 'pearson'
   temperature: 1.0
-  target_clip_ratio: 0.15
-  lambda_lr: 0.1
   learning_starts: 10000
   batch_size: 256
   learning_rate: !!float 3e-4
-  policy_actions: 'policy'
+  policy_step: 'per_state'
   precision: 'auto'
 
 Hopper-v5:
