@@ -52,7 +52,8 @@ ZOO_KEYS = {
 def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Optuna sampler for FRPO's default (per-state) step: the divergence, the paper's τ and the usual off-policy knobs
-    (the step solves λ per state, so the replay step's C_target is not sampled). Returned in the zoo's form (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
+    (the step solves λ per state, so the replay step's C_target is not sampled). Returned in the zoo's form
+    (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
     """
     convert_offpolicy_params = optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params
 

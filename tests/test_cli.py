@@ -54,7 +54,8 @@ def test_zoo_mujoco_entries_carry_the_recommended_setting_and_the_paper_s_is_one
         entry = entries[env_id]
         assert entry["policy_step"] == "per_state" and entry["precision"] == RECOMMENDED_ONLINE["precision"], env_id
         paper = {**entry, "policy_step": "replay", "precision": "float32"}  # the documented -params
-        model = FRPO(paper.pop("policy"), env_id, _init_setup_model=False, **{k: paper[k] for k in paper if k != "n_timesteps"})
+        arguments = {k: v for k, v in paper.items() if k not in ("policy", "n_timesteps")}
+        model = FRPO(paper["policy"], env_id, _init_setup_model=False, **arguments)
         assert model.policy_actions == "replay" and model.temperature == 1.0
         assert (model.target_clip_ratio, model.lambda_lr) == (0.15, 0.1)  # the paper's, the replay step's defaults
     with open(os.path.join(ROOT, "hyperparams", "frpo.yml")) as f:
