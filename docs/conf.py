@@ -31,7 +31,8 @@ autodoc_typehints = "none"
 autodoc_mock_imports = []
 html_theme = "sphinx_rtd_theme"
 html_static_path = ["_static"]
-html_css_files = ["custom.css"]  # table cells wrap inside the page width
+html_css_files = ["custom.css"]  # table cells wrap inside the page width, between words
+html_js_files = ["custom.js"]  # and never inside one
 nitpicky = False
 suppress_warnings = ["myst.header"]
 

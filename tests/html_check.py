@@ -3,7 +3,9 @@ The built docs as a reader sees them in headless Chromium (Debian's chromium and
 
 - :func:`untitled_pages`: pages whose ``<title>`` is Sphinx's "<no title>";
 - :func:`broken_local_anchors`: links to a local page or ``#fragment`` that is not there;
-- :func:`wide_tables`: tables wider than the content column at a window width (1300 px);
+- :func:`wide_tables`: tables cut at the content column at a window width (1300 px): wider than the column and not
+  inside a box of the column that scrolls sideways;
+- :func:`broken_tokens`: words or numbers in a table cell broken across lines ("questi/on", "25/8");
 - :func:`answer_on_first_screen`: whether the Results page's answer box starts within the first screen;
 - :func:`screenshots`: PNGs of pages' first screens.
 
@@ -107,15 +109,46 @@ def browser():
     return driver
 
 
-#: each table's overflow beyond the content column (px), and its first header cells, on the loaded page
+#: each table's overflow beyond the content column (px) where no box inside the column scrolls it, and its first
+#: header cells, on the loaded page
 _WIDE_TABLES_JS = """
 const column = document.querySelector('div[itemprop="articleBody"]') || document.querySelector('.rst-content');
 const right = column.getBoundingClientRect().left + column.clientWidth;
+const scroller = t => {
+  for (let e = t.parentElement; e && e !== column; e = e.parentElement) {
+    if (['auto', 'scroll'].includes(getComputedStyle(e).overflowX)) return e;
+  }
+  return null;
+};
 return Array.from(column.querySelectorAll('table')).map(t => {
-  const r = t.getBoundingClientRect();
   const head = Array.from(t.querySelectorAll('th, td')).slice(0, 3).map(c => c.textContent.trim().slice(0, 20));
-  return [Math.max(r.left + t.scrollWidth, r.right) - right, head.join(' | ')];
+  const box = scroller(t);
+  const r = (box || t).getBoundingClientRect();
+  const width = box ? r.right : Math.max(r.left + t.scrollWidth, r.right);
+  return [width - right, head.join(' | ')];
 }).filter(x => x[0] > 1);
+"""
+
+#: every word or number of a table cell whose glyphs lie on more than one line, with the table's first cells
+_BROKEN_TOKENS_JS = """
+const column = document.querySelector('div[itemprop="articleBody"]') || document.querySelector('.rst-content');
+const found = [];
+for (const t of column.querySelectorAll('table')) {
+  const head = Array.from(t.querySelectorAll('th, td')).slice(0, 3).map(c => c.textContent.trim().slice(0, 20));
+  for (const cell of t.querySelectorAll('th, td')) {
+    const walker = document.createTreeWalker(cell, NodeFilter.SHOW_TEXT);
+    for (let node = walker.nextNode(); node; node = walker.nextNode()) {
+      for (const m of node.textContent.matchAll(/\\S+/g)) {
+        const range = document.createRange();
+        range.setStart(node, m.index);
+        range.setEnd(node, m.index + m[0].length);
+        const tops = new Set(Array.from(range.getClientRects()).filter(r => r.width > 0).map(r => Math.round(r.top)));
+        if (tops.size > 1) found.push([m[0], head.join(' | ')]);
+      }
+    }
+  }
+}
+return found;
 """
 
 
@@ -130,7 +163,8 @@ def wait_for_math(driver) -> None:
 
 
 def wide_tables(html_dir: str, driver=None) -> list[str]:
-    """``page: overflow px (first cells)`` of every table wider than the content column at WIDTH px."""
+    """``page: overflow px (first cells)`` of every table cut at the content column at WIDTH px (wider than the
+    column, and not in a box of the column that scrolls sideways)."""
     own = driver is None
     driver = driver or browser()
     try:
@@ -139,6 +173,24 @@ def wide_tables(html_dir: str, driver=None) -> list[str]:
             driver.get("file://" + os.path.abspath(os.path.join(html_dir, page)))
             wait_for_math(driver)
             found += [f"{page}: {px:.0f} px ({head})" for px, head in driver.execute_script(_WIDE_TABLES_JS)]
+        return found
+    finally:
+        if own:
+            driver.quit()
+
+
+def broken_tokens(html_dir: str, driver=None) -> list[str]:
+    """``page: 'token' (first cells)`` of every word or number broken across lines in a table cell at WIDTH px."""
+    own = driver is None
+    driver = driver or browser()
+    try:
+        found = []
+        for page in pages(html_dir):
+            driver.get("file://" + os.path.abspath(os.path.join(html_dir, page)))
+            wait_for_math(driver)
+            found += [
+                f"{page}: {token!r} broken across lines ({head})" for token, head in driver.execute_script(_BROKEN_TOKENS_JS)
+            ]
         return found
     finally:
         if own:
@@ -160,15 +212,29 @@ def answer_on_first_screen(html_dir: str, driver=None) -> bool:
             driver.quit()
 
 
-def screenshots(html_dir: str, out: str, names: tuple[str, ...] = ("results", "guide/quickstart")) -> list[str]:
-    """PNGs of each page's first screen at WIDTH × HEIGHT in ``out``."""
+def screenshots(
+    html_dir: str,
+    out: str,
+    names: tuple[str, ...] = (
+        "results",
+        "results#summary",
+        "results_online#the-paper-s-budget-hopper-v5-at-1m-steps-table-2-s-protocol",
+        "guide/quickstart",
+    ),
+) -> list[str]:
+    """PNGs at WIDTH × HEIGHT in ``out``: each page's first screen, or for ``page#id`` the screen from that section."""
     os.makedirs(out, exist_ok=True)
     driver = browser()
     written = []
     try:
         for name in names:
-            driver.get("file://" + os.path.abspath(os.path.join(html_dir, name + ".html")))
-            path = os.path.join(out, name.replace("/", "_") + f"_{WIDTH}px.png")
+            page, _, anchor = name.partition("#")
+            driver.get("file://" + os.path.abspath(os.path.join(html_dir, page + ".html")))
+            wait_for_math(driver)
+            if anchor:
+                driver.execute_script(f"document.getElementById({anchor!r}).scrollIntoView();")
+            stem = page.replace("/", "_") + (f"_{anchor[:24].rstrip('-')}" if anchor else "")
+            path = os.path.join(out, stem + f"_{WIDTH}px.png")
             driver.save_screenshot(path)
             written.append(path)
     finally:
@@ -181,7 +247,8 @@ def main() -> None:
     parser.add_argument("html_dir", help="the built docs (sphinx -b html docs DIR)")
     parser.add_argument("--screenshots", default=None, help="write the first screens' PNGs here")
     args = parser.parse_args()
-    problems = untitled_pages(args.html_dir) + broken_local_anchors(args.html_dir) + wide_tables(args.html_dir)
+    problems = untitled_pages(args.html_dir) + broken_local_anchors(args.html_dir)
+    problems += wide_tables(args.html_dir) + broken_tokens(args.html_dir)
     if not answer_on_first_screen(args.html_dir):
         problems.append("results.html: the answer box is not on the first screen")
     print("\n".join(problems) or "the built docs pass")

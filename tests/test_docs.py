@@ -6,6 +6,7 @@ only the real pages, and equations rendered from the built files alone (MathJax 
 from __future__ import annotations
 
 import os
+import pathlib
 import re
 import subprocess
 import sys
@@ -134,9 +135,34 @@ def api_listing() -> list[str]:
     return names
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("wrap, broken", [("anywhere", True), ("normal", False)])
+def test_html_check_finds_a_token_broken_in_a_narrow_column(tmp_path, wrap, broken):
+    """The reader's check on a page like the Results page's summary: a long first column squeezes a short one."""
+    import html_check
+
+    css = (pathlib.Path(DOCS) / "_static" / "custom.css").read_text()
+    if wrap == "anywhere":  # the cells' wrapping the docs had: any character may end a line
+        css = css.replace("overflow-wrap: normal;", "overflow-wrap: anywhere;")
+    long = "what the rows show about the weights and the recipe, read against the controls " * 6
+    rows = "".join(f"<tr><td>question{i} Hopper-v5</td><td>{long}</td><td>3328.25</td></tr>" for i in range(3))
+    (tmp_path / "custom.js").write_text((pathlib.Path(DOCS) / "_static" / "custom.js").read_text())
+    page = (
+        f'<html><head><title>t</title><style>{css}</style><script src="custom.js"></script></head><body>'
+        '<div class="rst-content" style="width: 600px">'
+        f'<div class="wy-table-responsive"><table class="docutils"><tr><th>question</th><th>answer</th><th>Hopper</th>'
+        f"</tr>{rows}</table></div></div></body></html>"
+    )
+    (tmp_path / "index.html").write_text(page)
+    found = html_check.broken_tokens(str(tmp_path))
+    assert bool(found) == broken, found
+    assert html_check.wide_tables(str(tmp_path)) == []  # wide or not, the table scrolls inside the column
+
+
 def check_built_html(html_dir: str) -> None:
     """The built docs in headless Chromium at 1300 px (tests/html_check.py, #47): every page titled, every local
-    link landing, no table wider than the content column, the Results page's answer on its first screen, and the API
+    link landing, no table cut at the content column, no word or number broken across lines in a table, the Results
+    page's answer on its first screen, and the API
     page in api.md's order."""
     import html_check
 
@@ -149,6 +175,7 @@ def check_built_html(html_dir: str) -> None:
     driver = html_check.browser()
     try:
         assert html_check.wide_tables(html_dir, driver) == []
+        assert html_check.broken_tokens(html_dir, driver) == []
         assert html_check.answer_on_first_screen(html_dir, driver)
     finally:
         driver.quit()
