@@ -202,12 +202,24 @@ EXPERIMENTS: dict[str, Experiment] = {
     "awr-recipe-envs": Experiment(
         "awr",
         (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
-        "#53: the Pearson recipe on Walker2d-v5 and HalfCheetah-v5 (AWR's actor lr 5e-5 there)",
+        "#53: the Pearson recipe on Walker2d-v5 and HalfCheetah-v5 (AWR's actor lr there: 2.5e-5, 5e-5)",
     ),
     "awr-envs": Experiment(
         "awr",
         (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
         "#53: AWR itself on Walker2d-v5 and HalfCheetah-v5",
+        "kl",
+        "td_lambda",
+    ),
+    "awr-recipe-ant-humanoid": Experiment(
+        "awr",
+        (("Ant-v5", (1, 2, 3)), ("Humanoid-v5", (1, 2, 3))),
+        "#53: the Pearson recipe on Ant-v5 and Humanoid-v5 (AWR's actor lr 5e-5 and sigma 0.2 on Ant, lr 1e-5 on Humanoid)",
+    ),
+    "awr-ant-humanoid": Experiment(
+        "awr",
+        (("Ant-v5", (1, 2, 3)), ("Humanoid-v5", (1, 2, 3))),
+        "#53: AWR itself on Ant-v5 and Humanoid-v5",
         "kl",
         "td_lambda",
     ),
@@ -317,16 +329,12 @@ def specs(
 
 
 def awr_recipe(env_id: str) -> dict:
-    """``sb3_frpo.AWR_RECIPE`` as JSON (the optimizer by its name in ``torch.optim``, which the runner reads back), with
-    AWR's actor learning rate for ``env_id`` (awr_configs.py: Hopper 1e-4, HalfCheetah and Walker2d 5e-5)."""
-    import copy
+    """``sb3_frpo.awr_recipe(env_id)`` (AWR's recipe with its own settings for the env) as JSON: the optimizer by its
+    name in ``torch.optim``, which the runner reads back."""
+    from sb3_frpo import awr_recipe as recipe_for
 
-    from sb3_frpo import AWR_RECIPE
-
-    recipe = copy.deepcopy(AWR_RECIPE)
+    recipe = recipe_for(env_id)
     recipe["policy_kwargs"]["optimizer_class"] = recipe["policy_kwargs"]["optimizer_class"].__name__
-    if env_id.split("-")[0] in ("HalfCheetah", "Walker2d"):
-        recipe["learning_rate"] = 5e-5
     return recipe
 
 

@@ -18,13 +18,14 @@ from sb3_frpo.divergences import (
     available_divergences,
     get_divergence,
 )
-from sb3_frpo.frpo import AWR_RECIPE, FRPO, RECOMMENDED_ONLINE
+from sb3_frpo.frpo import AWR_ENV_SETTINGS, AWR_RECIPE, FRPO, RECOMMENDED_ONLINE, awr_recipe
 from sb3_frpo.offline import OfflineFRPO
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()
 
 __all__ = [
+    "AWR_ENV_SETTINGS",
     "AWR_RECIPE",
     "FRPO",
     "KL",
@@ -48,5 +49,6 @@ __all__ = [
     "ReverseKL",
     "__version__",
     "available_divergences",
+    "awr_recipe",
     "get_divergence",
 ]

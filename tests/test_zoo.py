@@ -70,6 +70,25 @@ def test_every_entry_passes_only_what_its_step_reads(conf):
             FRPO(entry["policy"], env_id, _init_setup_model=False, **kwargs)
 
 
+def test_awr_yaml_is_awr_recipe_per_env():
+    """hyperparams/frpo_awr.yml's entries are sb3_frpo.awr_recipe(env_id), setting for setting."""
+    import torch as th
+
+    from sb3_frpo import AWR_ENV_SETTINGS, awr_recipe
+    from sb3_frpo.zoo import ZOO_KEYS
+
+    with open(os.path.join(HYPERPARAMS_DIR, "frpo_awr.yml")) as f:
+        entries = yaml.safe_load(f)
+    assert {env_id.split("-")[0] for env_id in entries} == set(AWR_ENV_SETTINGS)
+    for env_id, entry in entries.items():
+        kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS and k != "divergence"}
+        kwargs["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict, "th": th})
+        assert kwargs == awr_recipe(env_id), env_id
+    assert awr_recipe("Walker2d-v5")["learning_rate"] == 2.5e-5 and awr_recipe("Ant-v5")["policy_kwargs"]["fixed_std"] == 0.2
+    with pytest.raises(ValueError, match="no settings for 'Swimmer-v5'; it has \\['Ant', 'HalfCheetah'"):
+        awr_recipe("Swimmer-v5")
+
+
 def test_train_params_enjoy(tmp_path):
     result = zoo(
         "train",

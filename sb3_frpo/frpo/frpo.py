@@ -30,7 +30,16 @@ from sb3_frpo.common.utils import check_finite_scalar
 from sb3_frpo.common.value_objectives import MonteCarloValue
 from sb3_frpo.divergences import Divergence
 
-__all__ = ["AWR_RECIPE", "FRPO", "PER_STATE_MIN_STD", "RECOMMENDED_ONLINE", "PerStateStep", "ReplayStep"]
+__all__ = [
+    "AWR_ENV_SETTINGS",
+    "AWR_RECIPE",
+    "FRPO",
+    "PER_STATE_MIN_STD",
+    "RECOMMENDED_ONLINE",
+    "PerStateStep",
+    "ReplayStep",
+    "awr_recipe",
+]
 
 #: The setting the docs recommend for online use: the per-state policy step with its defaults, bf16 where the device
 #: has it natively (the per-state step's rows on docs/results_online.md; the online suite and its stability study there
@@ -45,7 +54,7 @@ RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "
 #: "td_lambda"}`` is AWR itself. Each choice, with its source: replay 50k (``replay_buffer_size``), 2048 env steps
 #: per iteration (``samples_per_iter``, ``train_freq``), then 200 critic and 1000 actor steps of batch 256
 #: (``critic_steps``, ``actor_steps``; ``learning/awr_agent.py``: ``_update``), SGD with momentum 0.9 (``*_momentum``),
-#: actor lr 1e-4 (Hopper's ``actor_stepsize``; 5e-5 on HalfCheetah and Walker2d) and critic lr 1e-2
+#: actor lr 1e-4 (Hopper's ``actor_stepsize``; other envs: ``awr_recipe(env_id)``) and critic lr 1e-2
 #: (``critic_stepsize``) on values in units of 1/(1 − γ) (``learning/rl_agent.py``: ``_build_normalizer_val``),
 #: [128, 64] ReLU networks, the actor's output layer initialised in [-0.01, 0.01] (``actor_init_output_scale``),
 #: σ fixed at 0.4 (``action_std``), a linear mean with the action-bound penalty of weight 10 and actions stored as
@@ -85,6 +94,37 @@ AWR_RECIPE: dict[str, Any] = {
         "normalizer_samples": 300_000,
     },
 }
+
+#: AWR's per-env settings where they differ from Hopper's (``AWR_RECIPE``), from xbpeng/awr ``awr_configs.py`` at its
+#: last commit (748452d): the actor's ``actor_stepsize`` (lines 5, 31, 83, 135) and ``action_std`` (line 10); every
+#: other setting is the same for the five MuJoCo tasks. Keyed by the env's name without its version.
+AWR_ENV_SETTINGS: dict[str, dict[str, Any]] = {
+    "Hopper": {},
+    "HalfCheetah": {"learning_rate": 5e-5},
+    "Walker2d": {"learning_rate": 2.5e-5},
+    "Ant": {"learning_rate": 5e-5, "policy_kwargs": {"fixed_std": 0.2}},
+    "Humanoid": {"learning_rate": 1e-5},
+}
+
+
+def awr_recipe(env_id: str) -> dict[str, Any]:
+    """
+    ``AWR_RECIPE`` with AWR's own settings for ``env_id`` (``AWR_ENV_SETTINGS``: the actor's learning rate, and σ on
+    Ant), as ``sb3_frpo/hyperparams/frpo_awr.yml`` has them; a new dict each call.
+
+    :raises ValueError: for an env AWR has no config for, naming the ones it has
+    """
+    import copy
+
+    name = env_id.split("-")[0]
+    if name not in AWR_ENV_SETTINGS:
+        raise ValueError(f"AWR's awr_configs.py has no settings for {env_id!r}; it has {sorted(AWR_ENV_SETTINGS)}")
+    recipe = copy.deepcopy(AWR_RECIPE)
+    settings = copy.deepcopy(AWR_ENV_SETTINGS[name])
+    recipe["policy_kwargs"].update(settings.pop("policy_kwargs", {}))
+    recipe.update(settings)
+    return recipe
+
 
 #: C_target and β of Eq. (31), the paper's online values: the replay step's λ controller's defaults
 PAPER_TARGET_CLIP_RATIO = 0.15
