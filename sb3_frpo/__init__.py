@@ -2,6 +2,7 @@
 
 import os
 
+from sb3_frpo.awr import AWR
 from sb3_frpo.common.buffers import DictMonteCarloReplayBuffer, MonteCarloReplayBuffer
 from sb3_frpo.common.callbacks import LambdaControllerSchedule
 from sb3_frpo.common.lambda_controllers import ClipRatioController, FixedLambda, LambdaController
@@ -25,6 +26,7 @@ with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handle
     __version__ = file_handler.read().strip()
 
 __all__ = [
+    "AWR",
     "AWR_ENV_SETTINGS",
     "AWR_RECIPE",
     "FRPO",

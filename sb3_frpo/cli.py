@@ -48,13 +48,13 @@ def _check_env_id(env_id: str) -> None:
         raise UsageError(f"--env {env_id!r} is not a registered gymnasium environment ({e})") from None
 
 
-def _load_model(path: str, **kwargs: Any) -> Any:
-    from sb3_frpo import FRPO
+def _load_model(path: str, algo: str = "frpo", **kwargs: Any) -> Any:
+    from sb3_frpo import AWR, FRPO
 
     if not os.path.exists(path):
         raise UsageError(f"no model file at {path!r}")
     try:
-        return FRPO.load(path, **kwargs)
+        return (AWR if algo == "awr" else FRPO).load(path, **kwargs)
     except ValueError as e:  # FRPO.load names the file and what is wrong with it
         raise UsageError(str(e)) from None
 
@@ -66,11 +66,17 @@ def _train(args: argparse.Namespace) -> int:
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    from sb3_frpo import FRPO
+    from sb3_frpo import AWR, FRPO
     from sb3_frpo.divergences import get_divergence
 
     set_threads(args.threads)
     _check_env_id(args.env)
+    if args.algo == "awr":
+        for flag, value in (("--divergence", args.divergence), ("--policy-actions", args.policy_actions)):
+            if value is not None:
+                raise UsageError(f"{flag} {value!r}: AWR is KL on its own step; give it with --algo frpo")
+    args.divergence = "kl" if args.algo == "awr" else args.divergence or "pearson"
+    args.policy_actions = args.policy_actions or "policy"
     try:
         get_divergence(args.divergence)
     except ValueError as e:
@@ -81,10 +87,14 @@ def _train(args: argparse.Namespace) -> int:
         raise UsageError(f"--hyperparams is not JSON ({e.msg} at column {e.colno}): {args.hyperparams!r}") from None
     if not isinstance(hyperparams, dict):
         raise UsageError(f"--hyperparams must be a JSON object, got {args.hyperparams!r}")
-    run_name = args.name or f"{args.env}_{args.divergence}_seed{args.seed}"
+    run_name = args.name or f"{args.env}_{'awr' if args.algo == 'awr' else args.divergence}_seed{args.seed}"
     run_dir = os.path.join(args.log_dir, run_name)
-    setting = setting_of(args.policy_actions, hyperparams)
-    print(describe_setting(str(setting["policy_actions"]), setting, args.device), flush=True)
+    if args.algo == "awr":
+        setting = awr_setting_of(args.env, hyperparams)
+        print(f"Setting: AWR, its authors' config for Hopper ({describe_awr_setting(args.env, setting)})", flush=True)
+    else:
+        setting = setting_of(args.policy_actions, hyperparams)
+        print(describe_setting(str(setting["policy_actions"]), setting, args.device), flush=True)
 
     from sb3_frpo.common.checkpoints import ResumableCheckpointCallback, latest_checkpoint
 
@@ -94,7 +104,7 @@ def _train(args: argparse.Namespace) -> int:
     if args.resume and checkpoint is None:
         print(f"--resume: no checkpoint in {checkpoint_dir}, starting from scratch", flush=True)
     if checkpoint is not None:
-        model = _load_model(checkpoint["model"], env=env, device=args.device, verbose=args.verbose)
+        model = _load_model(checkpoint["model"], args.algo, env=env, device=args.device, verbose=args.verbose)
         if checkpoint["replay_buffer"]:
             model.load_replay_buffer(checkpoint["replay_buffer"])
         print(
@@ -103,18 +113,14 @@ def _train(args: argparse.Namespace) -> int:
             flush=True,
         )
     else:
+        common = dict(seed=args.seed, device=args.device, verbose=args.verbose)
+        common["tensorboard_log"] = os.path.join(args.log_dir, "tensorboard")
         try:
-            model = FRPO(
-                "MlpPolicy",
-                env,
-                divergence=args.divergence,
-                seed=args.seed,
-                device=args.device,
-                verbose=args.verbose,
-                tensorboard_log=os.path.join(args.log_dir, "tensorboard"),
-                **setting,
-            )
-        except (TypeError, ValueError) as e:  # an argument of --hyperparams that FRPO refuses
+            if args.algo == "awr":
+                model = AWR("MlpPolicy", env, **common, **setting)
+            else:
+                model = FRPO("MlpPolicy", env, divergence=args.divergence, **common, **setting)
+        except (TypeError, ValueError) as e:  # an argument of --hyperparams that the algorithm refuses
             raise UsageError(f"--hyperparams {args.hyperparams!r}: {e}") from None
     os.makedirs(run_dir, exist_ok=True)
     callbacks: list[BaseCallback] = []
@@ -134,7 +140,8 @@ def _train(args: argparse.Namespace) -> int:
         )
     remaining = max(args.timesteps - model.num_timesteps, 0)
     print(
-        f"Training FRPO ({model.divergence.name or repr(model.divergence)}) on {args.env} for {remaining} steps; "
+        f"Training {type(model).__name__} ({model.divergence.name or repr(model.divergence)}) on {args.env} for "
+        f"{remaining} steps; "
         f"logs in {run_dir}",
         flush=True,
     )
@@ -154,7 +161,7 @@ def _train(args: argparse.Namespace) -> int:
     print(f"Saved model to {model_path}")
     print(f"Tensorboard logs in {os.path.join(args.log_dir, 'tensorboard')} (tensorboard --logdir {args.log_dir})")
     # the per-state step solves λ(s) for each state: only Algorithm 1 has one λ to report
-    scalar_lambda = f"; lambda {model.lambda_:.3f}" if model.policy_actions == "replay" else ""
+    scalar_lambda = f"; lambda {model.lambda_:.3f}" if model.policy_actions == "replay" and args.algo != "awr" else ""
     print(
         f"Final evaluation over {args.eval_episodes} episodes (deterministic): mean return {mean:.1f} +/- {std:.1f}"
         f"{scalar_lambda}"
@@ -174,6 +181,26 @@ def setting_of(policy_actions: str, hyperparams: dict) -> dict:
         raise SystemExit(f"--policy-actions must be one of {list(POLICY_ACTIONS)}, got {policy_actions!r}")
     base = dict(RECOMMENDED_ONLINE) if policy_actions == "policy" else {"policy_actions": "replay"}
     return {**base, **hyperparams}
+
+
+def awr_setting_of(env_id: str, hyperparams: dict) -> dict:
+    """AWR's arguments for ``sb3-frpo train --algo awr``: its authors' settings for ``env_id`` where they differ from
+    its defaults (``sb3_frpo.AWR_ENV_SETTINGS``: the actor's learning rate, σ on Ant), ``hyperparams`` on top."""
+    from sb3_frpo import AWR_ENV_SETTINGS
+
+    own = dict(AWR_ENV_SETTINGS.get(env_id.split("-")[0], {}))
+    if "policy_kwargs" in hyperparams and "policy_kwargs" in own:
+        hyperparams = {**hyperparams, "policy_kwargs": {**own["policy_kwargs"], **hyperparams["policy_kwargs"]}}
+    return {**own, **hyperparams}
+
+
+def describe_awr_setting(env_id: str, setting: dict) -> str:
+    """What ``sb3-frpo train --algo awr`` changes of AWR's defaults, for its first line."""
+    from sb3_frpo import AWR_ENV_SETTINGS
+
+    name = env_id.split("-")[0]
+    own = "" if name not in AWR_ENV_SETTINGS else f"their settings for {name}: {AWR_ENV_SETTINGS[name] or 'the same'}; "
+    return own + (f"with {setting}" if setting else "nothing changed")
 
 
 def describe_setting(policy_actions: str, setting: dict, device: str = "auto") -> str:
@@ -217,7 +244,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = sub.add_parser("train", help="train FRPO on a gymnasium environment")
     train.add_argument("--env", default="Pendulum-v1", help="gymnasium environment id (default: Pendulum-v1)")
-    train.add_argument("--divergence", default="pearson", help=f"one of {available_divergences()} or alpha:<a>")
+    train.add_argument(
+        "--algo", default="frpo", choices=("frpo", "awr"), help="frpo (default), or awr: AWR (KL, its own recipe)"
+    )
+    train.add_argument("--divergence", default=None, help=f"one of {available_divergences()} or alpha:<a> (default: pearson)")
     train.add_argument("--timesteps", type=lambda s: int(float(s)), default=20_000, help="environment steps")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--n-envs", type=int, default=1)
@@ -227,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-episodes", type=int, default=10)
     train.add_argument(
         "--policy-actions",
-        default="policy",
+        default=None,
         choices=POLICY_ACTIONS,
         help="policy (default): the setting the docs recommend online (the per-state policy step, bf16 where the CPU "
         "has it); replay: the paper's Algorithm 1 as written",

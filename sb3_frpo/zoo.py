@@ -27,7 +27,7 @@ from typing import Any
 from sb3_frpo.common.utils import optional_import
 
 HYPERPARAMS_DIR = os.path.join(os.path.dirname(__file__), "hyperparams")
-ZOO_ALGOS = {"frpo": "frpo.yml"}
+ZOO_ALGOS = {"frpo": "frpo.yml", "awr": "awr.yml"}
 
 #: Keys of a zoo yaml entry that the ExperimentManager consumes itself (not FRPO arguments).
 ZOO_KEYS = {
@@ -77,17 +77,45 @@ def convert_frpo_params(params: dict[str, Any]) -> dict[str, Any]:
     return optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params(params)
 
 
-def register() -> None:
-    """Add FRPO to rl_zoo3's algorithms and Optuna samplers (idempotent)."""
-    from sb3_frpo import FRPO
+def sample_awr_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler for AWR: the actor's learning rate (AWR's configs use 1e-5 to 5e-4), the temperature, TD(λ)'s λ
+    and the weight cap; the rest is AWR's recipe.
+    """
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 5e-4, log=True),
+        "temperature": trial.suggest_float("temperature", 0.1, 5.0, log=True),
+        "td_lambda": trial.suggest_float("td_lambda", 0.8, 1.0),
+        "max_weight": trial.suggest_categorical("max_weight", [5.0, 20.0, 100.0]),
+    }
 
+
+def convert_awr_params(params: dict[str, Any]) -> dict[str, Any]:
+    """A stored AWR trial's parameters as AWR arguments (for ``--trial-id``): they are its arguments already."""
+    return dict(params)
+
+
+#: the Optuna sampler and converter of each algorithm the zoo gets (``--algo NAME``)
+ZOO_SAMPLERS = {"frpo": (sample_frpo_params, convert_frpo_params), "awr": (sample_awr_params, convert_awr_params)}
+
+
+def algorithm_class(algo: str) -> type:
+    """The class ``--algo algo`` trains (``frpo``: FRPO, ``awr``: AWR)."""
+    from sb3_frpo import AWR, FRPO
+
+    return {"frpo": FRPO, "awr": AWR}[algo]
+
+
+def register() -> None:
+    """Add FRPO and AWR to rl_zoo3's algorithms and Optuna samplers (idempotent)."""
     rl_zoo3 = optional_import("rl_zoo3", "zoo")
     hyperparams_opt = optional_import("rl_zoo3.hyperparams_opt", "zoo")
 
     # rl_zoo3.ALGOS is the dict that train, enjoy and the ExperimentManager all import: update it in place.
-    rl_zoo3.ALGOS["frpo"] = FRPO
-    hyperparams_opt.HYPERPARAMS_SAMPLER["frpo"] = sample_frpo_params
-    hyperparams_opt.HYPERPARAMS_CONVERTER["frpo"] = convert_frpo_params
+    for algo, (sampler, converter) in ZOO_SAMPLERS.items():
+        rl_zoo3.ALGOS[algo] = algorithm_class(algo)
+        hyperparams_opt.HYPERPARAMS_SAMPLER[algo] = sampler
+        hyperparams_opt.HYPERPARAMS_CONVERTER[algo] = converter
 
 
 #: Default seconds between a tuning worker's heartbeats to a database storage (Optuna's RDBStorage).
@@ -148,12 +176,11 @@ def _flag_value(argv: Sequence[str], *names: str) -> str | None:
 
 def check_yaml_entry(conf_file: str, env_id: str, algo: str = "frpo") -> None:
     """
-    Check that the entry for ``env_id`` (or ``default``) names only FRPO arguments and zoo keys.
+    Check that the entry for ``env_id`` (or ``default``) names only the algorithm's arguments and zoo keys.
 
     :raises ValueError: naming the file, the entry and the unknown keys, with the allowed ones
     """
-    from sb3_frpo import FRPO
-
+    cls = algorithm_class(algo) if algo in ZOO_ALGOS else algorithm_class("frpo")
     with open(conf_file) as f:
         entries = optional_import("yaml", "zoo").safe_load(f)
     if not isinstance(entries, dict):
@@ -162,12 +189,12 @@ def check_yaml_entry(conf_file: str, env_id: str, algo: str = "frpo") -> None:
     entry = entries.get(name)
     if entry is None:
         return  # the zoo reports the missing entry itself
-    allowed = set(inspect.signature(FRPO.__init__).parameters) - {"self", "env", "_init_setup_model"}
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "env", "_init_setup_model"}
     unknown = sorted(set(entry) - allowed - ZOO_KEYS)
     if unknown:
         raise ValueError(
             f"{conf_file} [{name}]: unknown hyperparameter(s) {unknown} for {algo}; "
-            f"FRPO takes {sorted(allowed)}, and the zoo reads {sorted(ZOO_KEYS)}"
+            f"{cls.__name__} takes {sorted(allowed)}, and the zoo reads {sorted(ZOO_KEYS)}"
         )
     for key in ("temperature", "target_clip_ratio", "lambda_lr", "learning_rate"):
         if key in entry and isinstance(entry[key], str) and not entry[key].startswith("lin_"):

@@ -142,3 +142,25 @@ def test_train_runs_on_one_torch_thread_unless_told(tmp_path, capsys):
         assert set_threads(2) == 2 and "torch threads: 2" in capsys.readouterr().out
     finally:
         th.set_num_threads(threads)
+
+
+def test_train_algo_awr_trains_awr_with_its_settings_for_the_env(tmp_path):
+    from sb3_frpo import AWR
+    from sb3_frpo.cli import awr_setting_of
+
+    assert awr_setting_of("Walker2d-v5", {}) == {"learning_rate": 2.5e-5}  # awr_configs.py's Walker2d
+    assert awr_setting_of("Ant-v5", {"policy_kwargs": {"net_arch": [64]}})["policy_kwargs"] == {
+        "fixed_std": 0.2,
+        "net_arch": [64],
+    }
+    cmd = [sys.executable, "-m", "sb3_frpo", "train", "--algo", "awr", "--timesteps", "256", "--eval-freq", "0"]
+    cmd += ["--eval-episodes", "1", "--no-progress-bar", "--log-dir", "runs", "--checkpoint-freq", "0"]
+    cmd += ["--hyperparams", '{"train_freq": 128, "critic_gradient_steps": 2, "actor_gradient_steps": 2}']
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    result = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.splitlines()[1].startswith("Setting: AWR")
+    model = AWR.load(tmp_path / "runs" / "Pendulum-v1_awr_seed0" / "model.zip")
+    assert model.num_timesteps == 256 and model.divergence.name == "kl" and tuple(model.gradient_phases) == (2, 2)
+    bad = subprocess.run([*cmd, "--divergence", "pearson"], cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "--divergence 'pearson': AWR is KL" in bad.stderr

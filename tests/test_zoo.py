@@ -89,6 +89,20 @@ def test_awr_yaml_is_awr_recipe_per_env():
         awr_recipe("Swimmer-v5")
 
 
+def test_zoo_trains_and_enjoys_awr(tmp_path):
+    params = ["train_freq:128", "critic_gradient_steps:2", "actor_gradient_steps:2"]
+    result = zoo("train", "--algo", "awr", "--env", "Hopper-v5", "-f", "logs", "-n", "256", "--eval-freq", "-1",
+                 "-params", *params, cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    from sb3_frpo import AWR
+
+    model = AWR.load(tmp_path / "logs" / "awr" / "Hopper-v5_1" / "Hopper-v5.zip")
+    assert type(model) is AWR and model.num_timesteps == 256 and model.policy_step.advantage == "td_lambda"
+    assert tuple(model.gradient_phases) == (2, 2) and model.learning_rate == 1e-4  # awr.yml's Hopper-v5: AWR's own
+    result = zoo("enjoy", "--algo", "awr", "--env", "Hopper-v5", "-f", "logs", "-n", "50", "--no-render", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
 def test_train_params_enjoy(tmp_path):
     result = zoo(
         "train",

@@ -1,0 +1,3 @@
+from sb3_frpo.awr.awr import AWR
+
+__all__ = ["AWR"]
