@@ -21,16 +21,18 @@ table() {
     python -m benchmarks.paper_table --experiment "$@" --jobs 1
 }
 
-# The Table 2 campaign on AWR's recipe (fast path of AWR's data loop): about an hour per 1M-step run beside the
-# other lane, so each session starts one run per lane that ends inside it; the decisive runs first.
+# The Table 2 campaign on AWR's recipe (fast path of AWR's data loop): about 45-50 minutes per 1M-step run beside
+# the other lane, so a session's lanes end about three runs each; the decisive runs first.
 lane1() {
     table awr --seeds 2                              # AWR itself, seed 2: Pearson and AWR paired by seed
     table awr-recipe+uniform-weights --seeds 1       # behaviour cloning of the buffer on the same recipe
+    table awr-recipe+uniform-weights --seeds 2
 }
 
 lane2() {
     table awr-recipe+fast-path                       # the Pearson recipe's seed 1 again on the fast path
     table awr --seeds 3
+    table awr-recipe+within-state-weights --seeds 1  # the weights' within-state part alone
 }
 
 # rows [MESSAGE]: commit the rows as they are now, with every summary written from exactly those rows (the lanes

@@ -1,5 +1,5 @@
 """
-The callback side of the λ controller (issue #46).
+The callback side of the λ controller.
 
 Eq. (31) moves λ at every gradient step, inside ``train()``, where SB3 calls no callback, and λ must be saved with the
 model, which a callback is not: so the controller lives on the model (``model.lambda_controller``, saved by its

@@ -1,5 +1,5 @@
 """
-Readings of a policy step's state for the benchmarks' evaluations (#45): pure functions of tensors, no agent.
+Readings of a policy step's state for the benchmarks' evaluations: pure functions of tensors, no agent.
 
 None of these enters an objective; they say what the replay step's weights respond to:
 

@@ -453,7 +453,7 @@ class FRPOBase(OffPolicyAlgorithm):
     def _mixed_precision(self) -> th.autocast:
         """
         The gradient step's autocast: bfloat16 matrix products where ``precision`` resolved to bf16, else a disabled
-        context (float32). The output layers of Q, V and the actor's mean leave it (``float32_output``, issue #43).
+        context (float32). The output layers of Q, V and the actor's mean leave it (``float32_output``).
         """
         dtype = self._autocast_dtype
         return th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)

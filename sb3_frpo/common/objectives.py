@@ -574,7 +574,7 @@ def mean_trust_region_penalty(
     return (th.exp(log_multiplier) * kl).sum(), log_multiplier
 
 
-# --- AWR's advantage (issue #45): TD(λ) returns over the buffer, z-scored advantages ---------------------------------
+# --- AWR's advantage: TD(λ) returns over the buffer, z-scored advantages ---------------------------------
 
 #: AWR's λ of its TD(λ) value targets (xbpeng/awr, awr_configs.py: "td_lambda": 0.95)
 AWR_TD_LAMBDA = 0.95

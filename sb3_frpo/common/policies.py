@@ -174,7 +174,7 @@ class GaussianActor(BasePolicy):
         :return: ``(mean, log σ)``, shapes ``(B, d)`` and ``(d,)``
         """
         features = self.extract_features(obs, self.features_extractor)
-        mean = float32_output(self.mu, self.latent_pi(features))  # float32 under bf16 autocast too (#43)
+        mean = float32_output(self.mu, self.latent_pi(features))  # float32 under bf16 autocast too
         if self.squash_mean:  # IQL's tanh; AWR's mean is linear
             mean = th.tanh(mean)
         log_std: th.Tensor = self.log_std
@@ -378,7 +378,7 @@ class ValueNetwork(BaseModel):
         assert self.features_extractor is not None
         with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        values = self.v_net(features)  # its output layer in float32 under bf16 autocast too (issue #43)
+        values = self.v_net(features)  # its output layer in float32 under bf16 autocast too
         return values if self.output_scale is None else values * self.output_scale
 
 

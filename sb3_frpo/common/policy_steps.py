@@ -3,7 +3,7 @@ The policy step of FRPO as an object, the way a :class:`~sb3_frpo.divergences.Di
 it owns its arguments (and their checks), its state, how that state is saved, and what it does after each gradient
 step; the algorithm knows none of its knobs.
 
-- :class:`PerStateStep` (``policy_actions="policy"``, ``FRPO``'s default since issue #46; ours, docs/objective.md):
+- :class:`PerStateStep` (``policy_actions="policy"``, ``FRPO``'s default; ours, docs/objective.md):
   actions of the current policy at each replayed state, λ(s) solved exactly per state, no V; the critics evaluate the
   current policy. ``FRPO(policy_step=PerStateStep(n_samples=16))``.
 - :class:`ReplayStep` (``policy_actions="replay"``; OfflineFRPO's only step): **the paper's Algorithm 1 as written**.
@@ -250,7 +250,7 @@ class ReplayStep(PolicyStep):
     name = "replay"
     uses_value_network = True
     state_names = ("lambda", "adv_running_var", "adv_update_count")
-    #: ``advantage``: Eq. (32)'s ``min_i Q̂_i(s, a) − V(s)``, or AWR's ``R^λ(s) − V(s)`` (issue #45)
+    #: ``advantage``: Eq. (32)'s ``min_i Q̂_i(s, a) − V(s)``, or AWR's ``R^λ(s) − V(s)``
     ADVANTAGES = ("q", "td_lambda")
     adv_running_var: th.Tensor
     adv_update_count: th.Tensor

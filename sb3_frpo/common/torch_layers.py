@@ -45,7 +45,7 @@ __all__ = [
 
 def float32_output(layer: nn.Module, h: th.Tensor) -> th.Tensor:
     """
-    ``layer(h)`` computed in float32, outside any ``torch.autocast`` (issue #43): the output layers of Q, V and the
+    ``layer(h)`` computed in float32, outside any ``torch.autocast``: the output layers of Q, V and the
     actor's mean run here, so that under ``precision="bf16"`` only the hidden layers' products are bfloat16. An
     output computed in bfloat16 keeps 8 significant bits: at Q ≈ 300 its spacing is 2, coarser than the advantage and
     the differences between sampled actions (0.1-1) that the policy step acts on. ``h`` (bfloat16 out of a hidden
@@ -211,7 +211,7 @@ class BatchedMLP(BaseModel):
             if self.layer_norm:
                 h = self.norms[i](h)
             h = self.activation(h)
-        out = float32_output(output, h)  # float32 under bf16 autocast too (issue #43)
+        out = float32_output(output, h)  # float32 under bf16 autocast too
         return out if self.output_scale is None else out * self.output_scale
 
 
@@ -285,7 +285,7 @@ class SB3ContinuousCritic(ContinuousCritic):
     SB3's :class:`~stable_baselines3.common.policies.ContinuousCritic` (``policy_kwargs=dict(fused_critic=False)``:
     one MLP per critic, the same parameters and state dict), with the critics' common questions; ``layer_norm``
     rebuilds each MLP with a LayerNorm after each hidden layer (SB3's ``create_mlp(post_linear_modules=...)``).
-    Each MLP's output layer runs in float32 under bf16 autocast (:class:`Float32OutputSequential`, issue #43).
+    Each MLP's output layer runs in float32 under bf16 autocast (:class:`Float32OutputSequential`).
     """
 
     def __init__(self, layer_norm: bool = False, output_scale: float | None = None, **kwargs: Any):  # SB3's, by keyword

@@ -1,6 +1,6 @@
 """
 V's objective in Algorithm 1's step (line 12) and the critics' bootstrap ``V̂(s')`` (Eq. 34): the axis on which FRPO
-online and OfflineFRPO differ, an object of its own beside the policy step (#46), so that the replay step composes
+online and OfflineFRPO differ, an object of its own beside the policy step, so that the replay step composes
 with either without calling back into its algorithm:
 
 - :class:`MonteCarloValue` (FRPO online): V regresses on the Monte-Carlo return, Eq. (33), bootstrapped from V̂ where

@@ -44,12 +44,12 @@ __all__ = [
 #: The setting the docs recommend for online use: the per-state policy step with its defaults, bf16 where the device
 #: has it natively (the per-state step's rows on docs/results_online.md; the online suite and its stability study there
 #: settle the step's defaults). ``sb3-frpo train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it;
-#: ``FRPO(...)``'s own default is the same step since issue #46, in float32 (``precision="auto"`` is the one key it
+#: ``FRPO(...)``'s own default is the same step, in float32 (``precision="auto"`` is the one key it
 #: adds); the paper's Algorithm 1 as written is ``policy_actions="replay"``.
 RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "auto"}
 
-#: AWR's implementation (Peng et al., 2019; xbpeng/awr, ``awr_configs.py`` "Hopper-v2") as FRPO's arguments (issue
-#: #45): with it, ``FRPO(...)`` runs the paper's Algorithm 1 (the replay step, Eq. 32's advantage unless
+#: AWR's implementation (Peng et al., 2019; xbpeng/awr, ``awr_configs.py`` "Hopper-v2") as FRPO's arguments: with
+#: it, ``FRPO(...)`` runs the paper's Algorithm 1 (the replay step, Eq. 32's advantage unless
 #: ``advantage_estimator="td_lambda"``) on AWR's recipe; ``{**AWR_RECIPE, "divergence": "kl", "advantage_estimator":
 #: "td_lambda"}`` is AWR itself. Each choice, with its source: replay 50k (``replay_buffer_size``), 2048 env steps
 #: per iteration (``samples_per_iter``, ``train_freq``), then 200 critic and 1000 actor steps of batch 256
@@ -63,10 +63,9 @@ RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "
 #: model), weights capped at 20 (``weight_clip``), τ = 1 (``temp``), γ 0.99, AWR's advantages z-scored over the
 #: buffer (Eq. 32's keep FRPO's ``advantage_normalization``), no random warm-up (AWR acts with its
 #: policy from the start). Evaluation with the mean action is ``predict(deterministic=True)``. Where the zoo's
-#: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``. **The paper mode's documented recipe** (issue #45's rule):
+#: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``. **The paper mode's documented recipe**:
 #: ``FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)``, Algorithm 1 as written on AWR's implementation,
-#: reaches the paper's Table 2 on Hopper-v5 at 1M steps (2872 ± 640 over seeds 1-3 here, the paper's 2862 ± 854),
-#: where SB3's off-policy defaults around the same step plateau at 357 ± 45 (docs/results_online.md).
+#: learns Hopper-v5 where SB3's off-policy defaults around the same step plateau (the Results page has the rows).
 AWR_RECIPE: dict[str, Any] = {
     "policy_actions": "replay",
     "buffer_size": 50_000,
@@ -142,11 +141,10 @@ class FRPO(FRPOBase):
 
     Two policy steps (:mod:`sb3_frpo.common.policy_steps`), chosen by ``policy_actions`` or given as ``policy_step``:
 
-    - **the per-state step** (``policy_actions="policy"``, the default since issue #46;
+    - **the per-state step** (``policy_actions="policy"``, the default;
       :class:`~sb3_frpo.common.policy_steps.PerStateStep`, ours, docs/objective.md): at each replayed state, N actions
       of the current policy, weighted by Eq. (22) with λ(s) solved exactly per state, the policy fitted by Eq. (27)
-      on them; the critics evaluate the current policy; no V. It is the step that learns (docs/results_online.md: Hopper-v5
-      at 1M steps 3282 against the replay step's 357 ± 45);
+      on them; the critics evaluate the current policy; no V (the Results page compares the two steps);
     - **the paper's Algorithm 1 as written** (``policy_actions="replay"``,
       :class:`~sb3_frpo.common.policy_steps.ReplayStep`). Each gradient step samples a mini-batch from a replay
       buffer that stores Monte-Carlo returns, then
@@ -233,9 +231,8 @@ class FRPO(FRPOBase):
         ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no Monte-Carlo return, so any SB3 replay buffer works
         (``HerReplayBuffer`` too). With Box actions this step floors the learned σ at ``PER_STATE_MIN_STD`` = 0.1
         unless ``policy_kwargs`` sets ``min_std`` (``None`` for no floor) or ``fixed_std``. ``"replay"``: **the
-        paper's Algorithm 1 as written**, the replayed actions (above); with ``**AWR_RECIPE`` (AWR's implementation
-        around it) it reproduces the paper's Table 2 on Hopper-v5. Files saved by earlier versions, whose default
-        was ``"replay"``, load with the step they were saved with
+        paper's Algorithm 1 as written**, the replayed actions (above), which ``**AWR_RECIPE`` runs on AWR's
+        implementation. A file saved without a step spec, whose default was ``"replay"``, loads with that step
     :param policy_step: the step by name, ``"per_state"`` or ``"replay"``, or a
         :class:`~sb3_frpo.common.policy_steps.PolicyStep` subclass, built with ``policy_step_kwargs`` (as SB3 builds
         ``replay_buffer_class`` with ``replay_buffer_kwargs``); or the step as an object, e.g.
@@ -275,7 +272,7 @@ class FRPO(FRPOBase):
         warning. The output layers of Q, Q̂, V, V̂ and the actor (its mean, or its logits) compute in float32 on
         float32 inputs outside the autocast (``common/torch_layers.py: float32_output``), so the values the step
         subtracts — ``min Q̂ − V`` (Eq. 32), the sampled actions' Q within a state, the targets ``r + γV̂(s')`` — are
-        not rounded to bfloat16's 8 significant bits (at Q ≈ 300 those are spaced by 2: issue #43; the hidden layers'
+        not rounded to bfloat16's 8 significant bits (at Q ≈ 300 those are spaced by 2; the hidden layers'
         rounding leaves ~2% of the within-state spread, ``tests/test_precision.py``); weights, optimizer state and
         losses stay float32. ``"auto"``: bf16 where it is native, float32 elsewhere, no warning (resolved on the
         machine that runs the model, loaded ones too)
