@@ -357,6 +357,153 @@ def plot_readings(step_rows: list[dict], out: str) -> list[str]:
     return written
 
 
+#: The paper's Table 2 in full (v2 envs; fRPO's divergences and AWR (KL) with mean ± std over seeds 1-3, SAC from
+#: the AWR paper without one).
+PAPER_TABLE2_FULL = {
+    "Ant": {"AWR (KL)": (5295, 153), "reverse_kl": (1199, 375), "neyman": (4509, 626), "hellinger": (1125, 138),
+            "pearson": (5894, 583), "SAC": (5909, None)},
+    "HalfCheetah": {"AWR (KL)": (9290, 178), "reverse_kl": (6912, 695), "neyman": (8904, 314), "hellinger": (5110, 882),
+                    "pearson": (8780, 517), "SAC": (9297, None)},
+    "Hopper": {"AWR (KL)": (1915, 744), "reverse_kl": (2386, 607), "neyman": (2525, 914), "hellinger": (2069, 1083),
+               "pearson": (2862, 854), "SAC": (2769, None)},
+    "Humanoid": {"AWR (KL)": (5507, 207), "reverse_kl": (651, 170), "neyman": (5824, 203), "hellinger": (556, 24),
+                 "pearson": (6302, 113), "SAC": (8048, None)},
+    "Walker2d": {"AWR (KL)": (6285, 703), "reverse_kl": (5226, 800), "neyman": (5269, 1004), "hellinger": (4163, 1205),
+                 "pearson": (6681, 569), "SAC": (5805, None)},
+}  # fmt: skip
+#: AWR's logs at about 1M samples where only a rounded reading exists (REFERENCES.md: Ant ~1010, Humanoid ~650)
+AWR_LOGS_1M_ABOUT = {"Ant": 1010.0, "Humanoid": 650.0}
+CAMPAIGN_ENVS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5")
+#: Table 2's columns on AWR's recipe: (label, divergence, variant of the rows)
+CAMPAIGN_COLUMNS = (
+    ("AWR (KL)", "kl", "awr-recipe+td-lambda"),
+    ("pearson", "pearson", "awr-recipe"),
+    ("reverse_kl", "reverse_kl", "awr-recipe"),
+    ("neyman", "neyman", "awr-recipe"),
+    ("hellinger", "hellinger", "awr-recipe"),
+)
+#: the controls of the Pearson recipe's weights (docs/objective.md), and its seed 1 again on the fast path
+CONTROLS = (
+    ("w ≡ 1 (behaviour cloning of the buffer)", "awr-recipe+uniform-weights"),
+    ("w from b(s) alone", "awr-recipe+state-weights"),
+    ("w from A − b(s) alone", "awr-recipe+within-state-weights"),
+    ("the weights shuffled across the batch", "awr-recipe+shuffled-weights"),
+    ("the same recipe on the fast path", "awr-recipe+fast-path"),
+)
+
+
+def scored_runs(rows: list[dict], budget: int) -> dict[tuple[str, str, str], dict[int, float]]:
+    """``(env, divergence, variant) -> seed -> score`` (the last-5 mean) of the FRPO runs that reached ``budget``."""
+    runs: dict = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        if r["algo"] == "frpo":
+            runs[(r["env"], r["divergence"], r.get("variant") or "")][int(r["seed"])].append(
+                (int(r["step"]), float(r["mean_return"]))
+            )
+    return {key: scores_of(seeds, budget) for key, seeds in runs.items()}
+
+
+def mean_sd_n(scores: list[float]) -> str:
+    """``mean ± sample std (n)``; ``mean (n = 1)`` for one seed; empty for none."""
+    if not scores:
+        return ""
+    if len(scores) == 1:
+        return f"{scores[0]:.0f} (n = 1)"
+    return f"{np.mean(scores):.0f} ± {np.std(scores, ddof=1):.0f} (n = {len(scores)})"
+
+
+def paired(ours: dict[int, float], theirs: dict[int, float]) -> tuple[list[int], float, tuple[float, float], float] | None:
+    """The seeds both have, the mean difference ours − theirs, its 95% t-interval and the one-sided paired t-test's
+    p-value for "ours is higher" (None under two common seeds)."""
+    from scipy import stats
+
+    seeds = sorted(set(ours) & set(theirs))
+    if len(seeds) < 2:
+        return None
+    diff = np.array([ours[s] - theirs[s] for s in seeds])
+    half = stats.t.ppf(0.975, len(diff) - 1) * diff.std(ddof=1) / np.sqrt(len(diff))
+    p = float(stats.ttest_rel([ours[s] for s in seeds], [theirs[s] for s in seeds], alternative="greater").pvalue)
+    return seeds, float(diff.mean()), (float(diff.mean() - half), float(diff.mean() + half)), p
+
+
+def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
+    """
+    Table 2 on AWR's recipe (Markdown, from the rows alone): envs by AWR and fRPO's divergences, each seed scored by
+    the mean of its last 5 evaluations, mean ± sample std over the seeds at ``budget`` with n; beside it the paper's
+    Table 2, AWR's logs at 1M and the zoo's SAC; Pearson against AWR paired by seed; the controls of the weights.
+    """
+    scored = scored_runs(rows, budget)
+    labels = [label for label, _, _ in CAMPAIGN_COLUMNS]
+    lines = [
+        f"Each seed scored by the mean of its last {LAST_N} evaluations at {budget // 1000}k steps (10 deterministic "
+        "episodes every 10k steps), seeds 1-3; mean ± sample std over the seeds that reached the budget, with n; "
+        "blank: not run yet. All on AWR's recipe (`sb3_frpo.awr_recipe(env_id)`: AWR's own settings per env), "
+        "fRPO's columns Algorithm 1 as written with only the divergence changed.",
+        "",
+        "| env | " + " | ".join(f"ours: {c}" for c in labels) + " | paper: AWR (KL) | paper: pearson | "
+        "AWR's logs at 1M | zoo SAC at 1M |",
+        "|---|" + "---|" * (len(labels) + 4),
+    ]
+    for env in CAMPAIGN_ENVS:
+        family = env_family(env)
+        ours = [mean_sd_n(list(scored.get((env, div, variant), {}).values())) for _, div, variant in CAMPAIGN_COLUMNS]
+        paper = PAPER_TABLE2_FULL[family]
+        logs = AWR_LOGS_1M.get(family)
+        logs_text = f"{logs[0]:.0f} ± {logs[1]:.0f}" if logs else f"~{AWR_LOGS_1M_ABOUT[family]:.0f}"
+        sac = ZOO_SAC_1M.get(family)
+        lines.append(
+            f"| {env} | " + " | ".join(ours) + f" | {paper['AWR (KL)'][0]} ± {paper['AWR (KL)'][1]} | "
+            f"{paper['pearson'][0]} ± {paper['pearson'][1]} | {logs_text} | {'' if sac is None else f'{sac:.0f}'} |"
+        )
+    lines += [
+        "",
+        "The paper states no sample budget: 1M env steps is ours (AWR's published table is at about 41M, its logs "
+        "at 1M are the column above). The paper and AWR's logs ran the v2 envs (mujoco-py), the zoo the v3 ones, "
+        "these rows v5: the same bodies and rewards up to v5's fixes, comparable in kind, not to the digit.",
+        "",
+        "Pearson against AWR, paired by seed (the paper's Table 2 marks a one-sided t-test of \"AWR's mean is lower\"; "
+        "here paired, since both ran the same seeds). Three seeds give little power: a difference of one seed's "
+        "spread can go either way.",
+        "",
+        "| env | seeds | Pearson − AWR (mean) | 95% interval | one-sided p (Pearson higher) |",
+        "|---|---|---|---|---|",
+    ]
+    for env in CAMPAIGN_ENVS:
+        test = paired(scored.get((env, "pearson", "awr-recipe"), {}), scored.get((env, "kl", "awr-recipe+td-lambda"), {}))
+        if test is None:
+            lines.append(f"| {env} | fewer than 2 in common | | | |")
+            continue
+        seeds, mean, (low, high), p = test
+        lines.append(f"| {env} | {', '.join(map(str, seeds))} | {mean:+.0f} | [{low:+.0f}, {high:+.0f}] | {p:.2f} |")
+    base = scored.get(("Hopper-v5", "pearson", "awr-recipe"), {})
+    lines += [
+        "",
+        "The controls on Hopper-v5: the Pearson recipe with only its weights changed (`ReplayStep(weighting=...)`, "
+        "docs/objective.md), against the recipe itself on the same seeds.",
+        "",
+        "| control | per seed | mean ± sd (n) | minus the recipe on its seeds (mean, 95% interval) |",
+        "|---|---|---|---|",
+        f"| the recipe (Eq. 22 of Eq. 32's advantage) | {', '.join(f'{s}: {v:.0f}' for s, v in base.items())} | "
+        f"{mean_sd_n(list(base.values()))} | |",
+    ]
+    for label, variant in CONTROLS:
+        mine = scored.get(("Hopper-v5", "pearson", variant), {})
+        common = sorted(set(mine) & set(base))
+        diff = [mine[s] - base[s] for s in common]
+        if len(diff) >= 2:
+            from scipy import stats
+
+            half = stats.t.ppf(0.975, len(diff) - 1) * np.std(diff, ddof=1) / np.sqrt(len(diff))
+            delta = f"{np.mean(diff):+.0f} [{np.mean(diff) - half:+.0f}, {np.mean(diff) + half:+.0f}] (seeds {common})"
+        elif diff:
+            delta = f"{diff[0]:+.0f} (seed {common[0]} alone)"
+        else:
+            delta = ""
+        per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())
+        lines.append(f"| {label} | {per_seed} | {mean_sd_n(list(mine.values()))} | {delta} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_report(
     csv_path: str, diag_path: str, out: str, budget: int = 1_000_000, reference_csv: str | None = None
 ) -> list[str]:
@@ -371,4 +518,9 @@ def write_report(
     with open(path, "w") as f:
         f.write(table(rows, budget) + readings_table(step_rows))
     print(open(path).read())
-    return [path, *plots(rows, diag, out), *plot_readings(step_rows, out)]
+    written = [path]
+    if budget == 1_000_000:  # Table 2 on AWR's recipe, the campaign's report
+        written.append(os.path.join(out, "table2.md"))
+        with open(written[-1], "w") as f:
+            f.write(campaign_table(rows, budget))
+    return [*written, *plots(rows, diag, out), *plot_readings(step_rows, out)]

@@ -68,7 +68,7 @@ def _offline_protocol(folder: str) -> None:
 SUMMARIES: dict[str, tuple[tuple[str, ...], Callable[[str], None]]] = {
     "suite": (("summary.md",), _suite),
     "stability": (("summary.md",), _stability),
-    "paper_table": (("table.md",), _paper_table),
+    "paper_table": (("table.md", "table2.md"), _paper_table),
     "paper_table_investigation": (("table.md",), _paper_table_investigation),
     "offline_protocol": (("summary.md",), _offline_protocol),
     "answer": (("answer.md",), _answer),
