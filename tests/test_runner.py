@@ -413,3 +413,29 @@ def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
     assert [step for step, _ in rows] == list(range(100, spec.steps + 1, 100))
     assert rows[: len(before)] == before
     assert [int(r["step"]) for r in read_rows(diag_path)] == list(range(100, spec.steps + 1, 100))
+
+
+def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
+    """Table 2 on AWR's recipe from rows: sample std with n, the paired difference, its t-interval and p-value."""
+    from benchmarks.paper_table_report import campaign_table
+
+    def run(divergence, variant, seed, value, last=1_000_000):
+        return [
+            dict(algo="frpo", divergence=divergence, variant=variant, env="Hopper-v5", seed=seed, step=step,
+                 mean_return=value)
+            for step in range(10_000, last + 1, 10_000)
+        ]  # fmt: skip
+
+    rows = []
+    for seed, awr, pearson in ((1, 3000, 3100), (2, 3100, 3300), (3, 2900, 3000)):
+        rows += run("kl", "awr-recipe+td-lambda", seed, awr) + run("pearson", "awr-recipe", seed, pearson)
+    rows += run("pearson", "awr-recipe+uniform-weights", 1, 1000) + run("pearson", "awr-recipe+uniform-weights", 2, 1400)
+    rows += run("pearson", "awr-recipe+uniform-weights", 3, 5000, last=500_000)  # not at 1M: not scored
+    text = campaign_table(rows)
+    hopper = next(line for line in text.splitlines() if line.startswith("| Hopper-v5 | 3000"))
+    assert "| 3000 ± 100 (n = 3) | 3133 ± 153 (n = 3) |" in hopper  # sample std (ddof 1)
+    # differences +100, +200, +100: mean +133, sd 57.7, t(2) 4.30 -> ±143; t = 4.0, one-sided p = 0.029
+    assert "| Hopper-v5 | 1, 2, 3 | +133 | [-10, +277] | 0.03 |" in text
+    control = next(line for line in text.splitlines() if line.startswith("| w ≡ 1"))
+    assert "1: 1000, 2: 1400 | 1200 ± 283 (n = 2) | -2000 [" in control and "(seeds [1, 2])" in control
+    assert "| Walker2d-v5 | fewer than 2 in common |" in text
