@@ -99,5 +99,5 @@ def test_awr_zoo_entries_are_awr_s_per_env_settings(tmp_path):
 
 
 def test_awr_refuses_discrete_actions_by_name():
-    with pytest.raises(TypeError, match="AWR supports only continuous actions .*got Discrete\\(2\\)"):
+    with pytest.raises(TypeError, match=r"AWR supports only continuous actions .*got Discrete\(2\)"):
         AWR("MlpPolicy", "CartPole-v1")

@@ -162,10 +162,20 @@ def test_tensorboard_and_progress_bar(tmp_path):
     assert {"train/state_lambda_mean", "train/candidate_clip_share", "train/actor_loss"} <= set(acc.Tags()["scalars"])
 
 
-def test_learn_with_float_timesteps():
-    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
-    model.learn(2e2)
-    assert model.num_timesteps == 200
+def test_learn_in_two_calls_equals_one():
+    """``learn(100)`` then ``learn(100, reset_num_timesteps=False)`` continues every state FRPO keeps between calls
+    (the step's, the normalizer's, the buffer's open episodes, the optimizers'): the same parameters as ``learn(200)``."""
+
+    def trained(chunks):
+        model = FRPO("MlpPolicy", "Pendulum-v1", seed=4, **SMALL)
+        for i, steps in enumerate(chunks):
+            model.learn(steps, reset_num_timesteps=i == 0)
+        return model
+
+    once, twice = trained([200]), trained([100, 100])
+    assert once.num_timesteps == twice.num_timesteps == 200 and once._n_updates == twice._n_updates > 0
+    for (name, a), b in zip(once.policy.state_dict().items(), twice.policy.state_dict().values(), strict=True):
+        assert th.equal(a, b), name
 
 
 def test_same_seed_same_parameters():

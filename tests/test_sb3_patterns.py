@@ -187,19 +187,26 @@ def test_train_freq_and_gradient_steps(train_freq, gradient_steps, updates):
     assert model._n_updates == updates
 
 
-def test_action_noise_and_float_learning_rate_schedule():
+def test_action_noise_moves_the_stored_actions_and_the_schedule_sets_the_rate():
+    """SB3's action noise is added to the policy's (scaled) action before it is stored and played: an offset of 0.5
+    with no spread moves the first stored action by exactly that (clipped to the bounds); a callable learning rate
+    is read at each train() with the progress remaining."""
+
+    def first_action(noise):
+        model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, seed=0, action_noise=noise, **SMALL)
+        model.learn(10)
+        return model.replay_buffer.actions[0, 0].copy()
+
+    plain = first_action(None)
+    shifted = first_action(NormalActionNoise(0.5 * np.ones(1), np.zeros(1)))
+    np.testing.assert_allclose(shifted, np.clip(plain + 0.5, -1, 1), atol=1e-6)
     model = FRPO(
-        "MlpPolicy",
-        "Pendulum-v1",
-        learning_starts=50,
-        buffer_size=1000,
-        seed=0,
-        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
-        learning_rate=lambda progress: 1e-3 * progress,
-        **SMALL,
-    )
+        "MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, seed=0,
+        learning_rate=lambda progress: 1e-3 * progress, **SMALL,
+    )  # fmt: skip
     model.learn(200)
-    assert all(g["lr"] < 1e-3 for g in model.policy.optimizer.param_groups)
+    expected = 1e-3 * model._current_progress_remaining
+    assert all(g["lr"] == pytest.approx(expected) and g["lr"] < 1e-3 for g in model.policy.optimizer.param_groups)
 
 
 class _ModeRecorder(th.nn.Module):

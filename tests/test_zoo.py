@@ -23,27 +23,18 @@ def zoo(*args, cwd, timeout=300):
 
 
 def test_yaml_ships_with_the_package_and_reads_numbers():
-    path = os.path.join(HYPERPARAMS_DIR, "frpo.yml")
-    with open(path) as f:
-        entries = yaml.safe_load(f)
-    for env_id in [
-        "Hopper-v5",
-        "HalfCheetah-v5",
-        "Walker2d-v5",
-        "Ant-v5",
-        "Humanoid-v5",
-        "Pendulum-v1",
-        "InvertedPendulum-v5",
-    ]:
-        entry = entries[env_id]
-        assert entry["divergence"] == "pearson"
-        assert entry["temperature"] == 1.0
-        # the entries train the per-state step, which reads no λ controller: nothing it would ignore is passed
-        assert entry.get("policy_step") in (None, "per_state") and "target_clip_ratio" not in entry
-        assert "lambda_lr" not in entry
-        assert isinstance(entry["n_timesteps"], (int, float)) and not isinstance(entry["n_timesteps"], bool)
-        check_yaml_entry(path, env_id)
-    assert entries["Hopper-v5"]["n_timesteps"] == 1e6
+    """Every shipped entry names only its algorithm's arguments, and PyYAML reads its numbers as numbers."""
+    for conf, algo in (("frpo.yml", "frpo"), ("frpo_awr.yml", "frpo"), ("awr.yml", "awr")):
+        path = os.path.join(HYPERPARAMS_DIR, conf)
+        with open(path) as f:
+            entries = yaml.safe_load(f)
+        for env_id, entry in entries.items():
+            check_yaml_entry(path, env_id, algo)
+            for key in ("n_timesteps", "temperature", "buffer_size", "batch_size", "gamma", "max_weight"):
+                if key in entry:
+                    assert isinstance(entry[key], int | float) and not isinstance(entry[key], bool), (conf, env_id, key)
+            rate = entry.get("learning_rate")
+            assert rate is None or isinstance(rate, float) or str(rate).startswith("lin_"), (conf, env_id)
 
 
 @pytest.mark.parametrize("conf", ["frpo.yml", "frpo_awr.yml"])
