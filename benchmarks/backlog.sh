@@ -22,17 +22,18 @@ table() {
 }
 
 # The Table 2 campaign on AWR's recipe (fast path of AWR's data loop): about 45-50 minutes per 1M-step run beside
-# the other lane, so a session's lanes end about three runs each; the decisive runs first.
+# the other lane (less where the policy falls early: its evaluations are short), the decisive runs first.
 lane1() {
-    table awr --seeds 2                              # AWR itself, seed 2: Pearson and AWR paired by seed
     table awr-recipe+uniform-weights --seeds 1       # behaviour cloning of the buffer on the same recipe
     table awr-recipe+uniform-weights --seeds 2
+    table awr-recipe+state-weights --seeds 1         # the weights' state part alone
+    table awr-recipe+uniform-weights --seeds 3
 }
 
 lane2() {
-    table awr-recipe+fast-path                       # the Pearson recipe's seed 1 again on the fast path
-    table awr --seeds 3
+    table awr --seeds 3                              # AWR itself, seed 3: Pearson and AWR paired by seed
     table awr-recipe+within-state-weights --seeds 1  # the weights' within-state part alone
+    table awr-recipe+shuffled-weights --seeds 1      # the weights' pairing with the actions broken
 }
 
 # rows [MESSAGE]: commit the rows as they are now, with every summary written from exactly those rows (the lanes
