@@ -238,6 +238,14 @@ def test_set_training_mode_reaches_every_module():
         policy.set_training_mode(mode)
         assert model.policy.actor.mu.training is mode
 
+    # ... also when the mode does not change: a module put in while the policy is in evaluation mode (a fresh module
+    # is in training mode) is switched by the next set_training_mode(False), as SB3's walk would
+    policy.set_training_mode(False)
+    model.policy.actor.mu = th.nn.Linear(model.policy.actor.mu.in_features, model.policy.actor.mu.out_features)
+    assert model.policy.actor.mu.training
+    policy.set_training_mode(False)
+    assert not model.policy.actor.mu.training
+
     model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions="replay", **SMALL)
     recorder = _ModeRecorder()
     model.policy.actor.add_module("recorder", recorder)

@@ -36,7 +36,7 @@ def test_the_answer_names_issue_45_s_runs_and_reads_the_target_once_all_seeds_ar
     runs = {("Hopper-v5", b): {}, ("Hopper-v5", a): {}}
     two = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0}, ("Hopper-v5", a): {1: 3359.0}})
     assert two == [
-        "AWR itself in FRPO (KL, AWR's advantage) 3359 (1 seed)",
+        "AWR itself in FRPO (KL, AWR's advantage) 3359 (1 of 3 seeds)",
         "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 2000 ± 500 (2 of 3 seeds)",
     ]
     three = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0, 3: 1700.0}})

@@ -669,15 +669,27 @@ class FRPOPolicy(BasePolicy):
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3's BasePolicy.set_training_mode walks self.modules(), which includes the target networks: those stay in
-        # evaluation mode, as SAC's do. SB3 calls it before every action (predict) and every train(): the walk over
-        # the submodules is skipped while the mode is already set (nn.Module.train on the policy sets it too).
-        if self.training == mode and self.actor.training == mode:
+        # evaluation mode, as SAC's do. SB3 calls it before every action (predict) and every train(): where every
+        # module already has the mode and none has a train() of its own to call, the walk would change nothing and is
+        # skipped (reading the flags costs a third of setting them; a module added or replaced since is read too).
+        if self.training == mode and self._modes_already(mode):
             return
         self.actor.set_training_mode(mode)
         self.critic.set_training_mode(mode)
         if self.value_net is not None:
             self.value_net.set_training_mode(mode)
         self.training = mode
+
+    def _modes_already(self, mode: bool) -> bool:
+        """Whether every module of the actor, the critics and V has ``training == mode`` and none overrides
+        ``nn.Module.train`` (such a module is called on every switch, as SB3 calls it)."""
+        for net in (self.actor, self.critic, self.value_net):
+            if net is None:
+                continue
+            for module in net.modules():
+                if module.training != mode or type(module).train is not nn.Module.train:
+                    return False
+        return True
 
 
 MlpPolicy = FRPOPolicy
