@@ -22,9 +22,12 @@ import inspect
 import os
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sb3_frpo.common.utils import optional_import
+
+if TYPE_CHECKING:
+    from sb3_frpo import FRPO
 
 HYPERPARAMS_DIR = os.path.join(os.path.dirname(__file__), "hyperparams")
 ZOO_ALGOS = {"frpo": "frpo.yml", "awr": "awr.yml"}
@@ -99,11 +102,12 @@ def convert_awr_params(params: dict[str, Any]) -> dict[str, Any]:
 ZOO_SAMPLERS = {"frpo": (sample_frpo_params, convert_frpo_params), "awr": (sample_awr_params, convert_awr_params)}
 
 
-def algorithm_class(algo: str) -> type:
+def algorithm_class(algo: str) -> type[FRPO]:
     """The class ``--algo algo`` trains (``frpo``: FRPO, ``awr``: AWR)."""
     from sb3_frpo import AWR, FRPO
 
-    return {"frpo": FRPO, "awr": AWR}[algo]
+    classes: dict[str, type[FRPO]] = {"frpo": FRPO, "awr": AWR}
+    return classes[algo]
 
 
 def register() -> None:
@@ -189,7 +193,7 @@ def check_yaml_entry(conf_file: str, env_id: str, algo: str = "frpo") -> None:
     entry = entries.get(name)
     if entry is None:
         return  # the zoo reports the missing entry itself
-    allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "env", "_init_setup_model"}
+    allowed = set(inspect.signature(cls).parameters) - {"env", "_init_setup_model"}
     unknown = sorted(set(entry) - allowed - ZOO_KEYS)
     if unknown:
         raise ValueError(
