@@ -199,6 +199,22 @@ EXPERIMENTS: dict[str, Experiment] = {
             ("shuffled-weights", "shuffled"),
         )
     },
+    **{
+        f"awr-recipe-{name}": Experiment(
+            "awr",
+            (("Hopper-v5", (1, 2, 3)),),
+            f"#53: the recipe with {divergence} in Pearson's place (Table 2's other columns)",
+            divergence,
+        )
+        for name, divergence in (("reverse-kl", "reverse_kl"), ("neyman", "neyman"), ("hellinger", "hellinger"))
+    },
+    "awr-recipe+per-state": Experiment(
+        "awr",
+        (("Hopper-v5", (1, 2, 3)), ("Walker2d-v5", (1, 2, 3))),
+        "#53: the per-state step (FRPO's default) on AWR's recipe, against Algorithm 1 on equal terms",
+        extra_kwargs=(("policy_actions", "policy"),),
+        label="per-state",
+    ),
     "awr-recipe-envs": Experiment(
         "awr",
         (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
