@@ -174,7 +174,7 @@ def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
     if any(r["algo"] == "frpo" and r.get("variant") == "policy+compile+bf16" for r in rows):
         lines.append(
             "- The per-state step's Hopper-v5 seed 1 ran `--precision bf16`: in bfloat16 up to 150k on the first "
-            "machine (before issue #43's fix, Q and V rounded), in float32 (the AVX2 machine's fallback) after; its "
+            "machine (before the float32-output fix, Q and V rounded), in float32 (the AVX2 machine's fallback) after; its "
             "other seeds and Walker2d-v5's ran float32 throughout."
         )
     return "\n".join(lines) + "\n"
