@@ -54,8 +54,12 @@ def test_conflicting_step_arguments_are_refused_by_name(kwargs, error, match):
 
 
 def test_the_step_checks_its_own_arguments():
-    with pytest.raises(ValueError, match="n_policy_samples must be an integer of at least 2, got 1"):
+    with pytest.raises(ValueError, match=r"^n_samples must be an integer of at least 2, got 1"):  # its own name
         PerStateStep(n_samples=1)
+    with pytest.raises(ValueError, match=r"^n_policy_samples must be an integer of at least 2, got 1"):  # as given
+        FRPO("MlpPolicy", "Pendulum-v1", policy_actions="policy", n_policy_samples=1)
+    with pytest.raises(ValueError, match=r"^n_samples must be an integer of at least 2, got 1"):
+        FRPO("MlpPolicy", "Pendulum-v1", policy_step="per_state", policy_step_kwargs=dict(n_samples=1))
     with pytest.raises(ValueError, match="mean_trust_region needs a target policy"):
         PerStateStep(mean_trust_region=0.01)
 

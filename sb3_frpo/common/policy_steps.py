@@ -598,7 +598,7 @@ class PerStateStep(PolicyStep):
         mean_trust_region: float | None = None,
     ):
         if type(n_samples) is not int or n_samples < 2:
-            raise ValueError(f"n_policy_samples must be an integer of at least 2, got {n_samples!r}")
+            raise ValueError(f"n_samples must be an integer of at least 2, got {n_samples!r}")
         for name, value in (
             ("target_divergence", target_divergence),
             ("std_trust_region", std_trust_region),
@@ -650,7 +650,14 @@ class PerStateStep(PolicyStep):
         other = sorted(set(arguments) - set(cls.FLAT_ARGUMENTS))
         if other:
             raise ValueError(f"{', '.join(other)}: an argument of the replay step; it needs policy_actions='replay'")
-        return cls(**{cls.FLAT_ARGUMENTS[name]: value for name, value in arguments.items()})
+        try:
+            return cls(**{cls.FLAT_ARGUMENTS[name]: value for name, value in arguments.items()})
+        except ValueError as e:  # the error names the argument as it was given: n_policy_samples, not n_samples
+            message = str(e)
+            for flat, own in cls.FLAT_ARGUMENTS.items():
+                if flat != own and message.startswith(f"{own} "):
+                    message = flat + message[len(own) :]
+            raise ValueError(message) from None
 
     @property
     def uses_target_policy(self) -> bool:
