@@ -1,7 +1,7 @@
 """
 The fast path computes what a plain implementation computes: fused twin critics, one optimizer, one backward and
-foreach Polyak updates against separate nn.Linear critics, three single-tensor Adams, three backward passes and SB3's
-polyak_update, on the same batch from the same weights.
+foreach Polyak updates against separate nn.Linear critics, single-tensor Adams, a backward pass per loss and SB3's
+polyak_update, on the same batch from the same weights: the replay step (Algorithm 1) and the per-state step.
 """
 
 import copy
@@ -16,14 +16,19 @@ from sb3_frpo import FRPO
 from sb3_frpo.common.frpo_base import ADVANTAGE_EMA_RATE
 from sb3_frpo.common.objectives import (
     advantage,
+    candidate_advantages,
     critic_loss,
     lambda_update,
     monte_carlo_value_loss,
+    per_state_actor_loss,
+    per_state_weights,
     q_target,
     regression_weights,
+    scale_advantages,
     update_running_variance,
     weighted_log_likelihood_loss,
 )
+from sb3_frpo.common.policies import gaussian_log_prob
 from sb3_frpo.frpo.policies import FusedContinuousCritic
 
 
@@ -194,3 +199,100 @@ def test_bf16_steps_stay_within_tolerance_of_float32(policy_actions):
     for p32, p16 in zip(fp32.policy.parameters(), bf16.policy.parameters(), strict=False):
         assert th.allclose(p32, p16, atol=BF16_PARAM_ATOL)
     assert not th.equal(flat(fp32.actor.parameters()), flat(bf16.actor.parameters()))  # bf16 did run
+
+
+class PlainPerStateReference:
+    """
+    The per-state step (FRPO's default, (P1)-(P4) of docs/objective.md) written out with separate networks and
+    optimizers, in the order of SAC's train(): the critics' target from one action of π at s' (P4), the critics'
+    loss (Eq. 34), N actions of π_k per state with their advantages within the state (P1), the weights with λ(s)
+    solved per state (P2), the actor's weighted log-likelihood on them (P3, Eq. 27), the updates, the Polyak average.
+    """
+
+    def __init__(self, model: FRPO):
+        step = model.policy_step
+        self.model, self.n = model, step.n_samples
+        self.actor = copy.deepcopy(model.actor)
+        self.q = unfuse(model.critic)
+        self.q_target = unfuse(model.critic_target)
+        lr = model.lr_schedule(1.0)
+        self.opt_actor = th.optim.Adam(self.actor.parameters(), lr=lr)
+        self.opt_q = th.optim.Adam([p for net in self.q for p in net.parameters()], lr=lr)
+        self.var, self.count = step.adv_running_var.clone(), step.adv_update_count.clone()
+        self.temperature = th.exp(step.log_temperature.clone())
+
+    def min_q(self, nets, obs, actions):
+        """``min_i Q̂_i(s, a)`` over the critics, for actions of shape (B, d) or (B, N, d) (clipped as the env sees)."""
+        if actions.dim() == 3:
+            b, n = actions.shape[:2]
+            x = th.cat([obs.repeat_interleave(n, dim=0), actions.clamp(-1.0, 1.0).reshape(b * n, -1)], dim=1)
+            return th.cat([net(x) for net in nets], dim=1).min(dim=1).values.reshape(b, n)
+        x = th.cat([obs, actions], dim=1)
+        return th.cat([net(x) for net in nets], dim=1).min(dim=1, keepdim=True).values
+
+    def step(self, data):
+        m = self.model
+        with th.no_grad():  # (P4): one action of π_θ at s'
+            target = q_target(
+                data.rewards,
+                data.dones,
+                self.min_q(self.q_target, data.next_observations, self.actor(data.next_observations)),
+                m.gamma,
+            )
+        x = th.cat([data.observations, data.actions], dim=1)
+        c_loss = critic_loss(th.cat([net(x) for net in self.q], dim=1), target)  # Eq. (34)
+
+        mean, log_std = self.actor.mean_log_std(data.observations)
+        with th.no_grad():
+            sampled = self.actor.sample(mean.detach(), log_std.detach(), self.n)  # a_i ~ π_k(·|s)
+        log_prob = gaussian_log_prob(mean.unsqueeze(1), log_std, sampled).squeeze(-1)
+        with th.no_grad():
+            advantages = candidate_advantages(self.min_q(self.q_target, data.observations, sampled), None)  # (P1)
+            scaled, self.var, self.count = scale_advantages(advantages, m.advantage_normalization, self.var, self.count)
+            weights = per_state_weights(scaled, m.divergence, self.temperature, m.clip_margin, max_weight=m.max_weight)
+        a_loss = per_state_actor_loss(log_prob, weights.weights, None)  # (P2), (P3)
+
+        self.opt_q.zero_grad()
+        c_loss.backward()
+        self.opt_q.step()
+        self.opt_actor.zero_grad()
+        a_loss.backward()
+        self.opt_actor.step()
+        polyak_update(
+            [p for net in self.q for p in net.parameters()], [p for net in self.q_target for p in net.parameters()], m.tau
+        )
+        return c_loss.detach(), a_loss.detach()
+
+
+@pytest.mark.parametrize("divergence", ["pearson", "kl", "neyman"])
+def test_per_state_step_equals_plain_reference(divergence):
+    model = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        policy_step="per_state",
+        divergence=divergence,
+        learning_starts=200,
+        batch_size=64,
+        buffer_size=1000,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
+    )
+    model.learn(300)  # fills the buffer and moves every network away from its initialization
+    model.policy.optimizer.state.clear()  # both sides start with fresh Adam moments
+    ref = PlainPerStateReference(model)
+    for step in range(5):
+        state = np.random.get_state()
+        data = model.replay_buffer.sample(64)
+        np.random.set_state(state)  # train() samples the same batch
+        torch_state = th.get_rng_state()
+        model._train_stats.reset()
+        model.train(1, 64)
+        stats = model._train_stats.read()
+        th.set_rng_state(torch_state)  # the reference draws the same actions
+        c_loss, a_loss = ref.step(data)
+        assert np.isclose(stats["critic_loss"], float(c_loss), rtol=1e-5, atol=1e-6), (step, stats, c_loss)
+        assert np.isclose(stats["actor_loss"], float(a_loss), rtol=1e-5, atol=1e-6), (step, stats, a_loss)
+    assert th.allclose(flat(model.actor.parameters()), flat(ref.actor.parameters()), atol=1e-5)
+    for fused, plain in ((model.critic, ref.q), (model.critic_target, ref.q_target)):
+        for i, net in enumerate(unfuse(fused)):
+            assert th.allclose(flat(net.parameters()), flat(plain[i].parameters()), atol=1e-5)
