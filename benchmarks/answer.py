@@ -66,8 +66,8 @@ def _scores(folder: str, budget: int = 1_000_000) -> tuple[dict, dict]:
 
 
 def _mean_std(values: list[float]) -> str:
-    """mean ± std over seeds (ddof=0, as the tables); one seed's score alone."""
-    return f"{values[0]:.0f}" if len(values) == 1 else f"{np.mean(values):.0f} ± {np.std(values):.0f}"
+    """mean ± the sample std over seeds (ddof=1, as the tables); one seed's score alone."""
+    return f"{values[0]:.0f}" if len(values) == 1 else f"{np.mean(values):.0f} ± {np.std(values, ddof=1):.0f}"
 
 
 def sac_1m_line(folder: str) -> str:

@@ -1,8 +1,8 @@
 """
 The reading of the paper-budget runs (benchmarks/paper_table.py), written from their CSVs alone:
 
-- ``table.md``: Table 2's form — each seed scored by the mean of its last 5 evaluations, mean ± std over seeds (std
-  over seeds with ddof=0, as numpy's default) — beside the paper's Pearson, AWR and SAC figures and the RL Zoo's SAC;
+- ``table.md``: Table 2's form — each seed scored by the mean of its last 5 evaluations, mean ± the sample std over
+  seeds (ddof=1) — beside the paper's Pearson, AWR and SAC figures and the RL Zoo's SAC;
   a run that has not reached its budget is listed with the step it is at and is not scored;
 - ``curves_<env>.png``: the mean over seeds and the min..max band, with AWR's own 100k/300k/1M points (mean ± std);
 - ``diagnostics_<env>.png``: λ, the clipping ratio C, σ and the advantage scale over the run, one line per seed;
@@ -105,7 +105,8 @@ def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
     """The Markdown tables (no headings: the results page includes them)."""
     lines = [
         f"Each seed's score is the mean of its last {LAST_N} evaluations (every 10k steps, 10 deterministic "
-        f"episodes; Table 2's protocol); a run short of {budget:,} steps is not scored yet. Per seed: the score, then "
+        f"episodes; Table 2's protocol); mean ± the sample std over the seeds scored; a run short of {budget:,} steps "
+        "is not scored yet. Per seed: the score, then "
         f"whether it kept its gains (the drop from its best evaluation to the score; the std of its last {LAST_N}). "
         f"IQM: rliable's, with its 95% stratified-bootstrap interval over the seeds ({reps} resamples; over three "
         "seeds the IQM is their mean).",
@@ -119,7 +120,11 @@ def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
         done = scores_of(seeds, budget)
         going = {s: max(st for st, _ in p) for s, p in sorted(seeds.items()) if s not in done}
         scores = list(done.values())
-        score = f"**{np.mean(scores):.0f} ± {np.std(scores):.0f}**" if scores else ""
+        score = ""
+        if len(scores) == 1:
+            score = f"**{scores[0]:.0f}**"
+        elif scores:
+            score = f"**{np.mean(scores):.0f} ± {np.std(scores, ddof=1):.0f}**"
         iqm = iqm_interval(scores, reps)
         iqm_text = f"{iqm[0]:.0f} [{iqm[1]:.0f}, {iqm[2]:.0f}]" if iqm else ""
         per_seed = ", ".join(

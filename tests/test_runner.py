@@ -266,11 +266,11 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
         )
     written = write_report(csv_path, diag_path, str(tmp_path), budget=100)
     text = (tmp_path / "table.md").read_text()
-    # seed 1: mean(60..100) = 80, seed 2: 160 -> 120 ± 40; seed 3 stopped at 60 and is not scored. Drops from the best
-    # (100 and 200) to the score: 20 and 40; std of the last 5: sqrt(200) = 14 and 28. The IQM of two seeds is
-    # their mean, its interval the bootstrap's over them (80..160).
+    # seed 1: mean(60..100) = 80, seed 2: 160 -> 120 ± 57 (the sample std); seed 3 stopped at 60 and is not scored.
+    # Drops from the best (100 and 200) to the score: 20 and 40; std of the last 5: sqrt(200) = 14 and 28. The IQM of
+    # two seeds is their mean, its interval the bootstrap's over them (80..160).
     assert (
-        "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 40** | 120 [80, 160] | 1: 80 (20, 14), 2: 160 (40, 28) "
+        "| Hopper-v5 | FRPO pearson [paper] | 2 | **120 ± 57** | 120 [80, 160] | 1: 80 (20, 14), 2: 160 (40, 28) "
         "| seed 3 at 0k (last 5 so far 40) |"
     ) in text
     assert "| Hopper | 2862 ± 854 | 1915 ± 744 | 2769 | 2604 ± 1043 | 2326 |" in text
@@ -281,7 +281,7 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
     out.mkdir()
     write_report(csv_path, diag_path, str(out), budget=50, reference_csv=csv_path)
     text = (out / "table.md").read_text()
-    assert "| Hopper-v5 | FRPO pearson [paper, to 50 steps] | 3 | **40 ± 14** | 40 [30, 60] | 1: 30 (20, 14)" in text
+    assert "| Hopper-v5 | FRPO pearson [paper, to 50 steps] | 3 | **40 ± 17** | 40 [30, 60] | 1: 30 (20, 14)" in text
 
 
 def test_paper_table_report_groups_the_per_state_runs_and_reads_the_targets(tmp_path):
@@ -308,8 +308,8 @@ def test_paper_table_report_groups_the_per_state_runs_and_reads_the_targets(tmp_
     write_report(csv_path, diag_path, str(tmp_path), budget=100)
     text = (tmp_path / "table.md").read_text()
     label = "FRPO pearson, per-state step (the docs' setting)"
-    assert f"| Hopper-v5 | {label} | 3 | **2200 ± 616** |" in text  # 3000, 1500, 2100 as one learner
-    assert "| Hopper-v5 | SAC (the zoo's MuJoCo setting) | 1 | **2500 ± 0** |" in text
+    assert f"| Hopper-v5 | {label} | 3 | **2200 ± 755** |" in text  # 3000, 1500, 2100 as one learner
+    assert "| Hopper-v5 | SAC (the zoo's MuJoCo setting) | 1 | **2500** |" in text
     assert "the paper's mean minus one std, 2008: **met**, by 192." in text
     assert "the zoo's SAC at 1M, 3863: pending (1 of 3 seeds at 0k)." in text
     assert "the per-state step 2200 (3 seeds) behind SAC's 2500 (1 seed), by 300." in text

@@ -37,11 +37,11 @@ def test_the_answer_names_issue_45_s_runs_and_reads_the_target_once_all_seeds_ar
     two = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0}, ("Hopper-v5", a): {1: 3359.0}})
     assert two == [
         "AWR itself in FRPO (KL, AWR's advantage) 3359 (1 of 3 seeds)",
-        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 2000 ± 500 (2 of 3 seeds)",
+        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 2000 ± 707 (2 of 3 seeds)",
     ]
     three = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0, 3: 1700.0}})
     assert three == [
         "AWR itself in FRPO (KL, AWR's advantage): running",
-        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 1900 ± 432 (3 of 3 seeds), **misses** the paper's "
+        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 1900 ± 529 (3 of 3 seeds), **misses** the paper's "
         "mean minus one std (2008) by 108",
     ]
