@@ -215,30 +215,17 @@ EXPERIMENTS: dict[str, Experiment] = {
         extra_kwargs=(("policy_actions", "policy"),),
         label="per-state",
     ),
-    "awr-recipe-envs": Experiment(
-        "awr",
-        (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
-        "#53: the Pearson recipe on Walker2d-v5 and HalfCheetah-v5 (AWR's actor lr there: 2.5e-5, 5e-5)",
-    ),
-    "awr-envs": Experiment(
-        "awr",
-        (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
-        "#53: AWR itself on Walker2d-v5 and HalfCheetah-v5",
-        "kl",
-        "td_lambda",
-    ),
-    "awr-recipe-ant-humanoid": Experiment(
-        "awr",
-        (("Ant-v5", (1, 2, 3)), ("Humanoid-v5", (1, 2, 3))),
-        "#53: the Pearson recipe on Ant-v5 and Humanoid-v5 (AWR's actor lr 5e-5 and sigma 0.2 on Ant, lr 1e-5 on Humanoid)",
-    ),
-    "awr-ant-humanoid": Experiment(
-        "awr",
-        (("Ant-v5", (1, 2, 3)), ("Humanoid-v5", (1, 2, 3))),
-        "#53: AWR itself on Ant-v5 and Humanoid-v5",
-        "kl",
-        "td_lambda",
-    ),
+    **{  # the Pearson recipe and AWR itself on the other envs, AWR's own settings per env (sb3_frpo.awr_recipe)
+        name: Experiment("awr", runs, f"#53: {who} on {' and '.join(env for env, _ in runs)}{note}", *how)
+        for suffix, runs, note in (
+            ("envs", (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))), " (AWR's actor lr 2.5e-5, 5e-5)"),
+            ("ant-humanoid", (("Ant-v5", (1, 2, 3)), ("Humanoid-v5", (1, 2, 3))), " (lr 5e-5, sigma 0.2; lr 1e-5)"),
+        )
+        for name, who, how in (
+            (f"awr-recipe-{suffix}", "the Pearson recipe", ()),
+            (f"awr-{suffix}", "AWR itself", ("kl", "td_lambda")),
+        )
+    },
     "buffer50k": _investigation("buffer50k", "#23: AWR's 50k buffer", buffer_size=50_000),
     "fixed-std": _investigation("fixed-std", "#23: AWR's fixed sigma 0.4", policy_kwargs={"fixed_std": 0.4}),
     "adv-none": _investigation("adv-none", "#23: the raw advantage", advantage_normalization="none"),

@@ -493,15 +493,13 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     ]
     for label, variant in CONTROLS:
         mine = scored.get(("Hopper-v5", "pearson", variant), {})
+        test = paired(mine, base)
         common = sorted(set(mine) & set(base))
-        diff = [mine[s] - base[s] for s in common]
-        if len(diff) >= 2:
-            from scipy import stats
-
-            half = stats.t.ppf(0.975, len(diff) - 1) * np.std(diff, ddof=1) / np.sqrt(len(diff))
-            delta = f"{np.mean(diff):+.0f} [{np.mean(diff) - half:+.0f}, {np.mean(diff) + half:+.0f}] (seeds {common})"
-        elif diff:
-            delta = f"{diff[0]:+.0f} (seed {common[0]} alone)"
+        if test is not None:
+            seeds, mean, (low, high), _ = test
+            delta = f"{mean:+.0f} [{low:+.0f}, {high:+.0f}] (seeds {seeds})"
+        elif common:
+            delta = f"{mine[common[0]] - base[common[0]]:+.0f} (seed {common[0]} alone)"
         else:
             delta = ""
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())

@@ -38,7 +38,7 @@ suppress_warnings = ["myst.header"]
 
 
 def hide_private_parameters(app, what, name, obj, options, signature, return_annotation):
-    """SB3's ``_init_setup_model`` is an internal switch of ``load``: not part of the signature a user reads (#47)."""
+    """SB3's ``_init_setup_model`` is an internal switch of ``load``: not part of the signature a user reads."""
     if signature and "_init_setup_model" in signature:
         parts = [p for p in signature.strip("()").split(", ") if not p.startswith("_init_setup_model")]
         signature = "(" + ", ".join(parts) + ")"

@@ -162,9 +162,8 @@ def wait_for_math(driver) -> None:
     )
 
 
-def wide_tables(html_dir: str, driver=None) -> list[str]:
-    """``page: overflow px (first cells)`` of every table cut at the content column at WIDTH px (wider than the
-    column, and not in a box of the column that scrolls sideways)."""
+def _on_every_page(html_dir: str, script: str, driver=None) -> list[tuple[str, list]]:
+    """``(page, what script returns there)`` for every page, each loaded at WIDTH px with its equations typeset."""
     own = driver is None
     driver = driver or browser()
     try:
@@ -172,29 +171,29 @@ def wide_tables(html_dir: str, driver=None) -> list[str]:
         for page in pages(html_dir):
             driver.get("file://" + os.path.abspath(os.path.join(html_dir, page)))
             wait_for_math(driver)
-            found += [f"{page}: {px:.0f} px ({head})" for px, head in driver.execute_script(_WIDE_TABLES_JS)]
+            found.append((page, driver.execute_script(script)))
         return found
     finally:
         if own:
             driver.quit()
+
+
+def wide_tables(html_dir: str, driver=None) -> list[str]:
+    """``page: overflow px (first cells)`` of every table cut at the content column at WIDTH px (wider than the
+    column, and not in a box of the column that scrolls sideways)."""
+    return [
+        f"{page}: {px:.0f} px ({head})" for page, tables in _on_every_page(html_dir, _WIDE_TABLES_JS, driver)
+        for px, head in tables
+    ]  # fmt: skip
 
 
 def broken_tokens(html_dir: str, driver=None) -> list[str]:
     """``page: 'token' (first cells)`` of every word or number broken across lines in a table cell at WIDTH px."""
-    own = driver is None
-    driver = driver or browser()
-    try:
-        found = []
-        for page in pages(html_dir):
-            driver.get("file://" + os.path.abspath(os.path.join(html_dir, page)))
-            wait_for_math(driver)
-            found += [
-                f"{page}: {token!r} broken across lines ({head})" for token, head in driver.execute_script(_BROKEN_TOKENS_JS)
-            ]
-        return found
-    finally:
-        if own:
-            driver.quit()
+    return [
+        f"{page}: {token!r} broken across lines ({head})"
+        for page, tokens in _on_every_page(html_dir, _BROKEN_TOKENS_JS, driver)
+        for token, head in tokens
+    ]
 
 
 def answer_on_first_screen(html_dir: str, driver=None) -> bool:
@@ -218,7 +217,7 @@ def screenshots(
     names: tuple[str, ...] = (
         "results",
         "results#summary",
-        "results_online#the-paper-s-budget-hopper-v5-at-1m-steps-table-2-s-protocol",
+        "results_online#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls",
         "guide/quickstart",
     ),
 ) -> list[str]:

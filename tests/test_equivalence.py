@@ -119,6 +119,23 @@ def train_step(model: FRPO, batch_size: int):
     return data, tuple(th.tensor(stats[key]) for key in ("value_loss", "critic_loss", "actor_loss"))
 
 
+def trained_model(policy_step: str, divergence: str) -> FRPO:
+    """A model of ``policy_step`` past 100 gradient steps: the buffer filled, every network away from its start."""
+    model = FRPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        policy_step=policy_step,
+        divergence=divergence,
+        learning_starts=200,
+        batch_size=64,
+        buffer_size=1000,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
+    )
+    model.learn(300)
+    return model
+
+
 def flat(params):
     return th.cat([p.detach().reshape(-1) for p in params])
 
@@ -127,18 +144,7 @@ def flat(params):
     "divergence, compile_update", [("neyman", False), ("pearson", False), ("kl", False), ("neyman", True)]
 )
 def test_fast_update_equals_plain_reference(divergence, compile_update):
-    model = FRPO(
-        "MlpPolicy",
-        "Pendulum-v1",
-        policy_actions="replay",
-        divergence=divergence,
-        learning_starts=200,
-        batch_size=64,
-        buffer_size=1000,
-        policy_kwargs=dict(net_arch=[64, 64]),
-        seed=0,
-    )
-    model.learn(300)  # fills the buffer and moves every network away from its initialization
+    model = trained_model("replay", divergence)
     model.compile_update = compile_update  # the gradient steps below go through torch.compile
     model.policy.optimizer.state.clear()  # both sides start with fresh Adam moments
     ref = PlainReference(model)
@@ -266,18 +272,7 @@ class PlainPerStateReference:
 
 @pytest.mark.parametrize("divergence", ["pearson", "kl", "neyman"])
 def test_per_state_step_equals_plain_reference(divergence):
-    model = FRPO(
-        "MlpPolicy",
-        "Pendulum-v1",
-        policy_step="per_state",
-        divergence=divergence,
-        learning_starts=200,
-        batch_size=64,
-        buffer_size=1000,
-        policy_kwargs=dict(net_arch=[64, 64]),
-        seed=0,
-    )
-    model.learn(300)  # fills the buffer and moves every network away from its initialization
+    model = trained_model("per_state", divergence)
     model.policy.optimizer.state.clear()  # both sides start with fresh Adam moments
     ref = PlainPerStateReference(model)
     for step in range(5):

@@ -8,7 +8,7 @@ from typing import Any, ClassVar, TypeVar
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_frpo.common.lambda_controllers import FixedLambda
 from sb3_frpo.common.policy_steps import AWR_TD_LAMBDA, ReplayStep
@@ -131,7 +131,7 @@ class AWR(FRPO):
     def learn(  # type: ignore[override]
         self: SelfAWR,
         total_timesteps: int,
-        callback: Any = None,
+        callback: MaybeCallback = None,
         log_interval: int = 4,
         tb_log_name: str = "AWR",
         reset_num_timesteps: bool = True,
