@@ -24,16 +24,15 @@ table() {
 # The Table 2 campaign on AWR's recipe (fast path of AWR's data loop): about 45-50 minutes per 1M-step run beside
 # the other lane (less where the policy falls early: its evaluations are short), the decisive runs first.
 lane1() {
-    table awr-recipe+uniform-weights --seeds 1       # behaviour cloning of the buffer on the same recipe
-    table awr-recipe+uniform-weights --seeds 2
     table awr-recipe+state-weights --seeds 1         # the weights' state part alone
-    table awr-recipe+uniform-weights --seeds 3
+    table awr-recipe+uniform-weights --seeds 3       # behaviour cloning of the buffer on the same recipe
+    table awr-recipe-envs --env Walker2d-v5 --seeds 1
 }
 
 lane2() {
-    table awr --seeds 3                              # AWR itself, seed 3: Pearson and AWR paired by seed
     table awr-recipe+within-state-weights --seeds 1  # the weights' within-state part alone
     table awr-recipe+shuffled-weights --seeds 1      # the weights' pairing with the actions broken
+    table awr-envs --env Walker2d-v5 --seeds 1       # AWR itself beside the recipe, same seed
 }
 
 # rows [MESSAGE]: commit the rows as they are now, with every summary written from exactly those rows (the lanes

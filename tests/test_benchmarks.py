@@ -9,6 +9,7 @@ left out here (``--no-d3rlpy``).
 from __future__ import annotations
 
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
@@ -434,6 +435,10 @@ def test_throughput_prints_the_ratios():
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    importlib.util.find_spec("d3rlpy") is None,
+    reason="its ratios are against d3rlpy's IQL, the benchmarks extra's (it pins gymnasium 1.0): pip install -e '.[benchmarks]'",
+)
 def test_throughput_offline_only_measures_the_defaults_compiled_and_plain_critics():
     out = run_script(
         "throughput.py", "--env", "Pendulum-v1", "--offline-steps", "5", "--repeats", "1", "--offline-only",
