@@ -187,8 +187,8 @@ def offline_line(folder: str, reps: int = 2000) -> str:
 def answer(results: str = RESULTS) -> str:
     """The box's Markdown (a MyST admonition)."""
     lines = [
-        '**Use** `FRPO("MlpPolicy", env)` online: its default, the per-state step (`policy_actions="policy"`); '
-        "`policy_actions=\"replay\"` is the paper's Algorithm 1 as written, far behind here on FRPO's off-policy "
+        '**Use** `FRPO("MlpPolicy", env)` online: its default, the per-state step (`policy_step="per_state"`); '
+        "`policy_step=\"replay\"` is the paper's Algorithm 1 as written, far behind here on FRPO's off-policy "
         'defaults; `FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)` runs it on AWR\'s implementation, '
         "the paper mode's recipe for Table 2 (below). Offline, "
         '`OfflineFRPO(..., divergence="reverse_kl")`, its default, with LayerNorm in Q and V. '

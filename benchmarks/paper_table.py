@@ -268,7 +268,27 @@ def zoo_entry(env_id: str) -> dict:
         raise SystemExit(f"hyperparams/frpo.yml has no entry for {env_id!r}; it has {sorted(entries)}")
     entry = {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS and k not in RECOMMENDED_ONLINE}
     entry.pop("policy_step", None)  # each mode names its own step
-    return {**PAPER_LAMBDA, **entry}
+    return {**PAPER_LAMBDA, **spec_spelling(entry)}
+
+
+#: The flat names of earlier versions by the step's name for them (sb3_frpo.common.migration.MOVED_ARGUMENTS)
+_FLAT_NAMES = {"n_samples": "n_policy_samples", "advantage": "advantage_estimator"}
+
+
+def spec_spelling(kwargs: dict) -> dict:
+    """
+    FRPO's arguments in the spelling this table's specs have always had: the step by ``policy_actions`` and its
+    arguments flat (``temperature``, ``max_weight``, ...), as earlier versions took them. A run's id hashes its spec,
+    so the committed rows and checkpoints keep matching; the runner reads them back through
+    ``sb3_frpo.common.migration`` (``upgrade_arguments``).
+    """
+    out = dict(kwargs)
+    step = out.pop("policy_step", None)
+    if step is not None:
+        out["policy_actions"] = {"replay": "replay", "per_state": "policy"}[step]
+    for name, value in out.pop("policy_step_kwargs", {}).items():
+        out[_FLAT_NAMES.get(name, name)] = value
+    return out
 
 
 def specs(
@@ -332,11 +352,11 @@ def specs(
 
 
 def awr_recipe(env_id: str) -> dict:
-    """``sb3_frpo.awr_recipe(env_id)`` (AWR's recipe with its own settings for the env) as JSON: the optimizer by its
-    name in ``torch.optim``, which the runner reads back."""
+    """``sb3_frpo.awr_recipe(env_id)`` (AWR's recipe with its own settings for the env) as JSON in the specs' spelling
+    (:func:`spec_spelling`): the optimizer by its name in ``torch.optim``, which the runner reads back."""
     from sb3_frpo import awr_recipe as recipe_for
 
-    recipe = recipe_for(env_id)
+    recipe = spec_spelling(recipe_for(env_id))
     recipe["policy_kwargs"]["optimizer_class"] = recipe["policy_kwargs"]["optimizer_class"].__name__
     return recipe
 

@@ -1,6 +1,6 @@
 """
 Where the per-state step's time goes: timers around each stage of one env step and one gradient step of
-``FRPO(policy_actions="policy")`` (the same calls ``train()`` makes, one at a time), beside a plain-torch floor of the
+``FRPO(policy_step="per_state")`` (the same calls ``train()`` makes, one at a time), beside a plain-torch floor of the
 same gradient step (the same products in one straight function, no SB3 or FRPO code) and the paper mode's step.
 
 Stages (median ms over ``--repeats``, after ``--warmup``): the env step and SB3's action selection, the replay
@@ -177,8 +177,8 @@ def main() -> None:
     model = FRPO(
         "MlpPolicy",
         args.env,
-        policy_actions="policy",
-        n_policy_samples=args.samples,
+        policy_step="per_state",
+        policy_step_kwargs=dict(n_samples=args.samples),
         learning_starts=2000,
         batch_size=args.batch_size,
         precision=args.precision,
@@ -198,7 +198,7 @@ def main() -> None:
     paper = FRPO(
         "MlpPolicy",
         args.env,
-        policy_actions="replay",  # Algorithm 1 (FRPO's default before issue #46)
+        policy_step="replay",  # Algorithm 1
         learning_starts=2000,
         batch_size=args.batch_size,
         precision=args.precision,

@@ -1,5 +1,5 @@
 """
-The paper's mode (``policy_actions="replay"``) stays bit for bit what a reference commit computes: the same short
+The paper's mode (``policy_step="replay"``) stays bit for bit what a reference commit computes: the same short
 trainings (Pendulum-v1, three divergences, both buffer layouts) run in a git worktree of ``--against`` and in this
 tree, and every parameter, λ and the advantage scale must be identical (``torch.equal``), not just close.
 
@@ -24,9 +24,11 @@ RUN = r"""
 import inspect, sys, torch as th
 th.set_num_threads(1)
 from sb3_frpo import FRPO
-# the replay step, named where FRPO has a choice of steps (its default since issue #46 is the per-state one; the
-# reference commits before the per-state step have no such argument and train only Algorithm 1)
-step = {"policy_actions": "replay"} if "policy_actions" in inspect.signature(FRPO.__init__).parameters else {}
+# the replay step, named where FRPO has a choice of steps (its default is the per-state one; the reference commits
+# before the per-state step have no such argument and train only Algorithm 1), as that commit names it
+parameters = inspect.signature(FRPO.__init__).parameters
+name = "policy_step" if "policy_step" in parameters else "policy_actions" if "policy_actions" in parameters else None
+step = {name: "replay"} if name else {}
 states = {}
 for divergence in ("pearson", "neyman", "kl"):
     for memory in (False, True):
@@ -41,14 +43,18 @@ th.save(states, sys.argv[1])
 """
 
 RUN_POLICY = r"""
-import sys, torch as th
+import inspect, sys, torch as th
 th.set_num_threads(1)
 from sb3_frpo import FRPO
+# the per-state step with its τ dual and σ trust region, as the commit names them (flat in earlier versions)
+flat = "n_policy_samples" in inspect.signature(FRPO.__init__).parameters
+def step(**kwargs):
+    return dict(policy_actions="policy", **kwargs) if flat else dict(policy_step="per_state", policy_step_kwargs=kwargs)
 states = {}
 for env_id, extra in (("Pendulum-v1", dict(target_divergence=0.05, std_trust_region=0.01)), ("CartPole-v1", {})):
     for divergence in ("pearson", "kl"):
         model = FRPO("MlpPolicy", env_id, divergence=divergence, learning_starts=100, buffer_size=3000, seed=0,
-                     policy_actions="policy", policy_kwargs=dict(net_arch=[64, 64]), **extra)
+                     policy_kwargs=dict(net_arch=[64, 64]), **step(**extra))
         model.learn(600)
         state = {k: v.clone() for k, v in model.policy.state_dict().items()}
         for name in ("adv_running_var", "log_temperature", "log_std_reference", "log_std_multiplier"):

@@ -889,6 +889,7 @@ def make_model(spec: RunSpec) -> Any:
     import numpy as np
 
     from sb3_frpo import FRPO
+    from sb3_frpo.common.migration import upgrade_arguments
 
     # a copy: SB3 writes into the dicts it is given (policy_kwargs["use_sde"]), and the spec's run id hashes them
     kwargs = {k: zoo_schedule(v) for k, v in copy.deepcopy(spec.kwargs).items()}
@@ -910,7 +911,8 @@ def make_model(spec: RunSpec) -> Any:
         kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "optimizer_class": getattr(th.optim, optimizer)}
     common = dict(seed=spec.seed, verbose=0)
     policy, env = spec.policy, spec.training_env(spec.seed)
-    if spec.algo == "frpo":
+    if spec.algo == "frpo":  # a spec may keep the flat step arguments of earlier versions: its run id hashes them
+        kwargs = upgrade_arguments("FRPO", kwargs, default="per_state", warn=False)
         return FRPO(policy, env, divergence=spec.divergence, **common, **kwargs)
     return algo_class(spec.algo)(policy, env, **common, **kwargs)
 

@@ -109,7 +109,7 @@ def frpo_update_ms(env_id: str, batch_size: int, net: list[int], device: str, n:
     model = FRPO(
         "MlpPolicy",
         env_id,
-        policy_actions="replay",
+        policy_step="replay",
         learning_starts=1000,
         batch_size=batch_size,
         buffer_size=2000,
@@ -222,7 +222,7 @@ def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile
     model = FRPO(
         "MlpPolicy",
         env_id,
-        policy_actions="replay",
+        policy_step="replay",
         learning_starts=1000,
         buffer_size=2000,
         seed=0,
@@ -239,17 +239,17 @@ def profile_frpo(env_id: str, net: list[int], device: str, n: int = 100, compile
 
 
 #: Learners of the env-steps benchmark: FRPO variants by their constructor arguments, SB3's and SBX's SAC and TD3.
-#: FRPO's labels: ``frpo`` alone is Algorithm 1 (the replay step, FRPO's default before issue #46, so the committed
-#: figures keep their meaning), ``+policy`` the per-state step (the default since).
+#: FRPO's labels: ``frpo`` alone is Algorithm 1 (the replay step, FRPO's default when the committed figures were
+#: measured, so they keep their meaning), ``+policy`` the per-state step (the default now).
 FRPO_VARIANTS = {
-    "frpo": {"policy_actions": "replay"},
-    "frpo+compile": {"policy_actions": "replay", "compile_update": True},
-    "frpo+bf16": {"policy_actions": "replay", "precision": "bf16"},
-    "frpo+compile+bf16": {"policy_actions": "replay", "compile_update": True, "precision": "bf16"},
-    "frpo+policy": {"policy_actions": "policy"},
-    "frpo+policy+compile": {"policy_actions": "policy", "compile_update": True},
-    "frpo+policy+bf16": {"policy_actions": "policy", "precision": "bf16"},
-    "frpo+policy+compile+bf16": {"policy_actions": "policy", "compile_update": True, "precision": "bf16"},
+    "frpo": {"policy_step": "replay"},
+    "frpo+compile": {"policy_step": "replay", "compile_update": True},
+    "frpo+bf16": {"policy_step": "replay", "precision": "bf16"},
+    "frpo+compile+bf16": {"policy_step": "replay", "compile_update": True, "precision": "bf16"},
+    "frpo+policy": {"policy_step": "per_state"},
+    "frpo+policy+compile": {"policy_step": "per_state", "compile_update": True},
+    "frpo+policy+bf16": {"policy_step": "per_state", "precision": "bf16"},
+    "frpo+policy+compile+bf16": {"policy_step": "per_state", "compile_update": True, "precision": "bf16"},
 }
 BASELINES = ("sac", "td3", "sbx-sac", "sbx-td3")
 
@@ -308,14 +308,14 @@ def measure(
 def per_state_step_costs(
     env_id: str, net: list[int], device: str, samples: list[int], rounds: int = 3, n: int = 50
 ) -> dict[str, list[float]]:
-    """ms per gradient step of FRPO's own ``train`` in the replay mode and with ``policy_actions="policy"`` at each
-    ``n_policy_samples``, float32 and bf16, rounds alternating."""
-    learners = {"replay": {"policy_actions": "replay"}, "replay bf16": {"policy_actions": "replay", "precision": "bf16"}}
+    """ms per gradient step of FRPO's own ``train`` in the replay mode and with ``policy_step="per_state"`` at each
+    ``n_samples``, float32 and bf16, rounds alternating."""
+    learners = {"replay": {"policy_step": "replay"}, "replay bf16": {"policy_step": "replay", "precision": "bf16"}}
     for n_samples in samples:
-        learners[f"policy N={n_samples}"] = {"policy_actions": "policy", "n_policy_samples": n_samples}
+        learners[f"policy N={n_samples}"] = {"policy_step": "per_state", "policy_step_kwargs": {"n_samples": n_samples}}
         learners[f"policy N={n_samples} bf16"] = {
-            "policy_actions": "policy",
-            "n_policy_samples": n_samples,
+            "policy_step": "per_state",
+            "policy_step_kwargs": {"n_samples": n_samples},
             "precision": "bf16",
         }
     models = {}
@@ -364,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
         ],
         choices=[*FRPO_VARIANTS, *BASELINES],
         help="frpo+compile is FRPO(compile_update=True), +bf16 precision='bf16', +policy "
-        "policy_actions='policy'; sbx-* are SBX's JAX learners (skipped without sbx-rl). The default: both modes "
+        "policy_step='per_state'; sbx-* are SBX's JAX learners (skipped without sbx-rl). The default: both modes "
         "(the per-state step as recommended, bf16, and compiled), SB3's SAC and TD3, SBX's SAC and TD3, in one run",
     )
     parser.add_argument(

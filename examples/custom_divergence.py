@@ -46,7 +46,7 @@ model = FRPO(
     "Pendulum-v1",
     policy_step="replay",
     divergence=AlphaDivergence(1.5),
-    lambda_controller=FixedLambda(0.0),
+    policy_step_kwargs=dict(lambda_controller=FixedLambda(0.0)),
     seed=0,
 )
 model.learn(5_000)

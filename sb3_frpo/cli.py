@@ -94,7 +94,7 @@ def _train(args: argparse.Namespace) -> int:
         print(f"Setting: AWR, its authors' config for Hopper ({describe_awr_setting(args.env, setting)})", flush=True)
     else:
         setting = setting_of(args.policy_actions, hyperparams)
-        print(describe_setting(str(setting["policy_actions"]), setting, args.device), flush=True)
+        print(describe_setting("replay" if trains_the_replay_step(setting) else "policy", setting, args.device), flush=True)
 
     from sb3_frpo.common.checkpoints import ResumableCheckpointCallback, latest_checkpoint
 
@@ -108,8 +108,9 @@ def _train(args: argparse.Namespace) -> int:
         if checkpoint["replay_buffer"]:
             model.load_replay_buffer(checkpoint["replay_buffer"])
         print(
-            f"Resuming from {checkpoint_dir} at step {model.num_timesteps} (lambda {model.lambda_:.3f}, "
-            f"{model._n_updates} gradient steps)",
+            f"Resuming from {checkpoint_dir} at step {model.num_timesteps} ("
+            + ("" if model.lambda_controller is None or args.algo == "awr" else f"lambda {model.lambda_:.3f}, ")
+            + f"{model._n_updates} gradient steps)",
             flush=True,
         )
     else:
@@ -179,8 +180,15 @@ def setting_of(policy_actions: str, hyperparams: dict) -> dict:
 
     if policy_actions not in POLICY_ACTIONS:
         raise SystemExit(f"--policy-actions must be one of {list(POLICY_ACTIONS)}, got {policy_actions!r}")
-    base = dict(RECOMMENDED_ONLINE) if policy_actions == "policy" else {"policy_actions": "replay"}
+    base = dict(RECOMMENDED_ONLINE) if policy_actions == "policy" else {"policy_step": "replay"}
+    if "policy_step" in hyperparams or "policy_actions" in hyperparams:  # --hyperparams names the step: it wins
+        base.pop("policy_step")
     return {**base, **hyperparams}
+
+
+def trains_the_replay_step(setting: dict) -> bool:
+    """Whether FRPO's arguments ``setting`` choose the replay step (by ``policy_step``, or the older ``policy_actions``)."""
+    return setting.get("policy_step") == "replay" or setting.get("policy_actions") == "replay"
 
 
 def awr_setting_of(env_id: str, hyperparams: dict) -> dict:

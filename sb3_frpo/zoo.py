@@ -24,6 +24,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from sb3_frpo.common.migration import MOVED_ARGUMENTS
 from sb3_frpo.common.utils import optional_import
 
 if TYPE_CHECKING:
@@ -58,8 +59,6 @@ def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args:
     (the step solves λ per state, so the replay step's C_target is not sampled). Returned in the zoo's form
     (``convert_offpolicy_params``: gamma, batch size, net_arch, gradient_steps).
     """
-    convert_offpolicy_params = optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params
-
     params = {
         "divergence": trial.suggest_categorical("divergence", ["pearson", "kl", "neyman", "reverse_kl", "hellinger"]),
         "temperature": trial.suggest_float("temperature", 0.05, 5.0, log=True),
@@ -72,12 +71,15 @@ def sample_frpo_params(trial: Any, n_actions: int, n_envs: int, additional_args:
     }
     trial.set_user_attr("gamma", 1 - params["one_minus_gamma"])
     trial.set_user_attr("batch_size", 2 ** params["batch_size_pow"])
-    return convert_offpolicy_params(params)
+    return convert_frpo_params(params)
 
 
 def convert_frpo_params(params: dict[str, Any]) -> dict[str, Any]:
-    """Turn a stored trial's parameters back into FRPO arguments (for ``--trial-id``)."""
-    return optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params(params)
+    """A trial's parameters as FRPO arguments (the zoo's off-policy ones; τ the step's: ``policy_step_kwargs``)."""
+    converted = optional_import("rl_zoo3.hyperparams_opt", "zoo").convert_offpolicy_params(dict(params))
+    if "temperature" in converted:
+        converted["policy_step_kwargs"] = {"temperature": converted.pop("temperature")}
+    return converted
 
 
 def sample_awr_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
@@ -193,7 +195,10 @@ def check_yaml_entry(conf_file: str, env_id: str, algo: str = "frpo") -> None:
     entry = entries.get(name)
     if entry is None:
         return  # the zoo reports the missing entry itself
-    allowed = set(inspect.signature(cls).parameters) - {"env", "_init_setup_model"}
+    parameters = inspect.signature(cls).parameters
+    allowed = set(parameters) - {"env", "_init_setup_model", "deprecated_arguments"}
+    if "deprecated_arguments" in parameters:  # the flat step arguments of earlier versions (a DeprecationWarning)
+        allowed |= {"policy_actions", *MOVED_ARGUMENTS}
     unknown = sorted(set(entry) - allowed - ZOO_KEYS)
     if unknown:
         raise ValueError(

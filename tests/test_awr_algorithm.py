@@ -4,19 +4,20 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_frpo import AWR, AWR_RECIPE, FRPO
+from sb3_frpo import AWR, FRPO, awr_recipe
 
 
 def test_awr_trains_exactly_as_frpo_kl_on_awr_s_recipe():
-    """AWR(...) and FRPO(divergence="kl", advantage_estimator="td_lambda", **AWR_RECIPE): the same parameters after two
+    """AWR(...) and FRPO(divergence="kl", **awr_recipe(env, advantage="td_lambda")): the same parameters after two
     iterations of AWR's data loop (the KL member of fRPO's family with AWR's advantage)."""
     awr = AWR("MlpPolicy", "Pendulum-v1", train_freq=512, critic_gradient_steps=20, actor_gradient_steps=50, seed=3)
     awr.learn(1024)  # each built and trained in turn: the seed sets the global streams they draw from
-    recipe = {**AWR_RECIPE, "train_freq": 512, "critic_gradient_steps": 20, "actor_gradient_steps": 50}
-    frpo = FRPO("MlpPolicy", "Pendulum-v1", divergence="kl", advantage_estimator="td_lambda", seed=3, **recipe)
+    recipe = {**awr_recipe("Hopper-v5", advantage="td_lambda"), "train_freq": 512, "critic_gradient_steps": 20}
+    recipe["actor_gradient_steps"] = 50
+    frpo = FRPO("MlpPolicy", "Pendulum-v1", divergence="kl", seed=3, **recipe)
     frpo.learn(1024)
     assert awr._n_updates == frpo._n_updates == 2 * 70
-    before = FRPO("MlpPolicy", "Pendulum-v1", divergence="kl", advantage_estimator="td_lambda", seed=3, **recipe)
+    before = FRPO("MlpPolicy", "Pendulum-v1", divergence="kl", seed=3, **recipe)
     moved = False
     for (name, p), q, r in zip(
         awr.policy.state_dict().items(), frpo.policy.state_dict().values(), before.policy.state_dict().values(), strict=True
@@ -72,8 +73,8 @@ def test_awr_bad_arguments_are_named(kwargs, match):
 
 
 def test_awr_zoo_entries_are_awr_s_per_env_settings(tmp_path):
-    """hyperparams/awr.yml builds, per env, the model of FRPO(divergence="kl", advantage_estimator="td_lambda",
-    **awr_recipe(env_id)): the same learning rate and policy arguments; an FRPO-only key is refused."""
+    """hyperparams/awr.yml builds, per env, the model of FRPO(divergence="kl", **awr_recipe(env_id,
+    advantage="td_lambda")): the same learning rate and policy arguments; an FRPO-only key is refused."""
     import os
 
     import yaml

@@ -91,9 +91,11 @@ def test_bad_policy_kwargs():
 def test_lambda_arguments_warn_with_the_per_state_step(kwargs):
     with pytest.warns(UserWarning, match=f"{next(iter(kwargs))}.*not used by PerStateStep"):
         FRPO("MlpPolicy", "Pendulum-v1", **kwargs)
-    with warnings.catch_warnings():  # the replay step reads them
+    with warnings.catch_warnings():  # the replay step reads them: given to it, nothing to warn about
         warnings.simplefilter("error")
-        model = FRPO("MlpPolicy", "Pendulum-v1", policy_step="replay", **kwargs)
+        model = FRPO("MlpPolicy", "Pendulum-v1", policy_step="replay", policy_step_kwargs=kwargs)
+    with pytest.warns(DeprecationWarning, match=r"write FRPO\(policy_step='replay', policy_step_kwargs=dict\("):
+        FRPO("MlpPolicy", "Pendulum-v1", policy_step="replay", **kwargs)  # flat, as earlier versions took them
     if "target_clip_ratio" in kwargs:
         assert model.target_clip_ratio == 0.2
 

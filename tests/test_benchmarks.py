@@ -263,7 +263,7 @@ def test_learning_reads_zoo_schedules(monkeypatch):
 
 
 def test_the_benchmarks_label_the_step_they_train():
-    """FRPO's default became the per-state step (#46): a benchmark's label for Algorithm 1 must still train it."""
+    """FRPO's default is the per-state step: a benchmark's label for Algorithm 1 must still train it."""
     from benchmarks.learning import frpo_arguments
     from benchmarks.throughput import FRPO_VARIANTS
 
@@ -274,7 +274,7 @@ def test_the_benchmarks_label_the_step_they_train():
     with pytest.raises(SystemExit, match=r"--variant 'policy' with policy_actions='replay'"):
         frpo_arguments("{}", "policy")
     for name, kwargs in FRPO_VARIANTS.items():
-        assert kwargs["policy_actions"] == ("policy" if "+policy" in name else "replay"), name
+        assert kwargs["policy_step"] == ("per_state" if "+policy" in name else "replay"), name
 
 
 def test_offline_provenance_is_no_markdown_heading(monkeypatch):
@@ -437,7 +437,7 @@ def test_throughput_prints_the_ratios():
 @pytest.mark.slow
 @pytest.mark.skipif(
     importlib.util.find_spec("d3rlpy") is None,
-    reason="its ratios are against d3rlpy's IQL, the benchmarks extra's (it pins gymnasium 1.0): pip install -e '.[benchmarks]'",
+    reason="its ratios are against d3rlpy's IQL, the benchmarks extra's (it pins gymnasium): pip install -e '.[benchmarks]'",
 )
 def test_throughput_offline_only_measures_the_defaults_compiled_and_plain_critics():
     out = run_script(

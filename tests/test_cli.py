@@ -10,15 +10,15 @@ import pytest
 import yaml
 
 from sb3_frpo import FRPO, RECOMMENDED_ONLINE
-from sb3_frpo.cli import describe_setting, setting_of
+from sb3_frpo.cli import describe_setting, setting_of, trains_the_replay_step
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_the_train_command_s_settings():
-    assert setting_of("policy", {}) == RECOMMENDED_ONLINE and RECOMMENDED_ONLINE["policy_actions"] == "policy"
-    assert setting_of("replay", {}) == {"policy_actions": "replay"}  # FRPO's own defaults: Algorithm 1
-    assert setting_of("policy", {"temperature": 0.5, "precision": "float32"})["precision"] == "float32"  # user's wins
+    assert setting_of("policy", {}) == RECOMMENDED_ONLINE and RECOMMENDED_ONLINE["policy_step"] == "per_state"
+    assert setting_of("replay", {}) == {"policy_step": "replay"}  # FRPO's own defaults: Algorithm 1
+    assert setting_of("policy", {"policy_step_kwargs": {"n_samples": 4}, "precision": "float32"})["precision"] == "float32"
     with pytest.raises(SystemExit, match="--policy-actions must be one of \\['policy', 'replay'\\], got 'nope'"):
         setting_of("nope", {})
     line = describe_setting("policy", setting_of("policy", {}), "cpu")
@@ -26,8 +26,9 @@ def test_the_train_command_s_settings():
     assert "--policy-actions replay trains the paper's Algorithm 1" in line
     assert describe_setting("replay", setting_of("replay", {}), "cpu").startswith("Setting: the paper's Algorithm 1")
     # --hyperparams may name the mode too: the line says what is trained
-    chosen = setting_of("policy", {"policy_actions": "replay"})
-    assert describe_setting(chosen["policy_actions"], chosen, "cpu").startswith("Setting: the paper's Algorithm 1")
+    for named in ({"policy_step": "replay"}, {"policy_actions": "replay"}):  # the older spelling too
+        chosen = setting_of("policy", named)
+        assert trains_the_replay_step(chosen) and "per_state" not in chosen.values()
 
 
 @pytest.mark.parametrize("flag, mode", [([], "policy"), (["--policy-actions", "replay"], "replay")])

@@ -3,17 +3,14 @@
 import pytest
 import torch as th
 
-from sb3_frpo import AWR_RECIPE, FRPO
+from sb3_frpo import FRPO, awr_recipe
 from sb3_frpo.common.policy_steps import PerStateStep, ReplayStep
 
-SMALL = {**AWR_RECIPE, "train_freq": 256, "critic_gradient_steps": 3, "actor_gradient_steps": 5}
-SMALL.pop("policy_actions")
+SMALL = {"train_freq": 256, "critic_gradient_steps": 3, "actor_gradient_steps": 5}
 
 
 def _model(weighting: str) -> FRPO:
-    model = FRPO(
-        "MlpPolicy", "Pendulum-v1", seed=0, policy_step="replay", policy_step_kwargs={"weighting": weighting}, **SMALL
-    )
+    model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **{**awr_recipe("Hopper-v5", weighting=weighting), **SMALL})
     model.learn(600)
     return model
 

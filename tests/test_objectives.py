@@ -138,8 +138,10 @@ def test_auto_clip_margin_counts_the_capped_samples_in_c():
 
     adv = th.linspace(-3, 3, 1001)
     for name in ("reverse_kl", "neyman", "hellinger"):
-        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=name, clip_margin="auto", max_weight=20.0)
-        w = regression_weights(adv, 0.0, 0.3, model.divergence, model.clip_margin, 20.0, bounds=model._clip_bounds)
+        step_kwargs = dict(clip_margin="auto", max_weight=20.0)
+        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=name, policy_step="replay", policy_step_kwargs=step_kwargs)
+        bounds = model.policy_step.clip_bounds
+        w = regression_weights(adv, 0.0, 0.3, model.divergence, model.clip_margin, 20.0, bounds=bounds)
         assert float(w.capped_ratio) <= float(w.clip_ratio) + 1e-3  # nothing capped that C does not count
     with pytest.raises(ValueError, match="positive number or 'auto'"):
-        FRPO("MlpPolicy", "Pendulum-v1", clip_margin="tight")
+        FRPO("MlpPolicy", "Pendulum-v1", policy_step_kwargs=dict(clip_margin="tight"))

@@ -26,7 +26,7 @@ SMALL = dict(batch_size=32, learning_starts=50, seed=0, policy_kwargs=dict(net_a
         (dict(policy_actions="policy", target_divergence=-0.1), "target_divergence"),
         (dict(policy_actions="policy", std_trust_region=0.0), "std_trust_region"),
         (dict(policy_actions="replay", target_divergence=0.05), "target_divergence controls the per-state policy step"),
-        (dict(policy_actions="policy", max_weight=0.5), "max_weight must be at least 1 with policy_actions='policy'"),
+        (dict(policy_actions="policy", max_weight=0.5), "max_weight must be at least 1 in the per-state step"),
     ],
 )
 def test_bad_arguments_are_refused_by_name(kwargs, message):

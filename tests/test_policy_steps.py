@@ -93,7 +93,7 @@ def test_policy_actions_takes_a_name_or_a_step_and_names_bad_values():
     model = FRPO("MlpPolicy", "Pendulum-v1", policy_actions=PerStatePolicyStep(), **SMALL)  # the earlier spelling
     assert model.policy_actions == "policy" and model.value_net is None
     assert isinstance(get_policy_step("policy"), PerStatePolicyStep)
-    with pytest.raises(ValueError, match=r"unknown policy_actions 'sampled'; choose one of \['replay', 'policy'\]"):
+    with pytest.raises(ValueError, match=r"unknown policy_actions 'sampled'; choose one of \['policy', 'replay'\]"):
         FRPO("MlpPolicy", "Pendulum-v1", policy_actions="sampled", **SMALL)
     assert issubclass(ReplayPolicyStep, PolicyStep) and ReplayPolicyStep.uses_value_network
 

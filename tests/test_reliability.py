@@ -67,9 +67,9 @@ def test_kill_minus_nine_then_resume(tmp_path):
     cmd, kw = cli(*common, "--resume", cwd=tmp_path)
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert (
+    assert (  # the per-state step has no scalar λ to report
         f"Resuming from {os.path.join('runs', 'Pendulum-v1_pearson_seed0', 'checkpoint')} "
-        f"at step {state['num_timesteps']} (lambda {saved.lambda_:.3f}" in result.stdout
+        f"at step {state['num_timesteps']} ({saved._n_updates} gradient steps)" in result.stdout
     )
     final = FRPO.load(tmp_path / "runs" / "Pendulum-v1_pearson_seed0" / "model.zip")
     assert final.num_timesteps == 1400
@@ -78,11 +78,11 @@ def test_kill_minus_nine_then_resume(tmp_path):
 
 def test_resumed_state_is_the_saved_state(tmp_path):
     """Loading a checkpoint gives back λ, the controller, Adam's moments, the advantage scale and the counters."""
-    model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=50, batch_size=32, buffer_size=2000, seed=0)
+    model = FRPO("MlpPolicy", "Pendulum-v1", learning_starts=50, batch_size=32, buffer_size=2000, seed=0, policy_step="replay")
     model.learn(300)
     model.save(tmp_path / "m")
     loaded = FRPO.load(tmp_path / "m")
-    assert loaded.lambda_ == model.lambda_ and loaded._n_updates == model._n_updates
+    assert loaded.lambda_ == model.lambda_ != 0.0 and loaded._n_updates == model._n_updates
     assert float(loaded.adv_running_var) == float(model.adv_running_var)
     for (_k1, s1), (_k2, s2) in zip(model.policy.optimizer.state.items(), loaded.policy.optimizer.state.items(), strict=False):
         assert th.equal(s1["exp_avg"], s2["exp_avg"]) and th.equal(s1["exp_avg_sq"], s2["exp_avg_sq"])
@@ -135,10 +135,13 @@ def test_huge_rewards_keep_parameters_finite():
         def reward(self, reward):
             return reward * 1e6
 
-    model = FRPO("MlpPolicy", Huge(gym.make("Pendulum-v1")), learning_starts=50, batch_size=64, buffer_size=2000, seed=0)
-    model.learn(400)
-    assert all(th.isfinite(p).all() for p in model.policy.parameters())
-    assert math.isfinite(model.lambda_)
+    for step in ("per_state", "replay"):
+        env = Huge(gym.make("Pendulum-v1"))
+        model = FRPO("MlpPolicy", env, learning_starts=50, batch_size=64, buffer_size=2000, seed=0, policy_step=step)
+        model.learn(400)
+        assert all(th.isfinite(p).all() for p in model.policy.parameters())
+        state = model.policy_step.get_state(model)  # λ (the replay step's), the advantage scale, τ
+        assert all(th.isfinite(value).all() for value in state.values()), step
 
 
 def test_near_zero_policy_std():

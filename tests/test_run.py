@@ -46,7 +46,7 @@ def test_alpha_divergence_and_user_subclass():
             return (-2.0, float("inf"))
 
     for div in (AlphaDivergence(1.5), Chi2Scaled()):
-        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=div, seed=0, **SMALL)
+        model = FRPO("MlpPolicy", "Pendulum-v1", divergence=div, seed=0, policy_step="replay", **SMALL)
         model.learn(200)
         assert model.lambda_controller.sign == -1
         assert model._n_updates == 200 - 50
@@ -182,10 +182,10 @@ def test_same_seed_same_parameters():
     def run():
         model = FRPO("MlpPolicy", "Pendulum-v1", seed=3, **SMALL)
         model.learn(200)
-        return th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone(), model.lambda_
+        return th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone(), model.policy_step.get_state(model)
 
-    (p1, l1), (p2, l2) = run(), run()
-    assert th.equal(p1, p2) and l1 == l2
+    (p1, s1), (p2, s2) = run(), run()
+    assert th.equal(p1, p2) and all(th.equal(s1[name], s2[name]) for name in s1)
 
 
 def test_deterministic_predict_is_the_mean():

@@ -35,7 +35,13 @@ def test_save_load_keeps_predictions_and_lambda(tmp_path, divergence):
 
 def test_custom_controller_and_divergence_saved(tmp_path):
     model = FRPO(
-        "MlpPolicy", "Pendulum-v1", divergence=Neyman(), lambda_controller=FixedLambda(0.4), temperature=0.5, seed=0, **SMALL
+        "MlpPolicy",
+        "Pendulum-v1",
+        divergence=Neyman(),
+        policy_step="replay",
+        policy_step_kwargs=dict(lambda_controller=FixedLambda(0.4), temperature=0.5),
+        seed=0,
+        **SMALL,
     )
     model.learn(100)
     model.save(tmp_path / "m.zip")
@@ -71,17 +77,19 @@ def test_replay_buffer_roundtrip(tmp_path):
 
 
 def test_resume_mid_training_continues_same_run(tmp_path):
-    """A model saved mid-training (with its buffer) resumes with the same λ, counters and buffer."""
+    """A model saved mid-training (with its buffer) resumes with the same step state, counters and buffer."""
     model = FRPO("MlpPolicy", "Pendulum-v1", seed=0, **SMALL)
     model.learn(300)
     model.save(tmp_path / "ckpt")
     model.save_replay_buffer(tmp_path / "ckpt_buffer")
-    n_updates, steps, lam = model._n_updates, model.num_timesteps, model.lambda_
+    n_updates, steps = model._n_updates, model.num_timesteps
+    scale = model.policy_step.adv_running_var.clone()  # the per-state step's state: its advantage scale
+    assert float(scale) != 1.0  # moved from its initial value
 
     resumed = FRPO.load(tmp_path / "ckpt", env=gym.make("Pendulum-v1"))
     resumed.load_replay_buffer(tmp_path / "ckpt_buffer")
     assert resumed._n_updates == n_updates and resumed.num_timesteps == steps
-    assert resumed.lambda_ == pytest.approx(lam)
+    assert th.equal(resumed.policy_step.adv_running_var, scale)
     # the episode left open at the checkpoint is closed as a truncation when the new env is reset
     resumed.learn(100, reset_num_timesteps=False)
     assert resumed.num_timesteps == steps + 100

@@ -101,12 +101,12 @@ def test_get_set_parameters(algo, dataset):
 
 def test_exclude_and_include_saved_params(tmp_path):
     model = make_model("frpo", None)
-    model.save(tmp_path / "m", exclude=["temperature"])
+    model.target_update_interval = 3
+    model.save(tmp_path / "m", exclude=["target_update_interval"])
     loaded = FRPO.load(tmp_path / "m")
-    assert loaded.temperature == 1.0  # the constructor default came back, not a saved value
-    model.temperature = 0.3
-    model.save(tmp_path / "m2", exclude=["temperature"], include=["temperature"])
-    assert FRPO.load(tmp_path / "m2").temperature == 0.3
+    assert loaded.target_update_interval == 1  # the constructor default came back, not the saved value
+    model.save(tmp_path / "m2", exclude=["target_update_interval"], include=["target_update_interval"])
+    assert FRPO.load(tmp_path / "m2").target_update_interval == 3
 
 
 def test_load_with_another_env_and_set_env(tmp_path):

@@ -43,8 +43,9 @@ def test_a_step_object_and_the_flat_arguments_build_the_same_step():
     [
         (dict(policy_step=PerStateStep(), n_policy_samples=4), ValueError, "n_policy_samples: with policy_step="),
         (dict(policy_step=PerStateStep(), policy_actions="replay"), ValueError, "names another step"),
-        (dict(policy_step=42), TypeError, "policy_step must be a sb3_frpo PolicyStep"),
+        (dict(policy_step=42), TypeError, "policy_step must be a step's name, a PolicyStep subclass or instance"),
         (dict(policy_actions="replay", n_policy_samples=4), ValueError, "n_policy_samples controls the per-state"),
+        (dict(policy_step="replay", policy_step_kwargs=dict(temperature=2.0), temperature=0.5), ValueError, "give one"),
         (dict(policy_step=ReplayStep(), target_divergence=0.1), ValueError, "target_divergence: with policy_step="),
     ],
 )
@@ -109,16 +110,24 @@ def test_a_user_defined_step_with_state_of_its_own_saves_and_loads(tmp_path):
 
 
 def test_the_base_class_names_no_step_knob_and_shows_each_step_s_names():
-    """common/frpo_base.py names none of a step's arguments or state (#46); each step declares its own, and the
-    algorithm shows them under the flat names of earlier versions, read-only, for whichever step it trains."""
+    """common/frpo_base.py names none of a step's arguments or state; each step declares its own, and the algorithm
+    shows them under the flat names of earlier versions, read-only, for whichever step it trains. (The λ controller
+    is the one the base saves, by its state_dict: its name and arguments are the base's to show.)"""
+    import inspect
     import re
 
     import sb3_frpo.common.frpo_base as base
 
     with open(base.__file__) as f:
         source = f.read()
+    controller = {"lambda_controller", "target_clip_ratio", "lambda_lr", "lambda_init"}
     for step in (PerStateStep, ReplayStep):
-        named = [n for n in (*step.FLAT_ARGUMENTS, *step.state_names) if n != "lambda" and re.search(rf"\b{n}\b", source)]
+        own = [*inspect.signature(step).parameters, *step.state_names]
+
+        def used(n: str) -> bool:  # read, named or passed in code (not a word of prose)
+            return any(re.search(p, source) for p in (rf"\.{n}\b", rf"[\"']{n}[\"']", rf"\b{n}="))
+
+        named = [n for n in own if n != "lambda" and n not in controller and used(n)]
         assert not named, f"frpo_base.py names {step.__name__}'s {named}"
     model = FRPO("MlpPolicy", "Pendulum-v1", policy_step=PerStateStep(n_samples=4, target_policy_interval=100))
     assert model.n_policy_samples == 4 and model.target_policy_interval == 100 and model.mean_trust_region is None
@@ -133,7 +142,7 @@ def test_a_step_that_is_not_a_policy_step_subclass_is_refused():
     class Mine:
         name = "mine"
 
-    with pytest.raises(TypeError, match="policy_step must be a sb3_frpo PolicyStep"):
+    with pytest.raises(TypeError, match="policy_step must be a step's name, a PolicyStep subclass or instance"):
         FRPO("MlpPolicy", "Pendulum-v1", policy_step=Mine(), **SMALL)
     assert issubclass(EmaLossStep, PolicyStep)
 

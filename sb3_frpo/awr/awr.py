@@ -38,7 +38,7 @@ class AWR(FRPO):
 
     It is fRPO's KL member (Eq. 22 with ``f = KL``, whose λ is a constant factor: fixed at 0) with AWR's advantage,
     so it shares :class:`~sb3_frpo.FRPO`'s machinery: ``AWR(...)`` trains exactly as
-    ``FRPO(..., divergence="kl", advantage_estimator="td_lambda", **AWR_RECIPE)``. The defaults are AWR's for
+    ``FRPO(..., divergence="kl", **awr_recipe("Hopper-v5", advantage="td_lambda"))``. The defaults are AWR's for
     Hopper (``awr_configs.py``); :func:`sb3_frpo.awr_recipe` and ``hyperparams/awr.yml`` have its other MuJoCo envs'.
     Evaluation with the mean action is ``predict(deterministic=True)``. Results: the Results page (Table 2's AWR
     column).
@@ -86,9 +86,9 @@ class AWR(FRPO):
         actor_gradient_steps: int = AWR_RECIPE["actor_gradient_steps"],
         gamma: float = AWR_RECIPE["gamma"],
         td_lambda: float = AWR_TD_LAMBDA,
-        temperature: float = AWR_RECIPE["temperature"],
-        max_weight: float = AWR_RECIPE["max_weight"],
-        action_bound_penalty: float = AWR_RECIPE["action_bound_penalty"],
+        temperature: float = AWR_RECIPE["policy_step_kwargs"]["temperature"],
+        max_weight: float = AWR_RECIPE["policy_step_kwargs"]["max_weight"],
+        action_bound_penalty: float = AWR_RECIPE["policy_step_kwargs"]["action_bound_penalty"],
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -111,20 +111,23 @@ class AWR(FRPO):
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             divergence="kl",
-            temperature=temperature,
-            lambda_controller=FixedLambda(0.0),  # KL's λ scales every weight alike: AWR has none
-            max_weight=max_weight,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs={**copy.deepcopy(AWR_POLICY_KWARGS), **(policy_kwargs or {})},
             verbose=verbose,
             seed=seed,
             device=device,
-            policy_step=ReplayStep(advantage="td_lambda", td_lambda=td_lambda),
+            policy_step=ReplayStep(
+                advantage="td_lambda",
+                td_lambda=td_lambda,
+                temperature=temperature,
+                max_weight=max_weight,
+                action_bound_penalty=action_bound_penalty,
+                lambda_controller=FixedLambda(0.0),  # KL's λ scales every weight alike: AWR has none
+            ),
             critic_learning_rate=critic_learning_rate,
             critic_gradient_steps=critic_gradient_steps,
             actor_gradient_steps=actor_gradient_steps,
-            action_bound_penalty=action_bound_penalty,
             _init_setup_model=_init_setup_model,
         )
 

@@ -460,7 +460,7 @@ class HerMonteCarloReplayBuffer(HerReplayBuffer):
     12 800 rows for FetchReach), so the cost grows with the episode length, not with the buffer. An episode that ended
     by a time limit bootstraps from ``V̂(s_{T+1})`` with ``s_{T+1}``'s desired goal set to the sample's goal. Only
     finished episodes are sampled (as SB3's HER does), so every return is known. FRPO selects this buffer when it is
-    given ``replay_buffer_class=HerReplayBuffer`` with ``policy_actions="replay"``.
+    given ``replay_buffer_class=HerReplayBuffer`` with ``policy_step="replay"``.
 
     :param gamma: discount of the returns; the other arguments are HerReplayBuffer's
     """

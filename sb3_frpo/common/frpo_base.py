@@ -27,21 +27,15 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 
 from sb3_frpo.common.buffers import BufferTensors, buffer_tensors
 from sb3_frpo.common.fused import FusedActorUpdate
-from sb3_frpo.common.lambda_controllers import ClipRatioController, LambdaController
-from sb3_frpo.common.objectives import (
-    ADVANTAGE_EMA_RATE,
-    ADVANTAGE_NORMALIZATIONS,
-    DEFAULT_CLIP_MARGIN,
-    clip_bounds,
-    critic_loss,
-    matching_clip_margin,
-    q_target,
-)
+from sb3_frpo.common.lambda_controllers import LambdaController
+from sb3_frpo.common.migration import MOVED_ARGUMENTS, saved_step_spec, step_attribute
+from sb3_frpo.common.objectives import ADVANTAGE_EMA_RATE, ADVANTAGE_NORMALIZATIONS, critic_loss, q_target
 from sb3_frpo.common.policies import (
     CategoricalActor,
     CnnPolicy,
@@ -52,9 +46,9 @@ from sb3_frpo.common.policies import (
     MultiInputPolicy,
     ValueNetwork,
 )
-from sb3_frpo.common.policy_steps import POLICY_STEPS, PolicyStep, ReplayStep
+from sb3_frpo.common.policy_steps import POLICY_STEPS, PolicyStep
 from sb3_frpo.common.train_stats import TrainStats
-from sb3_frpo.common.utils import PRECISIONS, check_action_space, check_finite_scalar, resolve_precision
+from sb3_frpo.common.utils import PRECISIONS, check_action_space, resolve_precision
 from sb3_frpo.common.value_objectives import Targets, ValueObjective
 from sb3_frpo.divergences import Divergence, get_divergence
 
@@ -99,14 +93,6 @@ class FRPOBase(OffPolicyAlgorithm):
         env: GymEnv | str | None,
         *,
         divergence: str | float | Divergence,
-        temperature: float,
-        target_clip_ratio: float,
-        lambda_lr: float,
-        lambda_init: float,
-        lambda_controller: LambdaController | None,
-        clip_margin: float | str,
-        max_weight: float | None,
-        advantage_normalization: str,
         target_update_interval: int,
         compile_update: bool,
         _init_setup_model: bool,
@@ -119,33 +105,6 @@ class FRPOBase(OffPolicyAlgorithm):
         if type(target_update_interval) is not int or target_update_interval < 1:
             raise ValueError(f"target_update_interval must be a positive integer, got {target_update_interval!r}")
         self.divergence = get_divergence(divergence)
-        check_finite_scalar("temperature", temperature, 0.0)
-        if max_weight is not None:
-            check_finite_scalar("max_weight", max_weight, 0.0)
-        if clip_margin == "auto":  # ours: the clip at an upper bound and the weight cap at the same weight
-            upper = self.divergence.domain[1] != float("inf")
-            clip_margin = matching_clip_margin(self.divergence, max_weight) if upper and max_weight else DEFAULT_CLIP_MARGIN
-        elif isinstance(clip_margin, str):
-            raise ValueError(f"clip_margin must be a positive number or 'auto', got {clip_margin!r}")
-        check_finite_scalar("clip_margin", clip_margin, 0.0)
-        if advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
-            raise ValueError(
-                f"unknown advantage_normalization {advantage_normalization!r}; choose one of {list(ADVANTAGE_NORMALIZATIONS)}"
-            )
-        if lambda_controller is None:
-            lambda_controller = ClipRatioController(target_clip_ratio, lambda_lr, lambda_init)  # validates them
-        elif not isinstance(lambda_controller, LambdaController):
-            raise TypeError(
-                f"lambda_controller must be a sb3_frpo.LambdaController (e.g. ClipRatioController, FixedLambda), "
-                f"got {type(lambda_controller).__name__}"
-            )
-        self.lambda_controller = lambda_controller
-        # What rebuilds the controller on load (as SB3 saves policy_class and policy_kwargs); its state_dict follows
-        self.lambda_controller_spec = (type(lambda_controller), lambda_controller.get_constructor_parameters())
-        self.temperature = float(temperature)
-        self.clip_margin = float(clip_margin)
-        self.max_weight = None if max_weight is None else float(max_weight)
-        self.advantage_normalization = advantage_normalization
         self.compile_update = compile_update
         #: AWR's data loop on its fast path (each phase's own losses, mini-batches from the buffer as tensors, the
         #: replay step's actor steps by sb3_frpo.common.fused where the model allows): the same losses and updates as
@@ -153,10 +112,9 @@ class FRPOBase(OffPolicyAlgorithm):
         self.fast_data_loop = True
         self.policy_step = policy_step  # the constructors build it (make_policy_step): its arguments are its own
         # What rebuilds the step on load (its class and arguments; its state tensors are saved as policy_step.<name>).
-        # While load builds the model, the file's spec (if any) is what counts: a file without one is older.
+        # While load builds the model, the file's spec is what counts (sb3_frpo.common.migration reads older ones).
         spec = (type(policy_step), policy_step.get_constructor_parameters())
         self.policy_step_spec = None if _LOADING_FILE.get() else spec
-        self.policy_step.check_arguments(max_weight=max_weight)
         if precision not in PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; choose one of {list(PRECISIONS)}")
         self.precision = precision
@@ -187,15 +145,8 @@ class FRPOBase(OffPolicyAlgorithm):
         self.value_target = self.policy.value_target
         self.actor_target = getattr(self.policy, "actor_target", None)
         self.value_objective = self._value_objective()  # rebuilt from the arguments on load, not saved
-        # Which side of dom f* clips (Algorithm 1, line 10) and λ's sign (Sec. 3.5) are fixed by the divergence: once.
-        self._clip_bounds = clip_bounds(self.divergence.domain, self.clip_margin)
-        controller_class, controller_kwargs = self.lambda_controller_spec
-        if type(self.lambda_controller) is not controller_class or (
-            self.lambda_controller.get_constructor_parameters() != controller_kwargs
-        ):  # load: the saved controller, whose state (λ) set_parameters restores next
-            self.lambda_controller = controller_class(**controller_kwargs)
-        self.lambda_controller.setup(self.divergence, self.device)
-        self.policy_step.setup(self)  # its state tensors (a loaded model's are put back after this)
+        # its clip bounds and λ's sign from the divergence; its state tensors (a loaded model's are put back next)
+        self.policy_step.setup(self)
         self._train_stats = TrainStats()
         self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
         # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
@@ -215,38 +166,33 @@ class FRPOBase(OffPolicyAlgorithm):
 
     def _resolve_policy_step(self) -> None:
         """
-        The step the model trains: the constructor's, or on ``load`` the saved one, rebuilt from
-        ``policy_step_spec`` (its class and arguments). A file of an earlier version has no spec: its step is
-        rebuilt from what it saved instead (``policy_step_class`` or only ``policy_actions``, and the per-state
-        step's flat arguments on the algorithm; files from before the per-state step trained Algorithm 1).
+        The step the model trains: the constructor's, or on ``load`` the file's, rebuilt from its class and arguments
+        (:func:`~sb3_frpo.common.migration.saved_step_spec`, which also reads the files of earlier versions).
         """
-        spec = getattr(self, "policy_step_spec", None)
+        if not _LOADING_FILE.get():  # a new model: the constructor's step
+            return
+        spec = saved_step_spec(self.__dict__)
         if spec is None:
-            saved = self.__dict__
-            name = saved.get("policy_actions", ReplayStep.name)
-            cls = saved.get("policy_step_class") or POLICY_STEPS[name]
-            if cls.name != name:  # a file that names its step only by name
-                cls = POLICY_STEPS[name]
-            flat = {key: saved.get(key) for key in cls.FLAT_ARGUMENTS}
-            step = cls.from_flat_arguments(**{k: v for k, v in flat.items() if v is not None and v is not False})
-            for key in ("policy_actions", "policy_step_class", *_STEP_ARGUMENTS):
-                saved.pop(key, None)  # read: the step holds them now (the names are read-only properties)
-            spec = (type(step), step.get_constructor_parameters())
-            self.policy_step_spec = spec
+            raise ValueError(f"the file holds no policy step of {type(self).__name__} (policy_step_spec)")
+        self.policy_step_spec = spec
         cls, kwargs = spec
-        if type(self.policy_step) is not cls or self.policy_step.get_constructor_parameters() != kwargs:
-            self.policy_step = cls(**kwargs)
+        self.policy_step = cls(**kwargs)
 
-    # --- the policy step's arguments and state under the names of earlier versions (read-only) ---------------------
+    # --- the policy step's arguments and state under the algorithm's names of earlier versions (read-only) ----------
 
     @property
     def policy_actions(self) -> str:
         """The step's name: ``"policy"`` (the per-state step) or ``"replay"`` (Algorithm 1), or a custom step's."""
         return self.policy_step.name
 
+    @property
+    def lambda_controller(self) -> LambdaController | None:
+        """The step's λ controller (the replay step's; ``None`` for a step without a scalar λ)."""
+        return self.policy_step.lambda_controller
+
     def _step_argument(self, name: str) -> Any:
-        """The step's argument under the algorithm's flat name ``name``; None where the step has no such argument."""
-        return self.policy_step.get_constructor_parameters().get(type(self.policy_step).FLAT_ARGUMENTS.get(name, ""))
+        """The step's argument under the algorithm's name ``name`` of earlier versions; None where it has none."""
+        return getattr(self.policy_step, step_attribute(name), None)
 
     def _step_state(self, name: str) -> th.Tensor:
         """
@@ -262,23 +208,24 @@ class FRPOBase(OffPolicyAlgorithm):
 
     @property
     def lambda_(self) -> float:
-        """The current λ (reads the device)."""
-        return float(self.lambda_controller.lambda_)
+        """The current λ (reads the device); NaN for a step without a scalar λ (the per-state step's is per state)."""
+        controller = self.lambda_controller
+        return float("nan") if controller is None else float(controller.lambda_)
 
     @property
     def target_clip_ratio(self) -> float | None:
-        """C_target of the controller (None for a controller without one)."""
+        """C_target of the step's controller (None for a controller without one)."""
         return getattr(self.lambda_controller, "target_clip_ratio", None)
 
     @property
     def lambda_lr(self) -> float | None:
-        """β of Eq. (31) of the controller (None for a controller without one)."""
+        """β of Eq. (31) of the step's controller (None for a controller without one)."""
         return getattr(self.lambda_controller, "lambda_lr", None)
 
     @property
-    def lambda_init(self) -> float:
-        """The controller's initial λ."""
-        return self.lambda_controller.lambda_init
+    def lambda_init(self) -> float | None:
+        """The step's controller's initial λ (None for a step without one)."""
+        return getattr(self.lambda_controller, "lambda_init", None)
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
@@ -384,7 +331,7 @@ class FRPOBase(OffPolicyAlgorithm):
         with th.no_grad():
             values = th.cat([self.value_net(chunk) for chunk in observations.split(8192)])
         features = fused.features(observations)
-        given = fields.get("td_advantages") if getattr(self.policy_step, "advantage", "q") == "td_lambda" else None
+        given = self.policy_step.data_advantages(fields)  # type: ignore[attr-defined]  # AWR's, where the step reads them
         step = self.policy_step.fused_actor_step  # type: ignore[attr-defined]
         for _ in range(steps):
             rows = batches.draw(batch_size, generator)  # Algorithm 1, line 7
@@ -549,8 +496,7 @@ class FRPOBase(OffPolicyAlgorithm):
             _LOADING_FILE.reset(token)
 
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        # BaseAlgorithm.save, with the controller's class and arguments as they are now (load rebuilds it from them)
-        self.lambda_controller_spec = (type(self.lambda_controller), self.lambda_controller.get_constructor_parameters())
+        # BaseAlgorithm.save, with the step's class and arguments as they are now (load rebuilds it from them)
         self.policy_step_spec = (type(self.policy_step), self.policy_step.get_constructor_parameters())
         super().save(path, exclude, include)
 
@@ -577,24 +523,34 @@ class FRPOBase(OffPolicyAlgorithm):
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        # λ's controller is saved once, by its own state_dict (SB3 leaves it out of the pickled attributes)
-        # the step's state as policy_step.<name> (files of earlier versions: <name>, read through the properties that
-        # _step_names_as_properties adds)
-        state_dicts = ["policy", "policy.optimizer", "lambda_controller"]
+        # the step's λ controller (where it has one) by its own state_dict; the step's state as policy_step.<name>
+        # (files of earlier versions: <name>, read through the properties that _step_names_as_properties adds)
+        state_dicts = ["policy", "policy.optimizer"]
+        if self.lambda_controller is not None:
+            state_dicts.append("lambda_controller")
         return state_dicts, [f"policy_step.{name}" for name in self.policy_step.own_state_names]
 
+    def set_parameters(
+        self, load_path_or_dict: str | dict[str, Any], exact_match: bool = True, device: th.device | str = "auto"
+    ) -> None:
+        # SB3's; files of earlier versions saved a λ controller beside every step: a step without one drops it
+        if self.lambda_controller is None:
+            if not isinstance(load_path_or_dict, dict):
+                _, load_path_or_dict, _ = load_from_zip_file(load_path_or_dict, device=device)
+                assert load_path_or_dict is not None
+            load_path_or_dict = {k: v for k, v in load_path_or_dict.items() if k != "lambda_controller"}
+        super().set_parameters(load_path_or_dict, exact_match, device)
 
-#: every registered step's flat arguments (the names of earlier versions; the zoo's yaml uses them)
-_STEP_ARGUMENTS = tuple(dict.fromkeys(name for step in POLICY_STEPS.values() for name in step.FLAT_ARGUMENTS))
+
 #: every registered step's own state tensors (files of earlier versions saved them on the algorithm)
 _STEP_STATE = tuple(dict.fromkeys(name for step in POLICY_STEPS.values() for name in step.state_names if name != "lambda"))
 
 
 def _step_names_as_properties(cls: type) -> None:
     """
-    The registered steps' flat argument and state names as read-only properties of ``cls`` (the names earlier
-    versions kept on the algorithm, which their files and SB3's ``load`` use): the base names none of them itself,
-    each step declares its own (``PolicyStep.FLAT_ARGUMENTS``, ``PolicyStep.state_names``).
+    The steps' arguments and state under the algorithm's names of earlier versions, as read-only properties of
+    ``cls`` (their files and SB3's ``load`` use them): the base names none of them itself; the migration module lists
+    the arguments (``MOVED_ARGUMENTS``), each step its state (``PolicyStep.state_names``).
     """
 
     def argument(name: str) -> property:
@@ -603,8 +559,9 @@ def _step_names_as_properties(cls: type) -> None:
     def state(name: str) -> property:
         return property(lambda self: self._step_state(name), doc=f"the step's {name} (read-only)")
 
-    for name in _STEP_ARGUMENTS:
-        setattr(cls, name, argument(name))
+    for name in MOVED_ARGUMENTS:
+        if not hasattr(cls, name):  # λ's controller and its arguments: the properties above
+            setattr(cls, name, argument(name))
     for name in _STEP_STATE:
         setattr(cls, name, state(name))
 

@@ -23,7 +23,11 @@ from sb3_frpo.common.objectives import lambda_update
 from sb3_frpo.common.utils import check_finite_scalar
 from sb3_frpo.divergences import Divergence, lambda_sign
 
-__all__ = ["ClipRatioController", "FixedLambda", "LambdaController"]
+__all__ = ["PAPER_LAMBDA_LR", "PAPER_TARGET_CLIP_RATIO", "ClipRatioController", "FixedLambda", "LambdaController"]
+
+#: C_target and β of Eq. (31), the paper's online values: the replay step's λ controller's defaults
+PAPER_TARGET_CLIP_RATIO = 0.15
+PAPER_LAMBDA_LR = 0.1
 
 
 class LambdaController:

@@ -424,7 +424,7 @@ class FRPOPolicy(BasePolicy):
         parameter groups leave it out, and the target networks keep their own copy
     :param min_std: a floor on the learned ``σ`` (``None``: IQL's clip of ``log σ`` at -5)
     :param value_network: build V and its target (``False`` where the algorithm needs no V: FRPO with
-        ``policy_actions="policy"``; then ``value_net`` and ``value_target`` are None)
+        ``policy_step="per_state"``; then ``value_net`` and ``value_target`` are None)
     :param critic_layer_norm: a LayerNorm after each hidden layer of the critics and of V, before the activation
         (RLPD: "LayerNorm layers in the critic prevent exploding values"; SimBa, BRO; IDQL's IQL; ours to offer,
         off by default)

@@ -3,17 +3,17 @@ The policy step of FRPO as an object, the way a :class:`~sb3_frpo.divergences.Di
 it owns its arguments (and their checks), its state, how that state is saved, and what it does after each gradient
 step; the algorithm knows none of its knobs.
 
-- :class:`PerStateStep` (``policy_actions="policy"``, ``FRPO``'s default; ours, docs/objective.md):
+- :class:`PerStateStep` (``policy_step="per_state"``, ``FRPO``'s default; ours, docs/objective.md):
   actions of the current policy at each replayed state, λ(s) solved exactly per state, no V; the critics evaluate the
   current policy. ``FRPO(policy_step=PerStateStep(n_samples=16))``.
-- :class:`ReplayStep` (``policy_actions="replay"``; OfflineFRPO's only step): **the paper's Algorithm 1 as written**.
+- :class:`ReplayStep` (``policy_step="replay"``; OfflineFRPO's only step): **the paper's Algorithm 1 as written**.
   The replayed actions, weighted by Eq. (22) with one scalar λ steered by Eq. (31), V regressed on Monte-Carlo
   returns online (Eq. 33) or by an expectile offline (Eq. 35), the critics on ``r + γV̂(s')``.
 
 A step's :meth:`PolicyStep.losses` is pure: it takes the step's state (a dict of tensors: λ, the advantage scale, τ,
 σ's reference and multiplier) and returns its losses, statistics and the new state, which ``FRPOBase.train`` applies
 beside the Polyak update (as rlax's ``mpo_ops`` returns its new dual variables). The state tensors are attributes of
-the step (:attr:`PolicyStep.state_names`; λ, ``"lambda"``, is the algorithm's λ controller's), saved with the model
+the step (:attr:`PolicyStep.state_names`; λ, ``"lambda"``, is its λ controller's), saved with the model
 as ``policy_step.<name>``; the step itself is rebuilt on load from its class and
 :meth:`PolicyStep.get_constructor_parameters` (as SB3 rebuilds the policy from ``policy_class`` and
 ``policy_kwargs``). A user-defined step subclasses :class:`PolicyStep`; its own state saves and loads the same way.
@@ -29,8 +29,17 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs
 
+from sb3_frpo.common.lambda_controllers import (
+    PAPER_LAMBDA_LR,
+    PAPER_TARGET_CLIP_RATIO,
+    ClipRatioController,
+    LambdaController,
+)
 from sb3_frpo.common.objectives import (
+    ADVANTAGE_NORMALIZATIONS,
+    AWR_MAX_WEIGHT,
     AWR_TD_LAMBDA,
+    DEFAULT_CLIP_MARGIN,
     LOG_TEMPERATURE_BOUNDS,
     MEAN_TRUST_INIT_LOG_MULTIPLIER,
     TEMPERATURE_DUAL_LR,
@@ -38,6 +47,8 @@ from sb3_frpo.common.objectives import (
     action_bound_loss,
     advantage,
     candidate_advantages,
+    clip_bounds,
+    matching_clip_margin,
     mean_trust_region_penalty,
     per_state_actor_loss,
     per_state_weights,
@@ -53,7 +64,6 @@ from sb3_frpo.common.value_objectives import Targets  # re-exported: the steps' 
 
 if TYPE_CHECKING:
     from sb3_frpo.common.fused import FusedActorUpdate
-    from sb3_frpo.common.lambda_controllers import LambdaController
     from sb3_frpo.common.objectives import PerStateWeights
     from sb3_frpo.common.policies import CategoricalActor, Critic, GaussianActor, ValueNetwork
     from sb3_frpo.common.value_objectives import ValueObjective
@@ -68,6 +78,7 @@ __all__ = [
     "ReplayPolicyStep",
     "ReplayStep",
     "Targets",
+    "WeightedStep",
     "get_policy_step",
     "make_policy_step",
 ]
@@ -82,20 +93,12 @@ class StepAlgorithm(Protocol):
     value_target: ValueNetwork | None
     #: V's targets and loss, the online/offline axis (sb3_frpo.common.value_objectives): the replay step's
     value_objective: ValueObjective
-    lambda_controller: LambdaController
+    #: the f-divergence of Eq. (22): the algorithm's (``FRPO(divergence=...)``), which every step weighs by
     divergence: Divergence
-    temperature: float
-    clip_margin: float
-    max_weight: float | None
-    advantage_normalization: str
     actor_target: GaussianActor | CategoricalActor | None
     action_space: spaces.Space
     device: th.device
     _n_updates: int
-    _clip_bounds: tuple[float | None, float | None]
-
-    @property
-    def lambda_(self) -> float: ...
 
 
 #: The state a step carries, as ``name -> tensor`` (λ is ``"lambda"``).
@@ -112,42 +115,27 @@ class PolicyStep(ABC):
     rebuilds it on load), its state the tensors named by :attr:`state_names` (attributes of the step, made by
     :meth:`initial_state` when the model is set up, saved with the model).
 
-    :cvar name: the value of ``policy_actions`` that selects it
+    :cvar name: the step's name (``model.policy_actions``; ``"policy"`` is the per-state step's)
     :cvar uses_value_network: whether the step needs V and its target (Eqs. 33-35)
-    :cvar state_names: the state it carries between gradient steps: its own tensors, and ``"lambda"`` for the
-        algorithm's λ controller's λ
+    :cvar state_names: the state it carries between gradient steps: its own tensors, and ``"lambda"`` for the λ of
+        its :attr:`lambda_controller`
     """
 
     name: ClassVar[str]
     uses_value_network: ClassVar[bool]
     state_names: ClassVar[tuple[str, ...]]
-    #: the algorithm's flat arguments of earlier versions that build this step (:meth:`from_flat_arguments`), by this
-    #: step's constructor name for them; the algorithm shows each as a read-only attribute of that name
-    FLAT_ARGUMENTS: ClassVar[dict[str, str]] = {}
+    #: the step's λ controller, where it has a scalar λ (``"lambda"`` in :attr:`state_names`); saved with the model
+    #: by its state_dict, as ``lambda_controller``
+    lambda_controller: LambdaController | None = None
 
     def get_constructor_parameters(self) -> dict[str, Any]:
         """The arguments that rebuild this step (``type(step)(**step.get_constructor_parameters())``)."""
         return {}
 
-    @classmethod
-    def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
-        """
-        The step built from the algorithm's flat arguments of earlier versions (``n_policy_samples=...`` and the
-        like, the facade the zoo's yaml uses): ``arguments`` holds those given (not ``None``, not ``False``).
-        """
-        if arguments:
-            names = sorted(arguments)
-            verb = "controls" if len(names) == 1 else "control"
-            raise ValueError(f"{', '.join(names)} {verb} the per-state policy step: it needs policy_actions='policy'")
-        return cls()
-
     @property
     def own_state_names(self) -> tuple[str, ...]:
         """The names of :attr:`state_names` that are the step's own tensors (all but the controller's λ)."""
         return tuple(name for name in self.state_names if name != "lambda")
-
-    def check_arguments(self, **arguments: Any) -> None:  # noqa: B027  (a hook: by default every argument is fine)
-        """Refuse the algorithm's arguments that this step cannot honour (called by the constructor)."""
 
     def configure_policy_kwargs(self, policy_kwargs: dict[str, Any], action_space: spaces.Space) -> dict[str, Any]:
         """The ``policy_kwargs`` the policy is built with (a copy: the user's dict is left alone)."""
@@ -162,6 +150,8 @@ class PolicyStep(ABC):
         After the policy is built (a new model, or a loaded one before its saved state is put back): the state
         tensors the step does not hold yet, from :meth:`initial_state`.
         """
+        if self.lambda_controller is not None:  # λ's sign from the divergence's domain (Sec. 3.5), λ on the device
+            self.lambda_controller.setup(algo.divergence, algo.device)
         missing = [name for name in self.own_state_names if getattr(self, name, None) is None]
         if missing:
             initial = self.initial_state(algo)
@@ -169,16 +159,21 @@ class PolicyStep(ABC):
                 setattr(self, name, initial[name])
 
     def get_state(self, algo: StepAlgorithm) -> State:
-        """The step's state as it is now (``"lambda"``: the algorithm's controller's λ)."""
-        return {name: algo.lambda_controller.lambda_ if name == "lambda" else getattr(self, name) for name in self.state_names}
+        """The step's state as it is now (``"lambda"``: its controller's λ)."""
+        return {name: self._controller().lambda_ if name == "lambda" else getattr(self, name) for name in self.state_names}
 
     def set_state(self, algo: StepAlgorithm, state: State) -> None:
         """Apply the new state that :meth:`losses` returned."""
         for name, value in state.items():
             if name == "lambda":
-                algo.lambda_controller.lambda_ = value
+                self._controller().lambda_ = value
             else:
                 setattr(self, name, value)
+
+    def _controller(self) -> LambdaController:
+        if self.lambda_controller is None:
+            raise TypeError(f"{type(self).__name__} carries 'lambda' in its state_names: it needs a lambda_controller")
+        return self.lambda_controller
 
     #: whether the step forms its critic-side and its policy losses apart (:meth:`critic_losses`,
     #: :meth:`actor_losses`), as AWR's data loop trains them in separate phases; without it each phase takes the
@@ -238,13 +233,73 @@ class PolicyStep(ABC):
         return f"{type(self).__name__}({arguments})"
 
 
-class ReplayStep(PolicyStep):
+class WeightedStep(PolicyStep):
     """
-    **The paper's Algorithm 1 as written** (``policy_actions="replay"``): the replayed actions, the advantage
+    A step that weighs actions by Eq. (22), ``w = (f*)'((A − λ)/τ)``, with line 10's clip and a weight cap: the
+    arguments of those weights, which both of FRPO's steps take (a subclass adds its own).
+
+    :param temperature: τ > 0 of Eq. (22) (the paper's online value, and AWR's: 1)
+    :param clip_margin: ε > 0, how far below an upper bound of dom f* line 10 clips y; or ``"auto"`` (ours): the ε
+        at which the clipped weight equals ``max_weight`` (for a divergence whose dom f* has an upper bound)
+    :param max_weight: cap on a weight (AWR: 20; ``None``: no cap)
+    :param advantage_normalization: how the advantage is scaled before Eq. (22): ``"running_std"`` (default, divided
+        by a running std), ``"batch_std"`` (the mini-batch's) or ``"none"``
+    """
+
+    def __init__(
+        self,
+        temperature: float = 1.0,
+        clip_margin: float | str = DEFAULT_CLIP_MARGIN,
+        max_weight: float | None = AWR_MAX_WEIGHT,
+        advantage_normalization: str = "running_std",
+    ):
+        check_finite_scalar("temperature", temperature, 0.0)
+        if max_weight is not None:
+            check_finite_scalar("max_weight", max_weight, 0.0)
+        if isinstance(clip_margin, str):
+            if clip_margin != "auto":
+                raise ValueError(f"clip_margin must be a positive number or 'auto', got {clip_margin!r}")
+        else:
+            check_finite_scalar("clip_margin", clip_margin, 0.0)
+        if advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
+            raise ValueError(
+                f"unknown advantage_normalization {advantage_normalization!r}; choose one of {list(ADVANTAGE_NORMALIZATIONS)}"
+            )
+        self.temperature = float(temperature)
+        self.clip_margin: float | str = clip_margin if clip_margin == "auto" else float(clip_margin)
+        self.max_weight = None if max_weight is None else float(max_weight)
+        self.advantage_normalization = advantage_normalization
+        #: ε as used (``"auto"`` resolved against the divergence) and where line 10 clips: set by :meth:`setup`
+        self.margin = DEFAULT_CLIP_MARGIN if clip_margin == "auto" else float(clip_margin)
+        self.clip_bounds: tuple[float | None, float | None] = (None, None)
+
+    def weight_parameters(self) -> dict[str, Any]:
+        """The arguments of this class, for a subclass's :meth:`get_constructor_parameters`."""
+        return dict(
+            temperature=self.temperature,
+            clip_margin=self.clip_margin,
+            max_weight=self.max_weight,
+            advantage_normalization=self.advantage_normalization,
+        )
+
+    def setup(self, algo: StepAlgorithm) -> None:
+        # Which side of dom f* clips (Algorithm 1, line 10) is fixed by the divergence: once.
+        domain = algo.divergence.domain
+        if self.clip_margin == "auto":  # ours: the clip at an upper bound and the weight cap at the same weight
+            upper = domain[1] != float("inf")
+            cap = self.max_weight
+            self.margin = matching_clip_margin(algo.divergence, cap) if upper and cap else DEFAULT_CLIP_MARGIN
+        self.clip_bounds = clip_bounds(domain, self.margin)
+        super().setup(algo)
+
+
+class ReplayStep(WeightedStep):
+    """
+    **The paper's Algorithm 1 as written** (``policy_step="replay"``): the replayed actions, the advantage
     ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32), the weights of Eq. (22) with the clip of line 10, λ by Eq. (31), the
     weighted log-likelihood of Eq. (27), V on its algorithm's target (Eq. 33 online, Eq. 35 offline) and the critics
-    on ``r + γV̂(s')``. Its own arguments choose the advantage (Eq. 32's, or AWR's); τ, C_target, β, the clip margin,
-    the weight cap and the advantage scaling are the algorithm's (the per-state step shares some of them).
+    on ``r + γV̂(s')``. Its arguments: the advantage (Eq. 32's, or AWR's), the weights' (:class:`WeightedStep`), λ's
+    controller, and AWR's action-bound penalty.
     """
 
     name = "replay"
@@ -260,7 +315,21 @@ class ReplayStep(PolicyStep):
     #: actions of the policy per state in the controls' ``b(s) = E_{a~π}[min_i Q̂_i(s, a)] − V(s)``
     STATE_BASELINE_ACTIONS = 8
 
-    def __init__(self, advantage: str = "q", td_lambda: float = AWR_TD_LAMBDA, weighting: str = "advantage"):
+    def __init__(
+        self,
+        advantage: str = "q",
+        td_lambda: float = AWR_TD_LAMBDA,
+        weighting: str = "advantage",
+        temperature: float = 1.0,
+        clip_margin: float | str = DEFAULT_CLIP_MARGIN,
+        max_weight: float | None = AWR_MAX_WEIGHT,
+        advantage_normalization: str = "running_std",
+        target_clip_ratio: float | None = None,
+        lambda_lr: float | None = None,
+        lambda_init: float | None = None,
+        lambda_controller: LambdaController | None = None,
+        action_bound_penalty: float | None = None,
+    ):
         """
         :param advantage: ``"q"`` (default): Eq. (32), ``A = min_i Q̂_i(s, a) − V(s)``. ``"td_lambda"``: AWR's
             advantage (Peng et al., 2019; xbpeng/awr ``learning/awr_agent.py``, ``_update``): at every
@@ -279,7 +348,17 @@ class ReplayStep(PolicyStep):
             ``"within_state"``, Eq. (22) of ``A − b(s)`` alone; ``"shuffled"``, the weights of the advantage
             permuted across the mini-batch's rows (the same distribution, the pairing with the actions broken).
             ``"state"`` and ``"within_state"`` need Eq. (32)'s advantage (``advantage="q"``) and Box actions
+        :param temperature: see :class:`WeightedStep` (also ``clip_margin``, ``max_weight``, ``advantage_normalization``)
+        :param target_clip_ratio: C_target in (0, 1) of Eq. (31), the clipping ratio λ steers toward (``None``: the
+            paper's 0.15)
+        :param lambda_lr: β of Eq. (31), λ's step size (``None``: the paper's 0.1)
+        :param lambda_init: the initial λ (``None``: 0)
+        :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController` in place of Eq. (31)'s
+            (e.g. ``FixedLambda(0.0)``); it then owns λ, and the three arguments above stay ``None``
+        :param action_bound_penalty: AWR's penalty on the Gaussian mean outside [-1, 1] (xbpeng/awr
+            ``learning/awr_agent.py``, ``action_bound_weight`` 10), added to Eq. (27) for Box actions. ``None``: none
         """
+        super().__init__(temperature, clip_margin, max_weight, advantage_normalization)
         if advantage not in self.ADVANTAGES:
             raise ValueError(f"unknown advantage {advantage!r}; choose one of {list(self.ADVANTAGES)}")
         if isinstance(td_lambda, bool) or not isinstance(td_lambda, int | float) or not 0.0 <= td_lambda <= 1.0:
@@ -288,15 +367,42 @@ class ReplayStep(PolicyStep):
             raise ValueError(f"unknown weighting {weighting!r}; choose one of {list(self.WEIGHTINGS)}")
         if weighting in ("state", "within_state") and advantage != "q":
             raise ValueError(f"weighting={weighting!r} splits Eq. (32)'s advantage: it needs advantage='q', got {advantage!r}")
+        if action_bound_penalty is not None:
+            check_finite_scalar("action_bound_penalty", action_bound_penalty, 0.0)
+        shortcuts = {"target_clip_ratio": target_clip_ratio, "lambda_lr": lambda_lr, "lambda_init": lambda_init}
+        if lambda_controller is None:  # Eq. (31) with the paper's values where not given (it validates them)
+            lambda_controller = ClipRatioController(
+                PAPER_TARGET_CLIP_RATIO if target_clip_ratio is None else target_clip_ratio,
+                PAPER_LAMBDA_LR if lambda_lr is None else lambda_lr,
+                0.0 if lambda_init is None else lambda_init,
+            )
+        elif not isinstance(lambda_controller, LambdaController):
+            raise TypeError(
+                f"lambda_controller must be a sb3_frpo.LambdaController (e.g. ClipRatioController, FixedLambda), "
+                f"got {type(lambda_controller).__name__}"
+            )
+        elif any(value is not None for value in shortcuts.values()):
+            given = ", ".join(f"{name}={value!r}" for name, value in shortcuts.items() if value is not None)
+            raise ValueError(f"{given}: with lambda_controller={lambda_controller!r}, give them to the controller")
         self.advantage = advantage
         self.td_lambda = float(td_lambda)
         self.weighting = weighting
+        self.lambda_controller = lambda_controller
+        self.action_bound_penalty = None if action_bound_penalty is None else float(action_bound_penalty)
 
     def get_constructor_parameters(self) -> dict[str, Any]:
+        controller = self.lambda_controller
+        assert controller is not None
         parameters: dict[str, Any] = {"advantage": self.advantage, "td_lambda": self.td_lambda}
-        if self.weighting != "advantage":  # the files of earlier versions' steps rebuild without it
+        if self.weighting != "advantage":
             parameters["weighting"] = self.weighting
-        return parameters
+        return {
+            **parameters,
+            **self.weight_parameters(),
+            # a new controller of the same class and arguments (its λ is saved apart, by its state_dict)
+            "lambda_controller": type(controller)(**controller.get_constructor_parameters()),
+            "action_bound_penalty": self.action_bound_penalty,
+        }
 
     def configure_policy_kwargs(self, policy_kwargs: dict[str, Any], action_space: spaces.Space) -> dict[str, Any]:
         if self.weighting in ("state", "within_state") and not isinstance(action_space, spaces.Box):
@@ -326,14 +432,6 @@ class ReplayStep(PolicyStep):
             repeated = cast(th.Tensor, observations).repeat_interleave(n, dim=0)
             q = algo.critic_target.q_values(repeated, actions.reshape(b * n, d)).min(dim=1).values.reshape(b, n)
             return q.mean(dim=1, keepdim=True) - values.detach()
-
-    @classmethod
-    def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
-        mine: dict[str, Any] = {k: arguments.pop(k) for k in ("advantage_estimator", "td_lambda") if k in arguments}
-        super().from_flat_arguments(**arguments)  # refuses the per-state step's
-        if "advantage_estimator" in mine:
-            mine["advantage"] = mine.pop("advantage_estimator")
-        return cls(**mine)
 
     def initial_state(self, algo: StepAlgorithm) -> State:
         return {"adv_running_var": th.ones((), device=algo.device), "adv_update_count": th.zeros((), device=algo.device)}
@@ -394,7 +492,7 @@ class ReplayStep(PolicyStep):
                     assert baseline is not None, f"weighting={self.weighting!r} needs the batch's state baseline b(s)"
                     advantages = baseline if self.weighting == "state" else advantages - baseline
                 scaled, running_var, count = scale_advantages(
-                    advantages, algo.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
+                    advantages, self.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
                 )
             else:  # AWR's, already z-scored over the buffer (awr_agent.py: _calc_adv): no second scaling
                 advantages, scaled = given, given
@@ -402,13 +500,13 @@ class ReplayStep(PolicyStep):
             weights = regression_weights(  # Eq. (22) with line 10's clip and the weight cap
                 scaled,
                 state["lambda"],
-                algo.temperature,
+                self.temperature,
                 algo.divergence,
-                algo.clip_margin,
-                algo.max_weight,
-                bounds=algo._clip_bounds,
+                self.margin,
+                self.max_weight,
+                bounds=self.clip_bounds,
             )
-            new_lambda = algo.lambda_controller.next_lambda(weights.clip_ratio)  # Eq. (31)
+            new_lambda = self._controller().next_lambda(weights.clip_ratio)  # Eq. (31)
             if self.weighting == "uniform":  # the control: w ≡ 1, nothing clipped, λ where it was
                 zero = th.zeros((), device=weights.weights.device)
                 weights = Weights(th.ones_like(weights.weights), weights.y, zero, zero)
@@ -467,7 +565,7 @@ class ReplayStep(PolicyStep):
         """Algorithm 1, lines 8-11 and 13: the weights, λ's new value and the weighted log-likelihood (Eq. 27)."""
         baseline = self.baseline_for(algo, observations, values)
         advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given, baseline=baseline)
-        penalty = getattr(algo, "action_bound_penalty", None)
+        penalty = self.action_bound_penalty
         if penalty is not None and isinstance(algo.action_space, spaces.Box):  # AWR's, with its linear mean
             log_prob, mean = cast("GaussianActor", algo.actor).log_prob_and_mean(observations, actions)
             actor_loss = weighted_log_likelihood_loss(log_prob, weights.weights)  # Eq. (27)
@@ -475,6 +573,10 @@ class ReplayStep(PolicyStep):
         else:
             actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
         return actor_loss, self._actor_stats(actor_loss, weights, advantages, new_state), new_state
+
+    def data_advantages(self, fields: dict[str, Any]) -> th.Tensor | None:
+        """The advantages the step reads from the buffer's rows (``fields``), AWR's; ``None`` for Eq. (32)'s."""
+        return fields.get("td_advantages") if self.advantage == "td_lambda" else None
 
     def fused_actor_step(
         self,
@@ -499,7 +601,7 @@ class ReplayStep(PolicyStep):
             q_targets = algo.critic_target.q_values(observations, actions)  # Q̂_i(s, a), every target critic
         baseline = self.baseline_for(algo, observations, values)
         advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given, baseline=baseline)
-        penalty = getattr(algo, "action_bound_penalty", None)
+        penalty = self.action_bound_penalty
         loss = update.step(features, actions, weights.weights, penalty)  # Eq. (27), with AWR's penalty
         return self._actor_stats(loss, weights, advantages, new_state), new_state
 
@@ -529,24 +631,24 @@ class ReplayStep(PolicyStep):
             baseline = self.baseline_for(algo, observations, values)
             _, weights, _ = self.weights(algo, q_targets, values, state, update=False, given=advantages, baseline=baseline)
         return {
-            "lambda": algo.lambda_,
+            "lambda": float(self._controller().lambda_),
             "clip_ratio": float(weights.clip_ratio),
             "weight_capped_ratio": float(weights.capped_ratio),
             "weight_mean": float(weights.weights.mean()),
-            "temperature": algo.temperature,
+            "temperature": self.temperature,
         }
 
 
-class PerStateStep(PolicyStep):
+class PerStateStep(WeightedStep):
     """
-    The per-state step (ours, docs/objective.md, (P1)-(P7); ``policy_actions="policy"``, FRPO's default): Eq. (22) at
+    The per-state step (ours, docs/objective.md, (P1)-(P7); ``policy_step="per_state"``, FRPO's default): Eq. (22) at
     actions of the current policy π_k — ``n_samples`` samples for Box actions, every action for Discrete ones (the
     actor's ``candidates``) — with λ(s) solved exactly per state, fitted by Eq. (27) on those actions; the critics
     evaluate the current policy, ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``. Where the paper is silent the
     choices follow MPO (Abdolmaleki et al., 2018), the sampled-action step it is closest to, as acme implements it.
 
     :param n_samples: actions sampled per state (Box actions), at least 2 (acme's MPO: 20; ours 8, docs/results_online.md)
-    :param target_divergence: read Eq. (19) in its constrained form: τ (starting at the algorithm's ``temperature``)
+    :param target_divergence: read Eq. (19) in its constrained form: τ (starting at ``temperature``)
         takes a dual step toward ``D_f(π*‖π_k) = target_divergence`` at each gradient step, (P5), as MPO's
         temperature (acme: ε = 0.1). ``None``: τ fixed
     :param std_trust_region: hold the learned σ within this KL of its lagged average (MPO's decoupled bound on the
@@ -558,6 +660,8 @@ class PerStateStep(PolicyStep):
     :param mean_trust_region: with a target policy and Box actions, MPO's decoupled bound on the mean, (P7): the actor
         loss gains ``Σ_d α_d KL(π̂_d ‖ N(μ_θ,d, σ̂_d))`` per action dimension, each α_d by a dual step toward this ε_μ
         (acme: 2.5e-3). ``None``: no bound
+    :param temperature: τ of (P2) (see :class:`WeightedStep`; also ``clip_margin``, ``advantage_normalization``)
+    :param max_weight: cap on a weight, at least 1 (the weights average 1 within a state); ``None``: no cap
     """
 
     name = "policy"
@@ -570,16 +674,6 @@ class PerStateStep(PolicyStep):
         "log_std_multiplier",
         "log_mean_multiplier",
     )
-    #: the algorithm's flat arguments of earlier versions, by this step's name for them
-    FLAT_ARGUMENTS: ClassVar[dict[str, str]] = {
-        "n_policy_samples": "n_samples",
-        "target_divergence": "target_divergence",
-        "std_trust_region": "std_trust_region",
-        "target_policy_interval": "target_policy_interval",
-        "target_policy_tau": "target_policy_tau",
-        "act_with_target_policy": "act_with_target_policy",
-        "mean_trust_region": "mean_trust_region",
-    }
     adv_running_var: th.Tensor
     adv_update_count: th.Tensor
     log_temperature: th.Tensor
@@ -596,7 +690,16 @@ class PerStateStep(PolicyStep):
         target_policy_tau: float | None = None,
         act_with_target_policy: bool = False,
         mean_trust_region: float | None = None,
+        temperature: float = 1.0,
+        clip_margin: float | str = DEFAULT_CLIP_MARGIN,
+        max_weight: float | None = AWR_MAX_WEIGHT,
+        advantage_normalization: str = "running_std",
     ):
+        super().__init__(temperature, clip_margin, max_weight, advantage_normalization)
+        if max_weight is not None and max_weight < 1.0:
+            raise ValueError(
+                f"max_weight must be at least 1 in the per-state step (the weights average 1), got {max_weight!r}"
+            )
         if type(n_samples) is not int or n_samples < 2:
             raise ValueError(f"n_samples must be an integer of at least 2, got {n_samples!r}")
         for name, value in (
@@ -643,33 +746,13 @@ class PerStateStep(PolicyStep):
             target_policy_tau=self.target_policy_tau,
             act_with_target_policy=self.act_with_target_policy,
             mean_trust_region=self.mean_trust_region,
+            **self.weight_parameters(),
         )
-
-    @classmethod
-    def from_flat_arguments(cls, **arguments: Any) -> PolicyStep:
-        other = sorted(set(arguments) - set(cls.FLAT_ARGUMENTS))
-        if other:
-            raise ValueError(f"{', '.join(other)}: an argument of the replay step; it needs policy_actions='replay'")
-        try:
-            return cls(**{cls.FLAT_ARGUMENTS[name]: value for name, value in arguments.items()})
-        except ValueError as e:  # the error names the argument as it was given: n_policy_samples, not n_samples
-            message = str(e)
-            for flat, own in cls.FLAT_ARGUMENTS.items():
-                if flat != own and message.startswith(f"{own} "):
-                    message = flat + message[len(own) :]
-            raise ValueError(message) from None
 
     @property
     def uses_target_policy(self) -> bool:
         """Whether there is a target policy π̂ (``target_policy_interval`` or ``target_policy_tau``)."""
         return self.target_policy_interval is not None or self.target_policy_tau is not None
-
-    def check_arguments(self, **arguments: Any) -> None:
-        max_weight = arguments.get("max_weight")
-        if max_weight is not None and max_weight < 1.0:
-            raise ValueError(
-                f"max_weight must be at least 1 with policy_actions='policy' (the weights average 1), got {max_weight!r}"
-            )
 
     def configure_policy_kwargs(self, policy_kwargs: dict[str, Any], action_space: spaces.Space) -> dict[str, Any]:
         if isinstance(action_space, spaces.Discrete) and self.std_trust_region is not None:
@@ -692,7 +775,7 @@ class PerStateStep(PolicyStep):
         return {
             "adv_running_var": th.ones((), device=algo.device),
             "adv_update_count": th.zeros((), device=algo.device),
-            "log_temperature": th.tensor(float(math.log(algo.temperature)), device=algo.device),  # τ's dual variable
+            "log_temperature": th.tensor(float(math.log(self.temperature)), device=algo.device),  # τ's dual variable
             "log_std_reference": reference.clone().to(algo.device),  # std_trust_region: the lagged log σ and log α
             "log_std_multiplier": th.zeros((), device=algo.device),
             "log_mean_multiplier": th.full(shape, MEAN_TRUST_INIT_LOG_MULTIPLIER, device=algo.device),  # log α_μ
@@ -732,16 +815,16 @@ class PerStateStep(PolicyStep):
             q = algo.critic_target.candidate_q_values(observations, candidates).min(dim=-1).values  # min_i Q̂_i(s, a_i)
             advantages = candidate_advantages(q, candidates.probs)  # (P1): A = Q̂ - V^{π_k} within the state
             scaled, running_var, count = scale_advantages(
-                advantages, algo.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
+                advantages, self.advantage_normalization, state["adv_running_var"], state["adv_update_count"], update
             )
             log_temperature = state["log_temperature"]
             weights = per_state_weights(  # (P2): λ(s) exact per state
                 scaled,
                 algo.divergence,
                 th.exp(log_temperature),
-                algo.clip_margin,
+                self.margin,
                 probs=candidates.probs,
-                max_weight=algo.max_weight,
+                max_weight=self.max_weight,
             )
             if update and self.target_divergence is not None:  # (P5): τ grows when D_f > ε
                 log_temperature = temperature_dual_update(
@@ -847,51 +930,33 @@ STEP_NAMES: dict[str, type[PolicyStep]] = {"per_state": PerStateStep, "replay": 
 
 def make_policy_step(
     policy_step: PolicyStep | str | type[PolicyStep] | None,
-    policy_actions: str | PolicyStep | None,
-    default: str,
     policy_step_kwargs: dict[str, Any] | None = None,
-    **flat_arguments: Any,
+    default: str = "per_state",
 ) -> PolicyStep:
     """
-    The step a constructor was given: ``policy_step`` (a :class:`PolicyStep`; or a step's name, ``"per_state"`` or
-    ``"replay"``, or a :class:`PolicyStep` subclass, built with ``policy_step_kwargs`` as SB3 builds
-    ``replay_buffer_class`` with ``replay_buffer_kwargs``), or the step ``policy_actions`` names (``default`` when
-    neither is given) built from the flat arguments of earlier versions (``n_policy_samples=...``; ``None`` and
-    ``False`` mean "not given").
+    The step a constructor was given, chosen as SB3 chooses ``replay_buffer_class`` with ``replay_buffer_kwargs``:
+    ``policy_step`` a step's name (``"per_state"``, ``"replay"``) or a :class:`PolicyStep` subclass, built with
+    ``policy_step_kwargs``; or a :class:`PolicyStep` instance, used as it is; ``None``: the step named ``default``.
     """
+    if policy_step is None:
+        policy_step = default
     if isinstance(policy_step, str):
         if policy_step not in STEP_NAMES:
-            raise ValueError(f"unknown policy_step {policy_step!r}; choose one of {list(STEP_NAMES)[:2]} or a PolicyStep")
+            raise ValueError(
+                f"unknown policy_step {policy_step!r}; choose one of {list(STEP_NAMES)[:2]} or a PolicyStep subclass"
+            )
         policy_step = STEP_NAMES[policy_step]
+    if not isinstance(policy_step_kwargs, dict | None):
+        raise TypeError(f"policy_step_kwargs must be a dict, got {policy_step_kwargs!r}")
     if isinstance(policy_step, type):
         if not issubclass(policy_step, PolicyStep):
             raise TypeError(f"policy_step must be a sb3_frpo PolicyStep subclass, got {policy_step!r}")
-        if not isinstance(policy_step_kwargs, dict | None):
-            raise TypeError(f"policy_step_kwargs must be a dict, got {policy_step_kwargs!r}")
-        policy_step = policy_step(**(policy_step_kwargs or {}))
-    elif policy_step_kwargs:
+        return policy_step(**(policy_step_kwargs or {}))
+    if not isinstance(policy_step, PolicyStep):
+        raise TypeError(f"policy_step must be a step's name, a PolicyStep subclass or instance, got {policy_step!r}")
+    if policy_step_kwargs:
         raise ValueError(
             f"policy_step_kwargs={policy_step_kwargs!r} build a step named by policy_step ('per_state', 'replay' or a "
-            f"PolicyStep subclass); got policy_step={policy_step!r}"
+            f"PolicyStep subclass); policy_step={policy_step!r} is built already: give them to its constructor"
         )
-    given = {name: value for name, value in flat_arguments.items() if value is not None and value is not False}
-    if isinstance(policy_actions, PolicyStep):  # earlier versions took the instance here
-        policy_step, policy_actions = (policy_actions, None) if policy_step is None else (policy_step, policy_actions)
-    if policy_step is not None:
-        if not isinstance(policy_step, PolicyStep):
-            raise TypeError(f"policy_step must be a sb3_frpo PolicyStep (e.g. PerStateStep()), got {policy_step!r}")
-        if policy_actions is not None and policy_actions != policy_step.name:
-            raise ValueError(
-                f"policy_actions={policy_actions!r} names another step than policy_step={policy_step!r}: give one"
-            )
-        if given:
-            raise ValueError(
-                f"{', '.join(sorted(given))}: with policy_step={policy_step!r}, give them to the step's constructor"
-            )
-        return policy_step
-    name = default if policy_actions is None else policy_actions
-    if not isinstance(name, str) or name not in POLICY_STEPS:
-        raise ValueError(
-            f"unknown policy_actions {name!r}; choose one of {list(POLICY_STEPS)} or pass a PolicyStep as policy_step"
-        )
-    return POLICY_STEPS[name].from_flat_arguments(**given)
+    return policy_step

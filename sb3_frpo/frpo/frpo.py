@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import pathlib
-import warnings
 from typing import Any, TypeVar
 
 import numpy as np
@@ -22,8 +21,8 @@ from sb3_frpo.common.buffers import (
     MonteCarloReturnsMixin,
 )
 from sb3_frpo.common.frpo_base import FRPOBase
-from sb3_frpo.common.lambda_controllers import LambdaController
-from sb3_frpo.common.objectives import AWR_MAX_WEIGHT, DEFAULT_CLIP_MARGIN
+from sb3_frpo.common.lambda_controllers import PAPER_LAMBDA_LR, PAPER_TARGET_CLIP_RATIO
+from sb3_frpo.common.migration import MOVED_ARGUMENTS, step_argument_aliases, upgrade_arguments
 from sb3_frpo.common.policies import FRPOPolicy
 from sb3_frpo.common.policy_steps import PER_STATE_MIN_STD, PerStateStep, PolicyStep, ReplayStep, make_policy_step
 from sb3_frpo.common.utils import check_finite_scalar
@@ -34,6 +33,8 @@ __all__ = [
     "AWR_ENV_SETTINGS",
     "AWR_RECIPE",
     "FRPO",
+    "PAPER_LAMBDA_LR",
+    "PAPER_TARGET_CLIP_RATIO",
     "PER_STATE_MIN_STD",
     "RECOMMENDED_ONLINE",
     "PerStateStep",
@@ -45,13 +46,13 @@ __all__ = [
 #: has it natively (the per-state step's rows on docs/results_online.md; the online suite and its stability study there
 #: settle the step's defaults). ``sb3-frpo train`` and the zoo's MuJoCo entries (hyperparams/frpo.yml) train it;
 #: ``FRPO(...)``'s own default is the same step, in float32 (``precision="auto"`` is the one key it
-#: adds); the paper's Algorithm 1 as written is ``policy_actions="replay"``.
-RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "auto"}
+#: adds); the paper's Algorithm 1 as written is ``policy_step="replay"``.
+RECOMMENDED_ONLINE: dict[str, Any] = {"policy_step": "per_state", "precision": "auto"}
 
 #: AWR's implementation (Peng et al., 2019; xbpeng/awr, ``awr_configs.py`` "Hopper-v2") as FRPO's arguments: with
-#: it, ``FRPO(...)`` runs the paper's Algorithm 1 (the replay step, Eq. 32's advantage unless
-#: ``advantage_estimator="td_lambda"``) on AWR's recipe; ``{**AWR_RECIPE, "divergence": "kl", "advantage_estimator":
-#: "td_lambda"}`` is AWR itself. Each choice, with its source: replay 50k (``replay_buffer_size``), 2048 env steps
+#: it, ``FRPO(...)`` runs the paper's Algorithm 1 (the replay step, Eq. 32's advantage unless the step's
+#: ``advantage="td_lambda"``) on AWR's recipe; ``FRPO(..., divergence="kl", **awr_recipe(env_id, advantage="td_lambda"))``
+#: is AWR itself (:class:`sb3_frpo.AWR`). Each choice, with its source: replay 50k (``replay_buffer_size``), 2048 env steps
 #: per iteration (``samples_per_iter``, ``train_freq``), then 200 critic and 1000 actor steps of batch 256
 #: (``critic_steps``, ``actor_steps``; ``learning/awr_agent.py``: ``_update``), SGD with momentum 0.9 (``*_momentum``),
 #: actor lr 1e-4 (Hopper's ``actor_stepsize``; other envs: ``awr_recipe(env_id)``) and critic lr 1e-2
@@ -61,13 +62,14 @@ RECOMMENDED_ONLINE: dict[str, Any] = {"policy_actions": "policy", "precision": "
 #: drawn (``rl_agent.py``: ``_build_action_pd``, ``_action_bound_loss``; ``awr_agent.py``: ``_actor_bound_loss_weight``),
 #: observations normalised by running statistics frozen after 300k samples (``normalizer_samples``; saved with the
 #: model), weights capped at 20 (``weight_clip``), τ = 1 (``temp``), γ 0.99, AWR's advantages z-scored over the
-#: buffer (Eq. 32's keep FRPO's ``advantage_normalization``), no random warm-up (AWR acts with its
+#: buffer (Eq. 32's keep the step's ``advantage_normalization``), no random warm-up (AWR acts with its
 #: policy from the start). Evaluation with the mean action is ``predict(deterministic=True)``. Where the zoo's
 #: yaml needs it: ``sb3_frpo/hyperparams/frpo_awr.yml``. **The paper mode's documented recipe**:
 #: ``FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)``, Algorithm 1 as written on AWR's implementation,
 #: learns Hopper-v5 where SB3's off-policy defaults around the same step plateau (the Results page has the rows).
 AWR_RECIPE: dict[str, Any] = {
-    "policy_actions": "replay",
+    "policy_step": "replay",
+    "policy_step_kwargs": {"temperature": 1.0, "max_weight": 20.0, "action_bound_penalty": 10.0},
     "buffer_size": 50_000,
     "train_freq": 2048,
     "learning_starts": 0,
@@ -77,9 +79,6 @@ AWR_RECIPE: dict[str, Any] = {
     "learning_rate": 1e-4,
     "critic_learning_rate": 1e-2,
     "gamma": 0.99,
-    "temperature": 1.0,
-    "max_weight": 20.0,
-    "action_bound_penalty": 10.0,
     "policy_kwargs": {
         "net_arch": [128, 64],
         "optimizer_class": th.optim.SGD,
@@ -106,10 +105,12 @@ AWR_ENV_SETTINGS: dict[str, dict[str, Any]] = {
 }
 
 
-def awr_recipe(env_id: str) -> dict[str, Any]:
+def awr_recipe(env_id: str, **step_kwargs: Any) -> dict[str, Any]:
     """
     ``AWR_RECIPE`` with AWR's own settings for ``env_id`` (``AWR_ENV_SETTINGS``: the actor's learning rate, and σ on
-    Ant), as ``sb3_frpo/hyperparams/frpo_awr.yml`` has them; a new dict each call.
+    Ant), as ``sb3_frpo/hyperparams/frpo_awr.yml`` has them; a new dict each call. ``step_kwargs`` join the replay
+    step's arguments: ``awr_recipe("Hopper-v5", advantage="td_lambda")`` (AWR's advantage),
+    ``awr_recipe("Hopper-v5", weighting="uniform")`` (a control).
 
     :raises ValueError: for an env AWR has no config for, naming the ones it has
     """
@@ -121,13 +122,10 @@ def awr_recipe(env_id: str) -> dict[str, Any]:
     recipe = copy.deepcopy(AWR_RECIPE)
     settings = copy.deepcopy(AWR_ENV_SETTINGS[name])
     recipe["policy_kwargs"].update(settings.pop("policy_kwargs", {}))
+    recipe["policy_step_kwargs"].update(step_kwargs)
     recipe.update(settings)
     return recipe
 
-
-#: C_target and β of Eq. (31), the paper's online values: the replay step's λ controller's defaults
-PAPER_TARGET_CLIP_RATIO = 0.15
-PAPER_LAMBDA_LR = 0.1
 
 #: The name of ``PER_STATE_MIN_STD`` in earlier versions (kept for imports of it).
 POLICY_MODE_MIN_STD = PER_STATE_MIN_STD
@@ -139,144 +137,80 @@ class FRPO(FRPOBase):
     """
     f-Divergence-Regularized Policy Optimization (fRPO), online.
 
-    Two policy steps (:mod:`sb3_frpo.common.policy_steps`), chosen by ``policy_actions`` or given as ``policy_step``:
+    The policy step is an object chosen as SB3 chooses a replay buffer (``policy_step``, ``policy_step_kwargs``;
+    :mod:`sb3_frpo.common.policy_steps`), which owns its arguments:
 
-    - **the per-state step** (``policy_actions="policy"``, the default;
-      :class:`~sb3_frpo.common.policy_steps.PerStateStep`, ours, docs/objective.md): at each replayed state, N actions
-      of the current policy, weighted by Eq. (22) with λ(s) solved exactly per state, the policy fitted by Eq. (27)
-      on them; the critics evaluate the current policy; no V (the Results page compares the two steps);
-    - **the paper's Algorithm 1 as written** (``policy_actions="replay"``,
-      :class:`~sb3_frpo.common.policy_steps.ReplayStep`). Each gradient step samples a mini-batch from a replay
-      buffer that stores Monte-Carlo returns, then
+    - ``"per_state"`` (default, :class:`~sb3_frpo.common.policy_steps.PerStateStep`; ours, docs/objective.md): at
+      each replayed state, actions of the current policy weighted by Eq. (22) with λ(s) solved exactly per state,
+      fitted by Eq. (27); the critics evaluate the current policy; no V, so any SB3 replay buffer works;
+    - ``"replay"`` (:class:`~sb3_frpo.common.policy_steps.ReplayStep`): **the paper's Algorithm 1 as written**, the
+      replayed actions weighted by Eq. (22) with one λ steered by Eq. (31), V on the Monte-Carlo return (Eq. 33), the
+      critics on ``r + γV̂(s')`` (Eq. 34). ``FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)`` runs it on
+      AWR's implementation (:func:`awr_recipe` per env).
 
-      1. estimates the advantage ``A = min_i Q̂_i(s, a) - V(s)`` (Eq. 32);
-      2. forms ``y = (A - λ)/τ``, clips it into ``dom f*`` (Table 1) and measures the clipping ratio C;
-      3. moves λ by Eq. (31) toward ``C = C_target`` (plus for an upper-bounded domain, minus for a lower-bounded
-         one);
-      4. regresses V on the Monte-Carlo return (Eq. 33) and the twin critics on ``r + γV̂(s')`` (Eq. 34);
-      5. updates the target networks by Polyak averaging (``tau``);
-      6. fits the Gaussian policy by the weighted log-likelihood ``E[log π_θ(a|s)·(f*)'(clip(y))]`` (Eq. 27).
-
-    Where the paper is silent, the choices come from its online ancestor AWR (Peng et al., 2019) and are arguments:
-
-    - **advantage scaling** (``advantage_normalization="running_std"``): advantages are divided by a running standard
-      deviation before ``y`` is formed, since τ = 1 is "AWR's default", which AWR applies to z-scored advantages.
-      The mean is not subtracted: λ already shifts ``y``. ``"batch_std"`` uses the mini-batch's std, ``"none"`` the
-      raw advantage (then λ and τ are in reward units).
-    - **clip margin** (``clip_margin=1e-2``): where ``(f*)'`` diverges at an upper bound ``h``, ``y`` is clipped to
-      ``h - ε``; a lower bound (Pearson) clips to the bound itself, where the weight is 0.
-    - **weight cap** (``max_weight=20``, AWR's): the final weight is capped, as every reference does.
-    - **policy σ** (``policy_kwargs``): a state-independent learned log-std (IQL's, clipped to [-5, 2], initialized at
-      ``log_std_init``), or a constant with ``policy_kwargs=dict(fixed_std=0.4)`` (AWR's).
-    - **KL**: its domain is all of R, nothing clips, C is always 0 and the default controller keeps λ at
-      ``lambda_init`` (the paper uses no C_target for KL): FRPO with ``divergence="kl"`` is AWR's weighting
-      ``exp(A/τ)`` with a weight cap.
+    Where the paper is silent the choices are its ancestors' (AWR online; MPO for the sampled-action step) and are
+    arguments of the step; docs/objective.md states each, the Results pages what they measure.
 
     Paper: "f-Divergence Regularized Policy Optimization" (fRPO). AWR: https://arxiv.org/abs/1910.00177
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: learning rate for adam optimizer, the same for actor, critics and value network;
+    :param learning_rate: learning rate for the optimizer, the same for actor, critics and value network;
         it can be a function of the current progress remaining (from 1 to 0)
     :param buffer_size: size of the replay buffer
     :param learning_starts: how many steps of the model to collect transitions for before learning starts
     :param batch_size: Minibatch size for each gradient update
     :param tau: the soft update coefficient ("Polyak update", between 0 and 1) of the Q and V target networks
-        (SB3's meaning; the paper's temperature τ is ``temperature``)
+        (SB3's meaning; the paper's temperature τ is the step's ``temperature``)
     :param gamma: the discount factor
     :param train_freq: Update the model every ``train_freq`` steps. Alternatively pass a tuple of frequency and unit
         like ``(5, "step")`` or ``(2, "episode")``.
     :param gradient_steps: How many gradient steps to do after each rollout (``-1``: as many as environment steps)
     :param action_noise: extra action noise (None by default; the Gaussian policy explores by itself)
-    :param replay_buffer_class: with ``policy_actions="replay"``, a buffer that gives Monte-Carlo returns:
+    :param replay_buffer_class: with the replay step, a buffer that gives Monte-Carlo returns:
         :class:`~sb3_frpo.common.buffers.MonteCarloReplayBuffer` or its Dict variant (selected automatically when
         ``None``), or SB3's ``HerReplayBuffer`` (replaced by :class:`~sb3_frpo.common.buffers.HerMonteCarloReplayBuffer`,
-        which recomputes each relabelled goal's return); with ``policy_actions="policy"``, any SB3 replay buffer
+        which recomputes each relabelled goal's return); with the per-state step, any SB3 replay buffer
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation
     :param optimize_memory_usage: store each observation once (SB3's memory-saving layout; the buffer keeps the
         terminal observations truncations bootstrap from in a side table). Not for Dict observations.
     :param divergence: the f-divergence: ``"pearson"`` (default, the paper's best online), ``"kl"``,
         ``"reverse_kl"``, ``"neyman"``, ``"hellinger"``, ``"alpha:<a>"``, or a
         :class:`~sb3_frpo.divergences.Divergence` instance
-    :param temperature: τ of Eq. (19) > 0, the strength of the divergence regularization; the paper uses 1 online
-    :param target_clip_ratio: the replay step's C_target of Eq. (31) in (0, 1); ``None``: the paper's 0.15
-    :param lambda_lr: the replay step's β of Eq. (31) > 0; ``None``: the paper's 0.1
-    :param lambda_init: the replay step's initial λ; ``None``: 0
-    :param lambda_controller: a :class:`~sb3_frpo.common.lambda_controllers.LambdaController` the replay step calls at
-        every gradient step with C; when given, ``target_clip_ratio``, ``lambda_lr`` and ``lambda_init`` are not used.
-        Defaults to :class:`~sb3_frpo.common.lambda_controllers.ClipRatioController` (Eq. 31). The per-state step
-        solves λ per state and reads none of the four: giving one with it warns (``UserWarning``).
-    :param clip_margin: ε > 0 below an upper domain bound (see above), or ``"auto"``: the ε at which the clipped
-        weight equals ``max_weight`` (:func:`~sb3_frpo.common.objectives.matching_clip_margin`), so C counts the
-        capped samples
-    :param max_weight: cap on the regression weight (``None``: no cap); AWR's 20 by default
-    :param advantage_normalization: ``"running_std"`` (default), ``"batch_std"`` or ``"none"`` (see above)
+    :param policy_step: the step by name, ``"per_state"`` (default) or ``"replay"``, or a
+        :class:`~sb3_frpo.common.policy_steps.PolicyStep` subclass, built with ``policy_step_kwargs``; or a step
+        object (e.g. ``PerStateStep(n_samples=16)``, or a user-defined step: its state saves and loads with the model)
+    :param policy_step_kwargs: the arguments of the step ``policy_step`` names: the weights' ``temperature`` (τ of
+        Eq. 19, 1 online), ``clip_margin``, ``max_weight`` and ``advantage_normalization`` for both; the per-state
+        step's ``n_samples`` and its MPO-style options; the replay step's ``advantage``, ``weighting``, λ's controller
+        (``target_clip_ratio``, ``lambda_lr``, ``lambda_init`` or ``lambda_controller``) and ``action_bound_penalty``
+        (each documented on its class)
     :param target_update_interval: update the target networks every ``target_update_interval`` gradient steps
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation
-        (``net_arch``, ``fixed_std``, ``log_std_init``, ...)
+        (``net_arch``, ``fixed_std``, ``log_std_init``, ...; the per-state step floors a Box policy's σ at
+        ``PER_STATE_MIN_STD`` = 0.1 unless ``min_std`` or ``fixed_std`` is set)
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) on which the code should be run
-    :param compile_update: run the gradient step's forward passes, losses, weights and λ update through
-        ``torch.compile`` (the same arithmetic; compiled on the first gradient step, which then takes tens of seconds;
-        see docs/performance.md for what it buys; with ``policy_actions="policy"`` and Box actions the sampled
-        actions come from inductor's own random stream, the eager one's under
-        ``torch._inductor.config.fallback_random = True``). Off by default.
-    :param policy_actions: which policy step: ``"policy"`` (default, the per-state step; ours, docs/objective.md):
-        actions of the current policy at each replayed state — ``n_policy_samples`` samples for Box actions, every
-        action for Discrete ones —, weighted by Eq. (22) with λ(s) solved exactly per state (no scalar λ, no Eq. 31),
-        the policy fitted by Eq. (27) on them, and the critics evaluating the current policy,
-        ``r + γ(1 - done) E_{a'~π}[min_i Q̂_i(s', a')]``: no V, no Monte-Carlo return, so any SB3 replay buffer works
-        (``HerReplayBuffer`` too). With Box actions this step floors the learned σ at ``PER_STATE_MIN_STD`` = 0.1
-        unless ``policy_kwargs`` sets ``min_std`` (``None`` for no floor) or ``fixed_std``. ``"replay"``: **the
-        paper's Algorithm 1 as written**, the replayed actions (above), which ``**AWR_RECIPE`` runs on AWR's
-        implementation. A file saved without a step spec, whose default was ``"replay"``, loads with that step
-    :param policy_step: the step by name, ``"per_state"`` or ``"replay"``, or a
-        :class:`~sb3_frpo.common.policy_steps.PolicyStep` subclass, built with ``policy_step_kwargs`` (as SB3 builds
-        ``replay_buffer_class`` with ``replay_buffer_kwargs``); or the step as an object, e.g.
-        ``PerStateStep(n_samples=16, target_divergence=0.1)`` or a user-defined step (its state saves and loads with
-        the model)
-    :param policy_step_kwargs: the arguments of the step ``policy_step`` names, e.g. ``dict(n_samples=4)`` for
-        ``"per_state"``, ``dict(advantage="td_lambda")`` or ``dict(weighting="uniform")`` for ``"replay"``
-    :param n_policy_samples: the per-state step's ``n_samples`` (default 8), given flat as in earlier versions (and
-        the zoo's yaml); likewise ``target_divergence``, ``std_trust_region``, ``target_policy_interval``,
-        ``target_policy_tau``, ``act_with_target_policy`` and ``mean_trust_region``, documented on
-        :class:`~sb3_frpo.common.policy_steps.PerStateStep`. ``None``: the step's default. Not with ``policy_step``
-    :param target_divergence: see ``n_policy_samples``
-    :param std_trust_region: see ``n_policy_samples`` (a floor on σ is ``policy_kwargs=dict(min_std=...)``)
-    :param target_policy_interval: see ``n_policy_samples``
-    :param target_policy_tau: see ``n_policy_samples``
-    :param act_with_target_policy: see ``n_policy_samples``
-    :param mean_trust_region: see ``n_policy_samples``
-    :param advantage_estimator: the replay step's advantage, given flat (``ReplayStep(advantage=...)``): ``"q"``
-        (Eq. 32, the default) or ``"td_lambda"`` (AWR's ``R^λ − V`` over the buffer; see
-        :class:`~sb3_frpo.common.policy_steps.ReplayStep`). ``None``: the step's default
-    :param td_lambda: the replay step's λ of AWR's TD(λ) returns (``ReplayStep(td_lambda=...)``; AWR: 0.95)
-    :param critic_learning_rate: the learning rate of Q and V (their optimizer groups) when it differs from the
-        actor's ``learning_rate`` (AWR: critic 1e-2, actor 1e-4 on Hopper; xbpeng/awr ``awr_configs.py``). ``None``:
-        ``learning_rate`` for all
+    :param compile_update: run the gradient step's losses through ``torch.compile`` (the same arithmetic; the first
+        gradient step compiles, tens of seconds; docs/performance.md). Off by default.
+    :param critic_learning_rate: the learning rate of Q and V when it differs from the actor's ``learning_rate`` (AWR:
+        critic 1e-2, actor 1e-4 on Hopper; xbpeng/awr ``awr_configs.py``). ``None``: ``learning_rate`` for all
     :param critic_gradient_steps: with ``actor_gradient_steps``, AWR's data loop (``learning/awr_agent.py``:
         ``_update``): each ``train()`` takes this many steps of Q and V only, recomputes what the step reads from the
-        buffer (AWR's returns with the new V), then ``actor_gradient_steps`` steps of the actor only, instead of
-        ``gradient_steps`` steps of every network at once (AWR: 200 and 1000 per 2048 env steps, ``train_freq``).
-        ``None``: Algorithm 1's joint step
+        buffer, then ``actor_gradient_steps`` steps of the actor only (AWR: 200 and 1000 per 2048 env steps).
+        ``None``: every network at once, ``gradient_steps`` times
     :param actor_gradient_steps: see ``critic_gradient_steps``
-    :param action_bound_penalty: with the replay step and Box actions, add AWR's penalty on the mean outside
-        ``[-1, 1]``, ``w·0.5·E[Σ_d (out-of-bound part of μ_d)²]``, to the actor's loss (AWR: w = 10 with a linear
-        mean, ``policy_kwargs=dict(squash_mean=False)``; ``learning/rl_agent.py``: ``_action_bound_loss``). ``None``:
-        no penalty
     :param precision: ``"float32"`` (default) or ``"bf16"``: the gradient step's hidden layers in bfloat16
-        (``torch.autocast``), where the CPU (AVX512-BF16/AMX) or GPU has native bfloat16; elsewhere float32, with a
-        warning. The output layers of Q, Q̂, V, V̂ and the actor (its mean, or its logits) compute in float32 on
-        float32 inputs outside the autocast (``common/torch_layers.py: float32_output``), so the values the step
-        subtracts — ``min Q̂ − V`` (Eq. 32), the sampled actions' Q within a state, the targets ``r + γV̂(s')`` — are
-        not rounded to bfloat16's 8 significant bits (at Q ≈ 300 those are spaced by 2; the hidden layers'
-        rounding leaves ~2% of the within-state spread, ``tests/test_precision.py``); weights, optimizer state and
-        losses stay float32. ``"auto"``: bf16 where it is native, float32 elsewhere, no warning (resolved on the
-        machine that runs the model, loaded ones too)
+        (``torch.autocast``) where the CPU (AVX512-BF16/AMX) or GPU has it natively, float32 elsewhere with a warning;
+        the output layers of Q, V and the actor stay float32, so the values the step subtracts keep float32
+        resolution (docs/performance.md). ``"auto"``: bf16 where it is native, float32 elsewhere, no warning
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    :param deprecated_arguments: the flat step arguments of earlier versions (``policy_actions``,
+        ``n_policy_samples``, ``temperature``, ...): still accepted, with a ``DeprecationWarning`` that spells the new
+        call (:mod:`sb3_frpo.common.migration`)
     """
 
     policy: FRPOPolicy
@@ -299,14 +233,8 @@ class FRPO(FRPOBase):
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
         divergence: str | float | Divergence = "pearson",
-        temperature: float = 1.0,
-        target_clip_ratio: float | None = None,
-        lambda_lr: float | None = None,
-        lambda_init: float | None = None,
-        lambda_controller: LambdaController | None = None,
-        clip_margin: float = DEFAULT_CLIP_MARGIN,
-        max_weight: float | None = AWR_MAX_WEIGHT,
-        advantage_normalization: str = "running_std",
+        policy_step: PolicyStep | str | type[PolicyStep] | None = None,
+        policy_step_kwargs: dict[str, Any] | None = None,
         target_update_interval: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -315,54 +243,31 @@ class FRPO(FRPOBase):
         seed: int | None = None,
         device: th.device | str = "auto",
         compile_update: bool = False,
-        policy_actions: str | PolicyStep | None = None,
-        policy_step: PolicyStep | str | type[PolicyStep] | None = None,
-        policy_step_kwargs: dict[str, Any] | None = None,
-        n_policy_samples: int | None = None,
-        target_divergence: float | None = None,
-        std_trust_region: float | None = None,
-        target_policy_interval: int | None = None,
-        target_policy_tau: float | None = None,
-        act_with_target_policy: bool = False,
-        mean_trust_region: float | None = None,
-        advantage_estimator: str | None = None,
-        td_lambda: float | None = None,
         critic_learning_rate: float | None = None,
         critic_gradient_steps: int | None = None,
         actor_gradient_steps: int | None = None,
-        action_bound_penalty: float | None = None,
         precision: str = "float32",
         _init_setup_model: bool = True,
+        **deprecated_arguments: Any,
     ):
-        step = make_policy_step(
-            policy_step,
-            policy_actions,
-            default=PerStateStep.name,
-            policy_step_kwargs=policy_step_kwargs,
-            n_policy_samples=n_policy_samples,
-            target_divergence=target_divergence,
-            std_trust_region=std_trust_region,
-            target_policy_interval=target_policy_interval,
-            target_policy_tau=target_policy_tau,
-            act_with_target_policy=act_with_target_policy,
-            mean_trust_region=mean_trust_region,
-            advantage_estimator=advantage_estimator,
-            td_lambda=td_lambda,
-        )
-        lambda_arguments = {
-            "target_clip_ratio": target_clip_ratio,
-            "lambda_lr": lambda_lr,
-            "lambda_init": lambda_init,
-            "lambda_controller": lambda_controller,
-        }
-        unused = [name for name, value in lambda_arguments.items() if value is not None]
-        if unused and "lambda" not in step.state_names:  # the step never reads the λ controller
-            warnings.warn(
-                f"{', '.join(unused)}: not used by {type(step).__name__}, which solves λ per state; they steer the "
-                "replay step's λ (Eq. 31, policy_step='replay')",
-                UserWarning,
-                stacklevel=2,
+        if deprecated_arguments:
+            unknown = sorted(set(deprecated_arguments) - {"policy_actions", *MOVED_ARGUMENTS})
+            if unknown:
+                raise TypeError(f"{type(self).__name__}.__init__() got an unexpected keyword argument {unknown[0]!r}")
+            upgraded = upgrade_arguments(
+                type(self).__name__,
+                {"policy_step": policy_step, "policy_step_kwargs": policy_step_kwargs, **deprecated_arguments},
+                default="per_state",
             )
+            policy_step, policy_step_kwargs = upgraded.get("policy_step"), upgraded.get("policy_step_kwargs")
+        try:
+            step = make_policy_step(policy_step, policy_step_kwargs, default="per_state")
+        except ValueError as e:  # an error names the argument as it was given: n_policy_samples, not n_samples
+            message = str(e)
+            for own, old in step_argument_aliases(deprecated_arguments).items():
+                if message.startswith(f"{own} "):
+                    message = old + message[len(own) :]
+            raise ValueError(message) from None
         if critic_learning_rate is not None:
             check_finite_scalar("critic_learning_rate", critic_learning_rate, 0.0)
         if (critic_gradient_steps is None) != (actor_gradient_steps is None):
@@ -373,24 +278,13 @@ class FRPO(FRPOBase):
         for name, value in (("critic_gradient_steps", critic_gradient_steps), ("actor_gradient_steps", actor_gradient_steps)):
             if value is not None and (type(value) is not int or value < 1):
                 raise ValueError(f"{name} must be a positive integer or None, got {value!r}")
-        if action_bound_penalty is not None:
-            check_finite_scalar("action_bound_penalty", action_bound_penalty, 0.0)
         self.critic_learning_rate = critic_learning_rate
         #: AWR's data loop: the critics' and V's steps, then the actor's, per train() (None: every network at once)
         self.gradient_phases = None if critic_gradient_steps is None else (critic_gradient_steps, actor_gradient_steps)
-        self.action_bound_penalty = action_bound_penalty
         super().__init__(
             policy,
             env,
             divergence=divergence,
-            temperature=temperature,
-            target_clip_ratio=PAPER_TARGET_CLIP_RATIO if target_clip_ratio is None else target_clip_ratio,
-            lambda_lr=PAPER_LAMBDA_LR if lambda_lr is None else lambda_lr,
-            lambda_init=0.0 if lambda_init is None else lambda_init,
-            lambda_controller=lambda_controller,
-            clip_margin=clip_margin,
-            max_weight=max_weight,
-            advantage_normalization=advantage_normalization,
             target_update_interval=target_update_interval,
             compile_update=compile_update,
             policy_step=step,
@@ -434,7 +328,7 @@ class FRPO(FRPOBase):
             raise TypeError(
                 f"FRPO needs a replay buffer that gives Monte-Carlo returns (Eq. 33): MonteCarloReplayBuffer, "
                 f"DictMonteCarloReplayBuffer or HerReplayBuffer (or subclasses), got {self.replay_buffer_class.__name__}; "
-                "with policy_actions='policy' any SB3 replay buffer works"
+                "with policy_step='per_state' any SB3 replay buffer works"
             )
         self.replay_buffer_kwargs.setdefault("gamma", self.gamma)
 

@@ -235,17 +235,20 @@ class OfflineFRPO(FRPOBase):
             policy,
             env,
             divergence=divergence,
-            temperature=temperature,
-            target_clip_ratio=target_clip_ratio,
-            lambda_lr=lambda_lr,
-            lambda_init=lambda_init,
-            lambda_controller=lambda_controller,
-            clip_margin=clip_margin,
-            max_weight=max_weight,
-            advantage_normalization=advantage_normalization,
             target_update_interval=target_update_interval,
             compile_update=compile_update,
-            policy_step=ReplayStep(),  # offline the actions are the data's: Algorithm 1's step (Eq. 35's V)
+            # offline the actions are the data's: Algorithm 1's step (Eq. 35's V), with the offline defaults
+            policy_step=ReplayStep(
+                temperature=temperature,
+                clip_margin=clip_margin,
+                max_weight=max_weight,
+                advantage_normalization=advantage_normalization,
+                **(
+                    {"lambda_controller": lambda_controller}
+                    if lambda_controller is not None
+                    else {"target_clip_ratio": target_clip_ratio, "lambda_lr": lambda_lr, "lambda_init": lambda_init}
+                ),
+            ),
             precision=precision,
             _init_setup_model=False,
             learning_rate=learning_rate,
