@@ -8,7 +8,7 @@ Learners: ``frpo:<divergence>`` (OfflineFRPO with its defaults: τ = 1/3 for KL,
 otherwise), ``frpo:<divergence>+<variant>`` (one of ``VARIANTS``: LayerNorm critics, weight schemes), ``iql`` and
 ``td3bc`` (d3rlpy's, configured as benchmarks/_common.py says). Datasets: ``<data dir>/<env>-<kind>.hdf5`` built by
 benchmarks/offline_datasets.py (D4RL's recipes; the checksums of the data these rows ran on are committed in
-docs/results/offline_protocol/datasets.md, ``bash benchmarks/backlog.sh``'s build), the data dir ``--data-dir``,
+docs/results/offline_protocol/datasets.md, its own build), the data dir ``--data-dir``,
 ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``.
 
     python -m benchmarks.offline_protocol --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \\

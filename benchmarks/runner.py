@@ -34,7 +34,7 @@ runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at 
 ``suite.py``, ``stability.py``). The process running a run holds its claim (a lock on ``claim.lock`` in its
 directory, released when the process ends, however it ends); a run claimed by another process is not started again
 but waited for, and continued from its checkpoint if that process stopped short. Two commands given the same runs
-(the two lanes of ``backlog.sh``) thus share them.
+(two ``python -m benchmarks run`` commands) thus share them.
 
 An :class:`OfflineRunSpec` is the same for a learner on a fixed dataset (OfflineFRPO, or d3rlpy's IQL and TD3+BC):
 its budget, evaluations and checkpoints count gradient steps, its rows are D4RL normalized scores (``OFFLINE_FIELDS``),

@@ -5,7 +5,7 @@ Every committed summary of the benchmarks, written again from its CSVs alone (is
     python -m benchmarks.summaries --check    # write each into a copy of its folder and compare; exit 1 on a difference
     python -m benchmarks.summaries --staged   # write them from the rows staged in git (what the commit will hold)
 
-``--staged`` is for committing rows while the lanes append more (benchmarks/backlog.sh rows): each summary is
+``--staged`` is for committing rows while runs append more (``python -m benchmarks rows``): each summary is
 written from the index's copy of its folder and copied back into the work tree, so the commit's summaries are the
 commit's rows', whatever a run appended meanwhile.
 

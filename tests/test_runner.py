@@ -331,8 +331,8 @@ def test_the_per_state_run_takes_a_setting_of_the_stability_study():
 def test_the_paper_table_runs_keep_their_ids():
     """
     The 1M-step runs resume by their id: the study's table must not change under them — the paper mode's rows (run
-    with ``--precision bf16`` before issue #43) and the lanes' runs of issues #44 and #45 (benchmarks/backlog.sh),
-    whose checkpoints wait outside the repository — and a command outside the table builds the same runs as its line.
+    with ``--precision bf16`` before issue #43) and the campaign's runs (``python -m benchmarks run``), whose
+    checkpoints wait outside the repository — and a command outside the table builds the same runs as its line.
     """
     from benchmarks.paper_table import EXPERIMENTS, specs
 

@@ -1,0 +1,109 @@
+"""
+The benchmarks' engine (benchmarks/engine.py, Ray) as a user runs it: ``python -m benchmarks run`` on a local Ray,
+and on a two-node Ray cluster on 127.0.0.1 (``ray start --head`` and a worker) with one run's worker killed mid-run:
+every run finishes, with complete rows and none twice.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+needs_ray = pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason="the engine is Ray, the benchmarks extra's: pip install -e '.[benchmarks]'"
+)
+STEPS = [300, 600, 900, 1200, 1500]  # the smoke experiment's evaluations
+
+
+def benchmarks(*args: str, **popen: object) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT, "RAY_USAGE_STATS_ENABLED": "0"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "benchmarks", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, **popen,
+    )  # fmt: skip
+
+
+def rows_by_seed(path: str) -> dict[str, list[int]]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    seeds: dict[str, list[int]] = {}
+    for row in rows:
+        seeds.setdefault(row["seed"], []).append(int(row["step"]))
+    return seeds
+
+
+def test_run_list_names_the_committed_studies_experiments():
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks", "run", "--list"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    names = [line.split()[0] for line in out.splitlines()]
+    for name in ("awr-recipe", "awr", "awr-recipe+uniform-weights", "awr-recipe-envs", "learning-pendulum", "smoke"):
+        assert name in names, name
+    assert len(names) == len(set(names))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def ray_cli(*args: str) -> None:
+    ray = os.path.join(os.path.dirname(sys.executable), "ray")
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    subprocess.run([ray, *args], check=True, capture_output=True, text=True, env=env, timeout=300)
+
+
+def test_the_backlog_names_experiments_and_their_runs(tmp_path):
+    from benchmarks.__main__ import backlog
+    from benchmarks.registry import experiment
+
+    lines = backlog(os.path.join(ROOT, "benchmarks", "backlog.txt"))
+    assert lines and all(experiment(name).runs(envs, seeds) for name, envs, seeds in lines)  # each picks runs
+    bad = tmp_path / "backlog.txt"
+    bad.write_text("awr --seeds 1\nawr-recipe --seed 2\n")
+    with pytest.raises(SystemExit, match=r"backlog.txt:2: 'awr-recipe --seed 2': unknown \['--seed', '2'\]"):
+        backlog(str(bad))
+    bad.write_text("no-such-experiment\n")
+    with pytest.raises(SystemExit, match="unknown experiment 'no-such-experiment'"):
+        [experiment(name) for name, _, _ in backlog(str(bad))]
+
+
+@pytest.mark.slow
+@needs_ray
+def test_a_cluster_finishes_every_run_once_when_a_worker_is_killed(tmp_path):
+    port = free_port()
+    temp = f"/tmp/ray-{os.getpid()}"  # Ray's sockets live here: a short path
+    rows, runs = tmp_path / "rows", tmp_path / "runs"
+    ray_cli("start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=0", f"--temp-dir={temp}",
+            "--include-dashboard=false", "--disable-usage-stats")  # fmt: skip
+    try:
+        ray_cli("start", f"--address=127.0.0.1:{port}", "--num-cpus=2", "--disable-usage-stats")  # the worker node
+        driver = benchmarks("run", "smoke", "--address", f"127.0.0.1:{port}", "--out", str(rows), "--runs", str(runs))
+        killed = None
+        deadline = time.time() + 600
+        while killed is None and time.time() < deadline and driver.poll() is None:
+            time.sleep(1.0)
+            for run_dir in runs.glob("*") if runs.exists() else []:
+                claim, latest = run_dir / "claim.lock", run_dir / "latest.json"
+                if latest.exists() and claim.exists() and claim.read_text().strip():
+                    killed = int(claim.read_text())
+                    os.kill(killed, signal.SIGKILL)  # its worker dies mid-run, past its first checkpoint
+                    break
+        assert killed is not None, "no run reached a checkpoint"
+        output, _ = driver.communicate(timeout=900)
+        assert driver.returncode == 0, output[-3000:]
+        seeds = rows_by_seed(str(rows / "runs" / "smoke" / "learning.csv"))
+        assert seeds == {"0": STEPS, "1": STEPS, "2": STEPS}, seeds  # every row once, in order, each run complete
+        assert output.count(": resumed") == 1 and output.count(": started") == 2, output[-3000:]  # the killed one continued
+    finally:
+        ray_cli("stop", "--force")
