@@ -4,7 +4,7 @@ feed. ``python -m benchmarks run --list`` prints them; ``python -m benchmarks ru
 (:mod:`benchmarks.engine`), ``python -m benchmarks summarize NAME`` writes its summary from the rows.
 
 The studies declare their experiments where their settings live (``paper_table.EXPERIMENTS``,
-``learning.EXPERIMENTS``); this module only gathers them under one type. A run's id hashes its spec
+``learning.EXPERIMENTS``, ``stability.VARIANTS``); this module only gathers them under one type. A run's id hashes its spec
 (``benchmarks.runner.RunSpec.run_id``), so the names change nothing of the committed rows and checkpoints.
 """
 
@@ -125,6 +125,43 @@ def _learning() -> list[Experiment]:
     return out
 
 
+def _stability() -> list[Experiment]:
+    from benchmarks import stability
+
+    csv, diag = os.path.join(stability.OUT, "learning.csv"), os.path.join(stability.OUT, "diagnostics.csv")
+    envs_of = (stability.STUDY_ENV, stability.CONFIRM_ENV)
+
+    def summarize() -> list[str]:
+        from benchmarks._suite import measure_random
+
+        measure_random(list(envs_of), os.path.join(stability.OUT, "random.csv"))
+        print(stability.write_study_summary(stability.OUT))
+        return [stability.OUT]
+
+    out: list[Experiment] = []
+    for name, arguments in stability.VARIANTS.items():
+
+        def expand(envs: list[str] | None, seeds: list[int] | None, name=name) -> list[RunSpec]:
+            unknown = sorted(set(envs or ()) - set(envs_of))
+            if unknown:
+                raise SystemExit(f"--env {unknown} are not the stability study's envs {list(envs_of)}")
+            chosen = seeds or list(range(stability.SEEDS))
+            return [spec for env in envs or envs_of for spec in stability.study_specs(env, chosen, [name])]
+
+        out.append(
+            Experiment(
+                f"stability-{name}",
+                "stability",
+                f"the per-state step's 100k suite on {' and '.join(envs_of)}, variant {name} {arguments or '(the base)'}",
+                expand,
+                csv,
+                diag,
+                summarize=summarize,
+            )
+        )
+    return out
+
+
 def _smoke() -> list[Experiment]:
     def expand(envs: list[str] | None, seeds: list[int] | None) -> list[RunSpec]:
         if envs and envs != ["Pendulum-v1"]:
@@ -161,7 +198,7 @@ def _smoke() -> list[Experiment]:
 def registry() -> dict[str, Experiment]:
     """Every experiment by name (the studies' own, gathered; a name is unique across them)."""
     found: dict[str, Experiment] = {}
-    for gather in (_paper_table, _learning, _smoke):
+    for gather in (_paper_table, _learning, _stability, _smoke):
         for item in gather():
             if item.name in found:
                 raise ValueError(f"two experiments are named {item.name!r}: {found[item.name].study} and {item.study}")
