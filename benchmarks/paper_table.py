@@ -51,6 +51,9 @@ INVESTIGATION_OUT = os.path.join("docs", "results", "paper_table_investigation")
 #: the paper's C_target and β (Eq. 31), which this table's runs were declared with (the replay step's defaults; the
 #: zoo's entries leave them out since its default step, the per-state one, reads neither)
 PAPER_LAMBDA = {"target_clip_ratio": 0.15, "lambda_lr": 0.1}
+#: The paper's τ online, which the zoo's entries named when this table's runs were declared (the steps' default now):
+#: part of the runs' specs, whose ids hash them
+PAPER_TEMPERATURE = {"temperature": 1.0}
 
 #: the zoo entries the package ships (hyperparams/ in the repository links to them), as ``sb3_frpo.zoo`` reads them
 ZOO_YAML = os.path.join(os.path.dirname(sb3_frpo.__file__), "hyperparams", "frpo.yml")
@@ -268,7 +271,7 @@ def zoo_entry(env_id: str) -> dict:
         raise SystemExit(f"hyperparams/frpo.yml has no entry for {env_id!r}; it has {sorted(entries)}")
     entry = {k: v for k, v in entries[env_id].items() if k not in ZOO_ONLY_KEYS and k not in RECOMMENDED_ONLINE}
     entry.pop("policy_step", None)  # each mode names its own step
-    return {**PAPER_LAMBDA, **spec_spelling(entry)}
+    return {**PAPER_LAMBDA, **PAPER_TEMPERATURE, **spec_spelling(entry)}
 
 
 #: The flat names of earlier versions by the step's name for them (sb3_frpo.common.migration.MOVED_ARGUMENTS)

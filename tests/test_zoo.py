@@ -118,7 +118,7 @@ def test_train_params_enjoy(tmp_path):
         "-params",
         "learning_starts:50",
         "batch_size:32",
-        "temperature:0.5",
+        "policy_step_kwargs:dict(temperature=0.5)",
         "divergence:'neyman'",
         cwd=tmp_path,
     )
@@ -129,7 +129,7 @@ def test_train_params_enjoy(tmp_path):
     assert (run / "evaluations.npz").exists() and list((tmp_path / "tb" / "Pendulum-v1").glob("FRPO_*"))
     with open(run / "Pendulum-v1" / "config.yml") as f:
         saved = dict(yaml.load(f, Loader=yaml.UnsafeLoader))
-    assert saved["temperature"] == 0.5 and saved["divergence"] == "neyman"
+    assert saved["policy_step_kwargs"] == {"temperature": 0.5} and saved["divergence"] == "neyman"
     model = FRPO.load(run / "Pendulum-v1.zip")
     # the -params overrides reached the model
     assert model.temperature == 0.5 and model.divergence.name == "neyman" and model.batch_size == 32

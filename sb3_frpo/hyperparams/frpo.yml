@@ -1,6 +1,6 @@
 # FRPO hyperparameters in the RL Zoo's format (python -m sb3_frpo.zoo train --algo frpo --env ENV).
-# The paper's online settings: the step's temperature (tau in the paper) 1.0 and Pearson, the divergence the paper found best
-# online (Table 2). Everything else is FRPO's constructor default (see the FRPO docstring), which follows AWR where
+# The paper's online settings: Pearson, the divergence the paper found best online (Table 2), and tau = 1, the policy
+# steps' default temperature. Everything else is FRPO's constructor default (see the FRPO docstring), which follows AWR where
 # the paper is silent. That default is the per-state policy step, which solves lambda per state: the paper's
 # target_clip_ratio (C_target, 0.15) and lambda_lr (beta, 0.1) steer the replay step's lambda, and are its defaults,
 # so the paper's Algorithm 1 as written is -params policy_step:"'replay'".
@@ -10,7 +10,6 @@ default:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
 
 # Discrete actions (categorical policy): every action weighted with its exact per-state normalization
 # (policy_step: per_state), as in the CartPole/Acrobot runs of docs/results_discrete_her.md. CartPole-v1 takes a learning rate
@@ -34,20 +33,17 @@ Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
 
 MountainCarContinuous-v0:
   n_timesteps: 50000
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
   learning_starts: 1000
 
 LunarLanderContinuous-v3:
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
   learning_starts: 10000
   batch_size: 256
 
@@ -55,14 +51,12 @@ InvertedPendulum-v5:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
   learning_starts: 1000
 
 InvertedDoublePendulum-v5:
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
   learning_starts: 1000
 
 # MuJoCo locomotion, 1M steps as in the paper; learning_starts as the zoo's SAC entries. These entries train the
@@ -74,7 +68,6 @@ HalfCheetah-v5: &mujoco-defaults
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   divergence: 'pearson'
-  policy_step_kwargs: {temperature: 1.0}
   learning_starts: 10000
   batch_size: 256
   learning_rate: !!float 3e-4
