@@ -144,3 +144,25 @@ def test_a_file_of_the_flat_version_loads_with_its_step_arguments(name, tmp_path
     model.save(tmp_path / name)
     again = cls.load(tmp_path / name, device="cpu")
     assert repr(again.policy_step) == repr(model.policy_step)  # saved again in this version's form
+
+
+def test_a_user_step_of_an_earlier_file_gets_the_arguments_the_algorithm_held():
+    """A file of the flat version with a user's step (its spec without τ, which the algorithm held then)."""
+    from test_step_objects import EmaLossStep
+
+    from sb3_frpo.common.migration import saved_step_spec
+
+    saved = {
+        "policy_step_spec": (EmaLossStep, {"rate": 0.2, "n_samples": 4}),
+        "temperature": 0.5,
+        "max_weight": 5.0,
+        "clip_margin": 0.02,
+        "advantage_normalization": "none",
+        "lambda_controller_spec": (FixedLambda, {"lambda_init": 0.0}),
+        "action_bound_penalty": None,
+    }
+    cls, kwargs = saved_step_spec(saved)
+    step = cls(**kwargs)
+    assert cls is EmaLossStep and (step.rate, step.n_samples, step.temperature, step.max_weight) == (0.2, 4, 0.5, 5.0)
+    assert (step.clip_margin, step.advantage_normalization) == (0.02, "none")
+    assert saved == {}  # read: the step holds them now

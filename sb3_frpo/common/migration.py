@@ -15,7 +15,7 @@ import inspect
 import warnings
 from typing import Any
 
-from sb3_frpo.common.policy_steps import POLICY_STEPS, STEP_NAMES, PerStateStep, PolicyStep, ReplayStep
+from sb3_frpo.common.policy_steps import POLICY_STEPS, STEP_NAMES, PerStateStep, PolicyStep, ReplayStep, WeightedStep
 
 __all__ = ["MOVED_ARGUMENTS", "saved_step_spec", "step_argument_aliases", "step_attribute", "upgrade_arguments"]
 
@@ -197,7 +197,11 @@ def saved_step_spec(saved: dict[str, Any]) -> tuple[type[PolicyStep], dict[str, 
         kwargs: dict[str, Any] = {}
     else:
         cls, kwargs = spec[0], dict(spec[1])
-    accepted = inspect.signature(cls).parameters
+    accepted = set(inspect.signature(cls).parameters)
+    if any(p.kind is p.VAR_KEYWORD for p in inspect.signature(cls).parameters.values()):
+        # a user's step that passes its other arguments on to a built-in one takes that one's arguments too
+        base = next((b for b in (ReplayStep, PerStateStep, WeightedStep) if issubclass(cls, b)), None)
+        accepted |= set(inspect.signature(base).parameters) if base is not None else set()
     step_name = _step_name(cls)
     controller = older.get("lambda_controller_spec")
     for key, value in older.items():  # the flat arguments, and what the algorithm held for the step
