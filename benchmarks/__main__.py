@@ -89,10 +89,11 @@ def _run(args: argparse.Namespace) -> int:
     wanted = [(name, args.env, args.seeds) for name in args.names] + (backlog(args.backlog) if args.backlog else [])
     if not wanted:
         raise SystemExit("name the experiments to run, or --backlog FILE (python -m benchmarks run --list lists them)")
-    chosen: list[Experiment] = list({name: experiment(name) for name, _, _ in wanted}.values())
+    found: dict[str, Experiment] = {name: experiment(name) for name, _, _ in wanted}
+    chosen = list(found.values())
     jobs: list[Job] = []
     for name, envs, seeds in wanted:
-        item = experiment(name)
+        item = found[name]
         jobs += [
             Job(spec, rows_at(item.csv, args.out), rows_at(item.diag_csv, args.out), item.diagnostics)
             for spec in item.runs(envs, seeds)

@@ -26,8 +26,7 @@ from benchmarks.runner import (
     claim,
     default_checkpoint_root,
     is_finished,
-    run_one,
-    run_one_offline,
+    run_spec,
     spec_from_json,
 )
 
@@ -61,9 +60,7 @@ def _run(spec_json: str, csv: str, diag_csv: str, root: str, threads: int, diagn
     os.write(held, f"{os.getpid()}\n".encode())  # which process runs it (the claim's file, while it is held)
     try:
         with open(os.path.join(run_dir, "log.txt"), "a") as log, contextlib.redirect_stdout(log):
-            if isinstance(spec, OfflineRunSpec):
-                return run_one_offline(spec, csv, diag_csv, root)
-            return run_one(spec, csv, diag_csv, root, diagnostics=diagnostics)
+            return run_spec(spec, csv, diag_csv, root, diagnostics)
     finally:
         os.close(held)
 

@@ -1323,6 +1323,21 @@ def run_all(
     return codes
 
 
+def run_spec(
+    spec: RunSpec | OfflineRunSpec,
+    csv_path: str,
+    diag_csv_path: str,
+    checkpoint_root: str | None = None,
+    diagnostics: str = "runs",
+    data_dir: str | None = None,
+    save_dir: str | None = None,
+) -> str:
+    """Run ``spec`` in this process (the caller holds its claim): :func:`run_one_offline` or :func:`run_one`."""
+    if isinstance(spec, OfflineRunSpec):
+        return run_one_offline(spec, csv_path, diag_csv_path, checkpoint_root, data_dir)
+    return run_one(spec, csv_path, diag_csv_path, checkpoint_root, diagnostics, save_dir)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--spec", required=True, help="the run, as RunSpec's JSON")
@@ -1342,10 +1357,7 @@ def main() -> None:
     if held is None:
         print(f"{spec.run_id}: running in another process (its {CLAIM_FILE} is held); not started", flush=True)
         sys.exit(CLAIMED)
-    if isinstance(spec, OfflineRunSpec):
-        status = run_one_offline(spec, args.csv, args.diag_csv, args.checkpoint_root, args.data_dir)
-    else:
-        status = run_one(spec, args.csv, args.diag_csv, args.checkpoint_root, args.diagnostics, args.save_dir)
+    status = run_spec(spec, args.csv, args.diag_csv, args.checkpoint_root, args.diagnostics, args.data_dir, args.save_dir)
     print(f"{spec.run_id}: {status}", flush=True)
 
 
