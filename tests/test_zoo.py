@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
@@ -56,9 +57,16 @@ def test_every_entry_passes_only_what_its_step_reads(conf):
             kwargs["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict, "th": th})  # the zoo's own reading
         if isinstance(kwargs.get("learning_rate"), str):
             kwargs.pop("learning_rate")  # lin_<x>: the zoo's schedule
+        env = env_id
+        try:
+            gym.make(env_id).close()
+        except gym.error.DependencyNotInstalled:
+            # LunarLanderContinuous needs Box2D, which the tests extra leaves out: the check is of the entry's
+            # arguments, so a continuous-action env without that dependency stands in for it.
+            env = "Pendulum-v1"
         with warnings.catch_warnings():
             warnings.simplefilter("error", UserWarning)
-            FRPO(entry["policy"], env_id, _init_setup_model=False, **kwargs)
+            FRPO(entry["policy"], env, _init_setup_model=False, **kwargs)
 
 
 def test_awr_yaml_is_awr_recipe_per_env():
