@@ -81,7 +81,8 @@ def test_a_phase_moves_only_its_networks():
     model.learn(256)
     actor = [p.detach().clone() for p in model.actor.parameters()]
     critic = [p.detach().clone() for p in model.critic.parameters()]
-    model._gradient_steps(model._losses, 3, 32, groups=("critic", "value"))
+    for _ in range(3):
+        model.policy_step.gradient_step(model, model.replay_buffer.sample(32), moves=("critic", "value"))
     assert all(th.equal(a, b) for a, b in zip(actor, model.actor.parameters(), strict=True))
     assert not all(th.equal(a, b) for a, b in zip(critic, model.critic.parameters(), strict=True))
 

@@ -3,6 +3,8 @@ Discrete actions: a categorical actor, twin Q networks with one output per actio
 actions with scalar λ; every action with λ(s) exact), offline, the dataset tools, and the SB3 workflow.
 """
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -128,7 +130,7 @@ def test_bandit_step_fits_the_closed_form_target_and_training_reaches_the_best_a
     # One step's actor gradient on the (single) state: d loss / d logits = π_k - π*, with π* in closed form
     obs = th.ones(64, 1)
     model.actor.zero_grad()
-    loss, _, _ = model.policy_step.losses(model, obs, None, None, model._get_step_state())
+    loss, _, _ = model.policy_step.actor_losses(model, SimpleNamespace(observations=obs), model._get_step_state())
     loss.backward()
     probs = th.softmax(model.actor.logits(obs[:1]), dim=-1).detach()
     q = model.critic_target.q_all(obs[:1]).min(dim=1).values.detach()

@@ -110,11 +110,11 @@ def test_losses_write_nothing_and_train_applies_the_new_state(policy_actions, en
     before = {k: v.clone() for k, v in model._get_step_state().items()}
     data = model.replay_buffer.sample(32)
     targets = model.policy_step.targets(model, data)
-    _, _, new_state = model._losses(
-        data.observations, data.actions, data.rewards, data.dones, targets, model._get_step_state()
+    _, _, new_state = model.policy_step.losses(
+        model, data.observations, data.actions, data.rewards, data.dones, targets, model._get_step_state()
     )
     assert set(new_state) == set(names)
-    assert all(th.equal(before[k], v) for k, v in model._get_step_state().items())  # _losses moved nothing
+    assert all(th.equal(before[k], v) for k, v in model._get_step_state().items())  # losses moved nothing
     model._set_step_state(new_state)
     assert all(th.equal(model._get_step_state()[k], new_state[k]) for k in names)
     assert not th.equal(before["adv_running_var"], new_state["adv_running_var"])

@@ -56,7 +56,7 @@ def in_bf16(model, measure) -> th.Tensor:
     dtype = model._autocast_dtype
     model._autocast_dtype = th.bfloat16
     try:
-        with model._mixed_precision():
+        with model.mixed_precision():
             return measure()[0]
     finally:
         model._autocast_dtype = dtype

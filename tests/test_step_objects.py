@@ -81,8 +81,8 @@ class EmaLossStep(PerStateStep):
     def initial_state(self, algo) -> State:
         return {**super().initial_state(algo), "loss_ema": th.zeros(()), "hook_calls": th.zeros(())}
 
-    def losses(self, algo, observations, actions, targets, state):
-        loss, stats, new_state = super().losses(algo, observations, actions, targets, state)
+    def losses(self, algo, observations, actions, rewards, dones, targets, state):
+        loss, stats, new_state = super().losses(algo, observations, actions, rewards, dones, targets, state)
         new_state["loss_ema"] = (1 - self.rate) * state["loss_ema"] + self.rate * stats["actor_loss"]
         new_state["hook_calls"] = state["hook_calls"]
         return loss, stats, new_state

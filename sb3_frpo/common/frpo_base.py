@@ -3,16 +3,15 @@ What FRPO and OfflineFRPO share: the policy step (Eqs. 22, 27, 31, 32), the crit
 the training statistics, the checks, saving. The two algorithms are siblings on this base, the way SB3's DDPG and TD3
 share one ``train``: each adds only where V's target comes from and where the data comes from.
 
-One gradient step (:meth:`FRPOBase.train`) reads top to bottom:
+One gradient step reads top to bottom, as SAC's ``train()`` does:
 
-1. sample a batch (``self.replay_buffer``: a replay buffer online, the dataset offline);
-2. ``self.policy_step.targets``: the no-grad regression targets (the critics' bootstrap value of s', Eq. 34; V's
-   target where the step has a V);
-3. :meth:`FRPOBase._losses`: every loss of the step (the one pure function ``compile_update`` compiles): the critics'
-   loss (Eq. 34) and the policy step's own (:mod:`sb3_frpo.common.policy_steps`: Algorithm 1's, or the per-state
-   one), with the step's state in and its new state out;
-4. one optimizer step on the sum of the losses, the new state applied, the Polyak update of the targets, the
-   statistics.
+1. :meth:`FRPOBase.train` samples a batch (``self.replay_buffer``: a replay buffer online, the dataset offline);
+2. ``self.policy_step.gradient_step`` (:class:`~sb3_frpo.common.policy_steps.PolicyStep`) takes the step: the no-grad
+   regression targets (the critics' bootstrap value of s', Eq. 34; V's target where the step has a V), every loss
+   (the step's ``losses``, the one pure function ``compile_update`` compiles: the critics' loss, Eq. 34, V's, the
+   weights and the policy's; Algorithm 1's in ``ReplayStep``, the per-state one in ``PerStateStep``), one optimizer
+   step on their sum, the step's new state, the Polyak update of the targets (:meth:`FRPOBase.update_targets`);
+3. ``train`` adds the step's statistics.
 """
 
 from __future__ import annotations
@@ -35,7 +34,7 @@ from sb3_frpo.common.buffers import BufferTensors, buffer_tensors
 from sb3_frpo.common.fused import FusedActorUpdate
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.migration import MOVED_ARGUMENTS, saved_step_spec, step_attribute
-from sb3_frpo.common.objectives import ADVANTAGE_EMA_RATE, ADVANTAGE_NORMALIZATIONS, critic_loss, q_target
+from sb3_frpo.common.objectives import ADVANTAGE_EMA_RATE, ADVANTAGE_NORMALIZATIONS, q_target, scaled_critic_loss
 from sb3_frpo.common.policies import (
     CategoricalActor,
     CnnPolicy,
@@ -148,7 +147,7 @@ class FRPOBase(OffPolicyAlgorithm):
         # its clip bounds and λ's sign from the divergence; its state tensors (a loaded model's are put back next)
         self.policy_step.setup(self)
         self._train_stats = TrainStats()
-        self._compiled_losses: Any = None  # compile_update: torch.compile(self._losses), made on first use
+        self._compiled_losses: Any = None  # compile_update: torch.compile(self.policy_step.losses), made on first use
         # precision="bf16": the gradient step's matrix products in bfloat16 (torch.autocast), where the device has it
         bf16 = resolve_precision(self.precision, self.device, type(self).__name__) == "bf16"
         self._autocast_dtype = th.bfloat16 if bf16 else None
@@ -230,21 +229,20 @@ class FRPOBase(OffPolicyAlgorithm):
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        if self.compile_update and self._compiled_losses is None:
-            self._compiled_losses = th.compile(self._losses)
-        losses = self._compiled_losses if self.compile_update else self._losses
 
         assert self.replay_buffer is not None
         n_before = self._n_updates
         self.policy_step.before_train(self)  # e.g. AWR's returns over the buffer, once per data-collection iteration
         phases = getattr(self, "gradient_phases", None)
         if phases is None:  # Algorithm 1's step: every network at once, gradient_steps times
-            self._gradient_steps(losses, gradient_steps, batch_size)
+            for _ in range(gradient_steps):
+                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
+                self._train_stats.add(**self.policy_step.gradient_step(self, data))  # lines 8-15
         else:  # AWR's data loop: the critics' steps, the returns again with the new V, then the actor's steps
             critic_steps, actor_steps = phases
-            self._phase_steps("critic", critic_steps, batch_size, losses)
+            self._phase_steps("critic", critic_steps, batch_size)
             self.policy_step.before_train(self)
-            self._phase_steps("actor", actor_steps, batch_size, losses)
+            self._phase_steps("actor", actor_steps, batch_size)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if self._n_updates // NONFINITE_CHECK_INTERVAL > n_before // NONFINITE_CHECK_INTERVAL:
             for train_stats in self._all_train_stats():
@@ -254,7 +252,7 @@ class FRPOBase(OffPolicyAlgorithm):
         """The joint step's statistics and, in AWR's data loop, each phase's (their keys differ)."""
         return [self._train_stats, *self.__dict__.get("_phase_stats", {}).values()]
 
-    def _phase_steps(self, phase: str, steps: int, batch_size: int, losses: Any) -> None:
+    def _phase_steps(self, phase: str, steps: int, batch_size: int) -> None:
         """
         ``steps`` gradient steps of one phase of AWR's data loop: ``"critic"`` (Q by Eq. 34 and the step's own
         critic-side losses, e.g. V by Eq. 33) or ``"actor"`` (the step's policy loss, Eq. 27, with λ by Eq. 31).
@@ -268,10 +266,12 @@ class FRPOBase(OffPolicyAlgorithm):
         networks' gradients dropped, from SB3's ``sample``.
         """
         groups = ("critic", "value") if phase == "critic" else ("actor",)
-        if not (self.policy_step.splits_phases and self.__dict__.get("fast_data_loop", True)):
-            self._gradient_steps(losses, steps, batch_size, groups=groups)
-            return
         assert self.replay_buffer is not None
+        if not (self.policy_step.splits_phases and self.__dict__.get("fast_data_loop", True)):
+            for _ in range(steps):  # the joint gradient step, only this phase's networks moving
+                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
+                self._train_stats.add(**self.policy_step.gradient_step(self, data, moves=groups))
+            return
         batches = buffer_tensors(self.replay_buffer, self._vec_normalize_env)
         generator = th.Generator().manual_seed(int(np.random.randint(0, 2**31 - 1)))
         stats_of = self.__dict__.setdefault("_phase_stats", {})
@@ -283,7 +283,7 @@ class FRPOBase(OffPolicyAlgorithm):
                 self._fused_actor_steps(fused, batches, generator, steps, batch_size, train_stats)
                 return
         frozen = [p for g in self.policy.optimizer.param_groups if g.get("name") not in groups for p in g["params"]]
-        mixed = self._mixed_precision()
+        mixed = self.mixed_precision()
         for _ in range(steps):
             if batches is not None:
                 data = batches.sample(batch_size, generator)
@@ -304,10 +304,7 @@ class FRPOBase(OffPolicyAlgorithm):
                 self._set_step_state(state)  # λ (line 11), the advantage scale
             self._n_updates += 1
             self.policy_step.after_update(self)
-            if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
-                with th.no_grad():
-                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            self.update_targets()  # line 14: Polyak averages of Q̂ and V̂
             train_stats.add(**stats)
 
     def _fused_actor_steps(
@@ -348,10 +345,7 @@ class FRPOBase(OffPolicyAlgorithm):
             self._set_step_state(state)  # λ (line 11), the advantage scale
             self._n_updates += 1
             self.policy_step.after_update(self)
-            if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
-                with th.no_grad():
-                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            self.update_targets()  # line 14: Polyak averages of Q̂ and V̂
             train_stats.add(**stats)
 
     def _critic_phase_losses(self, data: Any) -> tuple[th.Tensor, dict[str, th.Tensor]]:
@@ -361,43 +355,25 @@ class FRPOBase(OffPolicyAlgorithm):
         step_loss, stats = self.policy_step.critic_losses(self, data.observations, data.actions, targets)
         return critic_loss_value + step_loss, {"critic_loss": critic_loss_value.detach(), **stats}
 
-    def _gradient_steps(self, losses: Any, steps: int, batch_size: int, groups: tuple[str, ...] | None = None) -> None:
+    def update_targets(self) -> None:
         """
-        ``steps`` gradient steps of Algorithm 1 (lines 7-15). ``groups``: only the optimizer's parameter groups of
-        these names move (AWR's separate critic and actor phases): the others' gradients are dropped before the
-        optimizer's step, which skips parameters without one, and the step's new state (λ, the advantage scale) is
-        kept only in a phase that moves the actor.
+        Algorithm 1, line 14, after every ``target_update_interval``-th gradient step: the Polyak averages of the
+        target critics and V̂ (one foreach lerp over every target parameter; batch norm's statistics copied, as SAC).
         """
-        assert self.replay_buffer is not None
-        mixed = self._mixed_precision()
-        frozen = [] if groups is None else [g for g in self.policy.optimizer.param_groups if g.get("name") not in groups]
-        keep_state = groups is None or "actor" in groups
-        for _ in range(steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # Algorithm 1, line 7
-            with mixed:  # the networks return float32: every loss and target is formed in float32
-                targets = self.policy_step.targets(self, data)
-                loss, stats, state = losses(
-                    data.observations, data.actions, data.rewards, data.dones, targets, self._get_step_state()
-                )  # lines 8-13, 15
-            # Lines 12, 13 and 15 in one step: the losses touch disjoint parameters and their targets carry no
-            # gradient, so one backward of their sum gives each network exactly its own loss's gradient.
-            self.policy.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            for group in frozen:
-                for param in group["params"]:
-                    param.grad = None
-            self.policy.optimizer.step()
-            if keep_state:
-                self._set_step_state(state)  # λ (line 11), the advantage scale, τ and σ's reference: the new state
-            self._n_updates += 1
-            self.policy_step.after_update(self)  # the per-state step's π̂ (ours, after acme's MPO), if it has one
-            if self._n_updates % self.target_update_interval == 0:  # line 14: Polyak averages of Q̂ and V̂
-                with th.no_grad():
-                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
-            self._train_stats.add(**stats)
+        if self._n_updates % self.target_update_interval == 0:
+            with th.no_grad():
+                th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+            polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
-    def _mixed_precision(self) -> th.autocast:
+    def step_losses(self) -> Any:
+        """The policy step's ``losses`` as its gradient step calls them: ``torch.compile``-d once with ``compile_update``."""
+        if not self.compile_update:
+            return self.policy_step.losses
+        if self._compiled_losses is None:
+            self._compiled_losses = th.compile(self.policy_step.losses)
+        return self._compiled_losses
+
+    def mixed_precision(self) -> th.autocast:
         """
         The gradient step's autocast: bfloat16 matrix products where ``precision`` resolved to bf16, else a disabled
         context (float32). The output layers of Q, V and the actor's mean leave it (``float32_output``).
@@ -410,7 +386,7 @@ class FRPOBase(OffPolicyAlgorithm):
         return self.policy_step.get_state(self)
 
     def _set_step_state(self, state: dict[str, th.Tensor]) -> None:
-        """Apply the policy step's new state (returned by :meth:`_losses`)."""
+        """Apply the policy step's new state (returned by its ``losses``)."""
         self.policy_step.set_state(self, state)
 
     def _value_objective(self) -> ValueObjective:
@@ -418,36 +394,12 @@ class FRPOBase(OffPolicyAlgorithm):
         builds its own from its arguments (Eq. 33 online, Eq. 35 offline; sb3_frpo.common.value_objectives)."""
         raise NotImplementedError
 
-    def _losses(
-        self,
-        observations: PyTorchObs,
-        actions: th.Tensor,
-        rewards: th.Tensor,
-        dones: th.Tensor,
-        targets: Targets,
-        state: dict[str, th.Tensor],
-    ) -> tuple[th.Tensor, dict[str, th.Tensor], dict[str, th.Tensor]]:
-        """
-        Algorithm 1, lines 8-13 and 15 up to the losses (the part ``compile_update`` compiles): a pure function of the
-        batch, the networks and the policy step's ``state``.
-
-        :return: the sum of the critics' and the policy step's losses, the step's statistics (0-dim tensors; keys
-            ending in ``_max`` are logged as maxima) and the policy step's new state
-        """
-        critic_loss_value = self._critic_loss(observations, actions, rewards, dones, targets)
-        step_loss, stats, new_state = self.policy_step.losses(self, observations, actions, targets, state)
-        return step_loss + critic_loss_value, {"critic_loss": critic_loss_value.detach(), **stats}, new_state
-
     def _critic_loss(
         self, observations: PyTorchObs, actions: th.Tensor, rewards: th.Tensor, dones: th.Tensor, targets: Targets
     ) -> th.Tensor:
-        """The twin critics' loss on ``r + γ(1 - done)·next_value`` (Eq. 34)."""
-        q_values = self.critic.q_values(observations, actions)
-        y = q_target(rewards, dones, targets.next_values, self.gamma)
-        scale = self.policy.value_output_scale
-        if scale is None:
-            return critic_loss(q_values, y)  # Eq. (34)
-        return 0.5 * critic_loss(q_values / scale, y / scale)  # Eq. (34) in AWR's value units, with AWR's 0.5
+        """The twin critics' loss on ``r + γ(1 - done)·next_value`` (Eq. 34), for the critic phase of AWR's data loop."""
+        y = q_target(rewards, dones, targets.next_values, self.gamma)  # Eq. (34)
+        return scaled_critic_loss(self.critic.q_values(observations, actions), y, self.policy.value_output_scale)
 
     def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""

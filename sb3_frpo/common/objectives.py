@@ -203,6 +203,16 @@ def critic_loss(q_values: th.Tensor, target: th.Tensor) -> th.Tensor:
     return ((q_values - target.detach()) ** 2).mean(dim=0).sum()  # Eq. (34)
 
 
+def scaled_critic_loss(q_values: th.Tensor, target: th.Tensor, scale: float | None) -> th.Tensor:
+    """
+    Eq. (34), or with ``scale`` in AWR's value units (``1/(1 − γ)``; xbpeng/awr ``learning/awr_agent.py``:
+    ``_build_losses``, with its 0.5): ``0.5·Σ_i E[((Q_ψi(s, a) − y)/scale)²]``.
+    """
+    if scale is None:
+        return critic_loss(q_values, target)  # Eq. (34)
+    return 0.5 * critic_loss(q_values / scale, target / scale)  # Eq. (34) in AWR's value units
+
+
 def expectile_loss(diff: th.Tensor, expectile: float) -> th.Tensor:
     """
     Eq. (35): ``L_ρ2(u) = |ρ - 1(u < 0)|·u²`` averaged, with ``u = min_i Q̂_i(s, a) - V(s)`` (IQL, Kostrikov et al.,

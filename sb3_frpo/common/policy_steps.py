@@ -10,9 +10,12 @@ step; the algorithm knows none of its knobs.
   The replayed actions, weighted by Eq. (22) with one scalar λ steered by Eq. (31), V regressed on Monte-Carlo
   returns online (Eq. 33) or by an expectile offline (Eq. 35), the critics on ``r + γV̂(s')``.
 
-A step's :meth:`PolicyStep.losses` is pure: it takes the step's state (a dict of tensors: λ, the advantage scale, τ,
-σ's reference and multiplier) and returns its losses, statistics and the new state, which ``FRPOBase.train`` applies
-beside the Polyak update (as rlax's ``mpo_ops`` returns its new dual variables). The state tensors are attributes of
+One gradient step reads in two methods, in order, as SAC's ``train()`` does: :meth:`PolicyStep.gradient_step` (the
+targets, the losses, one optimizer step, the new state, the Polyak update) and the step's own :meth:`PolicyStep.losses`
+(every loss: the critics', V's where there is one, the weights and the policy's). ``losses`` is pure: it takes the
+step's state (a dict of tensors: λ, the advantage scale, τ, σ's reference and multiplier) and returns the losses,
+statistics and the new state, which ``gradient_step`` applies (as rlax's ``mpo_ops`` returns its new dual
+variables); it is what ``compile_update`` compiles. The state tensors are attributes of
 the step (:attr:`PolicyStep.state_names`; λ, ``"lambda"``, is its λ controller's), saved with the model
 as ``policy_step.<name>``; the step itself is rebuilt on load from its class and
 :meth:`PolicyStep.get_constructor_parameters` (as SB3 rebuilds the policy from ``policy_class`` and
@@ -52,8 +55,10 @@ from sb3_frpo.common.objectives import (
     mean_trust_region_penalty,
     per_state_actor_loss,
     per_state_weights,
+    q_target,
     regression_weights,
     scale_advantages,
+    scaled_critic_loss,
     std_trust_region_penalty,
     temperature_dual_update,
     weighted_log_likelihood_loss,
@@ -65,7 +70,7 @@ from sb3_frpo.common.value_objectives import Targets  # re-exported: the steps' 
 if TYPE_CHECKING:
     from sb3_frpo.common.fused import FusedActorUpdate
     from sb3_frpo.common.objectives import PerStateWeights
-    from sb3_frpo.common.policies import CategoricalActor, Critic, GaussianActor, ValueNetwork
+    from sb3_frpo.common.policies import CategoricalActor, Critic, FRPOPolicy, GaussianActor, ValueNetwork
     from sb3_frpo.common.value_objectives import ValueObjective
     from sb3_frpo.divergences import Divergence
 
@@ -87,7 +92,10 @@ __all__ = [
 class StepAlgorithm(Protocol):
     """What a policy step reads from its algorithm (``sb3_frpo.common.frpo_base.FRPOBase`` is one)."""
 
+    #: the networks' owner: its ``optimizer`` (one, every network's parameter groups) and ``value_output_scale``
+    policy: FRPOPolicy
     actor: GaussianActor | CategoricalActor
+    critic: Critic
     critic_target: Critic
     value_net: ValueNetwork | None
     value_target: ValueNetwork | None
@@ -98,7 +106,18 @@ class StepAlgorithm(Protocol):
     actor_target: GaussianActor | CategoricalActor | None
     action_space: spaces.Space
     device: th.device
+    gamma: float
+    #: gradient steps taken (SB3's counter)
     _n_updates: int
+
+    def mixed_precision(self) -> th.autocast:
+        """The gradient step's autocast (``precision``): bfloat16 matrix products, or a disabled context."""
+
+    def step_losses(self) -> Any:
+        """The step's :meth:`PolicyStep.losses` as the gradient step calls it (compiled with ``compile_update``)."""
+
+    def update_targets(self) -> None:
+        """Algorithm 1, line 14: the Polyak averages of the target networks, every ``target_update_interval`` steps."""
 
 
 #: The state a step carries, as ``name -> tensor`` (λ is ``"lambda"``).
@@ -111,7 +130,8 @@ PER_STATE_MIN_STD = 0.1
 class PolicyStep(ABC):
     """
     A policy step of FRPO: subclass it, give it a ``name`` and implement :meth:`targets`, :meth:`losses` and
-    :meth:`diagnostics`. Its arguments are its constructor's (returned by :meth:`get_constructor_parameters`, which
+    :meth:`diagnostics` (:meth:`gradient_step` takes the optimizer step on what :meth:`losses` returns). Its
+    arguments are its constructor's (returned by :meth:`get_constructor_parameters`, which
     rebuilds it on load), its state the tensors named by :attr:`state_names` (attributes of the step, made by
     :meth:`initial_state` when the model is set up, saved with the model).
 
@@ -210,15 +230,55 @@ class PolicyStep(ABC):
     def targets(self, algo: StepAlgorithm, data: Any) -> Targets:
         """The no-grad regression targets of a batch: the critics' bootstrap value of s' (Eq. 34) and V's target."""
 
+    def gradient_step(self, algo: StepAlgorithm, data: Any, moves: tuple[str, ...] | None = None) -> dict[str, th.Tensor]:
+        """
+        One gradient step on the mini-batch ``data`` (Algorithm 1, line 7 drew it), in order: the no-grad targets,
+        every loss (:meth:`losses`), one optimizer step for every network, the step's new state, the Polyak update.
+
+        :param moves: only the optimizer's parameter groups of these names move (AWR's data loop for a step without
+            :attr:`splits_phases`): the others' gradients are dropped before the optimizer's step, which skips
+            parameters without one, and the new state is kept only where the actor moves. ``None``: every network
+        :return: the step's statistics (0-dim tensors; keys ending in ``_max`` are logged as maxima)
+        """
+        with algo.mixed_precision():  # the networks return float32: every loss and target is formed in float32
+            targets = self.targets(algo, data)  # lines 8-9: the critics' bootstrap value of s' (Eq. 34), V's target
+            loss, stats, new_state = algo.step_losses()(  # lines 8-13 and 15: every loss, the new state
+                algo, data.observations, data.actions, data.rewards, data.dones, targets, self.get_state(algo)
+            )
+        # Lines 12, 13 and 15 in one step: the losses touch disjoint parameters and their targets carry no gradient,
+        # so one backward of their sum gives each network exactly its own loss's gradient.
+        optimizer = algo.policy.optimizer
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        for group in optimizer.param_groups:
+            if moves is not None and group.get("name") not in moves:  # a phase of AWR's data loop
+                for param in group["params"]:
+                    param.grad = None
+        optimizer.step()
+        if moves is None or "actor" in moves:
+            self.set_state(algo, new_state)  # λ (line 11), the advantage scale, τ and σ's reference
+        algo._n_updates += 1
+        self.after_update(algo)  # the per-state step's π̂ (ours, after acme's MPO), if it has one
+        algo.update_targets()  # line 14: Polyak averages of Q̂ and V̂
+        return stats
+
     @abstractmethod
     def losses(
-        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets, state: State
+        self,
+        algo: StepAlgorithm,
+        observations: PyTorchObs,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        targets: Targets,
+        state: State,
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
         """
-        The step's losses on a batch (the actor's, and V's where there is one), with ``state`` as it is before this
-        gradient step.
+        Every loss of one gradient step on a batch, in order (the critics', V's where the step has one, the
+        policy's), with ``state`` as it is before this gradient step and ``targets`` from :meth:`targets`. Pure: it
+        moves nothing (:meth:`gradient_step` applies the new state), which is what lets ``compile_update`` compile it.
 
-        :return: the sum of the step's losses, its statistics (0-dim tensors) and its new state
+        :return: the sum of the losses, the statistics (0-dim tensors) and the step's new state
         """
 
     @abstractmethod
@@ -519,18 +579,40 @@ class ReplayStep(WeightedStep):
     splits_phases = True
 
     def losses(
-        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets, state: State
+        self,
+        algo: StepAlgorithm,
+        observations: PyTorchObs,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        targets: Targets,
+        state: State,
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
+        """Algorithm 1, lines 8-13 and 15, on one batch: the critics, V, the advantage and weights, λ, the policy."""
         assert algo.value_net is not None
+        # Line 15: the twin critics on r + γ(1 − done)·V̂(s')
+        y = q_target(rewards, dones, targets.next_values, algo.gamma)  # Eq. (34)
+        critic_loss = scaled_critic_loss(algo.critic.q_values(observations, actions), y, algo.policy.value_output_scale)
+        # Line 12: V on its algorithm's target
         values = algo.value_net(observations)
         with th.no_grad():
             q_targets = algo.critic_target.q_values(observations, actions)  # Q̂_i(s, a), every target critic
-        value_loss = algo.value_objective.loss(values, q_targets, targets)  # line 12: Eq. (33) online, (35) offline
-        actor_loss, stats, new_state = self._actor_loss(
-            algo, observations, actions, q_targets, values, state, targets.advantages
+        value_loss = algo.value_objective.loss(values, q_targets, targets)  # Eq. (33) online, Eq. (35) offline
+        # Lines 8-11: the advantage (Eq. 32, or AWR's from the targets), y, line 10's clip, the weights (Eq. 22), λ
+        # after Eq. (31)
+        baseline = self.baseline_for(algo, observations, values)
+        advantages, weights, new_state = self.weights(
+            algo, q_targets, values, state, given=targets.advantages, baseline=baseline
         )
-        stats = {"actor_loss": stats.pop("actor_loss"), "value_loss": value_loss.detach(), **stats}
-        return value_loss + actor_loss, stats, new_state
+        # Line 13: the weighted log-likelihood of the replayed actions
+        actor_loss = self.policy_loss(algo, observations, actions, weights.weights)  # Eq. (27)
+        stats = {
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "value_loss": value_loss.detach(),
+            **self._actor_stats(actor_loss, weights, advantages, new_state),
+        }
+        return value_loss + actor_loss + critic_loss, stats, new_state
 
     def critic_losses(
         self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets
@@ -565,14 +647,16 @@ class ReplayStep(WeightedStep):
         """Algorithm 1, lines 8-11 and 13: the weights, λ's new value and the weighted log-likelihood (Eq. 27)."""
         baseline = self.baseline_for(algo, observations, values)
         advantages, weights, new_state = self.weights(algo, q_targets, values, state, given=given, baseline=baseline)
+        actor_loss = self.policy_loss(algo, observations, actions, weights.weights)  # Eq. (27)
+        return actor_loss, self._actor_stats(actor_loss, weights, advantages, new_state), new_state
+
+    def policy_loss(self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        """Eq. (27) on the replayed actions, with AWR's action-bound penalty where the step has one (Box actions)."""
         penalty = self.action_bound_penalty
         if penalty is not None and isinstance(algo.action_space, spaces.Box):  # AWR's, with its linear mean
             log_prob, mean = cast("GaussianActor", algo.actor).log_prob_and_mean(observations, actions)
-            actor_loss = weighted_log_likelihood_loss(log_prob, weights.weights)  # Eq. (27)
-            actor_loss = actor_loss + penalty * action_bound_loss(mean)
-        else:
-            actor_loss = weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights.weights)  # Eq. (27)
-        return actor_loss, self._actor_stats(actor_loss, weights, advantages, new_state), new_state
+            return weighted_log_likelihood_loss(log_prob, weights) + penalty * action_bound_loss(mean)  # Eq. (27)
+        return weighted_log_likelihood_loss(algo.actor.log_prob(observations, actions), weights)  # Eq. (27)
 
     def data_advantages(self, fields: dict[str, Any]) -> th.Tensor | None:
         """The advantages the step reads from the buffer's rows (``fields``), AWR's; ``None`` for Eq. (32)'s."""
@@ -848,9 +932,22 @@ class PerStateStep(WeightedStep):
         return self._actor_loss(algo, data.observations, state)  # (P1)-(P7) read no target of the batch
 
     def losses(
-        self, algo: StepAlgorithm, observations: PyTorchObs, actions: th.Tensor, targets: Targets, state: State
+        self,
+        algo: StepAlgorithm,
+        observations: PyTorchObs,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        targets: Targets,
+        state: State,
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
-        return self._actor_loss(algo, observations, state)
+        """(P1)-(P4) on one batch, with (P5)-(P7) where they are set: the critics of π_k, then the policy's fit."""
+        # (P4): the twin critics on r + γ(1 − done)·min_i Q̂_i(s', a'), a' ~ π_θ(·|s') (every action for Discrete)
+        y = q_target(rewards, dones, targets.next_values, algo.gamma)  # Eq. (34)
+        critic_loss = scaled_critic_loss(algo.critic.q_values(observations, actions), y, algo.policy.value_output_scale)
+        # (P1)-(P3), (P5)-(P7): the candidates' weights within each state and the actor's loss on them
+        actor_loss, stats, new_state = self._actor_loss(algo, observations, state)
+        return actor_loss + critic_loss, {"critic_loss": critic_loss.detach(), **stats}, new_state
 
     def _actor_loss(
         self, algo: StepAlgorithm, observations: PyTorchObs, state: State
