@@ -95,7 +95,7 @@ def _run(args: argparse.Namespace) -> int:
     for name, envs, seeds in wanted:
         item = found[name]
         jobs += [
-            Job(spec, rows_at(item.csv, args.out), rows_at(item.diag_csv, args.out), item.diagnostics)
+            Job(spec, rows_at(item.csv, args.out), rows_at(item.diag_csv, args.out), item.diagnostics, item.data_dir)
             for spec in item.runs(envs, seeds)
         ]
     for job in jobs:

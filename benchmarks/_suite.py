@@ -42,6 +42,8 @@ STUDY_BASE = {"policy_actions": "policy", "precision": "bf16"}
 PER_STATE_BASE = {"policy_actions": "policy", "precision": "float32"}
 RANDOM_FIELDS = ["commit", "env", "episodes", "mean_return", "std_return"]
 LAST_N = 5
+#: the suite's rows and summary
+OUT = os.path.join("docs", "results", "suite")
 
 
 def suite_specs(

@@ -30,19 +30,32 @@ import os
 
 from benchmarks.runner import BehaviourRunSpec, run_all
 
+#: The run behind docs/results/offline_datasets.md: the experiment ``behaviour`` (``python -m benchmarks run behaviour``).
+CSV = os.path.join("docs", "results", "behaviour.csv")
+MODELS = os.path.join("benchmarks", "models")
+COMMITTED = dict(env="Hopper-v5", steps=300_000, checkpoint_freq=20_000, seed=0)
 
-def behaviour_spec(args: argparse.Namespace) -> BehaviourRunSpec:
-    """The run of the command: SAC on SB3's defaults with the zoo's ``learning_starts``, the buffer never wrapped."""
+
+def behaviour_spec(
+    env: str = "Hopper-v5",
+    steps: int = 300_000,
+    checkpoint_freq: int = 20_000,
+    seed: int = 0,
+    eval_episodes: int = 10,
+    learning_starts: int = 10_000,
+    out: str = MODELS,
+) -> BehaviourRunSpec:
+    """The run: SAC on SB3's defaults with the zoo's ``learning_starts``, the buffer never wrapped."""
     return BehaviourRunSpec(
         algo="sac",
-        env=args.env,
-        seed=args.seed,
-        steps=args.steps,
-        eval_freq=args.checkpoint_freq,
-        eval_episodes=args.eval_episodes,
-        checkpoint_freq=args.checkpoint_freq,
-        kwargs={"learning_starts": args.learning_starts, "buffer_size": args.steps},
-        out=args.out,
+        env=env,
+        seed=seed,
+        steps=steps,
+        eval_freq=checkpoint_freq,
+        eval_episodes=eval_episodes,
+        checkpoint_freq=checkpoint_freq,
+        kwargs={"learning_starts": learning_starts, "buffer_size": steps},
+        out=out,
     )
 
 
@@ -54,12 +67,15 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--learning-starts", type=int, default=10_000, help="the RL Zoo's SAC MuJoCo setting")
-    parser.add_argument("--out", default=os.path.join("benchmarks", "models"))
-    parser.add_argument("--csv", default=os.path.join("docs", "results", "behaviour.csv"))
+    parser.add_argument("--out", default=MODELS)
+    parser.add_argument("--csv", default=CSV)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
-    codes = run_all([behaviour_spec(args)], args.csv, args.csv, jobs=1, threads=args.threads)
+    spec = behaviour_spec(
+        args.env, args.steps, args.checkpoint_freq, args.seed, args.eval_episodes, args.learning_starts, args.out
+    )
+    codes = run_all([spec], args.csv, args.csv, jobs=1, threads=args.threads)
     if any(codes.values()):
         raise SystemExit(f"the behaviour run failed: {codes}")
 

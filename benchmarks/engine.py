@@ -38,7 +38,9 @@ RETRIES = 3
 WAIT_S = 5.0
 
 
-def _run(spec_json: str, csv: str, diag_csv: str, root: str, threads: int, diagnostics: str) -> str:
+def _run(
+    spec_json: str, csv: str, diag_csv: str, root: str, threads: int, diagnostics: str, data_dir: str | None = None
+) -> str:
     """
     One run to its end, in this process (a Ray worker): from its checkpoint if there is one; waits while another
     process holds the run (the runner's claim). Its output goes to ``<root>/<run id>/log.txt``.
@@ -60,16 +62,20 @@ def _run(spec_json: str, csv: str, diag_csv: str, root: str, threads: int, diagn
     os.write(held, f"{os.getpid()}\n".encode())  # which process runs it (the claim's file, while it is held)
     try:
         with open(os.path.join(run_dir, "log.txt"), "a") as log, contextlib.redirect_stdout(log):
-            return run_spec(spec, csv, diag_csv, root, diagnostics)
+            return run_spec(spec, csv, diag_csv, root, diagnostics, data_dir)
     finally:
         os.close(held)
 
 
 class Job:
-    """A run and where its rows go: ``spec``, the learning rows' ``csv``, the diagnostics' ``diag_csv``."""
+    """A run and where its rows go: ``spec``, the learning rows' ``csv``, the diagnostics' ``diag_csv``; an offline
+    run's datasets in ``data_dir`` (``None``: the runner's default)."""
 
-    def __init__(self, spec: RunSpec | OfflineRunSpec, csv: str, diag_csv: str, diagnostics: str = "runs"):
+    def __init__(
+        self, spec: RunSpec | OfflineRunSpec, csv: str, diag_csv: str, diagnostics: str = "runs", data_dir: str | None = None
+    ):
         self.spec, self.csv, self.diag_csv, self.diagnostics = spec, csv, diag_csv, diagnostics
+        self.data_dir = data_dir
 
 
 def execute(
@@ -114,9 +120,11 @@ def execute(
         task = ray.remote(num_cpus=1, max_calls=1, max_retries=retries, retry_exceptions=False)(_run)
         pending: dict[Any, Job] = {}
         for job in todo:
+            data_dir = None if job.data_dir is None else os.path.abspath(job.data_dir)
             ref = task.options(name=job.spec.run_id).remote(
-                job.spec.to_json(), os.path.abspath(job.csv), os.path.abspath(job.diag_csv), root, threads, job.diagnostics
-            )
+                job.spec.to_json(), os.path.abspath(job.csv), os.path.abspath(job.diag_csv), root, threads, job.diagnostics,
+                data_dir,
+            )  # fmt: skip
             pending[ref] = job
             print(f"{job.spec.run_id}: submitted (log {os.path.join(root, job.spec.run_id, 'log.txt')})", flush=True)
         while pending:

@@ -21,22 +21,35 @@ import os
 from benchmarks.runner import HerRunSpec, run_all
 
 LEARNERS = ("frpo-replay", "frpo-policy", "sac")
+#: The rows of docs/results_discrete_her.md's HER table: the experiment ``her`` (``python -m benchmarks run her``).
+CSV = os.path.join("docs", "results", "her.csv")
+COMMITTED = dict(bits=10, steps=20_000, eval_freq=2_000, seeds=(0, 1), algos=LEARNERS)
 
 
-def her_specs(args: argparse.Namespace) -> list[HerRunSpec]:
-    """The runs of the command, seed by seed, learner by learner (``frpo-<step>``: FRPO with that policy step)."""
+def her_specs(
+    bits: int = 10,
+    steps: int = 20_000,
+    eval_freq: int = 2_000,
+    eval_episodes: int = 20,
+    seeds: list[int] | tuple[int, ...] = (0,),
+    algos: list[str] | tuple[str, ...] = LEARNERS,
+    learning_starts: int = 1000,
+    checkpoint_freq: int | None = None,
+) -> list[HerRunSpec]:
+    """The runs, seed by seed, learner by learner (``frpo-<step>``: FRPO with that policy step); checkpoints every
+    ``checkpoint_freq`` env steps (default: every evaluation)."""
     common = {
         "replay_buffer_class": "HerReplayBuffer",
         "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-        "learning_starts": args.learning_starts,
+        "learning_starts": learning_starts,
     }
-    base = dict(env="BitFlipping", steps=args.steps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes)
-    every = args.checkpoint_freq or args.eval_freq
+    base = dict(env="BitFlipping", steps=steps, eval_freq=eval_freq, eval_episodes=eval_episodes)
+    every = checkpoint_freq or eval_freq
     specs = []
-    for seed in args.seeds:
-        for learner in args.algos:
+    for seed in seeds:
+        for learner in algos:
             if learner == "sac":
-                specs.append(HerRunSpec(algo="sac", seed=seed, n_bits=args.bits, checkpoint_freq=every, kwargs=common, **base))
+                specs.append(HerRunSpec(algo="sac", seed=seed, n_bits=bits, checkpoint_freq=every, kwargs=common, **base))
             else:
                 step = learner.split("-")[1]
                 kwargs = {**common, "policy_actions": step}
@@ -44,7 +57,7 @@ def her_specs(args: argparse.Namespace) -> list[HerRunSpec]:
                     HerRunSpec(
                         algo="frpo",
                         seed=seed,
-                        n_bits=args.bits,
+                        n_bits=bits,
                         checkpoint_freq=every,
                         divergence="pearson",
                         variant=step,
@@ -64,7 +77,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algos", nargs="+", default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument("--learning-starts", type=int, default=1000)
-    parser.add_argument("--csv", default=os.path.join("docs", "results", "her.csv"))
+    parser.add_argument("--csv", default=CSV)
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process each")
     parser.add_argument(
@@ -72,7 +85,11 @@ def main() -> None:
     )
     args = parser.parse_args()
     os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
-    codes = run_all(her_specs(args), args.csv, args.csv, jobs=args.jobs, threads=args.threads)
+    specs = her_specs(
+        args.bits, args.steps, args.eval_freq, args.eval_episodes, args.seeds, args.algos, args.learning_starts,
+        args.checkpoint_freq,
+    )  # fmt: skip
+    codes = run_all(specs, args.csv, args.csv, jobs=args.jobs, threads=args.threads)
     if any(codes.values()):
         raise SystemExit(f"runs failed: {codes}")
 

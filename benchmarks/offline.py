@@ -45,6 +45,7 @@ The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import os
@@ -64,6 +65,10 @@ DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
 CSV_FIELDS = COMPARISON_RUN_FIELDS
 CURVE_FIELDS = COMPARISON_FIELDS
 D3RLPY_NAMES = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
+RESULTS = os.path.join("docs", "results")
+#: where benchmarks/offline_datasets.py writes the D4RL-strength datasets that the committed tables ran on
+D4RL_DIR = os.path.join("benchmarks", "data", "d4rl")
+COMPILED = json.dumps({"compile_update": True})
 
 
 def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, str]:
@@ -113,36 +118,80 @@ def runner_data_dir(env_id: str, paths: dict[str, str], out_dir: str) -> str:
     return folder
 
 
-def comparison_specs(args: argparse.Namespace, learners: list[str]) -> list[ComparisonRunSpec]:
-    """The runs of the command, dataset by dataset, learner by learner, seed by seed."""
-    extra = json.loads(args.frpo_kwargs)
-    every = args.eval_every or args.gradient_steps  # 0: the final evaluation alone
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+    """
+    A table of the comparison as data: its runs ``(dataset, learner, seeds)`` (learners ``frpo:<divergence>``,
+    ``iql``, ``td3bc``), the budget and evaluations, OfflineFRPO's extra arguments (their JSON, as the rows keep
+    them), where the datasets lie and where the rows go.
+    """
+
+    runs: tuple[tuple[str, str, tuple[int, ...]], ...]
+    gradient_steps: int
+    eval_every: int = 0  # 0: the final evaluation alone
+    eval_episodes: int = 10
+    frpo_kwargs: str = "{}"
+    env: str = "Hopper-v5"
+    csv: str = ""  # a row per finished run ("": none)
+    curve_csv: str = ""  # a row per evaluation
+    dataset_dir: str = D4RL_DIR
+
+
+def comparison_specs(line: Comparison) -> list[ComparisonRunSpec]:
+    """The runs of ``line``, dataset by dataset, learner by learner, seed by seed."""
+    extra = json.loads(line.frpo_kwargs)
+    every = line.eval_every or line.gradient_steps  # 0: the final evaluation alone
     specs = []
-    for kind in args.datasets:
-        for learner in learners:
-            if learner.startswith("frpo:") and learner[5:]:
-                divergence = learner[5:]
-                setting = dict(learner="frpo", divergence=divergence, kwargs=extra, label=f"OfflineFRPO {divergence}")
-                setting["frpo_kwargs"] = args.frpo_kwargs if extra else ""
-            elif learner in D3RLPY_NAMES:
-                setting = dict(learner=learner, label=D3RLPY_NAMES[learner])
-            else:
-                raise SystemExit(f"unknown learner {learner!r}; choose frpo:<divergence>, iql or td3bc")
-            for seed in args.seeds:
-                specs.append(
-                    ComparisonRunSpec(
-                        env=args.env,
-                        dataset=kind,
-                        seed=seed,
-                        gradient_steps=args.gradient_steps,
-                        eval_freq=every,
-                        eval_episodes=args.eval_episodes,
-                        checkpoint_freq=every,
-                        run_csv=args.csv or "",
-                        **setting,
-                    )
+    for kind, learner, seeds in line.runs:
+        if learner.startswith("frpo:") and learner[5:]:
+            divergence = learner[5:]
+            setting = dict(learner="frpo", divergence=divergence, kwargs=extra, label=f"OfflineFRPO {divergence}")
+            setting["frpo_kwargs"] = line.frpo_kwargs if extra else ""
+        elif learner in D3RLPY_NAMES:
+            setting = dict(learner=learner, label=D3RLPY_NAMES[learner])
+        else:
+            raise SystemExit(f"unknown learner {learner!r}; choose frpo:<divergence>, iql or td3bc")
+        for seed in seeds:
+            specs.append(
+                ComparisonRunSpec(
+                    env=line.env,
+                    dataset=kind,
+                    seed=seed,
+                    gradient_steps=line.gradient_steps,
+                    eval_freq=every,
+                    eval_episodes=line.eval_episodes,
+                    checkpoint_freq=every,
+                    run_csv=line.csv,
+                    **setting,
                 )
+            )
     return specs
+
+
+def _d4rl(folder: str, runs: tuple, gradient_steps: int, frpo_kwargs: str = COMPILED) -> Comparison:
+    """A table of the D4RL-strength datasets (benchmarks/offline_datasets.py), evaluated every 10k gradient steps."""
+    csv, curves = (os.path.join(RESULTS, f"{folder}.csv"), os.path.join(RESULTS, f"{folder}_curves.csv"))
+    if folder != "offline_d4rl":
+        csv, curves = os.path.join(RESULTS, folder, "offline.csv"), os.path.join(RESULTS, folder, "curves.csv")
+    return Comparison(runs, gradient_steps, 10_000, 10, frpo_kwargs, csv=csv, curve_csv=curves)
+
+
+BOTH = ("medium", "medium-expert")
+#: The committed tables of docs/results_offline.md, by experiment name (``python -m benchmarks run NAME``).
+D4RL_SEED0 = tuple((d, x, (0,)) for d in BOTH for x in ("iql", "frpo:reverse_kl"))
+HELLINGER = (("medium-expert", "frpo:hellinger", (0,)),)
+KL = (("medium-expert", "frpo:kl", (0,)),)
+AUTO_MARGIN = json.dumps({"compile_update": True, "clip_margin": "auto"})
+KL_TAU = json.dumps({"compile_update": True, "temperature": 1 / 15})
+EXPERIMENTS: dict[str, Comparison] = {
+    "offline-d4rl": _d4rl("offline_d4rl", (*D4RL_SEED0, ("medium", "frpo:reverse_kl", (1,))), 40_000),
+    "offline-100k": _d4rl("offline_100k", tuple((d, x, (0, 1)) for d in BOTH for x in ("frpo:reverse_kl", "iql")), 100_000),
+    "offline-100k-pearson": _d4rl("offline_100k", tuple((d, "frpo:pearson", (0,)) for d in BOTH), 100_000),
+    "offline-100k-hellinger": _d4rl("offline_100k", HELLINGER, 100_000),
+    "offline-100k-hellinger-auto": _d4rl("offline_100k", HELLINGER, 100_000, AUTO_MARGIN),
+    "offline-kl-temperature": _d4rl("offline_kl_temperature", KL, 50_000),
+    "offline-kl-temperature-1-15": _d4rl("offline_kl_temperature", KL, 50_000, KL_TAU),
+}  # fmt: skip
 
 
 def run_table(specs: list[ComparisonRunSpec], curve_csv: str) -> list[str]:
@@ -338,8 +387,12 @@ def run_comparison() -> None:
     if missing:
         parser.error(f"--datasets {missing} not available; built: {sorted(paths)} (choose among them)")
     learners = args.learners or [f"frpo:{d}" for d in args.divergences] + ([] if args.no_d3rlpy else ["iql"])
+    runs = tuple((kind, learner, tuple(args.seeds)) for kind in args.datasets for learner in learners)
+    line = Comparison(
+        runs, args.gradient_steps, args.eval_every, args.eval_episodes, args.frpo_kwargs, args.env, args.csv or ""
+    )
     try:
-        specs = comparison_specs(args, learners)
+        specs = comparison_specs(line)
     except ValueError as error:  # a schedule the runner refuses, named with its values
         parser.error(f"--gradient-steps {args.gradient_steps} and --eval-every {args.eval_every}: {error}")
     curve_csv = args.curve_csv or os.path.join(args.data_dir, "offline_curves.csv")

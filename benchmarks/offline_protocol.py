@@ -34,6 +34,7 @@ import numpy as np
 from benchmarks.runner import OfflineRunSpec, read_rows, run_all
 
 OUT = os.path.join("docs", "results", "offline_protocol")
+ENV = "Hopper-v5"
 LAST_N = 10
 #: OfflineFRPO settings measured beside its defaults (the offline issue, item 3), by name.
 VARIANTS: dict[str, dict] = {
@@ -60,6 +61,18 @@ RULE_DIVERGENCE = "reverse_kl"
 STUDY_DATASET, CONFIRM_DATASET = "medium-expert", "medium"
 RULE_MIN_P = (2 / 3, 1 / 2)
 RULE_SEEDS = 3
+RULE_SEEDS_LIST = (1, 2, 3)
+BOTH = ("medium", "medium-expert")
+#: The protocol's committed lines, by experiment name (``python -m benchmarks run NAME``): ``(dataset, learner,
+#: seeds)`` each; ``offline-protocol-confirm`` (benchmarks/registry.py) runs what the rule waits for.
+EXPERIMENTS: dict[str, tuple[tuple[str, str, tuple[int, ...]], ...]] = {
+    "offline-protocol": tuple((d, x, RULE_SEEDS_LIST) for d in BOTH for x in ("frpo:reverse_kl", "frpo:kl", "iql")),
+    "offline-protocol-td3bc": tuple((d, "td3bc", (1,)) for d in BOTH),
+    # the variants on the study's dataset (medium-expert); LayerNorm also on medium, where the rule confirmed it
+    "offline-protocol-layernorm": tuple((d, "frpo:reverse_kl+layernorm", RULE_SEEDS_LIST) for d in BOTH),
+    "offline-protocol-cap20": ((STUDY_DATASET, "frpo:reverse_kl+cap20", RULE_SEEDS_LIST),),
+    "offline-protocol-auto-margin+cap20": ((STUDY_DATASET, "frpo:reverse_kl+auto-margin+cap20", RULE_SEEDS_LIST),),
+}
 
 
 def parse_learner(learner: str) -> tuple[str, str, str, dict]:

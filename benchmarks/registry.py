@@ -4,7 +4,10 @@ feed. ``python -m benchmarks run --list`` prints them; ``python -m benchmarks ru
 (:mod:`benchmarks.engine`), ``python -m benchmarks summarize NAME`` writes its summary from the rows.
 
 The studies declare their experiments where their settings live (``paper_table.EXPERIMENTS``,
-``learning.EXPERIMENTS``, ``stability.VARIANTS``); this module only gathers them under one type. A run's id hashes its spec
+``learning.EXPERIMENTS``, ``stability.VARIANTS``, ``_suite.SUITES``, ``offline_protocol.EXPERIMENTS``,
+``offline.EXPERIMENTS``, ``her.COMMITTED``, ``behaviour.COMMITTED``); this module only gathers them under one type.
+An experiment whose runs a rule decides (``stability-confirm``, ``offline-protocol-confirm``) expands to the runs the
+rule waits for now, read from the rows: run it again until it expands to none. A run's id hashes its spec
 (``benchmarks.runner.RunSpec.run_id``), so the names change nothing of the committed rows and checkpoints.
 """
 
@@ -14,7 +17,7 @@ import dataclasses
 import os
 from collections.abc import Callable
 
-from benchmarks.runner import RunSpec
+from benchmarks.runner import OfflineRunSpec, RunSpec
 
 __all__ = ["Experiment", "experiment", "registry"]
 
@@ -36,18 +39,21 @@ class Experiment:
     :param diag_csv: the diagnostics' CSV
     :param diagnostics: which diagnostics the runs write (``benchmarks.runner.DIAGNOSTICS``)
     :param summarize: writes the summary from the rows and returns the files written (``None``: the rows alone)
+    :param data_dir: offline runs: where their datasets ``<env>-<kind>.hdf5`` lie (``None``: the runner's default,
+        ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``)
     """
 
     name: str
     study: str
     description: str
-    expand: Callable[[list[str] | None, list[int] | None], list[RunSpec]]
+    expand: Callable[[list[str] | None, list[int] | None], list[RunSpec] | list[OfflineRunSpec]]
     csv: str
     diag_csv: str
     diagnostics: str = "runs"
     summarize: Callable[[], list[str]] | None = None
+    data_dir: str | None = None
 
-    def runs(self, envs: list[str] | None = None, seeds: list[int] | None = None) -> list[RunSpec]:
+    def runs(self, envs: list[str] | None = None, seeds: list[int] | None = None) -> list[RunSpec] | list[OfflineRunSpec]:
         """The experiment's runs, or those on ``envs`` with ``seeds``."""
         return self.expand(envs, seeds)
 
@@ -162,6 +168,176 @@ def _stability() -> list[Experiment]:
     return out
 
 
+def _chosen(what: str, given: list | None, allowed: list | tuple) -> list:
+    """``given`` (``--env`` or ``--seeds``) where each is one of the experiment's ``allowed``, else all of these."""
+    unknown = sorted(set(given or ()) - set(allowed), key=str)
+    if unknown:
+        raise SystemExit(f"--{what} {unknown} are not this experiment's {what} {list(allowed)}")
+    return list(given) if given else list(allowed)
+
+
+def _stability_confirm() -> list[Experiment]:
+    from benchmarks import stability
+
+    def expand(envs: list[str] | None, seeds: list[int] | None) -> list[RunSpec]:
+        _chosen("env", envs, [stability.CONFIRM_ENV])
+        _, awaiting, _, _ = stability.read_study(stability.OUT, reps=200)  # point estimates: few resamples suffice
+        if awaiting is None:
+            return []
+        chosen = _chosen("seeds", seeds, list(range(stability.SEEDS)))
+        return stability.study_specs(stability.CONFIRM_ENV, chosen, ["base", awaiting])
+
+    csv, diag = os.path.join(stability.OUT, "learning.csv"), os.path.join(stability.OUT, "diagnostics.csv")
+    return [
+        Experiment(
+            "stability-confirm",
+            "stability",
+            f"what the study's rule waits for on {stability.CONFIRM_ENV} (the base and its best variant), from the rows",
+            expand,
+            csv,
+            diag,
+        )
+    ]
+
+
+def _suite() -> list[Experiment]:
+    from benchmarks import _suite as suite
+
+    folder = suite.OUT
+    cfg = suite.SUITES["mujoco-100k"]
+    csv, diag, random = (os.path.join(folder, name) for name in ("learning.csv", "diagnostics.csv", "random.csv"))
+
+    def summarize() -> list[str]:
+        envs = sorted({row["env"] for row in suite.read_rows(csv)}) or list(cfg["envs"])
+        suite.measure_random(envs, random)
+        print(suite.write_summary(csv, random, folder, cfg["steps"]))
+        return [folder]
+
+    def expand(envs: list[str] | None, seeds: list[int] | None, learner: str) -> list[RunSpec]:
+        frpo_kwargs, variant = {}, ""
+        if learner == "frpo":  # the setting the stability study's rule made the default, on the suite's float32 base
+            from benchmarks.stability import decided_setting, setting
+
+            frpo_kwargs, variant = setting(decided_setting(), base=suite.PER_STATE_BASE)
+        return suite.suite_specs("mujoco-100k", [learner], envs, seeds, frpo_kwargs, variant)
+
+    what = {"frpo": "FRPO in the setting the docs recommend online", "sac": "SB3's SAC", "td3": "SB3's TD3 (context)"}
+    return [
+        Experiment(
+            f"suite-{learner}",
+            "suite",
+            f"{what[learner]}, mujoco-100k ({', '.join(cfg['envs'])}; --env Ant-v5 adds Ant), scored against the zoo's SAC",
+            lambda envs, seeds, learner=learner: expand(envs, seeds, learner),
+            csv,
+            diag,
+            summarize=summarize,
+        )
+        for learner in ("frpo", "sac", "td3")
+    ]
+
+
+def _offline_protocol() -> list[Experiment]:
+    from benchmarks import offline_protocol as protocol
+
+    csv, diag = os.path.join(protocol.OUT, "learning.csv"), os.path.join(protocol.OUT, "diagnostics.csv")
+    env_id = protocol.ENV
+
+    def summarize() -> list[str]:
+        print(protocol.write_summary(csv, protocol.OUT))
+        return [protocol.OUT]
+
+    def expand(envs: list[str] | None, seeds: list[int] | None, name: str) -> list[OfflineRunSpec]:
+        _chosen("env", envs, [env_id])
+        if name == "offline-protocol-confirm":  # the rule's next variant on its confirming dataset, with the defaults
+            _, _, awaiting = protocol.read_defaults_rule(protocol.read_rows(csv), env_id, reps=200)
+            if awaiting is None:
+                return []
+            learners = (f"frpo:{protocol.RULE_DIVERGENCE}", f"frpo:{protocol.RULE_DIVERGENCE}+{awaiting}")
+            runs = tuple((protocol.CONFIRM_DATASET, learner, protocol.RULE_SEEDS_LIST) for learner in learners)
+        else:
+            runs = protocol.EXPERIMENTS[name]
+        _chosen("seeds", seeds, sorted({seed for _, _, declared in runs for seed in declared}))
+        specs: list[OfflineRunSpec] = []
+        for kind, learner, declared in runs:
+            chosen = [seed for seed in declared if not seeds or seed in seeds]
+            specs += protocol.protocol_specs(env_id, [kind], [learner], chosen)
+        return specs
+
+    names = [*protocol.EXPERIMENTS, "offline-protocol-confirm"]
+    return [
+        Experiment(
+            name,
+            "offline",
+            "what the defaults' rule waits for on medium, from the rows"
+            if name == "offline-protocol-confirm"
+            else "the paper's offline protocol (Table 3) on Hopper-v5: "
+            + "; ".join(f"{kind} {learner} seeds {' '.join(map(str, s))}" for kind, learner, s in protocol.EXPERIMENTS[name]),
+            lambda envs, seeds, name=name: expand(envs, seeds, name),
+            csv,
+            diag,
+            summarize=summarize,
+        )
+        for name in names
+    ]
+
+
+def _offline_comparison() -> list[Experiment]:
+    from benchmarks import offline
+
+    out: list[Experiment] = []
+    for name, line in offline.EXPERIMENTS.items():
+
+        def expand(envs: list[str] | None, seeds: list[int] | None, line=line) -> list[OfflineRunSpec]:
+            _chosen("env", envs, [line.env])
+            return [spec for spec in offline.comparison_specs(line) if not seeds or spec.seed in seeds]
+
+        def summarize(line=line) -> list[str]:
+            print(offline.summarize(line.csv, line.curve_csv), end="")
+            return offline.plot_curves(line.curve_csv)
+
+        runs = "; ".join(f"{kind} {learner} seeds {' '.join(map(str, s))}" for kind, learner, s in line.runs)
+        out.append(
+            Experiment(
+                name,
+                "offline",
+                f"{line.gradient_steps // 1000}k gradient steps, {runs}, {line.frpo_kwargs}",
+                expand,
+                line.curve_csv,
+                line.curve_csv,
+                summarize=summarize,
+                data_dir=line.dataset_dir,
+            )
+        )
+    return out
+
+
+def _her() -> list[Experiment]:
+    from benchmarks import her
+
+    def expand(envs: list[str] | None, seeds: list[int] | None) -> list[RunSpec]:
+        _chosen("env", envs, ["BitFlipping"])
+        chosen = _chosen("seeds", seeds, list(her.COMMITTED["seeds"]))
+        return list(her.her_specs(**{**her.COMMITTED, "seeds": chosen}))
+
+    bits = her.COMMITTED["bits"]
+    what = f"HER on SB3's BitFlippingEnv ({bits} bits, continuous actions): {', '.join(her.LEARNERS)}"
+    return [Experiment("her", "her", what, expand, her.CSV, her.CSV)]
+
+
+def _behaviour() -> list[Experiment]:
+    from benchmarks import behaviour
+
+    def expand(envs: list[str] | None, seeds: list[int] | None) -> list[RunSpec]:
+        committed = behaviour.COMMITTED
+        env_id = _chosen("env", envs, [committed["env"]])[0]
+        return [
+            behaviour.behaviour_spec(**{**committed, "env": env_id, "seed": seed}) for seed in seeds or [committed["seed"]]
+        ]
+
+    what = "the offline datasets' behaviour SAC (D4RL's recipe): its checkpoints, model and buffer"
+    return [Experiment("behaviour", "offline", what, expand, behaviour.CSV, behaviour.CSV)]
+
+
 def _smoke() -> list[Experiment]:
     def expand(envs: list[str] | None, seeds: list[int] | None) -> list[RunSpec]:
         if envs and envs != ["Pendulum-v1"]:
@@ -198,7 +374,8 @@ def _smoke() -> list[Experiment]:
 def registry() -> dict[str, Experiment]:
     """Every experiment by name (the studies' own, gathered; a name is unique across them)."""
     found: dict[str, Experiment] = {}
-    for gather in (_paper_table, _learning, _stability, _smoke):
+    gatherers = (_paper_table, _learning, _stability, _stability_confirm, _suite, _offline_protocol, _offline_comparison)
+    for gather in (*gatherers, _her, _behaviour, _smoke):
         for item in gather():
             if item.name in found:
                 raise ValueError(f"two experiments are named {item.name!r}: {found[item.name].study} and {item.study}")

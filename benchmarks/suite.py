@@ -30,11 +30,9 @@ import argparse
 import json
 import os
 
-from benchmarks._suite import PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary
+from benchmarks._suite import OUT, PER_STATE_BASE, SUITES, measure_random, suite_specs, write_summary
 from benchmarks.runner import run_all
 from benchmarks.stability import decided_setting, setting
-
-OUT = os.path.join("docs", "results", "suite")
 
 
 def main() -> None:

@@ -46,9 +46,54 @@ def test_run_list_names_the_committed_studies_experiments():
         [sys.executable, "-m", "benchmarks", "run", "--list"], cwd=ROOT, capture_output=True, text=True, check=True
     ).stdout
     names = [line.split()[0] for line in out.splitlines()]
-    for name in ("awr-recipe", "awr", "awr-recipe+uniform-weights", "awr-recipe-envs", "learning-pendulum", "smoke"):
+    names_of_studies = ("awr-recipe", "awr", "awr-recipe+uniform-weights", "learning-pendulum", "stability-base", "suite-frpo")
+    names_of_studies += ("offline-protocol", "offline-protocol-confirm", "offline-100k", "her", "behaviour", "smoke")
+    for name in names_of_studies:
         assert name in names, name
     assert len(names) == len(set(names))
+
+
+#: Committed row files that no experiment writes, and why: their rows came from loops older than the runner, in
+#: columns without a run's key (the ablations' variant, the small comparison's run columns) or beside a fix.
+LEGACY = {
+    "ablation/pendulum_buffer2000.csv": "written before the variant column (learning-ablation-buffer2000 reruns it)",
+    "ablation/pendulum_temperature0.2.csv": "written before the variant column (learning-ablation-temperature0.2)",
+    "offline.csv": "the first small comparison's loop, before the runner's run columns (wall_s, frpo_kwargs)",
+    "suite/learning_bf16_before_fix.csv": "the suite's bf16 rows kept beside the fix that replaced them",
+}
+
+
+def test_every_committed_run_is_an_experiments_run():
+    """Each committed row file of a run's format is some experiment's, and each of its runs (the row format's key:
+    learner, env, seed, setting) is one of that experiment's runs (``python -m benchmarks run --list``)."""
+    import glob
+
+    from benchmarks.registry import registry
+
+    declared: dict[str, set] = {}
+    formats: dict[str, object] = {}
+    for item in registry().values():
+        if item.study == "engine":
+            continue
+        for spec in item.runs():
+            # the learning rows, and a comparison's row per finished run (its run_csv, keyed as its curves)
+            for rows in {item.csv, getattr(spec, "run_csv", "") or item.csv}:
+                path = os.path.normpath(os.path.join(ROOT, rows))
+                declared.setdefault(path, set()).add(tuple(map(str, spec.key)))
+                formats[path] = spec.rows
+    results = os.path.join(ROOT, "docs", "results")
+    problems = []
+    for path in sorted(glob.glob(os.path.join(results, "**", "*.csv"), recursive=True)):
+        name = os.path.relpath(path, results)
+        if name in LEGACY or "diagnostics" in name or "sanity" in name or name.endswith(("random.csv", "machines.csv")):
+            continue  # diagnostics beside their learning rows; random returns and machines are no runs
+        if path not in declared:
+            problems.append(f"{name}: no experiment writes it")
+            continue
+        with open(path, newline="") as f:
+            committed = {formats[path].key_of(row) for row in csv.DictReader(f)}  # type: ignore[attr-defined]
+        problems += [f"{name}: {key} is no experiment's run" for key in sorted(committed - declared[path])]
+    assert not problems, "\n".join(problems)
 
 
 def free_port() -> int:
