@@ -91,8 +91,8 @@ def teardown(namespace: dict) -> None:
 
 
 def is_benchmark(example: Any) -> bool:
-    """A shell block that runs a benchmark script (``python -m benchmarks.<study>``)."""
-    return isinstance(example.parsed, str) and "python -m benchmarks." in example.parsed
+    """A shell block that runs the benchmarks (``python -m benchmarks run NAME``, ``python -m benchmarks.<tool>``)."""
+    return isinstance(example.parsed, str) and "python -m benchmarks" in example.parsed
 
 
 @pytest.hookimpl(tryfirst=True)  # before pytest's own hook deselects by marker

@@ -94,9 +94,11 @@ def _run(args: argparse.Namespace) -> int:
     jobs: list[Job] = []
     for name, envs, seeds in wanted:
         item = found[name]
+        specs = item.runs(envs, seeds)
+        data_dir = args.data_dir or (item.prepare() if item.prepare is not None and specs else item.data_dir)
         jobs += [
-            Job(spec, rows_at(item.csv, args.out), rows_at(item.diag_csv, args.out), item.diagnostics, item.data_dir)
-            for spec in item.runs(envs, seeds)
+            Job(spec, rows_at(item.csv, args.out), rows_at(item.diag_csv, args.out), item.diagnostics, data_dir)
+            for spec in specs
         ]
     for job in jobs:
         os.makedirs(os.path.dirname(os.path.abspath(job.csv)), exist_ok=True)
@@ -157,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--out", default=None, help="write the rows under this folder (shared storage on a cluster)")
     run.add_argument("--runs", default=None, help="the checkpoints' folder (default $SB3_FRPO_RUNS or ~/.cache/sb3-frpo/runs)")
     run.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
+    run.add_argument(
+        "--data-dir", default=None, help="offline runs: where <env>-<dataset>.hdf5 lie (default: each experiment's own)"
+    )
     run.add_argument("--no-summary", action="store_true", help="do not write the experiments' summaries after the runs")
     summarize = commands.add_parser("summarize", help="write experiments' summaries from their rows")
     summarize.add_argument("names", nargs="+")

@@ -16,7 +16,7 @@ import numpy as np
 ZOO_ONLY_KEYS = frozenset({"n_timesteps", "policy", "n_envs", "env_wrapper", "frame_stack", "normalize", "callback"})
 
 
-#: The repository's root: the benchmarks run from it as ``python -m benchmarks.<study>``.
+#: The repository's root: the benchmarks run from it (``python -m benchmarks run NAME``, ``python -m benchmarks.<tool>``).
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

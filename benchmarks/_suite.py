@@ -1,11 +1,29 @@
 """
-The online suite's protocol and aggregates, shared by the scripts that use them (benchmarks/suite.py, the suite's
-command; benchmarks/stability.py, the per-state step's study; benchmarks/offline_protocol.py, which reads its
-aggregates): the suites (:data:`SUITES`) and their runs
-(:func:`suite_specs`), a random policy's return (:func:`measure_random`), a run's score (the mean of its last 5
-evaluations, :func:`run_scores`), the normalized scores (:func:`score_matrices`), rliable's IQM, mean and P(X > Y)
-(:func:`aggregates`), and ``summary.md`` with its plots (:func:`write_summary`). The protocol itself is described in
-benchmarks/suite.py.
+The online suite: its protocol, its runs and its aggregates, shared by the studies that use them
+(benchmarks/stability.py, the per-state step's study; benchmarks/offline_protocol.py, which reads its aggregates):
+the suites (:data:`SUITES`) and their runs (:func:`suite_specs`), a random policy's return (:func:`measure_random`),
+a run's score (the mean of its last 5 evaluations, :func:`run_scores`), the normalized scores
+(:func:`score_matrices`), rliable's IQM, mean and P(X > Y) (:func:`aggregates`), and ``summary.md`` with its plots
+(:func:`write_summary`).
+
+Suite ``mujoco-100k``: Hopper-v5, Walker2d-v5, HalfCheetah-v5 (``--env Ant-v5`` adds Ant-v5), 100k env steps,
+learning starts 10k for every learner (the RL Zoo's SAC MuJoCo setting), evaluation every 5k steps with 10
+deterministic episodes on a separate env, seeds 0-4 (TD3, as context, seeds 0-1). Learners, each an experiment:
+
+- ``suite-frpo``: FRPO in the setting the docs recommend online, the variant the stability study's rule made the
+  default, in float32 (:data:`PER_STATE_BASE`; the study's runs were bf16, so none of them is a suite run);
+- ``suite-sac``: SB3's SAC with the zoo's MuJoCo hyperparameters (SB3's defaults, learning starts 10k);
+- ``suite-td3``: SB3's TD3 with the zoo's MuJoCo hyperparameters (learning rate 1e-3, net [400, 300], Gaussian action
+  noise 0.1, learning starts 10k).
+
+Scores: a run's score is the mean of its last 5 evaluations (the paper's protocol); per env it is normalized as
+(score - random) / (reference - random), the reference being the RL Zoo's SAC at 1M steps (REFERENCES.md: Hopper
+2326, Walker2d 3863, HalfCheetah 9536, Ant 4616). ``summary.md`` gives the IQM and the mean over the suite with
+stratified-bootstrap 95% intervals, P(FRPO > SAC) with its interval, per-env scores, a performance profile and
+per-env curves (mean and min..max band over seeds).
+
+    python -m benchmarks run suite-frpo suite-sac suite-td3 --jobs 2   # runs what is missing, then the summary
+    python -m benchmarks summarize suite-frpo                          # the summary from the CSVs
 """
 
 from __future__ import annotations

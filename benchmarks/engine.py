@@ -1,7 +1,9 @@
 """
 The benchmarks' runs on Ray (https://docs.ray.io): each run is a Ray task of one CPU. With no address a local Ray
 starts on this machine (``jobs`` runs at a time; nothing to set up); with ``address`` the runs go to a running Ray
-cluster (``ray start --head`` on one machine, ``ray start --address=HEAD:6379`` on the others).
+cluster (``ray start --head`` on one machine, ``ray start --address=HEAD:6379`` on the others). Where Ray is not
+installed and no address is given, the runs go to local processes instead (:func:`benchmarks.runner.run_all`: the
+same runs, claims and checkpoints), with a line saying so.
 
 A run resumes from its checkpoint wherever it starts (``benchmarks.runner``: checkpoints in ``checkpoint_root``,
 rows past the checkpoint dropped on resume), so a worker killed mid-run costs a restart from the last checkpoint when
@@ -67,6 +69,25 @@ def _run(
         os.close(held)
 
 
+def _run_locally(jobs: list[Job], parallel: int, root: str, threads: int) -> dict[str, str]:
+    """Without Ray on this machine: the jobs by :func:`benchmarks.runner.run_all` (``parallel`` processes at a time,
+    the same runs, claims and checkpoints), one call per rows file; each run's status as :func:`execute` gives it."""
+    from benchmarks.runner import run_all
+
+    status: dict[str, str] = {}
+    groups: dict[tuple, list[Job]] = {}
+    for job in jobs:
+        groups.setdefault((job.csv, job.diag_csv, job.diagnostics, job.data_dir), []).append(job)
+    for (csv, diag_csv, diagnostics, data_dir), group in groups.items():
+        specs = [job.spec for job in group]
+        codes = run_all(
+            specs, csv, diag_csv, jobs=parallel, checkpoint_root=root, threads=threads, data_dir=data_dir,
+            diagnostics=diagnostics,
+        )  # type: ignore[arg-type]  # fmt: skip
+        status.update({run: "finished" if code == 0 else f"failed: exit code {code}" for run, code in codes.items()})
+    return status
+
+
 class Job:
     """A run and where its rows go: ``spec``, the learning rows' ``csv``, the diagnostics' ``diag_csv``; an offline
     run's datasets in ``data_dir`` (``None``: the runner's default)."""
@@ -92,10 +113,6 @@ def execute(
     :return: each run's status by run id (``"finished"`` for those skipped; ``"failed: ..."`` for a run that raised,
         or whose worker died more than ``retries`` times)
     """
-    try:
-        import ray
-    except ImportError:
-        raise SystemExit("the benchmarks' engine is Ray: pip install -e '.[benchmarks]' (or pip install ray)") from None
     if parallel < 1:
         raise ValueError(f"parallel must be a positive integer, got {parallel!r}")
     root = os.path.abspath(checkpoint_root or default_checkpoint_root())
@@ -109,8 +126,16 @@ def execute(
             todo.append(job)
     if not todo:
         return status
+    try:
+        import ray
+    except ImportError:
+        if address is not None:
+            raise SystemExit("the benchmarks' engine is Ray: pip install -e '.[benchmarks]' (or pip install ray)") from None
+        print("Ray is not installed (pip install -e '.[benchmarks]'): the runs go to local processes", flush=True)
+        return {**status, **_run_locally(todo, parallel, root, threads)}
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository: workers import from it
-    runtime_env = {"env_vars": {"PYTHONPATH": here, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}}
+    path = os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH", "")) if p)  # the caller's paths after it
+    runtime_env = {"env_vars": {"PYTHONPATH": path, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}}
     if address is None:
         ray.init(num_cpus=parallel, include_dashboard=False, runtime_env=runtime_env, log_to_driver=False)
     else:

@@ -5,20 +5,19 @@ installs from PyPI without a display; gymnasium-robotics' FetchReach does not ru
 
 Each run is one process of the resumable runner (benchmarks/runner.py, ``HerRunSpec``: a checkpoint every
 evaluation outside the repository, finished runs skipped, a killed run resumed by the same command). Every
-``--eval-freq`` steps each run is evaluated (deterministic, ``--eval-episodes`` episodes on an env of its own,
-reseeded from the run's seed and the step) and a row with the success rate and the mean return is appended to
-``--csv``. The rows before issue #46 were written by this script's own loop (one evaluation env seeded once per run).
-The command behind docs/results_discrete_her.md's HER table:
+``eval_freq`` steps each run is evaluated (deterministic, ``eval_episodes`` episodes on an env of its own, reseeded
+from the run's seed and the step) and a row with the success rate and the mean return is appended to
+docs/results/her.csv (its earliest rows were written by an older loop, one evaluation env seeded once per run).
+The runs behind docs/results_discrete_her.md's HER table (``COMMITTED``):
 
-    python -m benchmarks.her --bits 10 --steps 20000 --eval-freq 2000 --seeds 0 1 --algos frpo-replay frpo-policy sac
+    python -m benchmarks run her
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 
-from benchmarks.runner import HerRunSpec, run_all
+from benchmarks.runner import HerRunSpec
 
 LEARNERS = ("frpo-replay", "frpo-policy", "sac")
 #: The rows of docs/results_discrete_her.md's HER table: the experiment ``her`` (``python -m benchmarks run her``).
@@ -66,33 +65,3 @@ def her_specs(
                     )
                 )
     return specs
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bits", type=int, default=10)
-    parser.add_argument("--steps", type=int, default=20_000)
-    parser.add_argument("--eval-freq", type=int, default=2_000)
-    parser.add_argument("--eval-episodes", type=int, default=20)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--algos", nargs="+", default=list(LEARNERS), choices=LEARNERS)
-    parser.add_argument("--learning-starts", type=int, default=1000)
-    parser.add_argument("--csv", default=CSV)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process each")
-    parser.add_argument(
-        "--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (default: every evaluation)"
-    )
-    args = parser.parse_args()
-    os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
-    specs = her_specs(
-        args.bits, args.steps, args.eval_freq, args.eval_episodes, args.seeds, args.algos, args.learning_starts,
-        args.checkpoint_freq,
-    )  # fmt: skip
-    codes = run_all(specs, args.csv, args.csv, jobs=args.jobs, threads=args.threads)
-    if any(codes.values()):
-        raise SystemExit(f"runs failed: {codes}")
-
-
-if __name__ == "__main__":
-    main()

@@ -4,58 +4,42 @@ env-step budgets and seeds.
 
 Each run is one process of the resumable runner (benchmarks/runner.py: a checkpoint every evaluation outside the
 repository, rows written as they come, finished runs skipped, a killed run resumed by the same command). Every
-``--eval-freq`` steps each run is evaluated on an env of its own (deterministic, ``--eval-episodes`` episodes, the
-env reseeded from the run's seed and the step) and a row ``(commit, algo, divergence, variant, env, seed, step,
-mean_return, std_return, wall_s)`` is appended to ``--csv``. For FRPO the same evaluations also record the
-controller's state (``--sanity-csv``, runner.SANITY_FIELDS): λ, the clipping ratio C, the mean weight on a replay
+``eval_freq`` steps each run is evaluated on an env of its own (deterministic, ``eval_episodes`` episodes, the env
+reseeded from the run's seed and the step) and a row ``(commit, algo, divergence, variant, env, seed, step,
+mean_return, std_return, wall_s)`` is appended to the line's CSV. For FRPO the same evaluations also record the
+controller's state (the sanity CSV, runner.SANITY_FIELDS): λ, the clipping ratio C, the mean weight on a replay
 batch, the f-divergence between the policy now and at the previous evaluation (a Monte-Carlo estimate on replay
-states) and the policy's standard deviation. ``--plot`` draws the curves (mean and spread over seeds) to PNG files
-next to the CSV; ``--save-dir`` keeps the final models (the offline benchmark takes one as its expert). The rows
-before issue #46 were written by this script's own loop, which evaluated on one env seeded once per run.
+states) and the policy's standard deviation. :func:`plot` draws the curves (mean and spread over seeds) to PNG files
+next to the CSV. The earliest rows were written by an older loop, which evaluated on one env seeded once per run.
 
-The rows name FRPO's step by ``--variant``: a variant starting with ``policy`` is the per-state step, any other
-(``""`` included) Algorithm 1, the replay step, which the script trains unless ``--frpo-kwargs`` names
-``policy_actions`` (FRPO's own default is the per-state step since issue #46).
+The rows name FRPO's step by the line's ``variant``: a variant starting with ``policy`` is the per-state step, any
+other (``""`` included) Algorithm 1, the replay step, which a line trains unless its ``frpo_kwargs`` name
+``policy_actions`` (FRPO's own default is the per-state step). DQN and QR-DQN take the RL Zoo's tuned
+hyperparameters for the env (``learning_starts`` is not passed to them).
 
-On this 2-core machine (one process per core at most, one torch thread each; a Hopper-v5 run of 100k steps took
-35-51 min for FRPO and 53 min for SAC with two runs side by side, see ``wall_s`` in docs/results/learning.csv):
+The lines whose rows are committed are data, :data:`EXPERIMENTS`; each is the experiment ``learning-<name>``. On this
+2-core machine (one process per core at most, one torch thread each; a Hopper-v5 run of 100k steps took 35-51 min
+for FRPO and 53 min for SAC with two runs side by side, see ``wall_s`` in docs/results/learning.csv):
 
-    python -m benchmarks.learning --envs Pendulum-v1 --steps 10000 --eval-freq 2000 --seeds 0 1 --plot
-    python -m benchmarks.learning --envs InvertedDoublePendulum-v5 --steps 10000 --eval-freq 2000 --seeds 0 \\
-        --divergences pearson --learning-starts 1000 --plot
-    python -m benchmarks.learning --envs Hopper-v5 --steps 100000 --eval-freq 10000 --seeds 0 --algos frpo sac \\
-        --divergences pearson --learning-starts 10000 --save-dir benchmarks/models --plot
-    python -m benchmarks.learning --envs CartPole-v1 Acrobot-v1 --steps 50000 --eval-freq 5000 --seeds 0 1 \\
-        --algos frpo dqn qrdqn --divergences pearson --variant policy --frpo-kwargs '{"policy_actions": "policy"}'
+    python -m benchmarks run learning-pendulum learning-idp --jobs 2
+    python -m benchmarks run learning-exploration-floor-hopper
+    python -m benchmarks summarize learning-pendulum          # the curves and learning_summary.md from the CSVs
 
-DQN and QR-DQN take the RL Zoo's tuned hyperparameters for the env (``--learning-starts`` is not passed to them).
-
-The lines whose rows are committed are declared as data, :data:`EXPERIMENTS` (issue #46): ``--experiment NAME`` runs
-one (flags after it override its own), ``--list`` prints each line's full command:
-
-    python -m benchmarks.learning --experiment exploration-floor-hopper
-    python -m benchmarks.learning --list
-
-The paper's full scale (a bigger machine; 1M steps, seeds 1-3, five MuJoCo tasks, all five divergences):
-
-    python -m benchmarks.learning --envs Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5 Humanoid-v5 \\
-        --steps 1000000 --eval-freq 10000 --seeds 1 2 3 --learning-starts 10000 --jobs 2 --plot
+A new comparison is a new line of :data:`EXPERIMENTS` (the paper's full scale, for instance: 1M steps, seeds 1-3,
+five MuJoCo tasks, all five divergences, ``learning_starts`` 10k), then run by its name.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
-import json
 import os
-import sys
 from typing import Any
 
 import numpy as np
 
 from benchmarks._common import ZOO_ONLY_KEYS, plot_bands
-from benchmarks.runner import RunSpec, is_atari, run_all
+from benchmarks.runner import RunSpec, is_atari
 
 #: Baselines that take the RL Zoo's tuned hyperparameters for the env (rl_zoo3/hyperparams/<algo>.yml).
 ZOO_BASELINES = ("dqn", "qrdqn")
@@ -93,15 +77,6 @@ class Experiment:
     out: tuple[str, str] = LEARNING
     note: str = ""
 
-    def argv(self) -> list[str]:
-        """The command line of the line (``python -m benchmarks.learning`` + these)."""
-        argv = ["--envs", *self.envs, "--algos", *self.algos, "--divergences", *self.divergences]
-        argv += ["--seeds", *map(str, self.seeds), "--steps", str(self.steps), "--eval-freq", str(self.eval_freq)]
-        argv += ["--eval-episodes", str(self.eval_episodes), "--learning-starts", str(self.learning_starts)]
-        argv += ["--variant", self.variant, "--frpo-kwargs", json.dumps(self.frpo_kwargs)]
-        argv += ["--baseline-kwargs", json.dumps(self.baseline_kwargs), "--csv", self.out[0], "--sanity-csv", self.out[1]]
-        return argv
-
 
 def _pendulum(
     variant: str, kwargs: dict, seeds: tuple[int, ...] = (0, 1), algos: tuple[str, ...] = ("frpo",), **more: Any
@@ -128,7 +103,7 @@ def _hopper(algos: tuple[str, ...], seeds: tuple[int, ...], **more: Any) -> Expe
 
 FLOOR = {**PER_STATE, "policy_kwargs": {"min_std": 0.1}}
 TAU = {**PER_STATE, **NO_FLOOR, "target_divergence": 0.05}
-#: Every line whose rows are committed, by name (``--experiment NAME``; ``--list``). The rows of Algorithm 1 (the
+#: Every line whose rows are committed, by name (the experiment ``learning-NAME``). The rows of Algorithm 1 (the
 #: replay step) carry an empty variant or one not starting with ``policy``; the per-state step's, ``policy...``.
 EXPERIMENTS: dict[str, Experiment] = {
     # learning.csv: every divergence against SAC and TD3 (the replay step)
@@ -276,59 +251,59 @@ def zoo_hyperparameters(algo: str, env_id: str) -> dict:
     return kwargs
 
 
-def frpo_arguments(frpo_kwargs: str, variant: str) -> dict:
+def frpo_arguments(frpo_kwargs: dict, variant: str) -> dict:
     """
-    FRPO's arguments of ``--frpo-kwargs``, with the step its rows' label names: the rows' convention (older than the
-    per-state step) is that a variant starting with ``policy`` is the per-state step and any other (``""`` included)
-    Algorithm 1, the replay step, so ``policy_actions`` is ``"replay"`` unless given, and a label that names the other
-    step is an error (FRPO's default is the per-state step since issue #46: the commands of the committed rows keep
-    training the step their rows name).
+    FRPO's arguments of a line's ``frpo_kwargs``, with the step its rows' label names: the rows' convention (older
+    than the per-state step) is that a variant starting with ``policy`` is the per-state step and any other (``""``
+    included) Algorithm 1, the replay step, so ``policy_actions`` is ``"replay"`` unless given, and a label that
+    names the other step is an error (FRPO's default is the per-state step: the committed rows' lines keep training
+    the step their rows name).
     """
-    kwargs = json.loads(frpo_kwargs)
+    kwargs = dict(frpo_kwargs)
     kwargs.setdefault("policy_actions", "replay")
     if (kwargs["policy_actions"] == "policy") != variant.startswith("policy"):
         raise SystemExit(
-            f"--variant {variant!r} with policy_actions={kwargs['policy_actions']!r}: the rows name the per-state step "
+            f"variant {variant!r} with policy_actions={kwargs['policy_actions']!r}: the rows name the per-state step "
             "by a variant starting with 'policy' and the replay step by any other; label the rows by the step they train"
         )
     return kwargs
 
 
-def run_specs(args: argparse.Namespace) -> list[RunSpec]:
+def run_specs(line: Experiment, envs: list[str] | None = None, seeds: list[int] | None = None) -> list[RunSpec]:
     """
-    The runs of the command, env by env, seed by seed, learner by learner: FRPO with each divergence (its arguments:
-    ``--learning-starts``, then ``--frpo-kwargs``), SAC and TD3 (``--learning-starts``), DQN and QR-DQN (the RL Zoo's
-    hyperparameters for the env, then ``--baseline-kwargs``). Checkpoints every ``--checkpoint-freq`` env steps
-    (default: every evaluation; an ALE game's replay buffer is too large, so its runs keep none by default).
+    The line's runs (on ``envs`` and ``seeds`` where given), env by env, seed by seed, learner by learner: FRPO with
+    each divergence (its arguments: ``learning_starts``, then ``frpo_kwargs``), SAC and TD3 (``learning_starts``),
+    DQN and QR-DQN (the RL Zoo's hyperparameters for the env, then ``baseline_kwargs``). Checkpoints at every
+    evaluation (an ALE game's replay buffer is too large: its runs keep none).
     """
     specs = []
-    for env_id in args.envs:
-        every = args.checkpoint_freq or (args.steps if is_atari(env_id) else args.eval_freq)
-        base = dict(env=env_id, steps=args.steps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes)
-        for seed in args.seeds:
-            for algo in args.algos:
+    for env_id in envs or line.envs:
+        every = line.steps if is_atari(env_id) else line.eval_freq
+        base = dict(env=env_id, steps=line.steps, eval_freq=line.eval_freq, eval_episodes=line.eval_episodes)
+        for seed in seeds or line.seeds:
+            for algo in line.algos:
                 if algo == "frpo":
-                    kwargs = {"learning_starts": args.learning_starts, **frpo_arguments(args.frpo_kwargs, args.variant)}
-                    for divergence in args.divergences:
+                    kwargs = {"learning_starts": line.learning_starts, **frpo_arguments(line.frpo_kwargs, line.variant)}
+                    for divergence in line.divergences:
                         specs.append(
                             RunSpec(
                                 algo="frpo",
                                 seed=seed,
                                 checkpoint_freq=every,
                                 divergence=divergence,
-                                variant=args.variant,
+                                variant=line.variant,
                                 kwargs=kwargs,
                                 **base,
                             )
                         )
                 elif algo in ZOO_BASELINES:
-                    kwargs = {**zoo_hyperparameters(algo, env_id), **json.loads(args.baseline_kwargs)}
+                    kwargs = {**zoo_hyperparameters(algo, env_id), **line.baseline_kwargs}
                     specs.append(RunSpec(algo=algo, seed=seed, checkpoint_freq=every, kwargs=kwargs, **base))
                 elif algo in ("sac", "td3"):
-                    kwargs = {"learning_starts": args.learning_starts}
+                    kwargs = {"learning_starts": line.learning_starts}
                     specs.append(RunSpec(algo=algo, seed=seed, checkpoint_freq=every, kwargs=kwargs, **base))
                 else:
-                    raise SystemExit(f"--algos: {algo!r} is none of frpo, sac, td3, {', '.join(ZOO_BASELINES)}")
+                    raise SystemExit(f"algos: {algo!r} is none of frpo, sac, td3, {', '.join(ZOO_BASELINES)}")
     return specs
 
 
@@ -415,92 +390,3 @@ def plot(csv_path: str, sanity_path: str) -> None:
         fig.tight_layout()
         fig.savefig(os.path.join(os.path.dirname(sanity_path) or ".", f"sanity_{env_id}.png"), dpi=110)
         plt.close(fig)
-
-
-def experiment_argv(argv: list[str]) -> list[str]:
-    """``--experiment NAME`` replaced by the line's arguments (the flags given after them win); ``--list`` prints the
-    lines and exits."""
-    if "--list" in argv:
-        for name, experiment in EXPERIMENTS.items():
-            note = f"   # {experiment.note}" if experiment.note else ""
-            print(f"{name}: python -m benchmarks.learning {' '.join(map(_quoted, experiment.argv()))}{note}")
-        raise SystemExit(0)
-    if "--experiment" not in argv:
-        return argv
-    at = argv.index("--experiment")
-    if at + 1 >= len(argv) or argv[at + 1] not in EXPERIMENTS:
-        given = argv[at + 1] if at + 1 < len(argv) else None
-        raise SystemExit(f"--experiment {given!r}: choose one of {', '.join(EXPERIMENTS)} (--list shows them)")
-    return EXPERIMENTS[argv[at + 1]].argv() + argv[:at] + argv[at + 2 :]
-
-
-def _quoted(word: str) -> str:
-    import shlex
-
-    return shlex.quote(word)
-
-
-def main() -> None:
-    parser = build_parser()
-    args = parser.parse_args(experiment_argv(sys.argv[1:]))
-    if "frpo" in args.algos:
-        frpo_arguments(args.frpo_kwargs, args.variant)  # a label that names the other step fails before any run
-    os.makedirs(os.path.dirname(args.csv) or ".", exist_ok=True)
-    if not args.plot_only:
-        codes = run_all(
-            run_specs(args),
-            args.csv,
-            args.sanity_csv,
-            jobs=args.jobs,
-            threads=args.threads,
-            diagnostics="sanity",
-            save_dir=args.save_dir,
-        )
-        if any(codes.values()):
-            raise SystemExit(f"runs failed: {codes}")
-    if args.plot or args.plot_only:
-        plot(args.csv, args.sanity_csv)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--experiment", help="a line of EXPERIMENTS by name (--list: every line's command)")
-    parser.add_argument("--list", action="store_true", help="print every line of EXPERIMENTS and exit")
-    parser.add_argument("--envs", nargs="+", default=["Pendulum-v1"])
-    parser.add_argument("--algos", nargs="+", default=["frpo", "sac", "td3"])
-    parser.add_argument("--divergences", nargs="+", default=list(DIVERGENCES))
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--steps", type=int, default=20_000)
-    parser.add_argument("--eval-freq", type=int, default=2_000)
-    parser.add_argument("--eval-episodes", type=int, default=5)
-    parser.add_argument("--learning-starts", type=int, default=100)
-    parser.add_argument("--csv", default=LEARNING[0])
-    parser.add_argument("--sanity-csv", default=LEARNING[1])
-    parser.add_argument("--plot", action="store_true", help="draw the PNGs after the runs")
-    parser.add_argument("--plot-only", action="store_true")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process each")
-    parser.add_argument(
-        "--checkpoint-freq",
-        type=int,
-        default=None,
-        help="env steps between checkpoints, a multiple of --eval-freq (default: every evaluation; ALE games: none)",
-    )
-    parser.add_argument("--save-dir", default=None, help="save each final model here (zip)")
-    parser.add_argument(
-        "--baseline-kwargs",
-        default="{}",
-        help="JSON dict of arguments that replace the zoo's for DQN/QR-DQN (say why on the results page)",
-    )
-    parser.add_argument("--variant", default="", help="label of the FRPO variant in the CSVs (e.g. 'policy')")
-    parser.add_argument(
-        "--frpo-kwargs",
-        default="{}",
-        help="JSON dict of extra FRPO arguments, for ablations (write those to their own --csv), "
-        "e.g. '{\"buffer_size\": 2000}'",
-    )
-    return parser
-
-
-if __name__ == "__main__":
-    main()

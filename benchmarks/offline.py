@@ -1,62 +1,39 @@
 """
-OfflineFRPO with each divergence against d3rlpy's IQL on the same locally built Hopper-v5 datasets, in one run.
-
-Datasets follow D4RL's recipes (Fu et al., 2020): a behaviour SAC agent is trained for ``--behaviour-steps``;
-``medium-replay`` is its whole replay buffer, ``medium`` is ``--dataset-steps`` transitions of that agent acting
-stochastically; with ``--expert MODEL.zip`` (for instance a model saved by ``benchmarks/learning.py --save-dir``),
-``expert`` is ``--dataset-steps`` transitions of that model acting stochastically and ``medium-expert`` is medium
-followed by expert. Every learner gets
-the same data, the same gradient-step budget, batch 256 and 256x256 networks; d3rlpy's IQL is configured as IQL's
-paper (expectile 0.7, β = 3, weight cap 100, reward scaling 1000/return range, cosine actor schedule). Prints D4RL
-normalized scores (D4RL's hopper references) and gradient steps per second (evaluations included).
+OfflineFRPO with each divergence against d3rlpy's IQL (and TD3+BC) on the same Hopper-v5 datasets: the offline
+comparison's tables, each a :class:`Comparison` (its runs, budget, evaluations and OfflineFRPO's extra arguments) in
+:data:`EXPERIMENTS`, run by name (``python -m benchmarks run offline-100k``). Every learner gets the same data, the
+same gradient-step budget, batch 256 and 256x256 networks; d3rlpy's IQL is configured as IQL's paper (expectile 0.7,
+β = 3, weight cap 100, reward scaling 1000/return range, cosine actor schedule). Scores are D4RL normalized (D4RL's
+hopper references).
 
 Each (dataset, learner, seed) is one process of the resumable runner (benchmarks/runner.py, ``ComparisonRunSpec``:
-``--jobs`` at a time, checkpoints outside the repository at every evaluation, a killed run resumed by the same
-command, a finished run, its row in ``--csv`` or its last evaluation in ``--curve-csv``, skipped). Every evaluation is
-a row of ``--curve-csv`` (default ``offline_curves.csv`` in ``--data-dir``), each finished run a row of ``--csv``:
-the columns of the committed files, whose rows before issue #46 were written by this script's own loop (the
-evaluation env seeded with the run's seed + 100; now reseeded from the run's seed and the step).
+checkpoints outside the repository at every evaluation, a killed run resumed by the same command, a finished run
+skipped). Every evaluation is a row of the table's curves CSV, each finished run a row of its CSV (with its gradient
+steps per second, evaluations included). The committed tables ran on the D4RL-strength datasets of
+``benchmarks/offline_datasets.py`` in ``benchmarks/data/d4rl`` (:data:`D4RL_DIR`):
 
-On this 2-core machine (about 15 minutes):
+    python -m benchmarks run offline-100k offline-100k-pearson --jobs 2
+    python -m benchmarks summarize offline-100k     # its table (:func:`summarize`) and curves (:func:`plot_curves`)
 
-    python -m benchmarks.offline --behaviour-steps 20000 --dataset-steps 20000 --gradient-steps 3000
-
-With the D4RL-strength datasets of ``benchmarks/offline_datasets.py`` (``--dataset-dir``), one learner and seed per
-process (``--learners``: ``frpo:<divergence>``, ``iql`` for d3rlpy's IQL, ``td3bc`` for d3rlpy's TD3+BC), an evaluation
-every ``--eval-every`` gradient steps into ``--curve-csv`` and the final one, with the run's wall time, into ``--csv``:
-
-    python -m benchmarks.offline --dataset-dir benchmarks/data/d4rl --datasets medium medium-expert \
-        --learners frpo:reverse_kl --seeds 0 --gradient-steps 100000 --eval-every 10000 --eval-episodes 10 \
-        --csv docs/results/offline_d4rl.csv --curve-csv docs/results/offline_d4rl_curves.csv
-
-The paper's protocol (Table 3: three seeds, an evaluation every 5k gradient steps, each run scored by the mean of
-its last 10 evaluations, rliable's intervals; resumable runs) is benchmarks/offline_protocol.py, which
-``python -m benchmarks.offline --protocol ...`` also runs:
-
-    python -m benchmarks.offline --protocol --datasets medium medium-expert \
-        --learners frpo:reverse_kl frpo:kl iql --seeds 1 2 3 --jobs 2
-
-The full budget of the paper (a much bigger machine; D4RL's medium policy is ~1/3 of expert):
-
-    python -m benchmarks.offline --behaviour-steps 300000 --dataset-steps 1000000 --gradient-steps 1000000 \\
-        --eval-episodes 10 --seeds 1 2 3
+``offline-small`` needs no prepared data: :func:`build_datasets` trains a short behaviour SAC (20k steps) and builds
+``medium`` and ``medium-replay`` from it (D4RL's recipes, Fu et al., 2020) before the runs (about 15 minutes on two
+cores); its rows go to ``runs/offline-small/``, never to the committed results. The paper's protocol (Table 3:
+three seeds, an evaluation every 5k gradient steps, each run scored by the mean of its last 10 evaluations) is
+benchmarks/offline_protocol.py's (``python -m benchmarks run offline-protocol``).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
 import os
-import sys
 
 import numpy as np
-import torch as th
 from stable_baselines3 import SAC
 
 from benchmarks._common import plot_bands
-from benchmarks.runner import COMPARISON, COMPARISON_FIELDS, COMPARISON_RUN_FIELDS, ComparisonRunSpec, read_rows, run_all
+from benchmarks.runner import COMPARISON_FIELDS, COMPARISON_RUN_FIELDS, ComparisonRunSpec
 from sb3_frpo.datasets import collect, load_dataset, load_policy, medium_expert, medium_replay, save_hdf5
 
 DIVERGENCES = ("kl", "reverse_kl", "pearson", "neyman", "hellinger")
@@ -69,6 +46,8 @@ RESULTS = os.path.join("docs", "results")
 #: where benchmarks/offline_datasets.py writes the D4RL-strength datasets that the committed tables ran on
 D4RL_DIR = os.path.join("benchmarks", "data", "d4rl")
 COMPILED = json.dumps({"compile_update": True})
+#: ``offline-small``'s rows and datasets (a user's folder, never the committed results)
+SMALL = os.path.join("runs", "offline-small")
 
 
 def build_datasets(env_id: str, behaviour_steps: int, dataset_steps: int, out_dir: str, seed: int) -> dict[str, str]:
@@ -135,6 +114,18 @@ class Comparison:
     csv: str = ""  # a row per finished run ("": none)
     curve_csv: str = ""  # a row per evaluation
     dataset_dir: str = D4RL_DIR
+    #: ``(behaviour_steps, dataset_steps)``: the datasets are built into ``dataset_dir`` first (:meth:`prepare`)
+    build: tuple[int, int] | None = None
+
+    def prepare(self) -> str:
+        """The folder the runs read ``<env>-<kind>.hdf5`` from: ``dataset_dir``, or the datasets :attr:`build` makes."""
+        if self.build is None:
+            return self.dataset_dir
+        paths = build_datasets(self.env, *self.build, self.dataset_dir, seed=0)
+        kinds = {kind for kind, _, _ in self.runs}
+        if kinds - set(paths):
+            raise SystemExit(f"datasets {sorted(kinds - set(paths))} are not built here; built: {sorted(paths)}")
+        return runner_data_dir(self.env, paths, self.dataset_dir)
 
 
 def comparison_specs(line: Comparison) -> list[ComparisonRunSpec]:
@@ -191,26 +182,21 @@ EXPERIMENTS: dict[str, Comparison] = {
     "offline-100k-hellinger-auto": _d4rl("offline_100k", HELLINGER, 100_000, AUTO_MARGIN),
     "offline-kl-temperature": _d4rl("offline_kl_temperature", KL, 50_000),
     "offline-kl-temperature-1-15": _d4rl("offline_kl_temperature", KL, 50_000, KL_TAU),
+    # no prepared data: a short behaviour SAC's datasets, every divergence and d3rlpy's IQL, rows outside the results
+    "offline-small": Comparison(
+        tuple((d, x, (0, 1)) for d in ("medium", "medium-replay") for x in (*(f"frpo:{v}" for v in DIVERGENCES), "iql")),
+        3_000, eval_episodes=5, csv=os.path.join(SMALL, "offline.csv"), curve_csv=os.path.join(SMALL, "curves.csv"),
+        dataset_dir=os.path.join(SMALL, "data"), build=(20_000, 20_000),
+    ),
 }  # fmt: skip
 
 
-def run_table(specs: list[ComparisonRunSpec], curve_csv: str) -> list[str]:
-    """The command's Markdown table: each (dataset, learner)'s final scores over seeds and gradient steps per second
-    (evaluations included), from the runs' rows."""
-    final: dict[tuple, dict] = {}
-    for row in read_rows(curve_csv):
-        final[(*COMPARISON.key_of(row), row["gradient_steps"])] = row
-    groups: dict[tuple[str, str], list[tuple[float, float]]] = {}
-    for spec in specs:
-        row = final.get((*spec.key, str(spec.gradient_steps)))
-        if row is not None:
-            rate = spec.gradient_steps / max(float(row["wall_s"]), 1e-9)
-            groups.setdefault((spec.dataset, spec.label), []).append((float(row["normalized_score"]), rate))
-    lines = ["| dataset | learner | normalized score (mean ± std over seeds) | gradient steps/s |", "|---|---|---|---|"]
-    for (kind, label), runs in groups.items():
-        scores, rates = np.array(runs).T
-        lines.append(f"| {kind} | {label} | {scores.mean():.1f} ± {scores.std():.1f} | {rates.mean():.1f} |")
-    return lines
+def write_table(folder: str) -> str:
+    """A comparison's folder: ``table.md`` from its ``offline.csv`` and ``curves.csv``; returns the table."""
+    table = summarize(os.path.join(folder, "offline.csv"), os.path.join(folder, "curves.csv"))
+    with open(os.path.join(folder, "table.md"), "w") as f:
+        f.write(table)
+    return table
 
 
 def summarize(csv_path: str, curve_csv: str | None = None) -> str:
@@ -288,123 +274,3 @@ def plot_curves(curve_csv: str) -> list[str]:
         title = f"{env_id} {kind}: mean over seeds, band = min..max"
         written.append(plot_bands(path, curves, "gradient steps", "D4RL normalized score", title, 7, marker="o", ms=3))
     return written
-
-
-def provenance_lines(args: argparse.Namespace, datasets: dict) -> list[str]:
-    """
-    What the table below was measured on, as Markdown that is no heading (the output is included in the docs: a
-    ``# `` line there would become a page section): a sentence, then one list item per dataset.
-    """
-    from sb3_frpo.datasets import normalized_score
-
-    lines = [
-        f"Measured on {args.env}: behaviour SAC {args.behaviour_steps} steps; {args.gradient_steps} gradient steps per "
-        f"run; seeds {args.seeds}; torch {th.__version__}, {th.get_num_threads()} threads.",
-        "",
-    ]
-    for kind in args.datasets:
-        ret = datasets[kind].episode_returns()
-        score = float(normalized_score(args.env, ret.mean()))
-        lines.append(f"- {kind}: {len(datasets[kind])} transitions, {len(ret)} episodes, data normalized return {score:.1f}")
-    return lines
-
-
-def main() -> None:
-    if "--protocol" in sys.argv[1:]:  # the paper's protocol: benchmarks/offline_protocol.py's arguments
-        from benchmarks import offline_protocol
-
-        sys.argv.remove("--protocol")
-        offline_protocol.main()
-    else:
-        run_comparison()
-
-
-def run_comparison() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--protocol", action="store_true", help="run benchmarks/offline_protocol.py (its arguments)")
-    parser.add_argument("--env", default="Hopper-v5")
-    parser.add_argument("--behaviour-steps", type=int, default=20_000)
-    parser.add_argument("--dataset-steps", type=int, default=20_000)
-    parser.add_argument("--gradient-steps", type=int, default=3_000)
-    parser.add_argument("--eval-episodes", type=int, default=5)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--divergences", nargs="+", default=list(DIVERGENCES))
-    parser.add_argument("--datasets", nargs="+", default=["medium", "medium-replay"])
-    parser.add_argument("--no-d3rlpy", action="store_true")
-    parser.add_argument("--data-dir", default=os.path.join("benchmarks", "data"))
-    parser.add_argument("--expert", default=None, help="a saved SB3/FRPO model (.zip): adds expert and medium-expert")
-    parser.add_argument("--csv", default=None, help="append one row per finished (dataset, learner, seed) to this CSV")
-    parser.add_argument("--table-only", action="store_true", help="print the Markdown table of --csv and exit")
-    parser.add_argument(
-        "--dataset-dir",
-        default=None,
-        help="use the datasets of benchmarks/offline_datasets.py ({env}-{kind}.hdf5) instead of building small ones",
-    )
-    parser.add_argument(
-        "--learners",
-        nargs="+",
-        default=None,
-        help="frpo:<divergence>, iql or td3bc (default: every --divergences and d3rlpy's IQL)",
-    )
-    parser.add_argument("--eval-every", type=int, default=0, help="evaluate every this many gradient steps (--curve-csv)")
-    parser.add_argument(
-        "--curve-csv",
-        default=None,
-        help="append every evaluation to this CSV (default: offline_curves.csv in --data-dir)",
-    )
-    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process each")
-    parser.add_argument("--frpo-kwargs", default="{}", help="JSON dict of extra OfflineFRPO arguments (ablations)")
-    parser.add_argument(
-        "--plot-only",
-        action="store_true",
-        help="draw --curve-csv as one PNG per dataset (offline_<env>-<dataset>.png beside it) and exit",
-    )
-    args = parser.parse_args()
-    if args.plot_only:
-        if not args.curve_csv:
-            parser.error("--plot-only needs --curve-csv FILE (the evaluations to draw)")
-        print("\n".join(plot_curves(args.curve_csv)))
-        return
-    if args.table_only:
-        if not args.csv:
-            parser.error("--table-only needs --csv FILE (the rows to summarize)")
-        print(summarize(args.csv, args.curve_csv), end="")
-        return
-    th.set_num_threads(args.threads)
-    needs_expert = [kind for kind in args.datasets if kind in ("expert", "medium-expert")]
-    if args.dataset_dir:
-        paths = {kind: os.path.join(args.dataset_dir, f"{args.env}-{kind}.hdf5") for kind in args.datasets}
-        data_dir = args.dataset_dir
-    else:
-        if needs_expert and not args.expert:
-            parser.error(f"--datasets {needs_expert}: expert and medium-expert need --expert MODEL.zip")
-        paths = build_datasets(args.env, args.behaviour_steps, args.dataset_steps, args.data_dir, seed=0)
-        if args.expert:
-            add_expert(paths, args.env, args.expert, args.dataset_steps, args.data_dir, seed=0)
-        data_dir = runner_data_dir(args.env, paths, args.data_dir)
-    missing = [kind for kind in args.datasets if not os.path.exists(paths.get(kind, ""))]
-    if missing:
-        parser.error(f"--datasets {missing} not available; built: {sorted(paths)} (choose among them)")
-    learners = args.learners or [f"frpo:{d}" for d in args.divergences] + ([] if args.no_d3rlpy else ["iql"])
-    runs = tuple((kind, learner, tuple(args.seeds)) for kind in args.datasets for learner in learners)
-    line = Comparison(
-        runs, args.gradient_steps, args.eval_every, args.eval_episodes, args.frpo_kwargs, args.env, args.csv or ""
-    )
-    try:
-        specs = comparison_specs(line)
-    except ValueError as error:  # a schedule the runner refuses, named with its values
-        parser.error(f"--gradient-steps {args.gradient_steps} and --eval-every {args.eval_every}: {error}")
-    curve_csv = args.curve_csv or os.path.join(args.data_dir, "offline_curves.csv")
-    for path in (curve_csv, args.csv):
-        if path:
-            os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    codes = run_all(specs, curve_csv, curve_csv, jobs=args.jobs, threads=args.threads, data_dir=data_dir)
-    print("\n".join(provenance_lines(args, {kind: load_dataset(paths[kind]) for kind in args.datasets})))
-    print("\n" + "\n".join(run_table(specs, curve_csv)), flush=True)
-    if any(codes.values()):
-        raise SystemExit(f"runs failed: {codes}")
-
-
-if __name__ == "__main__":
-    main()

@@ -23,7 +23,7 @@ The HDF5 files (``{out}/{env}-{kind}.hdf5``) are not committed; the summary (``-
 returns, normalized returns, a SHA-256 of the arrays) is, so a rebuilt dataset can be checked against it. The command
 behind docs/results/offline_datasets.md:
 
-    python -m benchmarks.behaviour --env Hopper-v5 --steps 300000 --checkpoint-freq 20000 --seed 0
+    python -m benchmarks run behaviour
     python -m benchmarks.offline_datasets --env Hopper-v5 --seed 0 --medium-step 260000 --expert-step 300000 \\
         --steps 1000000
 """

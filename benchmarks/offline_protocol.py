@@ -8,14 +8,13 @@ Learners: ``frpo:<divergence>`` (OfflineFRPO with its defaults: τ = 1/3 for KL,
 otherwise), ``frpo:<divergence>+<variant>`` (one of ``VARIANTS``: LayerNorm critics, weight schemes), ``iql`` and
 ``td3bc`` (d3rlpy's, configured as benchmarks/_common.py says). Datasets: ``<data dir>/<env>-<kind>.hdf5`` built by
 benchmarks/offline_datasets.py (D4RL's recipes; the checksums of the data these rows ran on are committed in
-docs/results/offline_protocol/datasets.md, its own build), the data dir ``--data-dir``,
+docs/results/offline_protocol/datasets.md, its own build), the data dir ``python -m benchmarks run --data-dir``,
 ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``.
 
-    python -m benchmarks.offline_protocol --datasets medium medium-expert --learners frpo:reverse_kl frpo:kl iql \\
-        --seeds 1 2 3 --jobs 2
-    python -m benchmarks.offline_protocol --datasets medium-expert --learners frpo:reverse_kl+layernorm --seeds 1 2 3
-    python -m benchmarks.offline_protocol --confirm   # the defaults' rule: its best medium-expert passer on medium
-    python -m benchmarks.offline_protocol --summary-only
+    python -m benchmarks run offline-protocol --jobs 2           # reverse KL, KL and d3rlpy's IQL, seeds 1-3
+    python -m benchmarks run offline-protocol-layernorm          # a variant (EXPERIMENTS names them all)
+    python -m benchmarks run offline-protocol-confirm   # the defaults' rule: its best medium-expert passer on medium
+    python -m benchmarks summarize offline-protocol
 
 Rows in ``docs/results/offline_protocol/`` (``learning.csv``, ``diagnostics.csv``); ``summary.md`` and the curves are
 written from them, with the reading of the rule that picks OfflineFRPO's defaults among the variants (``RULE_*``,
@@ -24,14 +23,12 @@ fixed before the rows came).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 from collections import defaultdict
 
 import numpy as np
 
-from benchmarks.runner import OfflineRunSpec, read_rows, run_all
+from benchmarks.runner import OfflineRunSpec, read_rows
 
 OUT = os.path.join("docs", "results", "offline_protocol")
 ENV = "Hopper-v5"
@@ -56,7 +53,8 @@ D3RLPY_NAMES = {"iql": "d3rlpy IQL", "td3bc": "d3rlpy TD3+BC"}
 #: rule, benchmarks/stability.py's ``pick_default``, on two datasets): a variant replaces the defaults of the
 #: divergence it was measured with (reverse KL) when on medium-expert, the dataset of the late fall, the IQM of its
 #: seeds' last-10 means is above the defaults' and P(variant > defaults) ≥ 2/3, and on medium, where the defaults do
-#: not fall, P(variant > defaults) ≥ 1/2 (``--confirm`` runs it there); of several, the highest IQM on medium-expert.
+#: not fall, P(variant > defaults) ≥ 1/2 (``offline-protocol-confirm`` runs it there); of several, the highest IQM
+#: on medium-expert.
 RULE_DIVERGENCE = "reverse_kl"
 STUDY_DATASET, CONFIRM_DATASET = "medium-expert", "medium"
 RULE_MIN_P = (2 / 3, 1 / 2)
@@ -190,6 +188,18 @@ def read_defaults_rule(
     )
 
 
+def confirmation_specs(rows: list[dict], env_id: str = ENV) -> list[OfflineRunSpec]:
+    """
+    What the defaults' rule waits for on its confirming dataset, read from ``rows`` (the experiment
+    ``offline-protocol-confirm``): the defaults and the variant awaited there; none once the rule has decided.
+    """
+    _, _, awaiting = read_defaults_rule(rows, env_id, reps=200)  # point estimates: few resamples suffice
+    if awaiting is None:
+        return []
+    learners = [f"frpo:{RULE_DIVERGENCE}", f"frpo:{RULE_DIVERGENCE}+{awaiting}"]
+    return protocol_specs(env_id, [CONFIRM_DATASET], learners, list(RULE_SEEDS_LIST))
+
+
 def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[str]:
     """The summary's section on the defaults' rule: its statement, its reading and each variant's."""
     default, reading, awaiting = read_defaults_rule(rows, env_id, budget, reps)
@@ -202,7 +212,11 @@ def rule_lines(rows: list[dict], env_id: str, budget: int, reps: int) -> list[st
         f"the {RULE_DIVERGENCE} defaults when on {STUDY_DATASET} its IQM is above the defaults' and P(variant > "
         f"defaults) ≥ 2/3, and on {CONFIRM_DATASET} P(variant > defaults) ≥ 1/2; of several, the one with the highest "
         f"{STUDY_DATASET} IQM ({RULE_SEEDS} seeds each; the IQM of 3 seeds is their mean). {verdict}"
-        + (f"; it waits for `{awaiting}` on {CONFIRM_DATASET} (`--confirm`)." if awaiting else ".")
+        + (
+            f"; it waits for `{awaiting}` on {CONFIRM_DATASET} (`python -m benchmarks run offline-protocol-confirm`)."
+            if awaiting
+            else "."
+        )
         + " The rows without a variant ran with plain critics (`critic_layer_norm=False`, pinned by the protocol's"
         " learner specs), whatever OfflineFRPO's default.",
         "",
@@ -290,49 +304,3 @@ def plot_curves(rows: list[dict], out: str) -> None:
         title = f"{env_id} {kind}: mean over seeds, band = min..max"
         path = os.path.join(out, f"curves_{env_id}-{kind}.png")
         plot_bands(path, curves, "gradient steps", "D4RL normalized score", title, legend_size=7, marker="o", ms=2)
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="Hopper-v5")
-    parser.add_argument("--datasets", nargs="+", default=["medium", "medium-expert"])
-    parser.add_argument("--learners", nargs="+", default=["frpo:reverse_kl", "frpo:kl", "iql"])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    parser.add_argument("--gradient-steps", type=int, default=100_000)
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--data-dir", default=None, help="where <env>-<dataset>.hdf5 lie")
-    parser.add_argument("--out", default=OUT)
-    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
-    parser.add_argument(
-        "--confirm",
-        action="store_true",
-        help=f"run what the defaults' rule waits for on {CONFIRM_DATASET}: the best variant that passed on "
-        f"{STUDY_DATASET} (replaces --datasets and --learners; nothing when the rule has decided)",
-    )
-    parser.add_argument("--summary-only", action="store_true")
-    args = parser.parse_args()
-    os.makedirs(args.out, exist_ok=True)
-    csv_path = os.path.join(args.out, "learning.csv")
-
-    def run_batch(datasets: list[str], learners: list[str]) -> None:
-        specs = protocol_specs(args.env, datasets, learners, args.seeds, args.gradient_steps)
-        codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs, data_dir=args.data_dir)
-        if any(codes.values()):
-            raise SystemExit(f"runs failed: {json.dumps(codes)}")
-
-    if args.confirm:  # the rule's next variant on the confirming dataset (with the defaults' runs), until it waits for none
-        from benchmarks.stability import confirm_until_decided
-
-        confirm_until_decided(
-            lambda: read_defaults_rule(read_rows(csv_path), args.env, args.gradient_steps, reps=200)[::2],
-            lambda v: run_batch([CONFIRM_DATASET], [f"frpo:{RULE_DIVERGENCE}", f"frpo:{RULE_DIVERGENCE}+{v}"]),
-            CONFIRM_DATASET,
-            RULE_SEEDS,
-        )
-    elif not args.summary_only:
-        run_batch(args.datasets, args.learners)
-    print(write_summary(csv_path, args.out, args.gradient_steps, reps=args.reps))
-
-
-if __name__ == "__main__":
-    main()

@@ -4,29 +4,25 @@ last 5 evaluations (evaluation every 10k steps, 10 deterministic episodes on a s
 
 Settings: the RL Zoo entry of ``hyperparams/frpo.yml`` for the env (the paper's τ = 1, C_target = 0.15, β = 0.1,
 Pearson; learning starts 10k, batch 256, learning rate 3e-4), everything else FRPO's default; for speed
-``compile_update=True`` (held to the eager step by tests/test_compile.py), in ``--precision float32`` (the default
-since issue #43; the rows before it ran ``--precision bf16``, whose Q and V were rounded to bfloat16 on machines
-with native bf16). ``--mode paper`` is Algorithm 1 (``policy_actions="replay"``); ``--mode per-state`` the
-per-state step with the defaults the online suite settles on (``--per-state-setting decided``: the stability study's
-reading, benchmarks/stability.py); ``--mode sac`` SAC in the RL Zoo's MuJoCo setting (SB3's defaults and learning
-starts 10k), the same protocol: the same-machine context of the published SAC figures.
+``compile_update=True`` (held to the eager step by tests/test_compile.py), in float32 (the earliest rows ran bf16,
+whose Q and V were rounded to bfloat16 on machines with native bf16). Mode ``paper`` is Algorithm 1 (the replay
+step); ``per-state`` the per-state step with the defaults the online suite settles on (the stability study's
+reading, benchmarks/stability.py); ``sac`` SAC in the RL Zoo's MuJoCo setting (SB3's defaults and learning starts
+10k), the same protocol: the same-machine context of the published SAC figures; ``awr`` Algorithm 1 on AWR's recipe.
 
 The study's runs are data: :data:`EXPERIMENTS`, one line per experiment (its mode, envs and seeds, budget,
-precision, extra arguments, rows folder, and the issue that asked for it), run by name; ``--env`` and ``--seeds`` pick
-some of its runs. The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it
-continues each unfinished run from its last checkpoint (in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and
-skips the finished ones. One torch thread each, ``--jobs`` at a time:
+precision, extra arguments, rows folder, and why it was run), run by name; ``--env`` and ``--seeds`` pick some of
+its runs. The runs are resumable (benchmarks/runner.py): run the same command again after a stop and it continues
+each unfinished run from its last checkpoint (in ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``) and skips the
+finished ones. One torch thread each, ``--jobs`` at a time:
 
-    python -m benchmarks.paper_table --list                                   # the table of experiments
-    python -m benchmarks.paper_table --experiment per-state --env Walker2d-v5 --seeds 1 2 3 --jobs 2
-    python -m benchmarks.paper_table --experiment sac --env Walker2d-v5 --seeds 1 --jobs 1
-    python -m benchmarks.paper_table --table-only     # the table, curves and diagnostics from the CSVs
+    python -m benchmarks run --list                                        # every experiment
+    python -m benchmarks run per-state --env Walker2d-v5 --seeds 1 2 3 --jobs 2
+    python -m benchmarks run sac --env Walker2d-v5 --seeds 1 --jobs 1
+    python -m benchmarks summarize paper            # the table, curves and diagnostics from the CSVs
 
-A run outside the table (a new choice where the paper is silent: one seed, 300k steps, rows of their own), by mode
-and arguments; once its rows are kept, its line goes into :data:`EXPERIMENTS`:
-
-    python -m benchmarks.paper_table --mode paper --seeds 1 --steps 300000 --label fixed-std \\
-        --extra-kwargs '{"policy_kwargs": {"fixed_std": 0.4}}' --out docs/results/paper_table_investigation
+A new choice where the paper is silent is a new line of :data:`EXPERIMENTS` (``_investigation`` writes one: one
+seed, 300k steps, rows of their own in docs/results/paper_table_investigation), then run by its name.
 
 Rows: ``docs/results/paper_table/learning.csv`` (the columns of docs/results/learning.csv) and ``diagnostics.csv``
 (resident memory, λ, C, σ, the advantage scale at each evaluation).
@@ -34,7 +30,6 @@ Rows: ``docs/results/paper_table/learning.csv`` (the columns of docs/results/lea
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -43,7 +38,7 @@ import yaml
 
 import sb3_frpo
 from benchmarks._common import ZOO_ONLY_KEYS
-from benchmarks.runner import RunSpec, read_rows, run_all
+from benchmarks.runner import RunSpec
 
 OUT = os.path.join("docs", "results", "paper_table")
 #: The investigation's rows (single seeds, 300k steps, one choice where the paper is silent each; issue #23).
@@ -143,7 +138,7 @@ def _investigation(label: str, issue: str, steps: int = 300_000, out: str = INVE
 
 _AWR_LOOP = {"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50_000}
 
-#: The study's runs by name (``--experiment NAME``; ``--list`` prints them). The rows of the ``bf16`` lines were
+#: The study's runs by name (``python -m benchmarks run NAME``). The rows of the ``bf16`` lines were
 #: written before issue #43; run again, they reproduce those rows on a CPU with native bf16 only.
 EXPERIMENTS: dict[str, Experiment] = {
     "paper": Experiment(
@@ -238,22 +233,6 @@ EXPERIMENTS: dict[str, Experiment] = {
         "awr-loop+fixed-std", "#23: AWR's data loop and fixed sigma", **_AWR_LOOP, policy_kwargs={"fixed_std": 0.4}
     ),
 }
-
-
-def experiment(name: str) -> Experiment:
-    """The table's line ``name``; an unknown name is an error naming the table's."""
-    if name not in EXPERIMENTS:
-        raise SystemExit(f"--experiment must be one of {list(EXPERIMENTS)}, got {name!r}")
-    return EXPERIMENTS[name]
-
-
-def table_lines() -> list[str]:
-    """The table of experiments, one line each (``--list``)."""
-    lines = []
-    for name, line in EXPERIMENTS.items():
-        runs = "; ".join(f"{env_id} seeds {' '.join(map(str, seeds))}" for env_id, seeds in line.runs)
-        lines.append(f"{name:22} {line.mode:9} {line.steps // 1000}k {line.precision:7} {runs} -> {line.out} ({line.issue})")
-    return lines
 
 
 def zoo_entry(env_id: str) -> dict:
@@ -372,104 +351,3 @@ def with_study_setting(name: str, per_state_kwargs: dict, label: str) -> tuple[d
     name = decided_setting() if name == "decided" else name
     setting(name)  # an unknown name is an error naming the study's variants
     return {**VARIANTS[name], **per_state_kwargs}, "+".join(p for p in (name if name != "base" else "", label) if p)
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--experiment", default=None, help=f"a line of the study's table: one of {list(EXPERIMENTS)}")
-    parser.add_argument("--list", action="store_true", help="print the study's table of experiments and exit")
-    parser.add_argument(
-        "--mode",
-        default=None,
-        help="a run outside the table: 'paper' (Algorithm 1, the default), 'per-state', 'sac' (the zoo's SAC) or "
-        "'awr' (Algorithm 1 on AWR's recipe, #45)",
-    )
-    parser.add_argument("--divergence", default=None, help="--mode awr: the divergence (default pearson; AWR itself: kl)")
-    parser.add_argument("--advantage", default=None, help="--mode awr: 'q' (Eq. 32, the default) or 'td_lambda' (AWR's)")
-    parser.add_argument(
-        "--precision",
-        default=None,
-        help="FRPO's precision: 'float32' (default) or 'bf16' (the rows before issue #43; falls back to float32 with a "
-        "warning where the CPU has no native bf16)",
-    )
-    parser.add_argument(
-        "--checkpoint-freq",
-        type=int,
-        default=None,
-        help="env steps between checkpoints (default 50k where it divides --steps, else --eval-freq)",
-    )
-    parser.add_argument("--env", default=None, help="the env (default Hopper-v5); with --experiment: some of its envs")
-    parser.add_argument(
-        "--seeds", type=int, nargs="+", default=None, help="the seeds (default 1 2 3); with --experiment: some of its seeds"
-    )
-    parser.add_argument("--steps", type=int, default=None, help="env steps per run (default 1M)")
-    parser.add_argument("--eval-freq", type=int, default=10_000)
-    parser.add_argument("--eval-episodes", type=int, default=10)
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--out", default=None, help=f"the rows' folder (default {OUT}; an experiment's own)")
-    parser.add_argument("--per-state-kwargs", default=None, help="JSON: the per-state step's arguments")
-    parser.add_argument(
-        "--per-state-setting",
-        default=None,
-        help="with --mode per-state: a variant of the stability study (benchmarks/stability.py) or 'decided' (the one "
-        "its rule made the default), its arguments added to --per-state-kwargs and its name to the rows' variant",
-    )
-    parser.add_argument("--extra-kwargs", default=None, help="JSON: more arguments, for an investigation (with --label)")
-    parser.add_argument("--label", default=None, help="appended to the variant's name in the rows")
-    parser.add_argument("--table-only", action="store_true")
-    args = parser.parse_args()
-    if args.list:
-        print("\n".join(table_lines()))
-        return
-    if args.experiment is not None:
-        # a line of the table is run as it is declared: only which of its runs, and how many at a time, are chosen
-        declared = "mode divergence advantage precision checkpoint_freq steps out per_state_kwargs per_state_setting"
-        declared += " extra_kwargs label"
-        given = [f"--{name.replace('_', '-')}" for name in declared.split() if getattr(args, name) is not None]
-        if given or (args.eval_freq, args.eval_episodes) != (10_000, 10):
-            raise SystemExit(
-                f"--experiment {args.experiment} runs its line of the table as declared; drop {given or '--eval-*'} "
-                "(a new setting is a new line, or a run outside the table with --mode)"
-            )
-        line = experiment(args.experiment)
-        out, budget = line.out, line.steps
-        todo = [] if args.table_only else line.run_specs([args.env] if args.env else None, args.seeds)
-    else:
-        out, budget = args.out or OUT, args.steps or 1_000_000
-        todo = [] if args.table_only else ad_hoc_specs(args)
-    csv_path, diag_path = os.path.join(out, "learning.csv"), os.path.join(out, "diagnostics.csv")
-    if todo:
-        codes = run_all(todo, csv_path, diag_path, jobs=args.jobs)
-        if any(codes.values()):
-            raise SystemExit(f"runs failed: {codes}")
-    if read_rows(csv_path):
-        from benchmarks.paper_table_report import write_report
-
-        reference = None if os.path.abspath(out) == os.path.abspath(OUT) else os.path.join(OUT, "learning.csv")
-        write_report(csv_path, diag_path, out, budget=budget, reference_csv=reference)
-
-
-def ad_hoc_specs(args: argparse.Namespace) -> list[RunSpec]:
-    """The runs of a command outside the table (``--mode`` and its arguments, each at its default where not given)."""
-    per_state_kwargs, label = json.loads(args.per_state_kwargs or "{}"), args.label or ""
-    if args.per_state_setting:
-        per_state_kwargs, label = with_study_setting(args.per_state_setting, per_state_kwargs, label)
-    return specs(
-        args.mode or "paper",
-        args.env or "Hopper-v5",
-        args.seeds or [1, 2, 3],
-        args.steps or 1_000_000,
-        args.eval_freq,
-        args.eval_episodes,
-        per_state_kwargs,
-        json.loads(args.extra_kwargs or "{}"),
-        label,
-        args.precision or "float32",
-        args.checkpoint_freq,
-        args.divergence or "pearson",
-        args.advantage or "q",
-    )
-
-
-if __name__ == "__main__":
-    main()

@@ -8,7 +8,7 @@ The reading of the paper-budget runs (benchmarks/paper_table.py), written from t
 - ``diagnostics_<env>.png``: λ, the clipping ratio C, σ and the advantage scale over the run, one line per seed;
 - ``memory_<env>.png``: the process's resident memory at each evaluation (flat once the replay buffer is full).
 
-    python -m benchmarks.paper_table --table-only
+    python -m benchmarks summarize paper
 """
 
 from __future__ import annotations

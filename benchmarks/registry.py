@@ -41,6 +41,8 @@ class Experiment:
     :param summarize: writes the summary from the rows and returns the files written (``None``: the rows alone)
     :param data_dir: offline runs: where their datasets ``<env>-<kind>.hdf5`` lie (``None``: the runner's default,
         ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``)
+    :param prepare: made before the runs start (the datasets an offline experiment builds itself): returns the folder
+        of its datasets, in ``data_dir``'s place
     """
 
     name: str
@@ -52,6 +54,7 @@ class Experiment:
     diagnostics: str = "runs"
     summarize: Callable[[], list[str]] | None = None
     data_dir: str | None = None
+    prepare: Callable[[], str] | None = None
 
     def runs(self, envs: list[str] | None = None, seeds: list[int] | None = None) -> list[RunSpec] | list[OfflineRunSpec]:
         """The experiment's runs, or those on ``envs`` with ``seeds``."""
@@ -98,22 +101,11 @@ def _learning() -> list[Experiment]:
     for name, line in learning.EXPERIMENTS.items():
 
         def expand(envs: list[str] | None, seeds: list[int] | None, line=line) -> list[RunSpec]:
-            args = learning.build_parser().parse_args(line.argv())
-            if envs:
-                unknown = sorted(set(envs) - set(args.envs))
-                if unknown:
-                    raise SystemExit(f"--env {unknown} are not this experiment's envs {args.envs}")
-                args.envs = list(envs)
-            if seeds:
-                unknown_seeds = sorted(set(seeds) - set(args.seeds))
-                if unknown_seeds:
-                    raise SystemExit(f"--seeds {unknown_seeds} are not this experiment's seeds {args.seeds}")
-                args.seeds = list(seeds)
-            return learning.run_specs(args)
+            return learning.run_specs(line, _chosen("env", envs, line.envs), _chosen("seeds", seeds, line.seeds))
 
         def summarize(line=line) -> list[str]:
-            learning.plot(*line.out)
-            return list(line.out)
+            learning.plot(*line.out)  # the curves beside the rows, and their learning_summary.md
+            return [os.path.join(os.path.dirname(line.out[0]), "learning_summary.md")]
 
         what = f"{'/'.join(line.algos)} on {', '.join(line.envs)}, seeds {' '.join(map(str, line.seeds))}"
         out.append(
@@ -181,11 +173,7 @@ def _stability_confirm() -> list[Experiment]:
 
     def expand(envs: list[str] | None, seeds: list[int] | None) -> list[RunSpec]:
         _chosen("env", envs, [stability.CONFIRM_ENV])
-        _, awaiting, _, _ = stability.read_study(stability.OUT, reps=200)  # point estimates: few resamples suffice
-        if awaiting is None:
-            return []
-        chosen = _chosen("seeds", seeds, list(range(stability.SEEDS)))
-        return stability.study_specs(stability.CONFIRM_ENV, chosen, ["base", awaiting])
+        return stability.confirmation_specs(stability.OUT, _chosen("seeds", seeds, list(range(stability.SEEDS))))
 
     csv, diag = os.path.join(stability.OUT, "learning.csv"), os.path.join(stability.OUT, "diagnostics.csv")
     return [
@@ -249,13 +237,9 @@ def _offline_protocol() -> list[Experiment]:
     def expand(envs: list[str] | None, seeds: list[int] | None, name: str) -> list[OfflineRunSpec]:
         _chosen("env", envs, [env_id])
         if name == "offline-protocol-confirm":  # the rule's next variant on its confirming dataset, with the defaults
-            _, _, awaiting = protocol.read_defaults_rule(protocol.read_rows(csv), env_id, reps=200)
-            if awaiting is None:
-                return []
-            learners = (f"frpo:{protocol.RULE_DIVERGENCE}", f"frpo:{protocol.RULE_DIVERGENCE}+{awaiting}")
-            runs = tuple((protocol.CONFIRM_DATASET, learner, protocol.RULE_SEEDS_LIST) for learner in learners)
-        else:
-            runs = protocol.EXPERIMENTS[name]
+            specs = protocol.confirmation_specs(protocol.read_rows(csv), env_id)
+            return [spec for spec in specs if spec.seed in _chosen("seeds", seeds, list(protocol.RULE_SEEDS_LIST))]
+        runs = protocol.EXPERIMENTS[name]
         _chosen("seeds", seeds, sorted({seed for _, _, declared in runs for seed in declared}))
         specs: list[OfflineRunSpec] = []
         for kind, learner, declared in runs:
@@ -292,10 +276,18 @@ def _offline_comparison() -> list[Experiment]:
             return [spec for spec in offline.comparison_specs(line) if not seeds or spec.seed in seeds]
 
         def summarize(line=line) -> list[str]:
+            folder = os.path.dirname(line.csv)
+            if os.path.basename(line.csv) == "offline.csv":  # a folder of its own: its table.md beside the rows
+                print(offline.write_table(folder), end="")
+                return [os.path.join(folder, "table.md"), *offline.plot_curves(line.curve_csv)]
             print(offline.summarize(line.csv, line.curve_csv), end="")
             return offline.plot_curves(line.curve_csv)
 
-        runs = "; ".join(f"{kind} {learner} seeds {' '.join(map(str, s))}" for kind, learner, s in line.runs)
+        def joined(values: set) -> str:
+            return " ".join(map(str, sorted(values)))
+
+        kinds, learners = joined({r[0] for r in line.runs}), joined({r[1] for r in line.runs})
+        runs = f"{kinds}: {learners}, seeds {joined({s for r in line.runs for s in r[2]})}"
         out.append(
             Experiment(
                 name,
@@ -304,8 +296,9 @@ def _offline_comparison() -> list[Experiment]:
                 expand,
                 line.curve_csv,
                 line.curve_csv,
-                summarize=summarize,
+                summarize=None if line.build else summarize,
                 data_dir=line.dataset_dir,
+                prepare=line.prepare if line.build else None,
             )
         )
     return out

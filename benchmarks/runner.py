@@ -30,11 +30,11 @@ run. The checkpoint root is ``$SB3_FRPO_RUNS`` or ``~/.cache/sb3-frpo/runs``.
     python -m benchmarks.runner --spec '{"algo": "frpo", "env": "Pendulum-v1", "seed": 0, "steps": 2000, ...}' \
         --csv rows.csv --diag-csv diag.csv
 
-runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at a time (``paper_table.py``,
-``suite.py``, ``stability.py``). The process running a run holds its claim (a lock on ``claim.lock`` in its
-directory, released when the process ends, however it ends); a run claimed by another process is not started again
-but waited for, and continued from its checkpoint if that process stopped short. Two commands given the same runs
-(two ``python -m benchmarks run`` commands) thus share them.
+runs one spec in this process; :func:`run_all` runs many, ``jobs`` processes at a time (the engine,
+benchmarks/engine.py, runs each as a Ray task instead). The process running a run holds its claim (a lock on
+``claim.lock`` in its directory, released when the process ends, however it ends); a run claimed by another process
+is not started again but waited for, and continued from its checkpoint if that process stopped short. Two commands
+given the same runs (two ``python -m benchmarks run`` commands) thus share them.
 
 An :class:`OfflineRunSpec` is the same for a learner on a fixed dataset (OfflineFRPO, or d3rlpy's IQL and TD3+BC):
 its budget, evaluations and checkpoints count gradient steps, its rows are D4RL normalized scores (``OFFLINE_FIELDS``),

@@ -1,6 +1,6 @@
 """
 The per-state step's stability study (the online suite's issue, item 3): alternatives measured side by side on the
-same seeds with the suite's protocol (benchmarks/suite.py: 100k env steps, learning starts 10k, evaluation every 5k
+same seeds with the suite's protocol (benchmarks/_suite.py: 100k env steps, learning starts 10k, evaluation every 5k
 steps with 10 deterministic episodes, a run scored by the mean of its last 5 evaluations), resumable runs.
 
 Variants (each beside today's defaults, ``base``: the per-state step with bf16):
@@ -12,9 +12,9 @@ Variants (each beside today's defaults, ``base``: the per-state step with bf16):
 - ``layernorm``: LayerNorm in the critics (RLPD, SimBa, BRO);
 - ``polyak``: π̂ as a Polyak average (rate 0.005) instead of a copy.
 
-    python -m benchmarks.stability --env Hopper-v5 --seeds 0 1 2 --variants base target target+mean1e-2 layernorm
-    python -m benchmarks.stability --confirm      # the confirmation: base and the best Hopper-v5 passer on Walker2d-v5
-    python -m benchmarks.stability --summary-only
+    python -m benchmarks run stability-base stability-target stability-target+mean1e-2 stability-layernorm --env Hopper-v5
+    python -m benchmarks run stability-confirm    # the confirmation: base and the best Hopper-v5 passer on Walker2d-v5
+    python -m benchmarks summarize stability-base
 
 Rows in ``docs/results/stability/`` (``learning.csv``, ``diagnostics.csv``, ``random.csv``); ``summary.md`` is
 written from them (:func:`write_study_summary`): per env the IQM and mean of each variant with their intervals and
@@ -28,10 +28,7 @@ P(variant > base) ≥ 1/2; of several such variants, the one with the highest Ho
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-from collections.abc import Callable
 
 from benchmarks._suite import (
     STUDY_BASE,
@@ -40,13 +37,11 @@ from benchmarks._suite import (
     aggregates,
     finish_summary,
     learner_label,
-    measure_random,
     protocol_line,
     score_matrices,
     suite_specs,
     summary_inputs,
 )
-from benchmarks.runner import run_all
 
 OUT = os.path.join("docs", "results", "stability")
 VARIANTS: dict[str, dict] = {
@@ -152,24 +147,14 @@ def pick_default(
     return "base", reading, None
 
 
-def confirm_until_decided(
-    read: Callable[[], tuple[str | None, str | None]], run: Callable[[str], None], where: str, seeds: int
-) -> None:
+def confirmation_specs(out: str = OUT, seeds: list[int] | None = None) -> list:
     """
-    Run what a rule waits for on its confirming task until it waits for none (the study's ``--confirm``, and the
-    offline defaults' in benchmarks/offline_protocol.py): ``read()`` gives the rule's ``(default, awaiting)`` from
-    the rows, ``run(awaiting)`` runs that variant there; a variant awaited again after its runs is an error.
+    What the rule waits for on its confirming env, read from the rows in ``out`` (the experiment
+    ``stability-confirm``): the base and the variant awaited there, on ``seeds`` (default the study's); none once the
+    rule has decided, or while the study's env still has runs to go.
     """
-    done: set[str] = set()
-    while True:
-        default, awaiting = read()
-        if awaiting is None:
-            print(f"the rule waits for nothing on {where}: " + (f"default {default!r}" if default else "undecided"))
-            return
-        if awaiting in done:
-            raise SystemExit(f"{awaiting!r} ran on {where} but the rule needs {seeds} seeds (--seeds)")
-        run(awaiting)
-        done.add(awaiting)
+    _, awaiting, _, _ = read_study(out, reps=200)  # the rule reads point estimates: few resamples suffice
+    return [] if awaiting is None else study_specs(CONFIRM_ENV, seeds or list(range(SEEDS)), ["base", awaiting])
 
 
 def read_study(
@@ -234,45 +219,6 @@ def decided_setting(out: str = OUT) -> str:
     """The variant the rule has made the default (the suite's ``--setting decided``); an error while undecided."""
     default, awaiting, _, _ = read_study(out, reps=200)  # the rule reads point estimates: few resamples suffice
     if default is None:
-        wait = f"{awaiting} on {CONFIRM_ENV} (python -m benchmarks.stability --confirm)" if awaiting else "its runs"
+        wait = f"{awaiting} on {CONFIRM_ENV} (python -m benchmarks run stability-confirm)" if awaiting else "its runs"
         raise SystemExit(f"the stability study has not decided yet: it waits for {wait}")
     return default
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="Hopper-v5")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--variants", nargs="+", default=["base", "target", "target+mean1e-2", "layernorm"])
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--out", default=OUT)
-    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
-    parser.add_argument(
-        "--confirm",
-        action="store_true",
-        help=f"run what the rule waits for on {CONFIRM_ENV}: the base and the best variant that passed on {STUDY_ENV} "
-        "(replaces --env and --variants; nothing when the rule has decided)",
-    )
-    parser.add_argument("--summary-only", action="store_true")
-    args = parser.parse_args()
-    os.makedirs(args.out, exist_ok=True)
-    csv_path, random_path = os.path.join(args.out, "learning.csv"), os.path.join(args.out, "random.csv")
-
-    def run_batch(env_id: str, variants: list[str]) -> None:
-        measure_random([env_id], random_path)
-        specs = study_specs(env_id, args.seeds, variants)
-        codes = run_all(specs, csv_path, os.path.join(args.out, "diagnostics.csv"), jobs=args.jobs)
-        if any(codes.values()):
-            raise SystemExit(f"runs failed: {json.dumps(codes)}")
-
-    if args.confirm:  # the rule's next variant on the confirming env, until it waits for none
-        confirm_until_decided(
-            lambda: read_study(args.out, reps=200)[:2], lambda v: run_batch(CONFIRM_ENV, ["base", v]), CONFIRM_ENV, SEEDS
-        )
-    elif not args.summary_only:
-        run_batch(args.env, args.variants)
-    print(write_study_summary(args.out, reps=args.reps))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,5 +1,5 @@
 """
-Every committed summary of the benchmarks, written again from its CSVs alone (issue #44: a stale summary must fail CI).
+Every committed summary of the benchmarks, written again from its CSVs alone (a stale summary fails CI).
 
     python -m benchmarks.summaries            # write them all in place
     python -m benchmarks.summaries --check    # write each into a copy of its folder and compare; exit 1 on a difference
@@ -10,7 +10,7 @@ written from the index's copy of its folder and copied back into the work tree, 
 commit's rows', whatever a run appended meanwhile.
 
 Each entry names its folder under ``docs/results``, the Markdown files it writes there, and how (the same function
-its benchmark's ``--summary-only``/``--table-only`` calls); the plots are written beside them and not compared.
+``python -m benchmarks summarize NAME`` calls for its experiments); the plots are written beside them and not compared.
 """
 
 from __future__ import annotations
@@ -52,6 +52,12 @@ def _paper_table_investigation(folder: str) -> None:
     _paper_table(folder, 300_000, reference)
 
 
+def _offline_table(folder: str) -> None:
+    from benchmarks.offline import write_table
+
+    write_table(folder)
+
+
 def _answer(folder: str) -> None:
     from benchmarks.answer import write_answer
 
@@ -71,6 +77,8 @@ SUMMARIES: dict[str, tuple[tuple[str, ...], Callable[[str], None]]] = {
     "paper_table": (("table.md", "table2.md"), _paper_table),
     "paper_table_investigation": (("table.md",), _paper_table_investigation),
     "offline_protocol": (("summary.md",), _offline_protocol),
+    "offline_100k": (("table.md",), _offline_table),
+    "offline_kl_temperature": (("table.md",), _offline_table),
     "answer": (("answer.md",), _answer),
 }
 

@@ -1,9 +1,8 @@
 """
-The benchmark scripts run end to end (tiny budgets): the figures in docs/results come from these exact scripts.
-
-They run as a user runs them, ``python benchmarks/<script>.py ...`` in a subprocess, and the tests read what they
-wrote (CSV rows, saved models, plots). d3rlpy is not a test dependency (it pins gymnasium), so the d3rlpy parts are
-left out here (``--no-d3rlpy``).
+The benchmarks end to end (tiny budgets): the studies' runs through the resumable runner (the code the experiments of
+``python -m benchmarks run`` run), their summaries, and the tools (``python -m benchmarks.<tool> ...`` in a
+subprocess, as a user runs them); the tests read what they wrote (CSV rows, saved models, plots). d3rlpy is not a
+test dependency (it pins gymnasium): its parts run where it is installed (CI's benchmarks environment).
 """
 
 from __future__ import annotations
@@ -41,35 +40,19 @@ def read_csv(path: str) -> list[dict]:
 
 
 @pytest.mark.slow
-def test_learning_then_offline_with_its_model_as_expert(tmp_path):
-    curves, sanity, models = tmp_path / "learning.csv", tmp_path / "sanity.csv", tmp_path / "models"
-    run_script(
-        "learning.py",
-        "--envs",
-        "Hopper-v5",
-        "--algos",
-        "frpo",
-        "sac",
-        "--divergences",
-        "pearson",
-        "--seeds",
-        "0",
-        "--steps",
-        "300",
-        "--eval-freq",
-        "150",
-        "--eval-episodes",
-        "1",
-        "--learning-starts",
-        "100",
-        "--csv",
-        str(curves),
-        "--sanity-csv",
-        str(sanity),
-        "--save-dir",
-        str(models),
-        runs=str(tmp_path / "runs"),
+def test_learning_then_offline_with_its_model_as_expert(tmp_path, capsys):
+    """A learning line's runs, their final models saved, then the offline comparison on datasets built from a short
+    behaviour SAC with the learned SAC as its expert (medium-expert), through the runner, and its table."""
+    from benchmarks.learning import Experiment, run_specs
+    from benchmarks.offline import Comparison, add_expert, build_datasets, comparison_specs, runner_data_dir, summarize
+    from benchmarks.runner import run_all
+
+    curves, sanity, models, runs = tmp_path / "learning.csv", tmp_path / "sanity.csv", tmp_path / "models", tmp_path / "runs"
+    line = Experiment(("Hopper-v5",), ("frpo", "sac"), (0,), 300, 150, eval_episodes=1, out=(str(curves), str(sanity)))
+    codes = run_all(
+        run_specs(line), str(curves), str(sanity), checkpoint_root=str(runs), diagnostics="sanity", save_dir=str(models)
     )
+    assert not any(codes.values())
     rows = read_csv(curves)
     assert sorted((r["algo"], int(r["step"])) for r in rows) == [("frpo", 150), ("frpo", 300), ("sac", 150), ("sac", 300)]
     assert all(r["env"] == "Hopper-v5" and r["commit"] for r in rows)
@@ -79,56 +62,36 @@ def test_learning_then_offline_with_its_model_as_expert(tmp_path):
     expert = models / "sac---Hopper-v5-seed0-300.zip"
     assert expert.exists() and (models / "frpo-pearson-Hopper-v5-seed0-300.zip").exists()
 
-    out_csv = tmp_path / "offline.csv"
-    out = run_script(
-        "offline.py",
-        "--behaviour-steps",
-        "300",
-        "--dataset-steps",
-        "300",
-        "--gradient-steps",
-        "20",
-        "--eval-episodes",
-        "1",
-        "--seeds",
-        "0",
-        "1",
-        "--divergences",
-        "pearson",
-        "--no-d3rlpy",
-        "--datasets",
-        "medium",
-        "medium-replay",
-        "medium-expert",
-        "--expert",
-        str(expert),
-        "--data-dir",
-        str(tmp_path / "data"),
-        "--csv",
-        str(out_csv),
-        runs=str(tmp_path / "runs"),
+    data, out_csv, out_curves = str(tmp_path / "data"), tmp_path / "offline.csv", tmp_path / "curves.csv"
+    paths = build_datasets("Hopper-v5", 300, 300, data, seed=0)
+    add_expert(paths, "Hopper-v5", str(expert), 300, data, seed=0)
+    kinds = ("medium", "medium-replay", "medium-expert")
+    comparison = Comparison(
+        tuple((kind, "frpo:pearson", (0, 1)) for kind in kinds), 20, eval_episodes=1, csv=str(out_csv),
+        curve_csv=str(out_curves),
+    )  # fmt: skip
+    specs = comparison_specs(comparison)
+    codes = run_all(
+        specs, str(out_curves), str(out_curves), checkpoint_root=str(runs), data_dir=runner_data_dir("Hopper-v5", paths, data)
     )
-    assert "| medium-expert | OfflineFRPO pearson |" in out
-    assert not [line for line in out.splitlines() if line.startswith("#")]  # its output is included in the docs
+    assert not any(codes.values())
     rows = read_csv(out_csv)
-    assert sorted((r["dataset"], r["seed"]) for r in rows) == sorted(
-        (d, s) for d in ("medium", "medium-replay", "medium-expert") for s in ("0", "1")
-    )
-    curves = read_csv(tmp_path / "data" / "offline_curves.csv")  # the runner's rows (#46): the final evaluations
-    assert sorted((r["dataset"], r["seed"], r["gradient_steps"]) for r in curves) == sorted(
+    assert sorted((r["dataset"], r["seed"]) for r in rows) == sorted((d, s) for d in kinds for s in ("0", "1"))
+    final = read_csv(out_curves)  # the runner's rows: the final evaluations
+    assert sorted((r["dataset"], r["seed"], r["gradient_steps"]) for r in final) == sorted(
         (r["dataset"], r["seed"], "20") for r in rows
     )
-    table = run_script("offline.py", "--csv", str(out_csv), "--table-only")
+    table = summarize(str(out_csv))
     assert "| Hopper-v5 | medium-expert | OfflineFRPO pearson |" in table and "| 0, 1 |" in table
 
 
 def test_the_learning_study_declares_every_committed_run():
-    """Every run of learning.py's committed CSVs (algo, divergence, variant, env, seed) is a line of its EXPERIMENTS
-    writing that file, every line has rows there, and every line's command builds its runs (the step its variant
-    names); a line not declared is refused by name."""
+    """Every run of the learning study's committed CSVs (algo, divergence, variant, env, seed) is a line of its
+    EXPERIMENTS writing that file, every line has rows there, and every line builds its runs (the step its variant
+    names)."""
     import glob
 
-    from benchmarks.learning import EXPERIMENTS, build_parser, experiment_argv, run_specs
+    from benchmarks.learning import EXPERIMENTS, run_specs
     from benchmarks.runner import ONLINE
 
     results = os.path.join(ROOT, "docs", "results")
@@ -137,7 +100,7 @@ def test_the_learning_study_declares_every_committed_run():
     files += [p for p in glob.glob(os.path.join(results, "ablation", "*.csv")) if not p.endswith("_sanity.csv")]
     declared: dict[str, set] = {}
     for name, line in EXPERIMENTS.items():
-        specs = run_specs(build_parser().parse_args(experiment_argv(["--experiment", name])))
+        specs = run_specs(line)
         assert specs, name
         declared.setdefault(os.path.join(ROOT, line.out[0]), set()).update((name, s.key) for s in specs)
     problems = []
@@ -152,48 +115,54 @@ def test_the_learning_study_declares_every_committed_run():
             if not any((name, key) in declared[path] for key in committed)
         ]
     assert not problems, "\n".join(problems)
-    with pytest.raises(SystemExit, match="'nope': choose one of pendulum"):
-        experiment_argv(["--experiment", "nope"])
 
 
-def test_offline_comparison_runs_through_the_runner_and_skips_finished_runs(tmp_path):
-    """offline.py's runs are the runner's (#46): every evaluation a row of --curve-csv, each finished run a row of
-    --csv in the committed files' columns; the same command again runs nothing; a schedule the runner cannot keep is
-    refused with its values."""
-    from benchmarks.offline import CSV_FIELDS, CURVE_FIELDS
+def test_offline_comparison_runs_through_the_runner_and_skips_finished_runs(tmp_path, capsys):
+    """A comparison's runs are the runner's: every evaluation a row of its curves CSV, each finished run a row of its
+    CSV in the committed files' columns; run again, nothing runs; a schedule the runner cannot keep is refused with
+    its values. With d3rlpy installed (the benchmarks extra), its IQL runs beside OfflineFRPO."""
+    from benchmarks.offline import CSV_FIELDS, CURVE_FIELDS, Comparison, comparison_specs, summarize
+    from benchmarks.runner import run_all
 
     runs, curves, final = str(tmp_path / "runs"), tmp_path / "curves.csv", tmp_path / "offline.csv"
-    args = ["--behaviour-steps", "300", "--dataset-steps", "300", "--gradient-steps", "40", "--eval-every", "20"]
-    args += ["--eval-episodes", "1", "--seeds", "0", "--learners", "frpo:kl", "--datasets", "medium"]
-    args += ["--data-dir", str(tmp_path / "data"), "--csv", str(final), "--curve-csv", str(curves)]
-    args += ["--frpo-kwargs", '{"batch_size": 32}']
-    out = run_script("offline.py", *args, runs=runs)
-    assert "| medium | OfflineFRPO kl |" in out
-    rows = read_csv(curves)
-    assert list(rows[0]) == CURVE_FIELDS and [int(r["gradient_steps"]) for r in rows] == [20, 40]
-    assert {r["frpo_kwargs"] for r in rows} == {'{"batch_size": 32}'} and rows[0]["learner"] == "OfflineFRPO kl"
-    (run,) = read_csv(final)
-    assert list(run) == CSV_FIELDS and run["normalized_score"] == rows[-1]["normalized_score"]
-    assert float(run["gradient_steps_per_s"]) > 0
-    again = run_script("offline.py", *args, runs=runs)
-    assert "finished" in again and read_csv(curves) == rows and len(read_csv(final)) == 1
-    bad = subprocess.run(
-        [sys.executable, "-m", "benchmarks.offline", *args[:6], "--eval-every", "30", *args[8:]],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, env={**os.environ, "SB3_FRPO_RUNS": runs},
+    learners = ("frpo:kl", *(("iql",) if importlib.util.find_spec("d3rlpy") else ()))
+    data = str(tmp_path / "data")
+    line = Comparison(
+        tuple(("medium", learner, (0,)) for learner in learners), 40, 20, 1, '{"batch_size": 32}', csv=str(final),
+        curve_csv=str(curves), dataset_dir=data, build=(300, 300),
     )  # fmt: skip
-    assert bad.returncode == 2 and "--gradient-steps 40 and --eval-every 30" in bad.stderr, bad.stderr[-2000:]
+    codes = run_all(comparison_specs(line), str(curves), str(curves), checkpoint_root=runs, data_dir=line.prepare())
+    assert not any(codes.values())
+    rows = read_csv(curves)
+    frpo = [r for r in rows if r["learner"] == "OfflineFRPO kl"]
+    assert list(rows[0]) == CURVE_FIELDS and [int(r["gradient_steps"]) for r in frpo] == [20, 40]
+    assert {r["frpo_kwargs"] for r in frpo} == {'{"batch_size": 32}'}
+    assert len(rows) == 2 * len(learners)
+    run = next(r for r in read_csv(final) if r["learner"] == "OfflineFRPO kl")
+    assert list(run) == CSV_FIELDS and run["normalized_score"] == frpo[-1]["normalized_score"]
+    assert float(run["gradient_steps_per_s"]) > 0
+    assert '| medium | OfflineFRPO kl {"batch_size": 32} |' in summarize(str(final))  # its arguments name it
+    capsys.readouterr()
+    run_all(comparison_specs(line), str(curves), str(curves), checkpoint_root=runs, data_dir=line.prepare())
+    assert capsys.readouterr().out.count("finished") == len(learners) and read_csv(curves) == rows
+    with pytest.raises(ValueError, match="30"):
+        comparison_specs(Comparison((("medium", "frpo:kl", (0,)),), 40, 30, 1))
 
 
-def test_learning_runs_through_the_runner_and_resumes_by_the_same_command(tmp_path):
-    """learning.py's runs are the runner's (#46): rows and FRPO's sanity rows per evaluation, the zoo's DQN beside
-    FRPO, the final models saved, and the same command again runs nothing twice."""
+def test_learning_runs_through_the_runner_and_resumes_by_the_same_command(tmp_path, capsys):
+    """A learning line's runs are the runner's: rows and FRPO's sanity rows per evaluation, the zoo's DQN beside
+    FRPO, the final models saved, and the same runs again run nothing twice."""
+    from benchmarks.learning import Experiment, run_specs
+    from benchmarks.runner import run_all
+
     curves, sanity, runs = tmp_path / "learning.csv", tmp_path / "sanity.csv", str(tmp_path / "runs")
-    args = ["--envs", "CartPole-v1", "--algos", "frpo", "dqn", "--divergences", "pearson", "kl", "--seeds", "3"]
-    args += ["--steps", "600", "--eval-freq", "300", "--eval-episodes", "1", "--learning-starts", "100"]
-    args += ["--frpo-kwargs", '{"buffer_size": 2000, "policy_kwargs": {"net_arch": [16]}}', "--csv", str(curves)]
-    args += ["--sanity-csv", str(sanity), "--save-dir", str(tmp_path / "models"), "--baseline-kwargs"]
-    args += ['{"learning_starts": 100, "policy_kwargs": {"net_arch": [16]}}']
-    run_script("learning.py", *args, runs=runs)
+    line = Experiment(
+        ("CartPole-v1",), ("frpo", "dqn"), (3,), 600, 300, divergences=("pearson", "kl"), eval_episodes=1,
+        frpo_kwargs={"buffer_size": 2000, "policy_kwargs": {"net_arch": [16]}},
+        baseline_kwargs={"learning_starts": 100, "policy_kwargs": {"net_arch": [16]}}, out=(str(curves), str(sanity)),
+    )  # fmt: skip
+    models = str(tmp_path / "models")
+    run_all(run_specs(line), str(curves), str(sanity), checkpoint_root=runs, diagnostics="sanity", save_dir=models)
     frpo = [("frpo", divergence, step) for divergence in ("kl", "pearson") for step in (300, 600)]
     rows = read_csv(curves)
     assert sorted((r["algo"], r["divergence"], int(r["step"])) for r in rows) == [("dqn", "-", 300), ("dqn", "-", 600), *frpo]
@@ -207,8 +176,9 @@ def test_learning_runs_through_the_runner_and_resumes_by_the_same_command(tmp_pa
         "frpo-kl-CartPole-v1-seed3-600.zip",
         "frpo-pearson-CartPole-v1-seed3-600.zip",
     ]
-    again = run_script("learning.py", *args, runs=runs)
-    assert again.count(": finished (its step-600 row is in") == 3 and len(read_csv(curves)) == 6
+    capsys.readouterr()
+    run_all(run_specs(line), str(curves), str(sanity), checkpoint_root=runs, diagnostics="sanity", save_dir=models)
+    assert capsys.readouterr().out.count(": finished (its step-600 row is in") == 3 and len(read_csv(curves)) == 6
 
 
 def test_learning_plots(tmp_path):
@@ -220,7 +190,9 @@ def test_learning_plots(tmp_path):
         for seed, offset in ((0, 0.0), (1, 10.0)):
             for step in (100, 200):
                 writer.writerow(["abc", "frpo", "pearson", "Pendulum-v1", seed, step, -1000 + step + offset, 1.0, 1.0])
-    run_script("learning.py", "--csv", str(curves), "--sanity-csv", str(tmp_path / "none.csv"), "--plot-only")
+    from benchmarks.learning import plot
+
+    plot(str(curves), str(tmp_path / "none.csv"))
     assert (tmp_path / "learning_Pendulum-v1.png").stat().st_size > 1000
     summary = (tmp_path / "learning_summary.md").read_text()
     assert "| 200 | -795 (n=2) |" in summary
@@ -244,9 +216,11 @@ def test_offline_curves_and_table(tmp_path):
                     row = ["abc", "Hopper-v5", "medium", learner, seed, step, score, 1.0, kwargs]
                     w_curves.writerow(row)
                 w_final.writerow([*row, 100.0])
-    out = run_script("offline.py", "--curve-csv", str(curves), "--plot-only")
+    from benchmarks.offline import plot_curves, summarize
+
+    out = "\n".join(plot_curves(str(curves)))
     assert (tmp_path / "offline_Hopper-v5-medium.png").stat().st_size > 1000 and "offline_Hopper-v5-medium.png" in out
-    table = run_script("offline.py", "--csv", str(final), "--curve-csv", str(curves), "--table-only")
+    table = summarize(str(final), str(curves))
     # compile_update alone is the same learner; another argument is a row of its own;
     # last three: (40 + s, 50, 60 + 10 s), means 50 and 53.7
     assert "| Hopper-v5 | medium | OfflineFRPO hellinger | 65.0 ± 5.0 | 51.8 ± 1.8 | 0, 1 |" in table
@@ -267,29 +241,14 @@ def test_the_benchmarks_label_the_step_they_train():
     from benchmarks.learning import frpo_arguments
     from benchmarks.throughput import FRPO_VARIANTS
 
-    assert frpo_arguments("{}", "")["policy_actions"] == "replay"  # the rows' "" is the replay step
-    assert frpo_arguments('{"policy_actions": "policy"}', "policy+bf16")["policy_actions"] == "policy"
-    with pytest.raises(SystemExit, match=r"--variant 'bf16' with policy_actions='policy'"):
-        frpo_arguments('{"policy_actions": "policy"}', "bf16")
-    with pytest.raises(SystemExit, match=r"--variant 'policy' with policy_actions='replay'"):
-        frpo_arguments("{}", "policy")
+    assert frpo_arguments({}, "")["policy_actions"] == "replay"  # the rows' "" is the replay step
+    assert frpo_arguments({"policy_actions": "policy"}, "policy+bf16")["policy_actions"] == "policy"
+    with pytest.raises(SystemExit, match=r"variant 'bf16' with policy_actions='policy'"):
+        frpo_arguments({"policy_actions": "policy"}, "bf16")
+    with pytest.raises(SystemExit, match=r"variant 'policy' with policy_actions='replay'"):
+        frpo_arguments({}, "policy")
     for name, kwargs in FRPO_VARIANTS.items():
         assert kwargs["policy_step"] == ("per_state" if "+policy" in name else "replay"), name
-
-
-def test_offline_provenance_is_no_markdown_heading(monkeypatch):
-    """offline.py's output is pasted into the docs: its provenance lines must not be headings there."""
-    import argparse
-
-    from test_docs import markdown_headings
-
-    from benchmarks.offline import provenance_lines
-    from sb3_frpo.datasets import collect
-
-    args = argparse.Namespace(env="Hopper-v5", behaviour_steps=300, gradient_steps=20, seeds=[0], datasets=["medium"])
-    lines = provenance_lines(args, {"medium": collect("Hopper-v5", "random", 60, seed=0)})
-    assert lines[0].startswith("Measured on Hopper-v5") and lines[-1].startswith("- medium: 60 transitions")
-    assert markdown_headings("\n".join(lines)) == []
 
 
 def test_behaviour_run_resumes_after_sigkill(tmp_path):
@@ -301,15 +260,18 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
     import signal
     import time
 
+    from benchmarks.behaviour import behaviour_spec
+    from benchmarks.runner import run_all
+
     out, rows, runs = tmp_path / "behaviour", tmp_path / "behaviour.csv", tmp_path / "runs"
-    args = ["--env", "Hopper-v5", "--steps", "1200", "--checkpoint-freq", "200", "--learning-starts", "100",
-            "--eval-episodes", "1", "--seed", "3", "--out", str(out), "--csv", str(rows)]  # fmt: skip
+    spec = behaviour_spec("Hopper-v5", 1200, 200, seed=3, eval_episodes=1, learning_starts=100, out=str(out))
+    args = ["--spec", spec.to_json(), "--csv", str(rows), "--diag-csv", str(rows), "--checkpoint-root", str(runs)]
     with open(rows, "w") as f:  # a row of another run, and one of a run of this one that left no checkpoint
         f.write("commit,env,seed,step,deterministic_return,stochastic_return,normalized_stochastic,wall_s\n")
         f.write("x,Hopper-v5,4,200,0,0,0,0\nx,Hopper-v5,3,200,0,0,0,0\n")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "SB3_FRPO_RUNS": str(runs)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "benchmarks.behaviour", *args],
+        [sys.executable, "-m", "benchmarks.runner", *args],  # the process run_all starts for a run
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
@@ -323,7 +285,7 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
     assert proc.wait() == -signal.SIGKILL, "the run ended before it could be killed"
     with open(rows, "a") as f:  # a row past the checkpoint, as a run stopped between a row and its checkpoint leaves
         f.write("x,Hopper-v5,3,999999,0,0,0,0\n")
-    run_script("behaviour.py", *args, runs=str(runs))
+    run_all([spec], str(rows), str(rows), checkpoint_root=str(runs))
     (log,) = glob.glob(str(runs / "*" / "log.txt"))
     with open(log) as f:
         resumed = f.read()
@@ -340,7 +302,7 @@ def test_behaviour_run_resumes_after_sigkill(tmp_path):
     stop = int(resumed.split("resumed at step ")[1].split()[0])
     assert buffer.dones[stop - 1].all()  # the cut episode ends at the stop (or had ended there)
     assert not glob.glob(str(runs / "*" / "ckpt-*"))  # the finished run's checkpoint is gone
-    assert "finished" in run_script("behaviour.py", *args, runs=str(runs))
+    assert run_all([spec], str(rows), str(rows), checkpoint_root=str(runs)) == {spec.run_id: 0}  # finished: skipped
 
 
 def test_offline_datasets_pick_the_checkpoints_by_d4rls_rule(monkeypatch):
@@ -390,29 +352,14 @@ def test_offline_datasets_rebuild_from_the_kept_checkpoints(tmp_path):
     assert [line.split(" | ")[0] for line in table(tmp_path / "a.md")[1:]] == ["| medium", "| expert", "| medium-expert"]
 
 
-def test_offline_refuses_medium_expert_without_an_expert(tmp_path):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "benchmarks.offline",
-            "--behaviour-steps",
-            "200",
-            "--dataset-steps",
-            "100",
-            "--datasets",
-            "medium-expert",
-            "--no-d3rlpy",
-            "--data-dir",
-            str(tmp_path),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    assert proc.returncode == 2 and "medium-expert need --expert" in proc.stderr
+def test_an_offline_comparison_refuses_datasets_it_does_not_build(tmp_path):
+    from benchmarks.offline import Comparison
+
+    line = Comparison((("medium-expert", "frpo:kl", (0,)),), 20, dataset_dir=str(tmp_path), build=(200, 100))
+    with pytest.raises(
+        SystemExit, match=r"datasets \['medium-expert'\] are not built here; built: \['medium', 'medium-replay'\]"
+    ):
+        line.prepare()
 
 
 def test_throughput_prints_the_ratios():
@@ -475,13 +422,17 @@ def test_per_state_profile_names_every_stage():
         assert f"| {stage}" in out, stage
 
 
-def test_her_runs_through_the_runner_with_its_own_rows(tmp_path):
-    """her.py's runs are the runner's (#46): HER rows (success rate, mean return) per evaluation, resumable, and the
-    same command again runs nothing twice."""
+def test_her_runs_through_the_runner_with_its_own_rows(tmp_path, capsys):
+    """HER's runs are the runner's: HER rows (success rate, mean return) per evaluation, resumable, and the same
+    runs again run nothing twice."""
+    from benchmarks.her import her_specs
+    from benchmarks.runner import run_all
+
     rows_path, runs = tmp_path / "her.csv", str(tmp_path / "runs")
-    args = ["--bits", "4", "--steps", "400", "--eval-freq", "200", "--eval-episodes", "3", "--seeds", "5"]
-    args += ["--algos", "frpo-replay", "sac", "--learning-starts", "100", "--csv", str(rows_path)]
-    run_script("her.py", *args, runs=runs)
+    specs = her_specs(
+        bits=4, steps=400, eval_freq=200, eval_episodes=3, seeds=(5,), algos=("frpo-replay", "sac"), learning_starts=100
+    )
+    run_all(specs, str(rows_path), str(rows_path), checkpoint_root=runs)
     rows = read_csv(rows_path)
     assert list(rows[0]) == ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]
     assert sorted((r["algo"], r["bits"], r["seed"], int(r["step"])) for r in rows) == [
@@ -491,5 +442,6 @@ def test_her_runs_through_the_runner_with_its_own_rows(tmp_path):
         ("sac", "4", "5", 400),
     ]
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 and -4.0 <= float(r["mean_return"]) <= 0.0 for r in rows)
-    again = run_script("her.py", *args, runs=runs)
-    assert again.count(": finished (its step-400 row is in") == 2 and len(read_csv(rows_path)) == 4
+    capsys.readouterr()
+    run_all(specs, str(rows_path), str(rows_path), checkpoint_root=runs)
+    assert capsys.readouterr().out.count(": finished (its step-400 row is in") == 2 and len(read_csv(rows_path)) == 4

@@ -182,12 +182,13 @@ def check_built_html(html_dir: str) -> None:
 
 
 FENCE_BASH = re.compile(r"^```bash\n(.*?)^```", re.M | re.S)
-SCRIPT = re.compile(r"python -m benchmarks\.(\w+)|bash (benchmarks/\w+\.sh)")
+SCRIPT = re.compile(r"python -m benchmarks\.(\w+)|bash (benchmarks/\w+\.sh)|python -m benchmarks (run|summarize|rows)\b")
 
 
 def benchmark_commands(text: str) -> list[tuple[str, list[str]]]:
     """``(script, [--flags])`` of every ``python -m benchmarks.X ...`` / ``bash benchmarks/X.sh`` command in the bash
-    blocks of a page (continuation lines joined, comments dropped)."""
+    blocks of a page (continuation lines joined, comments dropped); ``python -m benchmarks run NAME ...`` is
+    ``("benchmarks run", [NAME ..., --flags])``: the experiments it names and its flags."""
     import shlex
 
     commands = []
@@ -200,6 +201,12 @@ def benchmark_commands(text: str) -> list[tuple[str, list[str]]]:
                 if not match:
                     continue
                 tokens = shlex.split(part[match.end() :], posix=True)
+                if match.group(3):  # the experiments' command: the names before its first flag, then its flags
+                    first = next((i for i, t in enumerate(tokens) if t.startswith("-")), len(tokens))
+                    names = tokens[:first] if match.group(3) != "rows" else []
+                    flags = [t.split("=")[0] for t in tokens if t.startswith("--")]
+                    commands.append((f"benchmarks {match.group(3)}", [*names, *flags]))
+                    continue
                 script = f"benchmarks/{match.group(1)}.py" if match.group(1) else match.group(2)
                 commands.append((script, [t.split("=")[0] for t in tokens if t.startswith("--")]))
     return commands
@@ -211,14 +218,20 @@ def test_the_command_reader_finds_scripts_and_flags():
         'for s in 0; do\n  python -m benchmarks.b --z "$s"; done\n```\n'
     )
     assert benchmark_commands(text) == [("benchmarks/a.py", ["--x", "--y"]), ("benchmarks/b.py", ["--z"])]
+    text = "```bash\npython -m benchmarks run awr paper --env Hopper-v5 --seeds 1   # --no\n```\n"
+    assert benchmark_commands(text) == [("benchmarks run", ["awr", "paper", "--env", "--seeds"])]
 
 
 def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
     """The benchmark commands of the Results and Performance pages (hours of compute: those a page does not skip run
-    with ``-m slow`` on a copy of the committed rows, conftest.py) name a script that exists, only flags that script
-    (or the modules it shares) defines, and only experiments its table declares."""
-    from benchmarks.learning import EXPERIMENTS as LEARNING_LINES
-    from benchmarks.paper_table import EXPERIMENTS
+    with ``-m slow`` on a copy of the committed rows, conftest.py) name a tool that exists with only flags it (or the
+    modules it shares) defines, or experiments that ``python -m benchmarks run --list`` lists with that command's
+    flags."""
+    from benchmarks.registry import registry
+
+    known = registry()
+    with open(os.path.join(ROOT, "benchmarks", "__main__.py")) as f:
+        command_source = f.read()
 
     helpers = ""
     for name in sorted(os.listdir(os.path.join(ROOT, "benchmarks"))):
@@ -231,14 +244,16 @@ def test_the_reproduce_commands_name_scripts_and_flags_that_exist():
         with open(os.path.join(DOCS, page)) as f:
             text = f.read()
         commands = benchmark_commands(text)
-        for name in re.findall(r"benchmarks\.paper_table --experiment (\S+)", text):
-            if name not in EXPERIMENTS:
-                problems.append(f"{page}: benchmarks/paper_table.py has no experiment {name}")
-        for name in re.findall(r"benchmarks\.learning --experiment (\S+)", text):
-            if name not in LEARNING_LINES:
-                problems.append(f"{page}: benchmarks/learning.py has no experiment {name}")
         for script, flags in commands:
             seen += 1
+            if script.startswith("benchmarks "):  # experiments by name
+                problems += [
+                    f"{page}: no experiment {name!r}" for name in flags if not name.startswith("-") and name not in known
+                ]
+                problems += [
+                    f"{page}: {script} has no flag {f}" for f in flags if f.startswith("--") and f'"{f}"' not in command_source
+                ]
+                continue
             path = os.path.join(ROOT, script)
             if not os.path.exists(path):
                 problems.append(f"{page}: {script} does not exist")

@@ -370,19 +370,17 @@ def test_the_paper_table_declares_every_committed_run():
 
 
 def test_an_experiment_runs_as_declared_and_names_the_bad_choice():
-    from benchmarks.paper_table import EXPERIMENTS, experiment
+    from benchmarks.paper_table import EXPERIMENTS
+    from benchmarks.registry import experiment
 
     assert [run.seed for run in EXPERIMENTS["awr-recipe"].run_specs(None, [2, 3])] == [2, 3]
     assert {run.env for run in EXPERIMENTS["sac"].run_specs(None, [1])} == {"Hopper-v5", "Walker2d-v5"}
-    with pytest.raises(SystemExit, match=r"--experiment must be one of \['paper', .*got 'nope'"):
+    with pytest.raises(SystemExit, match=r"unknown experiment 'nope'"):
         experiment("nope")
     with pytest.raises(SystemExit, match=r"--env 'Ant-v5' is not one of this experiment's envs \['Hopper-v5'\]"):
         EXPERIMENTS["awr"].run_specs(["Ant-v5"])
     with pytest.raises(SystemExit, match=r"--seeds \[4\] are not this experiment's seeds on Hopper-v5: \[1, 2, 3\]"):
         EXPERIMENTS["awr-recipe"].run_specs(None, [4])
-    cmd = [sys.executable, "-m", "benchmarks.paper_table", "--experiment", "awr", "--steps", "1000"]
-    done = subprocess.run(cmd, capture_output=True, text=True, env=package_env(), timeout=120)
-    assert done.returncode != 0 and "runs its line of the table as declared; drop ['--steps']" in done.stderr
 
 
 def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):

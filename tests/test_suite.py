@@ -1,14 +1,12 @@
-"""The suite runner's aggregates (benchmarks/suite.py): normalized last-5 scores, rliable's IQM and P(X > SAC)."""
+"""The suite runner's aggregates (benchmarks/_suite.py): normalized last-5 scores, rliable's IQM and P(X > SAC)."""
 
 from __future__ import annotations
 
 import csv
-import sys
 
 import pytest
 
 pytest.importorskip("rliable")  # the tests extra has it; CI runs these
-from benchmarks._common import package_env
 from benchmarks._suite import RANDOM_FIELDS, ZOO_SAC_1M, measure_random, score_matrices, suite_specs, write_summary
 from benchmarks.runner import FIELDS, read_rows
 
@@ -228,14 +226,7 @@ def test_the_study_s_summary_reads_the_rule_from_the_rows(tmp_path):
     assert "**Not decided yet**" in text and "| polyak | waits for its runs on the study's env |" in text
     with pytest.raises(SystemExit, match="has not decided yet: it waits for its runs"):
         decided_setting(str(tmp_path))
-    # --confirm runs nothing while variants are still running on the study's env
-    import subprocess
+    # the confirmation runs nothing while variants are still running on the study's env
+    from benchmarks.stability import confirmation_specs
 
-    done = subprocess.run(
-        [sys.executable, "-m", "benchmarks.stability", "--confirm", "--out", str(tmp_path), "--reps", "50"],
-        env=package_env(),
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "the rule waits for nothing on Walker2d-v5: undecided" in done.stdout
+    assert confirmation_specs(str(tmp_path)) == []
