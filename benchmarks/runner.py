@@ -41,6 +41,11 @@ its budget, evaluations and checkpoints count gradient steps, its rows are D4RL 
 its checkpoint is the model with its optimizers and learning-rate schedules (the dataset is read again from
 ``--data-dir``, ``$SB3_FRPO_DATA`` or ``~/.cache/sb3-frpo/data/d4rl``); ``offline_protocol.py`` runs them.
 
+The runner is split by concern: :mod:`benchmarks.specs` (what a run is: its spec, run id and envs),
+:mod:`benchmarks.rows` (the rows' columns, reading and trimming them), :mod:`benchmarks.checkpoints` (a run's
+folder, checkpoints and claim), :mod:`benchmarks.readings` (what an evaluation measures besides returns); this module
+is the run loop (:func:`run_one`, :func:`run_one_offline`, :func:`run_all`), and re-exports the parts' names.
+
 The kinds of run differ in what they make and write, each a spec class: :class:`HerRunSpec` (her.py, goal-conditioned
 rows), :class:`BehaviourRunSpec` (behaviour.py, the offline datasets' SAC run: its models and buffer),
 :class:`ComparisonRunSpec` (offline.py, that script's columns and one row per finished run).
@@ -49,11 +54,6 @@ rows), :class:`BehaviourRunSpec` (behaviour.py, the offline datasets' SAC run: i
 from __future__ import annotations
 
 import argparse
-import csv
-import dataclasses
-import fcntl  # the claims
-import hashlib
-import json
 import os
 import subprocess
 import sys
@@ -62,821 +62,161 @@ from collections.abc import Callable
 from typing import Any
 
 from benchmarks._common import append_csv, git_commit, locked, package_env
-
-#: The columns of docs/results/learning.csv.
-FIELDS = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
-#: The diagnostics of each evaluation (empty cells where a learner has no such quantity).
-DIAG_FIELDS = [
-    "commit",
-    "algo",
-    "divergence",
-    "variant",
-    "env",
-    "seed",
-    "step",
-    "rss_mb",
-    "lambda",
-    "clip_ratio",
-    "weight_capped_ratio",
-    "weight_mean",
-    "policy_std",
-    "advantage_scale",
-    "temperature",
-]
-#: Names the run's last complete checkpoint (its step, the wall time so far, its directory, its files).
-LATEST_FILE = "latest.json"
-LEARNERS = ("frpo", "sac", "td3", "dqn", "qrdqn")
-#: The offline rows (docs/results/offline_protocol/): D4RL normalized scores against gradient steps.
-#: What identifies an offline row: the run and the gradient step it was measured at.
-OFFLINE_IDS = ["commit", "learner", "divergence", "variant", "env", "dataset", "seed", "gradient_steps"]
-OFFLINE_FIELDS = [*OFFLINE_IDS, "normalized_score", "normalized_std", "return_mean", "wall_s"]
-OFFLINE_DIAG_FIELDS = [*OFFLINE_IDS, "rss_mb", "lambda", "clip_ratio", "weight_capped_ratio", "weight_mean", "temperature"]
-OFFLINE_LEARNERS = ("frpo", "iql", "td3bc")
-
-
-@dataclasses.dataclass(frozen=True)
-class RowFormat:
-    """How a kind of run writes its rows: the columns, the columns that identify a run, the column of its step."""
-
-    fields: tuple[str, ...]
-    diag_fields: tuple[str, ...]
-    key_fields: tuple[str, ...]
-    step_field: str
-
-    def key_of(self, row: dict) -> tuple[str, ...]:
-        return tuple(str(row.get(k) or "") for k in self.key_fields)
-
-
-#: The replay step's readings of each evaluation (#45; sb3_frpo.common.diagnostics), in their own CSV beside
-#: ``diag_csv`` (``step_diagnostics.csv``; the diagnostics' columns stay as their committed rows have them): the
-#: correlation of the weights with G − V, the between-state share of the advantage's variance, the shares of
-#: the policy's mean actions and of the replay actions at the bounds, and the correlation of the advantage's
-#: within-state part ``A − b(s)`` with G − V (empty in the rows written before it was read).
-STEP_DIAG_FIELDS = [
-    *DIAG_FIELDS[:7],  # the row's identity: commit, algo, divergence, variant, env, seed, step
-    "weight_return_corr",
-    "between_state_share",
-    "mean_action_at_bounds",
-    "replay_action_at_bounds",
-    "within_state_return_corr",
-]
-STEP_DIAG_FILE = "step_diagnostics.csv"
-
-
-def step_diag_path(diag_csv_path: str) -> str:
-    """Where the replay step's readings of the runs whose diagnostics go to ``diag_csv_path`` go."""
-    return os.path.join(os.path.dirname(diag_csv_path), STEP_DIAG_FILE)
-
-
-ONLINE = RowFormat(tuple(FIELDS), tuple(DIAG_FIELDS), ("algo", "divergence", "variant", "env", "seed"), "step")
-OFFLINE = RowFormat(
-    tuple(OFFLINE_FIELDS),
-    tuple(OFFLINE_DIAG_FIELDS),
-    ("learner", "divergence", "variant", "env", "dataset", "seed"),
-    "gradient_steps",
+from benchmarks.checkpoints import (
+    CLAIM_FILE,
+    CLAIMED,
+    LATEST_FILE,
+    ONLINE_FILES,
+    claim,
+    default_checkpoint_root,
+    finish_run,
+    is_claimed,
+    load_checkpoint,
+    prepare_run,
+    resume_seed,
+    save_checkpoint,
+)
+from benchmarks.readings import (
+    SanityReadings,
+    _Greedy,
+    frpo_diagnostics,
+    offline_frpo_diagnostics,
+    policy_f_divergence,
+    policy_std,
+    replay_step_diagnostics,
+    resident_memory_mb,
+    step_readings,
+)
+from benchmarks.rows import (
+    BEHAVIOUR,
+    BEHAVIOUR_FIELDS,
+    COMPARISON,
+    COMPARISON_FIELDS,
+    COMPARISON_RUN,
+    COMPARISON_RUN_FIELDS,
+    DIAG_FIELDS,
+    DIAGNOSTICS,
+    FIELDS,
+    HER,
+    HER_FIELDS,
+    OFFLINE,
+    OFFLINE_DIAG_FIELDS,
+    OFFLINE_FIELDS,
+    OFFLINE_IDS,
+    ONLINE,
+    SANITY,
+    SANITY_FIELDS,
+    STEP_DIAG_FIELDS,
+    STEP_DIAG_FILE,
+    RowFormat,
+    drop_rows,
+    read_rows,
+    restore_rows,
+    row_key,
+    step_diag_path,
+    write_rows,
+)
+from benchmarks.specs import (
+    LEARNERS,
+    OFFLINE_LEARNERS,
+    BehaviourRunSpec,
+    ComparisonRunSpec,
+    HerRunSpec,
+    OfflineRunSpec,
+    RunSpec,
+    adopt_rows,
+    behaviour_model_path,
+    behaviour_replay_path,
+    check_schedule,
+    dataset_path,
+    default_data_dir,
+    is_atari,
+    is_finished,
+    make_env,
+    mark_the_stop,
+    spec_from_json,
+    zoo_schedule,
 )
 
-
-#: The learning curves' diagnostics (benchmarks/learning.py's ``sanity.csv``; FRPO's runs only): λ, C, the capped
-#: share and the mean weight on a fresh replay batch, the f-divergence between the policy at this evaluation and at
-#: the previous one (:func:`policy_f_divergence`; NaN at a run's or a continuation's first), σ, and the per-state
-#: step's effective sample size and τ.
-SANITY_FIELDS = [
-    *DIAG_FIELDS[:7],
-    "lambda",
-    "clip_ratio",
-    "weight_capped_ratio",
-    "weight_mean",
-    "policy_divergence",
+#: The runner re-exports its parts (``from benchmarks.runner import RunSpec`` keeps working).
+__all__ = [
+    "BEHAVIOUR",
+    "BEHAVIOUR_FIELDS",
+    "CLAIMED",
+    "CLAIM_FILE",
+    "COMPARISON",
+    "COMPARISON_FIELDS",
+    "COMPARISON_RUN",
+    "COMPARISON_RUN_FIELDS",
+    "DIAGNOSTICS",
+    "DIAG_FIELDS",
+    "FIELDS",
+    "HER",
+    "HER_FIELDS",
+    "LATEST_FILE",
+    "LEARNERS",
+    "OFFLINE",
+    "OFFLINE_DIAG_FIELDS",
+    "OFFLINE_FIELDS",
+    "OFFLINE_IDS",
+    "OFFLINE_LEARNERS",
+    "ONLINE",
+    "ONLINE_FILES",
+    "SANITY",
+    "SANITY_FIELDS",
+    "STEP_DIAG_FIELDS",
+    "STEP_DIAG_FILE",
+    "BehaviourRunSpec",
+    "ComparisonRunSpec",
+    "HerRunSpec",
+    "OfflineRunSpec",
+    "RowFormat",
+    "RunSpec",
+    "SanityReadings",
+    "_Greedy",
+    "adopt_rows",
+    "algo_class",
+    "append_csv",
+    "behaviour_model_path",
+    "behaviour_replay_path",
+    "check_schedule",
+    "claim",
+    "dataset_path",
+    "default_checkpoint_root",
+    "default_data_dir",
+    "drop_rows",
+    "finish_run",
+    "frpo_diagnostics",
+    "is_atari",
+    "is_claimed",
+    "is_finished",
+    "load_checkpoint",
+    "locked",
+    "main",
+    "make_env",
+    "make_model",
+    "mark_the_stop",
+    "offline_frpo_diagnostics",
+    "policy_f_divergence",
     "policy_std",
-    "weight_ess",
-    "temperature",
+    "prepare_run",
+    "read_rows",
+    "replay_step_diagnostics",
+    "resident_memory_mb",
+    "restore_rows",
+    "resume_seed",
+    "row_key",
+    "run_all",
+    "run_one",
+    "run_one_offline",
+    "run_spec",
+    "save_checkpoint",
+    "spec_from_json",
+    "step_diag_path",
+    "step_readings",
+    "write_rows",
+    "zoo_schedule",
 ]
-SANITY = RowFormat(tuple(FIELDS), tuple(SANITY_FIELDS), ONLINE.key_fields, "step")
-#: The online runs' diagnostics by name (``run_all(..., diagnostics=NAME)``): the long runs' (``diag_csv`` in
-#: :data:`DIAG_FIELDS`, and the replay step's readings beside it) and the learning curves' (:data:`SANITY_FIELDS`).
-DIAGNOSTICS = {"runs": ONLINE, "sanity": SANITY}
-
-
-def default_checkpoint_root() -> str:
-    return os.environ.get("SB3_FRPO_RUNS") or os.path.join(os.path.expanduser("~"), ".cache", "sb3-frpo", "runs")
-
-
-def check_schedule(spec: Any, budget: str) -> None:
-    """A run's budget (the field ``budget``), evaluation and checkpoint periods: positive, the periods dividing it."""
-    for name in (budget, "eval_freq", "eval_episodes", "checkpoint_freq"):
-        if int(getattr(spec, name)) < 1:
-            raise ValueError(f"{name} must be a positive integer, got {getattr(spec, name)!r}")
-    if spec.checkpoint_freq % spec.eval_freq or getattr(spec, budget) % spec.eval_freq:
-        raise ValueError(
-            f"checkpoint_freq ({spec.checkpoint_freq}) and {budget} ({getattr(spec, budget)}) must be multiples of "
-            f"eval_freq ({spec.eval_freq})"
-        )
-
-
-@dataclasses.dataclass(frozen=True)
-class RunSpec:
-    """
-    One learning run.
-
-    :param algo: ``"frpo"``, ``"sac"``, ``"td3"``, ``"dqn"`` or ``"qrdqn"`` (sb3-contrib's)
-    :param env: a gymnasium env id (an ALE game's is made as the RL Zoo makes it, :func:`make_env`)
-    :param seed: the run's seed (training; the evaluation env's seeds derive from it)
-    :param steps: env steps in all
-    :param eval_freq: evaluate every this many env steps
-    :param eval_episodes: deterministic episodes per evaluation
-    :param checkpoint_freq: checkpoint every this many env steps, a multiple of ``eval_freq``
-    :param divergence: FRPO's divergence (``"-"`` for the other learners)
-    :param variant: the label of the FRPO setting in the CSVs
-    :param kwargs: constructor arguments (JSON values; ``"lin_<x>"`` strings are the zoo's linear schedules)
-    """
-
-    algo: str
-    env: str
-    seed: int
-    steps: int
-    eval_freq: int
-    eval_episodes: int = 10
-    checkpoint_freq: int = 50_000
-    divergence: str = "-"
-    variant: str = ""
-    kwargs: dict = dataclasses.field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.algo not in LEARNERS:
-            raise ValueError(f"algo must be one of {LEARNERS}, got {self.algo!r}")
-        check_schedule(self, "steps")
-        if self.algo != "frpo" and (self.divergence != "-" or self.variant):
-            raise ValueError(f"divergence and variant name FRPO settings; {self.algo} takes divergence='-', variant=''")
-
-    @property
-    def key(self) -> tuple[str, ...]:
-        """What identifies the run's rows in a CSV: (algo, divergence, variant, env, seed)."""
-        return self.algo, self.divergence, self.variant, self.env, str(self.seed)
-
-    @property
-    def run_id(self) -> str:
-        digest = hashlib.sha256(json.dumps(dataclasses.asdict(self), sort_keys=True).encode()).hexdigest()[:10]
-        name = "-".join(p for p in (self.algo, self.divergence if self.algo == "frpo" else "", self.variant) if p)
-        return f"{name}-{self.env}-s{self.seed}-{self.steps}-{digest}".replace("/", "_").replace(" ", "_")
-
-    @property
-    def budget(self) -> int:
-        """The step of the run's final row (env steps)."""
-        return self.steps
-
-    rows = ONLINE  # a class attribute, not a field: the run id hashes the fields alone
-
-    def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
-
-    @classmethod
-    def from_json(cls, text: str) -> RunSpec:
-        return cls(**json.loads(text))
-
-    # --- what a kind of run makes and measures (HerRunSpec makes its own) ---
-
-    @property
-    def policy(self) -> str:
-        return "CnnPolicy" if is_atari(self.env) else "MlpPolicy"
-
-    def training_env(self, seed: int) -> Any:
-        """The env of a new model (an id, or an env)."""
-        return make_env(self.env, seed)
-
-    def resumed_env(self, seed: int) -> Any:
-        """The env of a model continued from its checkpoint, seeded from the run's seed and the step."""
-        from stable_baselines3.common.env_util import make_vec_env
-
-        return make_env(self.env, seed) if is_atari(self.env) else make_vec_env(self.env, n_envs=1, seed=seed)
-
-    def evaluation_env(self) -> Any:
-        return make_env(self.env, 10_000 + self.seed, training=False)
-
-    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
-        algo, divergence, variant, env_id, seed = self.key
-        return dict(commit=commit, algo=algo, divergence=divergence, variant=variant, env=env_id, seed=seed, step=step)
-
-    def evaluate(self, model: Any, env: Any, seed: int) -> dict[str, Any]:
-        """``eval_episodes`` deterministic episodes on ``env`` reseeded with ``seed``: the row's measured columns."""
-        from stable_baselines3.common.evaluation import evaluate_policy
-        from stable_baselines3.common.vec_env import VecEnv
-
-        if isinstance(env, VecEnv):
-            env.seed(seed)  # taken at the reset evaluate_policy makes
-        else:
-            env.reset(seed=seed)
-        mean, std = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=True)
-        return {"mean_return": round(float(mean), 2), "std_return": round(float(std), 2)}
-
-    def resumed(self, model: Any) -> None:
-        """After a checkpoint's model and buffer are loaded, before training goes on (``BehaviourRunSpec`` ends
-        the cut episode in SB3's buffer; FRPO's own buffer ends it itself)."""
-
-    def evaluated(self, model: Any, step: int) -> None:
-        """After the rows of the evaluation at ``step`` (``BehaviourRunSpec`` keeps the model of each)."""
-
-    def finished(self, model: Any) -> None:
-        """After the last env step, before the checkpoint is removed (``BehaviourRunSpec`` saves the buffer)."""
-
-
-#: The goal-conditioned runs' columns (benchmarks/her.py, docs/results/her.csv).
-HER_FIELDS = ["commit", "algo", "bits", "seed", "step", "success_rate", "mean_return", "wall_s"]
-HER = RowFormat(tuple(HER_FIELDS), (), ("algo", "bits", "seed"), "step")
-
-
-@dataclasses.dataclass(frozen=True)
-class HerRunSpec(RunSpec):
-    """
-    A goal-conditioned run (benchmarks/her.py): SB3's ``BitFlippingEnv`` with ``n_bits`` bits, continuous actions and
-    ``n_bits`` steps per episode, the learner on the replay buffer its ``kwargs`` name (``"HerReplayBuffer"``: SB3's),
-    evaluated by the success rate and mean return of ``eval_episodes`` deterministic episodes. Its rows are
-    :data:`HER_FIELDS`, named ``frpo-<variant>`` (FRPO's step: ``replay`` or ``policy``) or the learner's name.
-    """
-
-    n_bits: int = 10
-    rows = HER
-
-    @property
-    def key(self) -> tuple[str, ...]:
-        return (f"frpo-{self.variant}" if self.algo == "frpo" else self.algo), str(self.n_bits), str(self.seed)
-
-    @property
-    def policy(self) -> str:
-        return "MultiInputPolicy"
-
-    def _env(self) -> Any:
-        from stable_baselines3.common.envs import BitFlippingEnv
-
-        return BitFlippingEnv(n_bits=self.n_bits, continuous=True, max_steps=self.n_bits)
-
-    def training_env(self, seed: int) -> Any:
-        return self._env()
-
-    def resumed_env(self, seed: int) -> Any:
-        from stable_baselines3.common.env_util import make_vec_env
-
-        return make_vec_env(self._env, n_envs=1, seed=seed)
-
-    def evaluation_env(self) -> Any:
-        return self._env()
-
-    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
-        algo, bits, seed = self.key
-        return dict(commit=commit, algo=algo, bits=bits, seed=seed, step=step)
-
-    def evaluate(self, model: Any, env: Any, seed: int) -> dict[str, Any]:
-        import numpy as np
-
-        env.reset(seed=seed)
-        successes, returns = [], []
-        for _ in range(self.eval_episodes):
-            obs, _ = env.reset()
-            done, total, info, terminated = False, 0.0, {}, False
-            while not done:
-                action, _ = model.predict(obs, deterministic=True)
-                obs, reward, terminated, truncated, info = env.step(action)
-                total += float(reward)
-                done = terminated or truncated
-            successes.append(float(info.get("is_success", terminated)))
-            returns.append(total)
-        return {"success_rate": round(float(np.mean(successes)), 3), "mean_return": round(float(np.mean(returns)), 2)}
-
-
-#: The behaviour run's columns (benchmarks/behaviour.py, docs/results/behaviour.csv): one run per (env, seed).
-BEHAVIOUR_FIELDS = [
-    "commit", "env", "seed", "step", "deterministic_return", "stochastic_return", "normalized_stochastic", "wall_s",
-]  # fmt: skip
-BEHAVIOUR = RowFormat(tuple(BEHAVIOUR_FIELDS), (), ("env", "seed"), "step")
-
-
-def behaviour_model_path(out_dir: str, env_id: str, seed: int, step: int) -> str:
-    """The behaviour run's model at ``step`` (what ``offline_datasets.py --behaviour-dir`` picks from)."""
-    return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-{step}.zip")
-
-
-def behaviour_replay_path(out_dir: str, env_id: str, seed: int) -> str:
-    """The behaviour run's whole replay buffer (medium-replay is its first ``t`` transitions)."""
-    return os.path.join(out_dir, f"{env_id}-sac-seed{seed}-replay.pkl")
-
-
-def mark_the_stop(buffer: Any) -> None:
-    """
-    A resumed run starts a new episode: the last stored transition of SB3's buffer ends the episode it was in, as SB3
-    stores an episode cut short (``done`` and ``timeout``: a time-limit truncation, which SAC's TD target bootstraps),
-    unless that episode had ended there anyway.
-    """
-    if not (buffer.full or buffer.pos > 0):
-        return
-    last = (buffer.pos - 1) % buffer.buffer_size
-    if not buffer.dones[last].all():
-        buffer.dones[last] = 1.0
-        if getattr(buffer, "handle_timeout_termination", False):
-            buffer.timeouts[last] = 1.0
-
-
-@dataclasses.dataclass(frozen=True)
-class BehaviourRunSpec(RunSpec):
-    """
-    The behaviour agent of the offline datasets (benchmarks/behaviour.py; D4RL's recipe, Fu et al., 2020, Sec. 5): one
-    SAC run, its replay buffer never wrapped (``kwargs["buffer_size"]`` = ``steps``, so its first ``t`` transitions
-    are the run up to step ``t``). Each evaluation (every ``eval_freq`` steps) is ``eval_episodes`` episodes acted
-    deterministically and as many acted stochastically (D4RL's datasets act stochastically), a row of
-    :data:`BEHAVIOUR_FIELDS`, and the model saved to ``out`` (:func:`behaviour_model_path`); the end saves the buffer
-    (:func:`behaviour_replay_path`). A resumed run's buffer ends the episode the stop cut (:func:`mark_the_stop`).
-    """
-
-    out: str = os.path.join("benchmarks", "models")
-    rows = BEHAVIOUR
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.algo != "sac" or self.kwargs.get("buffer_size") != self.steps:
-            raise ValueError(
-                f"a behaviour run is SAC with buffer_size = steps (never wrapped); got algo={self.algo!r}, "
-                f"buffer_size={self.kwargs.get('buffer_size')!r}, steps={self.steps}"
-            )
-
-    @property
-    def key(self) -> tuple[str, ...]:
-        return self.env, str(self.seed)
-
-    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
-        return dict(commit=commit, env=self.env, seed=self.seed, step=step)
-
-    def evaluate(self, model: Any, env: Any, seed: int) -> dict[str, Any]:
-        from stable_baselines3.common.evaluation import evaluate_policy
-
-        from sb3_frpo.datasets import normalized_score
-
-        env.reset(seed=seed)
-        det, _ = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=True)
-        sto, _ = evaluate_policy(model, env, n_eval_episodes=self.eval_episodes, deterministic=False)
-        return {
-            "deterministic_return": round(float(det), 1),
-            "stochastic_return": round(float(sto), 1),
-            "normalized_stochastic": round(float(normalized_score(self.env, sto)), 1),
-        }
-
-    def resumed(self, model: Any) -> None:
-        mark_the_stop(model.replay_buffer)
-
-    def evaluated(self, model: Any, step: int) -> None:
-        from sb3_frpo.common.checkpoints import atomic_write
-
-        os.makedirs(self.out, exist_ok=True)
-        atomic_write(behaviour_model_path(self.out, self.env, self.seed, step), model.save)
-
-    def finished(self, model: Any) -> None:
-        from sb3_frpo.common.checkpoints import atomic_write
-
-        atomic_write(behaviour_replay_path(self.out, self.env, self.seed), model.save_replay_buffer)
-
-
-@dataclasses.dataclass(frozen=True)
-class OfflineRunSpec:
-    """
-    One offline run: a learner trained for ``gradient_steps`` on a fixed dataset, evaluated every ``eval_freq``
-    gradient steps (``eval_episodes`` deterministic episodes, D4RL normalized), checkpointed every
-    ``checkpoint_freq`` (the model and its optimizers; the dataset is read again on resume).
-
-    :param learner: ``"frpo"`` (OfflineFRPO), ``"iql"`` or ``"td3bc"`` (d3rlpy's, as benchmarks/_common.py configures
-        them)
-    :param env: the gymnasium env id of the dataset (the evaluation env)
-    :param dataset: the dataset's kind (``medium``, ``medium-expert``, ...): the file ``<data dir>/<env>-<kind>.hdf5``
-    :param seed: the run's seed
-    :param divergence: OfflineFRPO's divergence (``"-"`` for d3rlpy's learners)
-    :param variant: the label of the OfflineFRPO setting in the CSVs (``kwargs``)
-    :param kwargs: OfflineFRPO's constructor arguments (JSON values)
-    """
-
-    learner: str
-    env: str
-    dataset: str
-    seed: int
-    gradient_steps: int
-    eval_freq: int = 5_000
-    eval_episodes: int = 10
-    checkpoint_freq: int = 10_000
-    divergence: str = "-"
-    variant: str = ""
-    kwargs: dict = dataclasses.field(default_factory=dict)
-
-    rows = OFFLINE
-
-    def __post_init__(self) -> None:
-        if self.learner not in OFFLINE_LEARNERS:
-            raise ValueError(f"learner must be one of {OFFLINE_LEARNERS}, got {self.learner!r}")
-        check_schedule(self, "gradient_steps")
-        if self.learner != "frpo" and (self.divergence != "-" or self.variant or self.kwargs):
-            raise ValueError(
-                f"divergence, variant and kwargs name OfflineFRPO settings; {self.learner} takes divergence='-', "
-                "variant='', kwargs={}"
-            )
-        if self.learner == "frpo" and self.divergence == "-":
-            raise ValueError("OfflineFRPO needs a divergence (e.g. 'reverse_kl'), got '-'")
-
-    @property
-    def key(self) -> tuple[str, ...]:
-        return self.learner, self.divergence, self.variant, self.env, self.dataset, str(self.seed)
-
-    @property
-    def budget(self) -> int:
-        return self.gradient_steps
-
-    @property
-    def run_id(self) -> str:
-        digest = hashlib.sha256(self.to_json().encode()).hexdigest()[:10]
-        divergence = self.divergence if self.learner == "frpo" else ""
-        name = "-".join(p for p in ("offline", self.learner, divergence, self.variant) if p)
-        run = f"{name}-{self.env}-{self.dataset}-s{self.seed}-{self.gradient_steps}-{digest}"
-        return run.replace("/", "_").replace(" ", "_")
-
-    def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
-
-    @classmethod
-    def from_json(cls, text: str) -> OfflineRunSpec:
-        return cls(**json.loads(text))
-
-    # --- the rows of a kind of offline run (ComparisonRunSpec writes offline.py's) ---
-
-    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
-        learner, divergence, variant, env_id, dataset, seed = self.key
-        return dict(
-            commit=commit, learner=learner, divergence=divergence, variant=variant, env=env_id, dataset=dataset,
-            seed=seed, gradient_steps=step,
-        )  # fmt: skip
-
-    def measured(self, result: dict[str, float]) -> dict[str, Any]:
-        """The row's columns from :func:`~sb3_frpo.datasets.evaluate_normalized`'s result."""
-        return dict(
-            normalized_score=round(result["normalized_mean"], 2),
-            normalized_std=round(result["normalized_std"], 2),
-            return_mean=round(result["return_mean"], 2),
-        )
-
-    def final_rows(self, row: dict[str, Any]) -> list[tuple[str, list[str], dict]]:
-        """Rows written with the last evaluation's, before it (``ComparisonRunSpec``'s one row per run)."""
-        return []
-
-
-#: benchmarks/offline.py's columns: every evaluation (``--curve-csv``) and one row per finished run (``--csv``).
-COMPARISON_FIELDS = [
-    "commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "normalized_std", "wall_s",
-    "frpo_kwargs",
-]  # fmt: skip
-COMPARISON_RUN_FIELDS = [
-    "commit", "env", "dataset", "learner", "seed", "gradient_steps", "normalized_score", "gradient_steps_per_s",
-    "wall_s", "frpo_kwargs",
-]  # fmt: skip
-COMPARISON = RowFormat(tuple(COMPARISON_FIELDS), (), ("env", "dataset", "learner", "seed", "frpo_kwargs"), "gradient_steps")
-COMPARISON_RUN = RowFormat(tuple(COMPARISON_RUN_FIELDS), (), COMPARISON.key_fields, "gradient_steps")
-
-
-@dataclasses.dataclass(frozen=True)
-class ComparisonRunSpec(OfflineRunSpec):
-    """
-    A run of benchmarks/offline.py's comparison: an offline run whose rows are that script's (:data:`COMPARISON_FIELDS`
-    at every evaluation, the learner named ``label``, OfflineFRPO's extra arguments as ``frpo_kwargs``, their JSON),
-    and, with ``run_csv``, one row per finished run (:data:`COMPARISON_RUN_FIELDS`, with its gradient steps per
-    second, evaluations included).
-    """
-
-    label: str = ""
-    frpo_kwargs: str = ""
-    run_csv: str = ""
-    rows = COMPARISON
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not self.label:
-            raise ValueError("a comparison run names its learner (label), got ''")
-
-    @property
-    def key(self) -> tuple[str, ...]:
-        return self.env, self.dataset, self.label, str(self.seed), self.frpo_kwargs
-
-    def row_ids(self, commit: str, step: int) -> dict[str, Any]:
-        return dict(
-            commit=commit, env=self.env, dataset=self.dataset, learner=self.label, seed=self.seed,
-            gradient_steps=step, frpo_kwargs=self.frpo_kwargs,
-        )  # fmt: skip
-
-    def measured(self, result: dict[str, float]) -> dict[str, Any]:
-        return dict(normalized_score=round(result["normalized_mean"], 2), normalized_std=round(result["normalized_std"], 2))
-
-    def final_rows(self, row: dict[str, Any]) -> list[tuple[str, list[str], dict]]:
-        if not self.run_csv:
-            return []
-        drop_rows(self.run_csv, COMPARISON_RUN_FIELDS, self.key, 0, COMPARISON_RUN)  # a run resumed past its row
-        rate = round(self.gradient_steps / max(float(row["wall_s"]), 1e-9), 1)
-        run_row = {k: row.get(k, "") for k in COMPARISON_RUN_FIELDS} | {"gradient_steps_per_s": rate}
-        return [(self.run_csv, COMPARISON_RUN_FIELDS, run_row)]
-
-
-def spec_from_json(text: str) -> RunSpec | OfflineRunSpec:
-    """An online, goal-conditioned, behaviour, offline or comparison spec (an offline one names its dataset, a
-    comparison one its learner's label too, a goal-conditioned one its bits, a behaviour run its models' folder)."""
-    fields = json.loads(text)
-    if "label" in fields:
-        return ComparisonRunSpec.from_json(text)
-    if "dataset" in fields:
-        return OfflineRunSpec.from_json(text)
-    if "out" in fields:
-        return BehaviourRunSpec.from_json(text)
-    return HerRunSpec.from_json(text) if "n_bits" in fields else RunSpec.from_json(text)
-
-
-# --- the result CSVs, shared by runs that write at the same time ---------------------------------------------------
-
-
-#: The exit code of a run that another process is running (its claim is held): ``run_all`` waits for that process.
-CLAIMED = 75
-CLAIM_FILE = "claim.lock"
-
-
-def claim(run_dir: str) -> int | None:
-    """
-    Claim the run of ``run_dir`` for this process: an exclusive lock on its ``claim.lock``, held as long as the
-    returned descriptor is open (the process's end releases it, a SIGKILL too); ``None`` when another process holds it.
-    Two lanes (or two commands) given the same runs thus share them instead of running one twice.
-    """
-    os.makedirs(run_dir, exist_ok=True)
-    fd = os.open(os.path.join(run_dir, CLAIM_FILE), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        return None
-    return fd
-
-
-def is_claimed(run_dir: str) -> bool:
-    """Whether another process holds the run's claim (:func:`claim`) at this moment."""
-    fd = claim(run_dir)
-    if fd is None:
-        return True
-    os.close(fd)
-    return False
-
-
-def read_rows(path: str) -> list[dict]:
-    if not os.path.exists(path):
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def row_key(row: dict) -> tuple[str, ...]:
-    """The online run a row belongs to: (algo, divergence, variant, env, seed)."""
-    return ONLINE.key_of(row)
-
-
-def drop_rows(path: str, fields: list[str], key: tuple, after_step: int, fmt: RowFormat = ONLINE) -> int:
-    """Remove the rows of run ``key`` with ``step > after_step`` (atomically, under the lock); how many went."""
-    with locked(path):
-        rows = read_rows(path)
-        keep = [r for r in rows if not (fmt.key_of(r) == key and int(r[fmt.step_field]) > after_step)]
-        if len(keep) == len(rows):
-            return 0
-        tmp = path + ".tmp"
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
-            writer.writeheader()
-            writer.writerows({k: r.get(k, "") for k in fields} for r in keep)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    return len(rows) - len(keep)
-
-
-def restore_rows(path: str, fields: list[str], own_copy: str, key: tuple, up_to_step: int, fmt: RowFormat = ONLINE) -> int:
-    """
-    Append to ``path`` the rows of run ``key`` up to ``up_to_step`` that its own copy (``own_copy``, written beside
-    the checkpoint) has and ``path`` lacks: rows written before a stop but not committed, when the repository's work
-    tree is laid anew. How many were restored.
-    """
-    step = fmt.step_field
-    have = {int(r[step]) for r in read_rows(path) if fmt.key_of(r) == key}
-    missing = [
-        r for r in read_rows(own_copy) if fmt.key_of(r) == key and int(r[step]) <= up_to_step and int(r[step]) not in have
-    ]
-    for r in sorted(missing, key=lambda r: int(r[step])):
-        append_csv(path, fields, {k: r.get(k, "") for k in fields}, echo=False)
-    return len(missing)
-
-
-def is_finished(spec: RunSpec | OfflineRunSpec, csv_path: str) -> bool:
-    """The run's final row is in ``csv_path`` (or, for a comparison run, its row in its ``run_csv``)."""
-    done = [(spec.rows, csv_path)] + ([(COMPARISON_RUN, spec.run_csv)] if isinstance(spec, ComparisonRunSpec) else [])
-    return any(
-        fmt.key_of(r) == spec.key and int(r[fmt.step_field]) == spec.budget for fmt, path in done for r in read_rows(path)
-    )
-
-
-def adopt_rows(spec: RunSpec, pairs: list[tuple[str, str, list[str]]]) -> bool:
-    """
-    Copy a finished run's rows from another result set instead of running it again: ``pairs`` is
-    ``[(from_csv, to_csv, fields), ...]`` (the learning rows first, then the diagnostics). Only a run whose final row
-    is in the first ``from_csv`` is adopted, and only where ``to_csv`` has no row of it yet; the caller vouches that
-    the two result sets name the same spec by the same key (the same label for the same arguments). Whether it was
-    adopted.
-    """
-    source, target, _ = pairs[0]
-    with locked(target + ".adopt"):  # two commands adopting at once: one adopts, the other finds the rows
-        if not is_finished(spec, source) or any(row_key(r) == spec.key for r in read_rows(target)):
-            return False
-        for from_csv, to_csv, fields in pairs:
-            rows = sorted((r for r in read_rows(from_csv) if row_key(r) == spec.key), key=lambda r: int(r["step"]))
-            for r in rows:
-                if int(r["step"]) <= spec.steps:
-                    append_csv(to_csv, fields, {k: r.get(k, "") for k in fields}, echo=False)
-    return True
-
-
-# --- one run ------------------------------------------------------------------------------------------------------
-
-
-def resident_memory_mb() -> float:
-    """The process's resident set size (VmRSS) in MiB."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return round(int(line.split()[1]) / 1024, 1)
-    return float("nan")
-
-
-def step_readings(model: Any, n: int = 1024) -> tuple[Any, dict[str, Any]] | None:
-    """
-    A fresh replay batch of up to ``n`` rows and what the policy step's ``diagnostics`` read on it (with AWR's
-    advantage where the buffer holds it, ``ReplayStep(advantage="td_lambda")``), without moving λ, τ or the advantage
-    scale; None while the buffer holds no more than a batch.
-    """
-    if model.replay_buffer.size() <= model.batch_size:
-        return None
-    data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
-    td = getattr(data, "td_advantages", None)
-    extra = {} if td is None else {"advantages": td}
-    return data, model.policy_step.diagnostics(model, data.observations, data.actions, **extra)
-
-
-def policy_std(model: Any) -> float | None:
-    """The policy's mean σ (None for a policy without one: a categorical actor)."""
-    return round(float(model.actor.get_std().detach().mean()), 4) if hasattr(model.actor, "get_std") else None
-
-
-def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
-    """
-    λ, C, the capped share, the mean weight, τ (:func:`step_readings`), σ and the advantage scale that FRPO's current
-    state gives on a fresh replay batch, read without moving any state.
-    """
-    import torch as th
-
-    readings = step_readings(model, n)
-    if readings is None:
-        return {}
-    _, read = readings
-    out: dict[str, Any] = {k: round(float(read[k]), 4) for k in DIAG_FIELDS if k in read}
-    if policy_std(model) is not None:
-        out["policy_std"] = policy_std(model)
-    if model.advantage_normalization == "running_std":
-        out["advantage_scale"] = round(float(th.sqrt(model.adv_running_var)), 4)
-    return out
-
-
-def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> dict[str, Any]:
-    """
-    The replay step's readings (#45, :data:`STEP_DIAG_FIELDS`) on a fresh replay batch, read without moving any
-    state: the correlation of the step's weights with ``G − V`` (rows whose episode has ended; a truncated one
-    bootstraps from V, as the buffer's Eq. (33) does), the between-state share of its advantage (Eq. (32)'s
-    ``min Q̂ − V``, or AWR's ``R^λ − V``; ``b(s) = E_{a~π}[min Q̂(s, a)] − V(s)`` over ``n_actions`` actions of the
-    policy, as it acts), the share of the policy's mean actions and of the replay actions at the bounds. Empty for a
-    step without V (the per-state step) or a buffer without returns.
-    """
-    import torch as th
-
-    from sb3_frpo.common.diagnostics import between_state_share, correlation, share_at_bounds
-
-    if getattr(model, "value_net", None) is None or model.replay_buffer.size() <= model.batch_size:
-        return {}
-    data = model.replay_buffer.sample(min(n, model.replay_buffer.size()))
-    if getattr(data, "returns", None) is None:
-        return {}
-    obs, actions = data.observations, data.actions
-    with th.no_grad():
-        values = model.value_net(obs)
-        q_targets = model.critic_target.q_values(obs, actions)
-        td = getattr(data, "td_advantages", None)
-        state = model.policy_step.get_state(model)
-        baseline_for = getattr(model.policy_step, "baseline_for", None)  # the controls' b(s), where the step has them
-        baseline = None if baseline_for is None else baseline_for(model, obs, values)
-        _, weights, _ = model.policy_step.weights(model, q_targets, values, state, update=False, given=td, baseline=baseline)
-        returns = data.returns.clone()
-        if len(data.bootstrap_rows):
-            rows = data.bootstrap_rows.long()
-            returns[rows] += data.bootstrap_discounts * model.value_net(data.bootstrap_observations)
-        known = data.returns_mask.flatten() > 0
-        raw = (q_targets.min(dim=1, keepdim=True).values if td is None else data.td_returns) - values
-        policy_q = th.stack(
-            [model.critic_target.q_values(obs, model.actor(obs)).min(dim=1, keepdim=True).values for _ in range(n_actions)]
-        ).mean(dim=0)
-        mean_actions, _ = model.actor.mean_log_std(obs)
-    out = {
-        "weight_return_corr": correlation(weights.weights.flatten()[known], (returns - values).flatten()[known]),
-        "between_state_share": between_state_share(raw, policy_q - values),
-        "mean_action_at_bounds": share_at_bounds(mean_actions),
-        "replay_action_at_bounds": share_at_bounds(actions),
-        "within_state_return_corr": correlation(
-            (raw - (policy_q - values)).flatten()[known], (returns - values).flatten()[known]
-        ),
-    }
-    return {k: round(v, 4) for k, v in out.items()}
-
-
-def policy_f_divergence(model: Any, old_actor: Any, obs: Any, n_samples: int = 16, seed: int = 0) -> float:
-    """
-    ``E_s E_{a~π_old}[f(π_new(a|s)/π_old(a|s))]``, the paper's D_f(π_new || π_old) (Eq. 9), by sampling ``n_samples``
-    actions of the old policy per state (from a generator of its own, ``seed``: the run's generators do not move);
-    for a categorical policy the exact sum over actions.
-    """
-    import torch as th
-
-    with th.no_grad():
-        if not hasattr(old_actor, "mean_log_std"):  # categorical: the exact sum over actions
-            p_old = th.softmax(old_actor.logits(obs), dim=-1)
-            ratio = th.softmax(model.actor.logits(obs), dim=-1) / p_old.clamp(min=1e-12)
-            return float((p_old * model.divergence.f(ratio.clamp(1e-6, 1e6))).sum(-1).mean())  # Eq. (9)
-        mean_old, log_std_old = old_actor.mean_log_std(obs)
-        noise = th.randn((n_samples, *mean_old.shape), generator=th.Generator().manual_seed(seed)).to(mean_old)
-        actions = mean_old.unsqueeze(0) + th.exp(log_std_old) * noise
-        flat_obs = obs.repeat(n_samples, 1)
-        flat_actions = actions.reshape(-1, actions.shape[-1])
-        ratio = th.exp(model.actor.log_prob(flat_obs, flat_actions) - old_actor.log_prob(flat_obs, flat_actions))
-        return float(model.divergence.f(ratio.clamp(1e-6, 1e6)).mean())  # Eq. (9)
-
-
-class SanityReadings:
-    """
-    The learning curves' diagnostics (:data:`SANITY_FIELDS`) of an FRPO run at each evaluation: FRPO's state on a
-    fresh replay batch (the policy step's ``diagnostics``: neither λ, τ nor the advantage scale moves) and the
-    policy's f-divergence from its copy at the previous evaluation of this process.
-    """
-
-    def __init__(self) -> None:
-        self.old_actor: Any = None
-
-    def __call__(self, model: Any, step: int) -> dict[str, Any]:
-        import copy
-
-        readings = step_readings(model)
-        if readings is None:
-            return {}
-        data, read = readings
-        per_state = "weight_ess" in read  # the per-state step's effective sample size and τ (its dual variable)
-        out: dict[str, Any] = {k: round(float(read[k]), 4) if per_state else "" for k in ("weight_ess", "temperature")}
-        for k in ("lambda", "clip_ratio", "weight_capped_ratio", "weight_mean"):
-            out[k] = round(float(read[k]), 4)
-        old = self.old_actor
-        out["policy_divergence"] = (
-            round(policy_f_divergence(model, old, data.observations, seed=step), 6) if old is not None else float("nan")
-        )
-        self.old_actor = copy.deepcopy(model.actor)
-        std = policy_std(model)
-        out["policy_std"] = "" if std is None else std
-        return out
-
-
-def is_atari(env_id: str) -> bool:
-    return "NoFrameskip" in env_id or env_id.startswith("ALE/")
-
-
-def make_env(env_id: str, seed: int, training: bool = True) -> Any:
-    """
-    The env of a run: the id itself for training, a Monitor-wrapped env for evaluation; an ALE game as the RL Zoo
-    makes one (AtariWrapper, 4 stacked frames, a VecEnv either way; the evaluation env's Monitor reports the unclipped
-    rewards).
-    """
-    import gymnasium as gym
-
-    if not is_atari(env_id):
-        from stable_baselines3.common.monitor import Monitor
-
-        return env_id if training else Monitor(gym.make(env_id))
-    import ale_py
-    from stable_baselines3.common.env_util import make_atari_env
-    from stable_baselines3.common.vec_env import VecFrameStack
-
-    gym.register_envs(ale_py)
-    return VecFrameStack(make_atari_env(env_id, n_envs=1, seed=seed), n_stack=4)
-
-
-def zoo_schedule(value: Any) -> Any:
-    """``"lin_<x>"``: the RL Zoo's linear schedule from x to 0 (``progress_remaining * x``); anything else as it is."""
-    if isinstance(value, str) and value.startswith("lin_"):
-        initial = float(value[4:])
-        return lambda progress_remaining: progress_remaining * initial
-    return value
 
 
 def make_model(spec: RunSpec) -> Any:
@@ -927,115 +267,6 @@ def algo_class(algo: str) -> Any:
 
         return QRDQN
     return {"frpo": FRPO, "sac": SAC, "td3": TD3, "dqn": DQN}[algo]
-
-
-#: The files of an online checkpoint (a latest.json without a "files" list names these).
-ONLINE_FILES = ("model.zip", "replay_buffer.pkl")
-
-
-def save_checkpoint(
-    run_dir: str, model: Any, step: int, wall_s: float, writers: dict[str, Callable[[Any], Any]] | None = None
-) -> None:
-    """
-    The run's files in ``ckpt-<step>/`` (each written atomically), then ``latest.json`` naming them (atomically
-    too), then the older checkpoints removed: a kill at any point leaves one complete checkpoint that ``latest.json``
-    names. ``writers``: file name -> a function writing it to a binary file; by default the model and its replay
-    buffer (an online run).
-    """
-    import pickle
-    import shutil
-
-    from sb3_frpo.common.checkpoints import atomic_write
-
-    if writers is None:
-        writers = {
-            "model.zip": model.save,
-            "replay_buffer.pkl": lambda f: pickle.dump(model.replay_buffer, f, protocol=pickle.HIGHEST_PROTOCOL),
-        }
-    ckpt = os.path.join(run_dir, f"ckpt-{step}")
-    os.makedirs(ckpt, exist_ok=True)
-    for name, write in writers.items():
-        atomic_write(os.path.join(ckpt, name), write)
-    latest = {"num_timesteps": step, "wall_s": wall_s, "dir": ckpt}
-    if tuple(writers) != ONLINE_FILES:
-        latest["files"] = list(writers)
-    atomic_write(os.path.join(run_dir, LATEST_FILE), lambda f: f.write(json.dumps(latest).encode()))
-    for name in os.listdir(run_dir):
-        if name.startswith("ckpt-") and os.path.join(run_dir, name) != ckpt:
-            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
-
-
-def load_checkpoint(run_dir: str) -> dict | None:
-    """``{"num_timesteps", "wall_s", "dir"}`` of the run's last complete checkpoint, or ``None``."""
-    path = os.path.join(run_dir, LATEST_FILE)
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        latest = json.load(f)
-    files = [os.path.join(latest["dir"], name) for name in latest.get("files", ONLINE_FILES)]
-    return latest if all(os.path.exists(p) for p in files) else None
-
-
-def prepare_run(
-    spec: RunSpec | OfflineRunSpec,
-    csv_path: str,
-    diag_csv_path: str,
-    checkpoint_root: str | None,
-    fmt: RowFormat | None = None,
-) -> tuple:
-    """
-    The run's directory (with its spec), its last checkpoint (or ``None``), the step and wall time it continues
-    from, with the rows past that step removed from the CSVs and the run's own copies, and the rows up to it that the
-    CSVs lack restored from the copies. ``fmt``: the rows' format (default the spec's).
-    """
-    fmt = fmt or spec.rows
-    run_dir = os.path.join(checkpoint_root or default_checkpoint_root(), spec.run_id)
-    os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "spec.json"), "w") as f:
-        f.write(spec.to_json())
-    checkpoint = load_checkpoint(run_dir)
-    start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
-    wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
-    csvs = [(csv_path, list(fmt.fields))] + ([(diag_csv_path, list(fmt.diag_fields))] if fmt.diag_fields else [])
-    if fmt is ONLINE:  # the replay step's readings (#45), where a run writes them
-        csvs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS))
-    for path, fields in csvs:
-        own = os.path.join(run_dir, os.path.basename(path))
-        for target in (path, own):
-            dropped = drop_rows(target, fields, spec.key, start_step, fmt)
-            if dropped:
-                print(
-                    f"{spec.run_id}: removed {dropped} rows of {target} past step {start_step} (the lost continuation)",
-                    flush=True,
-                )
-        restored = restore_rows(path, fields, own, spec.key, start_step, fmt)
-        if restored:
-            print(f"{spec.run_id}: restored {restored} rows of {path} from the run's own copy", flush=True)
-    return run_dir, checkpoint, start_step, wall_before
-
-
-def write_rows(run_dir: str, pairs: list[tuple[str, list[str], dict]]) -> None:
-    """Append each ``(csv, fields, row)`` to its CSV and to the run's own copy beside its checkpoint."""
-    for path, fields, values in pairs:
-        append_csv(path, fields, values, echo=True)
-        # the run's own copy: a work tree laid anew (rows not committed) loses none
-        append_csv(os.path.join(run_dir, os.path.basename(path)), fields, values, echo=False)
-
-
-def finish_run(run_dir: str) -> None:
-    """The final row is written: the checkpoint's large files are no longer needed."""
-    import shutil
-
-    if os.path.exists(os.path.join(run_dir, LATEST_FILE)):
-        os.remove(os.path.join(run_dir, LATEST_FILE))
-    for name in os.listdir(run_dir):
-        if name.startswith("ckpt-"):
-            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
-
-
-def resume_seed(seed: int, start_step: int, eval_freq: int) -> int:
-    """The seed of a continuation from ``start_step``: fresh generators, reproducible from the run's seed and step."""
-    return seed + 1_000_003 * (start_step // eval_freq)
 
 
 def run_one(
@@ -1125,39 +356,6 @@ def run_one(
         model.save(os.path.join(save_dir, f"{spec.algo}-{spec.divergence}-{spec.env}-seed{spec.seed}-{spec.steps}"))
     finish_run(run_dir)
     return status
-
-
-# --- one offline run ----------------------------------------------------------------------------------------------
-
-
-def default_data_dir() -> str:
-    """Where the offline datasets lie (benchmarks/offline_datasets.py's files): ``$SB3_FRPO_DATA`` or the cache."""
-    return os.environ.get("SB3_FRPO_DATA") or os.path.join(os.path.expanduser("~"), ".cache", "sb3-frpo", "data", "d4rl")
-
-
-def dataset_path(spec: OfflineRunSpec, data_dir: str | None = None) -> str:
-    return os.path.join(data_dir or default_data_dir(), f"{spec.env}-{spec.dataset}.hdf5")
-
-
-class _Greedy:
-    """A d3rlpy learner with SB3's ``predict``, for the evaluations."""
-
-    def __init__(self, algo: Any):
-        self.algo = algo
-
-    def predict(self, obs: Any, deterministic: bool = True) -> tuple[Any, None]:
-        import numpy as np
-
-        return self.algo.predict(np.asarray(obs, dtype=np.float32)[None])[0], None
-
-
-def offline_frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
-    """λ, C, the capped share, the mean weight and τ on a fresh batch of the dataset, read without moving any state."""
-    data = model.replay_buffer.sample(min(n, model.replay_buffer.size))
-    td = getattr(data, "td_advantages", None)  # AWR's advantage (ReplayStep(advantage="td_lambda")): its weights
-    extra = {} if td is None else {"advantages": td}
-    read = model.policy_step.diagnostics(model, data.observations, data.actions, **extra)
-    return {k: round(float(read[k]), 4) for k in OFFLINE_DIAG_FIELDS if k in read}
 
 
 def run_one_offline(

@@ -96,6 +96,19 @@ def test_every_committed_run_is_an_experiments_run():
     assert not problems, "\n".join(problems)
 
 
+def test_without_ray_the_runs_go_to_local_processes(tmp_path):
+    """A machine without Ray (the tests extra has none): ``run`` says so and runs the experiment in local processes,
+    the same runs and rows (the smoke experiment's seed 0); run again, it finds the run finished."""
+    code = "import sys; sys.modules['ray'] = None; from benchmarks.__main__ import main; sys.exit(main(sys.argv[1:]))"
+    args = ["run", "smoke", "--seeds", "0", "--out", str(tmp_path / "rows"), "--runs", str(tmp_path / "runs")]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
+    done = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0 and "Ray is not installed" in done.stdout, done.stdout[-2000:] + done.stderr[-2000:]
+    assert rows_by_seed(str(tmp_path / "rows" / "runs" / "smoke" / "learning.csv")) == {"0": STEPS}
+    again = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "finished (its step-1500 row is in" in again.stdout and "Ray" not in again.stdout
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -123,7 +123,8 @@ def test_the_defaults_rule_reads_medium_expert_then_medium(tmp_path):
     unfinished = [r for r in rule_rows(levels) if not (r["variant"] == "cap20" and r["gradient_steps"] == 100_000)]
     assert read_defaults_rule(unfinished, reps=50)[::2] == (None, None)
     text = write_summary_of(tmp_path, rule_rows(levels))
-    assert "**Not decided yet**; it waits for `layernorm` on medium (`python -m benchmarks run offline-protocol-confirm`)." in text
+    waits = "**Not decided yet**; it waits for `layernorm` on medium (`python -m benchmarks run offline-protocol-confirm`)."
+    assert waits in text
     assert "| layernorm | passes on medium-expert; waits for medium |" in text
 
 
