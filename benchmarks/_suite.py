@@ -51,12 +51,12 @@ SUITES = {
 #: The zoo's TD3 MuJoCo entry (rl_zoo3/hyperparams/td3.yml, Hopper-v4 and the others): beside learning starts.
 ZOO_TD3 = {"learning_rate": 1e-3, "batch_size": 256, "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1}
 #: The stability study's base (benchmarks/stability.py): the per-state step with the defaults it had before the study,
-#: bf16 (native on the first machine, where Q and V were rounded to bfloat16: issue #43; on the AVX2 one it falls back
+#: bf16 (native on the first machine, where Q and V were rounded to bfloat16; on the AVX2 one it falls back
 #: to float32 with a warning). Pinned: the study's run ids hash it.
 STUDY_BASE = {"policy_actions": "policy", "precision": "bf16"}
-#: The suite's per-state setting since issue #43: the same step in float32 (its rows with bf16 before the fix are in
-#: ``docs/results/suite/learning_bf16_before_fix.csv``). The setting the docs recommend online is
-#: sb3_frpo.RECOMMENDED_ONLINE, decided by the study's rows; the suite runs it as ``--setting decided``.
+#: The suite's per-state setting since the float32-output fix: the same step in float32 (its rows with bf16 before
+#: the fix are in ``docs/results/suite/learning_bf16_before_fix.csv``). The setting the docs recommend online is
+#: sb3_frpo.RECOMMENDED_ONLINE, decided by the study's rows; ``suite-frpo`` runs it.
 PER_STATE_BASE = {"policy_actions": "policy", "precision": "float32"}
 RANDOM_FIELDS = ["commit", "env", "episodes", "mean_return", "std_return"]
 LAST_N = 5

@@ -1,5 +1,5 @@
 """
-The answer box at the top of the Results page (issue #47), written from the committed CSVs alone, by the functions
+The answer box at the top of the Results page, written from the committed CSVs alone, by the functions
 that write the summaries it points to (the same scores, the same intervals):
 
 - which setting to use online and offline;
@@ -122,7 +122,7 @@ def table2_line(folder: str) -> str:
     )
 
 
-#: issue #45's runs on AWR's recipe (benchmarks/paper_table.py's lines), as the box names them
+#: the runs on AWR's recipe (benchmarks/paper_table.py's lines), as the box names them
 AWR_RUNS = {
     "awr": "AWR itself in FRPO (KL, AWR's advantage)",
     "awr-recipe": "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe",
@@ -132,7 +132,7 @@ AWR_RUNS = {
 
 def awr_parts(runs: dict, scores: dict) -> list[str]:
     """
-    Issue #45's runs on Hopper-v5, each by what it is, with its seeds at 1M of the seeds its line of the table
+    The runs on AWR's recipe on Hopper-v5, each by what it is, with its seeds at 1M of the seeds its line of the table
     declares; once all are in, against the paper's mean minus one std (2008): reached or missed, by how much.
     """
     from benchmarks.paper_table import EXPERIMENTS

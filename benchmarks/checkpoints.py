@@ -124,7 +124,7 @@ def prepare_run(
     start_step = 0 if checkpoint is None else int(checkpoint["num_timesteps"])
     wall_before = 0.0 if checkpoint is None else float(checkpoint["wall_s"])
     csvs = [(csv_path, list(fmt.fields))] + ([(diag_csv_path, list(fmt.diag_fields))] if fmt.diag_fields else [])
-    if fmt is ONLINE:  # the replay step's readings (#45), where a run writes them
+    if fmt is ONLINE:  # the replay step's readings, where a run writes them
         csvs.append((step_diag_path(diag_csv_path), STEP_DIAG_FIELDS))
     for path, fields in csvs:
         own = os.path.join(run_dir, os.path.basename(path))

@@ -191,13 +191,13 @@ EXPERIMENTS: dict[str, Experiment] = {
     "exploration-clip-auto": _pendulum(
         "clip-auto", {"clip_margin": "auto"}, divergences=("reverse_kl", "neyman", "hellinger"), out=EXPLORATION
     ),
-    # exploration/ and performance: bfloat16 (these rows ran before #43 kept Q, V and log-probs in float32)
-    "bf16": _pendulum("bf16", {"precision": "bf16"}, out=EXPLORATION, note="bf16 before #43's float32 outputs"),
+    # exploration/ and performance: bfloat16 (these rows ran before the float32-output fix kept Q, V and log-probs in float32)
+    "bf16": _pendulum("bf16", {"precision": "bf16"}, out=EXPLORATION, note="bf16 before the float32 outputs"),
     "per-state-bf16": _pendulum(
         "policy+bf16",
         {**PER_STATE, **NO_FLOOR, "precision": "bf16"},
         out=EXPLORATION,
-        note="bf16 before #43's float32 outputs",
+        note="bf16 before the float32 outputs",
     ),
     "bf16-hopper": _hopper(
         ("frpo",),
@@ -205,7 +205,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         variant="bf16",
         frpo_kwargs={"precision": "bf16"},
         out=EXPLORATION,
-        note="bf16 before #43's float32 outputs",
+        note="bf16 before the float32 outputs",
     ),
     "per-state-speed": _pendulum(
         "policy+bf16",
@@ -367,7 +367,7 @@ def plot(csv_path: str, sanity_path: str) -> None:
     with open(sanity_path) as f:
         rows = list(csv.DictReader(f))
     for env_id in sorted({r["env"] for r in rows}):
-        # 2 rows of 3: a strip of 6 in the page's column was ~120 px high, unreadable (#47)
+        # 2 rows of 3: a strip of 6 in the page's column was ~120 px high, unreadable
         fig, grid = plt.subplots(2, 3, figsize=(14, 7.4))
         axes = grid.flatten()
         for key, ax in zip(

@@ -41,7 +41,7 @@ from benchmarks._common import ZOO_ONLY_KEYS
 from benchmarks.runner import RunSpec
 
 OUT = os.path.join("docs", "results", "paper_table")
-#: The investigation's rows (single seeds, 300k steps, one choice where the paper is silent each; issue #23).
+#: The investigation's rows (single seeds, 300k steps, one choice where the paper is silent each).
 INVESTIGATION_OUT = os.path.join("docs", "results", "paper_table_investigation")
 #: the paper's C_target and β (Eq. 31), which this table's runs were declared with (the replay step's defaults; the
 #: zoo's entries leave them out since its default step, the per-state one, reads neither)
@@ -63,7 +63,7 @@ ZOO_SAC = {"learning_starts": 10_000}
 class Experiment:
     """
     One line of the study's table: the runs of one setting (``mode`` and its arguments, as :func:`specs` takes them)
-    on each env's seeds, with the issue that asked for them. The runs' ids (hence their checkpoints) follow from these
+    on each env's seeds, with why it was run. The runs' ids (hence their checkpoints) follow from these
     fields alone: a line whose runs are unfinished or whose rows are committed is never changed, a new choice is a
     new line (``tests/test_runner.py`` holds the lanes' ids and the committed rows to the table).
     """
@@ -77,7 +77,7 @@ class Experiment:
     per_state_setting: str | None = None
     precision: str = "float32"
     steps: int = 1_000_000
-    #: None: 50k where it divides ``steps`` (the rows before issue #44), else the evaluation frequency.
+    #: None: 50k where it divides ``steps`` (the earliest rows), else the evaluation frequency.
     checkpoint_freq: int | None = 10_000
     extra_kwargs: tuple[tuple[str, object], ...] = ()
     label: str = ""
@@ -122,7 +122,7 @@ class Experiment:
 
 def _investigation(label: str, issue: str, steps: int = 300_000, out: str = INVESTIGATION_OUT, **extra: object) -> Experiment:
     """An investigation's line: Algorithm 1 with one choice of AWR's where the paper is silent, seed 1, in bf16 (the
-    precision of every row before issue #43)."""
+    precision of the earliest rows)."""
     return Experiment(
         "paper",
         (("Hopper-v5", (1,)),),
@@ -139,15 +139,15 @@ def _investigation(label: str, issue: str, steps: int = 300_000, out: str = INVE
 _AWR_LOOP = {"train_freq": 2048, "gradient_steps": 1000, "buffer_size": 50_000}
 
 #: The study's runs by name (``python -m benchmarks run NAME``). The rows of the ``bf16`` lines were
-#: written before issue #43; run again, they reproduce those rows on a CPU with native bf16 only.
+#: written before the float32-output fix; run again, they reproduce those rows on a CPU with native bf16 only.
 EXPERIMENTS: dict[str, Experiment] = {
     "paper": Experiment(
-        "paper", (("Hopper-v5", (1, 2, 3)),), "#23: Table 2's Hopper row, Algorithm 1", precision="bf16", checkpoint_freq=None
+        "paper", (("Hopper-v5", (1, 2, 3)),), "Table 2's Hopper row, Algorithm 1", precision="bf16", checkpoint_freq=None
     ),
     "per-state-bf16": Experiment(
         "per-state",
         (("Hopper-v5", (1,)),),
-        "#23: the per-state step at 1M",
+        "the per-state step at 1M",
         per_state_setting="decided",
         precision="bf16",
         checkpoint_freq=None,
@@ -155,38 +155,36 @@ EXPERIMENTS: dict[str, Experiment] = {
     "per-state": Experiment(
         "per-state",
         (("Hopper-v5", (2, 3)), ("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))),
-        "#44: the per-state step at 1M, three seeds (HalfCheetah-v5: item 3)",
+        "the per-state step at 1M, three seeds (HalfCheetah-v5: to go)",
         per_state_setting="decided",
     ),
     "sac": Experiment(
         "sac",
         (("Hopper-v5", (1, 2, 3)), ("Walker2d-v5", (1, 2, 3))),
-        "#44: the zoo's SAC at 1M (seed 1 each; seeds 2-3: item 3)",
+        "the zoo's SAC at 1M (seed 1 each; seeds 2-3 to go)",
     ),
     "awr": Experiment(
         "awr",
         (("Hopper-v5", (1, 2, 3)),),
-        "#45 (a), #53: AWR itself (KL, AWR's advantage and recipe); seeds 2-3 pair it with the Pearson recipe's",
+        "AWR itself (KL, AWR's advantage and recipe); seeds 2-3 pair it with the Pearson recipe's",
         "kl",
         "td_lambda",
     ),
-    "awr-recipe": Experiment(
-        "awr", (("Hopper-v5", (1, 2, 3)),), "#45 (b): Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe"
-    ),
+    "awr-recipe": Experiment("awr", (("Hopper-v5", (1, 2, 3)),), "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe"),
     "awr-recipe+fast-path": Experiment(
         "awr",
         (("Hopper-v5", (1,)),),
-        "#52: the Pearson recipe's seed 1 again, on the fast path of AWR's data loop (the same learning?)",
+        "the Pearson recipe's seed 1 again, on the fast path of AWR's data loop (the same learning?)",
         label="fast-path",
     ),
     "awr-recipe+td-lambda": Experiment(
-        "awr", (("Hopper-v5", (1,)),), "#45 (c): Pearson with AWR's advantage and recipe", advantage="td_lambda"
+        "awr", (("Hopper-v5", (1,)),), "Pearson with AWR's advantage and recipe", advantage="td_lambda"
     ),
     **{
         f"awr-recipe+{label}": Experiment(
             "awr",
             (("Hopper-v5", (1, 2, 3)),),
-            f"#53: a control of the Pearson recipe, only its weights changed ({weighting})",
+            f"a control of the Pearson recipe, only its weights changed ({weighting})",
             extra_kwargs=(("policy_step", "replay"), ("policy_step_kwargs", {"weighting": weighting})),
             label=label,
         )
@@ -201,7 +199,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         f"awr-recipe-{name}": Experiment(
             "awr",
             (("Hopper-v5", (1, 2, 3)),),
-            f"#53: the recipe with {divergence} in Pearson's place (Table 2's other columns)",
+            f"the recipe with {divergence} in Pearson's place (Table 2's other columns)",
             divergence,
         )
         for name, divergence in (("reverse-kl", "reverse_kl"), ("neyman", "neyman"), ("hellinger", "hellinger"))
@@ -209,12 +207,12 @@ EXPERIMENTS: dict[str, Experiment] = {
     "awr-recipe+per-state": Experiment(
         "awr",
         (("Hopper-v5", (1, 2, 3)), ("Walker2d-v5", (1, 2, 3))),
-        "#53: the per-state step (FRPO's default) on AWR's recipe, against Algorithm 1 on equal terms",
+        "the per-state step (FRPO's default) on AWR's recipe, against Algorithm 1 on equal terms",
         extra_kwargs=(("policy_actions", "policy"),),
         label="per-state",
     ),
     **{  # the Pearson recipe and AWR itself on the other envs, AWR's own settings per env (sb3_frpo.awr_recipe)
-        name: Experiment("awr", runs, f"#53: {who} on {' and '.join(env for env, _ in runs)}{note}", *how)
+        name: Experiment("awr", runs, f"{who} on {' and '.join(env for env, _ in runs)}{note}", *how)
         for suffix, runs, note in (
             ("envs", (("Walker2d-v5", (1, 2, 3)), ("HalfCheetah-v5", (1, 2, 3))), " (AWR's actor lr 2.5e-5, 5e-5)"),
             ("ant-humanoid", (("Ant-v5", (1, 2, 3)), ("Humanoid-v5", (1, 2, 3))), " (lr 5e-5, sigma 0.2; lr 1e-5)"),
@@ -224,13 +222,13 @@ EXPERIMENTS: dict[str, Experiment] = {
             (f"awr-{suffix}", "AWR itself", ("kl", "td_lambda")),
         )
     },
-    "buffer50k": _investigation("buffer50k", "#23: AWR's 50k buffer", buffer_size=50_000),
-    "fixed-std": _investigation("fixed-std", "#23: AWR's fixed sigma 0.4", policy_kwargs={"fixed_std": 0.4}),
-    "adv-none": _investigation("adv-none", "#23: the raw advantage", advantage_normalization="none"),
-    "awr-loop": _investigation("awr-loop", "#23: AWR's data loop", **_AWR_LOOP),
-    "awr-loop-1m": _investigation("awr-loop", "#23: AWR's data loop to 1M", 1_000_000, OUT, **_AWR_LOOP),
+    "buffer50k": _investigation("buffer50k", "AWR's 50k buffer", buffer_size=50_000),
+    "fixed-std": _investigation("fixed-std", "AWR's fixed sigma 0.4", policy_kwargs={"fixed_std": 0.4}),
+    "adv-none": _investigation("adv-none", "the raw advantage", advantage_normalization="none"),
+    "awr-loop": _investigation("awr-loop", "AWR's data loop", **_AWR_LOOP),
+    "awr-loop-1m": _investigation("awr-loop", "AWR's data loop to 1M", 1_000_000, OUT, **_AWR_LOOP),
     "awr-loop+fixed-std": _investigation(
-        "awr-loop+fixed-std", "#23: AWR's data loop and fixed sigma", **_AWR_LOOP, policy_kwargs={"fixed_std": 0.4}
+        "awr-loop+fixed-std", "AWR's data loop and fixed sigma", **_AWR_LOOP, policy_kwargs={"fixed_std": 0.4}
     ),
 }
 
@@ -291,8 +289,8 @@ def specs(
     """
     The runs of ``mode`` on ``env_id``: the zoo entry's arguments, the mode's, then ``extra_kwargs`` (an
     investigation's choice, e.g. AWR's fixed σ ``{"policy_kwargs": {"fixed_std": 0.4}}``), its ``label`` appended
-    to the variant's name. ``checkpoint_freq`` defaults to 50k where it divides the budget (the rows before issue
-    #44), else ``eval_freq``.
+    to the variant's name. ``checkpoint_freq`` defaults to 50k where it divides the budget (the earliest rows), else
+    ``eval_freq``.
     """
     if mode not in MODES:
         raise SystemExit(f"--mode must be one of {list(MODES)}, got {mode!r}")
@@ -304,7 +302,7 @@ def specs(
         if per_state_kwargs or extra_kwargs or label:
             raise SystemExit("--mode sac runs the zoo's SAC as it is: no --per-state-*, --extra-kwargs or --label")
         return [RunSpec(algo="sac", seed=seed, kwargs=dict(ZOO_SAC), **base) for seed in seeds]
-    if mode == "awr":  # issue #45: Algorithm 1 on AWR's recipe (sb3_frpo.AWR_RECIPE), Eq. (32) or AWR's advantage
+    if mode == "awr":  # Algorithm 1 on AWR's recipe (sb3_frpo.AWR_RECIPE), Eq. (32) or AWR's advantage
         if per_state_kwargs:
             raise SystemExit("--mode awr runs AWR's recipe: no --per-state-* (--extra-kwargs adds to it)")
         if advantage not in ("q", "td_lambda"):

@@ -22,7 +22,7 @@ from benchmarks._common import plot_seed_band
 from benchmarks.runner import read_rows
 
 #: Table 2 of the paper (v2 envs, seeds 1-3, mean ± std over seeds of each seed's last-5 mean; its AWR and SAC columns
-#: are "from AWR paper Peng et al. (2019)"; the paper states no budget, 1M env steps is the reading of issue #44).
+#: are "from AWR paper Peng et al. (2019)"; the paper states no budget, 1M env steps is ours).
 PAPER_TABLE2 = {
     "Hopper": {"fRPO Pearson": (2862.0, 854.0), "AWR": (1915.0, 744.0), "SAC": (2769.0, None)},
     "Walker2d": {"fRPO Pearson": (6681.0, 569.0), "AWR": (6285.0, 703.0), "SAC": (5805.0, None)},
@@ -38,12 +38,12 @@ ZOO_SAC_1M = {"Hopper": 2326.0, "Walker2d": 3863.0, "HalfCheetah": 9536.0}
 ZOO_SAC_HOPPER = ZOO_SAC_1M["Hopper"]
 #: The paper's mean minus one standard deviation: below it the issue asks why.
 PAPER_FLOOR = PAPER_TABLE2["Hopper"]["fRPO Pearson"][0] - PAPER_TABLE2["Hopper"]["fRPO Pearson"][1]
-#: Issue #44's targets for the per-state step's mean over seeds at 1M: the paper's mean minus one std on Hopper, the
+#: The targets for the per-state step's mean over seeds at 1M: the paper's mean minus one std on Hopper, the
 #: zoo's SAC on Walker2d.
 TARGETS = {"Hopper": ("the paper's mean minus one std", PAPER_FLOOR), "Walker2d": ("the zoo's SAC at 1M", 3863.0)}
 #: The per-state runs at the paper's budget, one learner whatever their precision label: seed 1 on Hopper-v5 ran
-#: ``--precision bf16`` (bfloat16 to 150k on the first machine, before issue #43's fix; float32 after), the runs of
-#: issue #44 ``--precision float32``.
+#: ``--precision bf16`` (bfloat16 to 150k on the first machine, before the float32-output fix; float32 after), the later runs
+#: ``--precision float32``.
 PER_STATE_VARIANTS = {"policy+compile+bf16", "policy+compile+float32"}
 PER_STATE_LABEL = "FRPO pearson, per-state step (the docs' setting)"
 LAST_N = 5
@@ -236,7 +236,7 @@ def plots(rows: list[dict], diag: list[dict], out: str) -> list[str]:
         sel = [r for r in diag if r["env"] == env]
         if not sel:
             continue
-        # 2 rows of 2: a strip of 4 in the page's column was ~150 px high, unreadable (#47)
+        # 2 rows of 2: a strip of 4 in the page's column was ~150 px high, unreadable
         fig, grid = plt.subplots(2, 2, figsize=(11, 7.2))
         axes = grid.flatten()
         for key, ax in zip(DIAG_KEYS, axes, strict=False):
@@ -287,7 +287,7 @@ def cut_at(rows: list[dict], budget: int) -> list[dict]:
     return [{**r, "variant": f"{r.get('variant') or ''}, to {to}"} for r in rows if int(r["step"]) <= budget]
 
 
-#: The replay step's readings (benchmarks.runner.STEP_DIAG_FIELDS, #45), in the order the table shows them.
+#: The replay step's readings (benchmarks.runner.STEP_DIAG_FIELDS), in the order the table shows them.
 READINGS = ("weight_return_corr", "between_state_share", "mean_action_at_bounds", "replay_action_at_bounds")
 READING_STEPS = (100_000, 300_000)
 
@@ -516,7 +516,7 @@ def write_report(
     if reference_csv and os.path.exists(reference_csv):
         rows = rows + cut_at(read_rows(reference_csv), budget)
     step_csv = os.path.join(os.path.dirname(diag_path), "step_diagnostics.csv")
-    step_rows = read_rows(step_csv)  # the replay step's readings, where the runs wrote them (#45)
+    step_rows = read_rows(step_csv)  # the replay step's readings, where the runs wrote them
     path = os.path.join(out, "table.md")
     with open(path, "w") as f:
         f.write(table(rows, budget) + readings_table(step_rows))

@@ -61,7 +61,7 @@ def frpo_diagnostics(model: Any, n: int = 1024) -> dict[str, Any]:
 
 def replay_step_diagnostics(model: Any, n: int = 1024, n_actions: int = 8) -> dict[str, Any]:
     """
-    The replay step's readings (#45, :data:`STEP_DIAG_FIELDS`) on a fresh replay batch, read without moving any
+    The replay step's readings (:data:`STEP_DIAG_FIELDS`) on a fresh replay batch, read without moving any
     state: the correlation of the step's weights with ``G − V`` (rows whose episode has ended; a truncated one
     bootstraps from V, as the buffer's Eq. (33) does), the between-state share of its advantage (Eq. (32)'s
     ``min Q̂ − V``, or AWR's ``R^λ − V``; ``b(s) = E_{a~π}[min Q̂(s, a)] − V(s)`` over ``n_actions`` actions of the

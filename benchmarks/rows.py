@@ -52,7 +52,7 @@ class RowFormat:
         return tuple(str(row.get(k) or "") for k in self.key_fields)
 
 
-#: The replay step's readings of each evaluation (#45; sb3_frpo.common.diagnostics), in their own CSV beside
+#: The replay step's readings of each evaluation (sb3_frpo.common.diagnostics), in their own CSV beside
 #: ``diag_csv`` (``step_diagnostics.csv``; the diagnostics' columns stay as their committed rows have them): the
 #: correlation of the weights with G − V, the between-state share of the advantage's variance, the shares of
 #: the policy's mean actions and of the replay actions at the bounds, and the correlation of the advantage's
