@@ -13,6 +13,7 @@ from sb3_frpo.common.objectives import (
     monte_carlo_value_loss,
     q_target,
     regression_weights,
+    scaled_critic_loss,
     update_running_variance,
     weighted_log_likelihood_loss,
 )
@@ -99,6 +100,17 @@ def test_q_target_and_loss_eq34():
     q = th.tensor([[9.0, 11.0], [1.0, 3.0]])
     # critic 1: ((9-10)^2 + 0)/2 = 0.5; critic 2: (1 + 4)/2 = 2.5
     assert float(critic_loss(q, target)) == pytest.approx(3.0)
+
+
+def test_the_scaled_critic_loss_is_eq_34_in_awr_s_value_units():
+    """With a scale s (AWR's 1/(1 − γ)) the loss is AWR's 0.5·Σ_i E[((Q − y)/s)²] = Eq. (34)'s / (2 s²); without one,
+    Eq. (34) itself."""
+    q = th.tensor([[300.0, 310.0], [290.0, 280.0]])
+    target = th.tensor([[305.0], [285.0]])
+    plain = float(critic_loss(q, target))  # Σ_i E[(Q_i − y)²] = (25 + 25)/2 + (25 + 25)/2 = 50
+    assert plain == pytest.approx(50.0)
+    assert float(scaled_critic_loss(q, target, None)) == pytest.approx(plain)
+    assert float(scaled_critic_loss(q, target, 100.0)) == pytest.approx(plain / (2 * 100.0**2), rel=1e-6)
 
 
 def test_expectile_loss_eq35():
