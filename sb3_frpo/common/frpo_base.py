@@ -34,7 +34,7 @@ from sb3_frpo.common.buffers import BufferTensors, buffer_tensors
 from sb3_frpo.common.fused import FusedActorUpdate
 from sb3_frpo.common.lambda_controllers import LambdaController
 from sb3_frpo.common.migration import MOVED_ARGUMENTS, saved_step_spec, step_attribute
-from sb3_frpo.common.objectives import ADVANTAGE_EMA_RATE, ADVANTAGE_NORMALIZATIONS, q_target, scaled_critic_loss
+from sb3_frpo.common.objectives import ADVANTAGE_EMA_RATE, ADVANTAGE_NORMALIZATIONS
 from sb3_frpo.common.policies import (
     CategoricalActor,
     CnnPolicy,
@@ -351,7 +351,9 @@ class FRPOBase(OffPolicyAlgorithm):
     def _critic_phase_losses(self, data: Any) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         """The critic phase's losses: the critics' (Eq. 34) and the step's own critic-side ones (V's, Eq. 33)."""
         targets = self.policy_step.targets(self, data)
-        critic_loss_value = self._critic_loss(data.observations, data.actions, data.rewards, data.dones, targets)
+        critic_loss_value = self.policy_step.critic_loss(
+            self, data.observations, data.actions, data.rewards, data.dones, targets
+        )
         step_loss, stats = self.policy_step.critic_losses(self, data.observations, data.actions, targets)
         return critic_loss_value + step_loss, {"critic_loss": critic_loss_value.detach(), **stats}
 
@@ -393,13 +395,6 @@ class FRPOBase(OffPolicyAlgorithm):
         """V's objective for the replay step (Algorithm 1, line 12; the critics' bootstrap, Eq. 34): each algorithm
         builds its own from its arguments (Eq. 33 online, Eq. 35 offline; sb3_frpo.common.value_objectives)."""
         raise NotImplementedError
-
-    def _critic_loss(
-        self, observations: PyTorchObs, actions: th.Tensor, rewards: th.Tensor, dones: th.Tensor, targets: Targets
-    ) -> th.Tensor:
-        """The twin critics' loss on ``r + γ(1 - done)·next_value`` (Eq. 34), for the critic phase of AWR's data loop."""
-        y = q_target(rewards, dones, targets.next_values, self.gamma)  # Eq. (34)
-        return scaled_critic_loss(self.critic.q_values(observations, actions), y, self.policy.value_output_scale)
 
     def _target_q_values(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """``Q̂_i(s, a)`` of every target critic, shape ``(B, n_critics)``."""

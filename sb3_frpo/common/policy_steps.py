@@ -250,10 +250,11 @@ class PolicyStep(ABC):
         optimizer = algo.policy.optimizer
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        for group in optimizer.param_groups:
-            if moves is not None and group.get("name") not in moves:  # a phase of AWR's data loop
-                for param in group["params"]:
-                    param.grad = None
+        if moves is not None:  # a phase of AWR's data loop
+            for group in optimizer.param_groups:
+                if group.get("name") not in moves:
+                    for param in group["params"]:
+                        param.grad = None
         optimizer.step()
         if moves is None or "actor" in moves:
             self.set_state(algo, new_state)  # λ (line 11), the advantage scale, τ and σ's reference
@@ -261,6 +262,19 @@ class PolicyStep(ABC):
         self.after_update(algo)  # the per-state step's π̂ (ours, after acme's MPO), if it has one
         algo.update_targets()  # line 14: Polyak averages of Q̂ and V̂
         return stats
+
+    def critic_loss(
+        self,
+        algo: StepAlgorithm,
+        observations: PyTorchObs,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        targets: Targets,
+    ) -> th.Tensor:
+        """The twin critics' loss on ``r + γ(1 − done)·next_value`` (Eq. 34; in AWR's value units where V has them)."""
+        y = q_target(rewards, dones, targets.next_values, algo.gamma)  # Eq. (34)
+        return scaled_critic_loss(algo.critic.q_values(observations, actions), y, algo.policy.value_output_scale)
 
     @abstractmethod
     def losses(
@@ -591,8 +605,7 @@ class ReplayStep(WeightedStep):
         """Algorithm 1, lines 8-13 and 15, on one batch: the critics, V, the advantage and weights, λ, the policy."""
         assert algo.value_net is not None
         # Line 15: the twin critics on r + γ(1 − done)·V̂(s')
-        y = q_target(rewards, dones, targets.next_values, algo.gamma)  # Eq. (34)
-        critic_loss = scaled_critic_loss(algo.critic.q_values(observations, actions), y, algo.policy.value_output_scale)
+        critic_loss = self.critic_loss(algo, observations, actions, rewards, dones, targets)  # Eq. (34)
         # Line 12: V on its algorithm's target
         values = algo.value_net(observations)
         with th.no_grad():
@@ -943,8 +956,7 @@ class PerStateStep(WeightedStep):
     ) -> tuple[th.Tensor, dict[str, th.Tensor], State]:
         """(P1)-(P4) on one batch, with (P5)-(P7) where they are set: the critics of π_k, then the policy's fit."""
         # (P4): the twin critics on r + γ(1 − done)·min_i Q̂_i(s', a'), a' ~ π_θ(·|s') (every action for Discrete)
-        y = q_target(rewards, dones, targets.next_values, algo.gamma)  # Eq. (34)
-        critic_loss = scaled_critic_loss(algo.critic.q_values(observations, actions), y, algo.policy.value_output_scale)
+        critic_loss = self.critic_loss(algo, observations, actions, rewards, dones, targets)  # Eq. (34)
         # (P1)-(P3), (P5)-(P7): the candidates' weights within each state and the actor's loss on them
         actor_loss, stats, new_state = self._actor_loss(algo, observations, state)
         return actor_loss + critic_loss, {"critic_loss": critic_loss.detach(), **stats}, new_state
