@@ -85,6 +85,20 @@ def append_csv(path: str, fields: list[str], row: dict, echo: bool = False) -> N
         print(row, flush=True)
 
 
+def mean_sd(values: Any, digits: int = 0, show_n: bool = False) -> str:
+    """
+    ``mean ± sd`` over seeds, the sample std (ddof=1), every table's spread; one seed's value alone (a spread of
+    one value is not 0, it is unknown); with ``show_n``, `` (n = k)`` after it; empty for no values.
+    """
+    values = [float(v) for v in values]
+    if not values:
+        return ""
+    n = f" (n = {len(values)})" if show_n else ""
+    if len(values) == 1:
+        return f"{values[0]:.{digits}f}{n}"
+    return f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}{n}"
+
+
 def plot_seed_band(ax: Any, points: list[tuple[int, float]], label: str, **plot_kwargs: Any) -> None:
     """On ``ax``: the mean over seeds at each step of ``points`` ((step, value) of every seed), a min..max band."""
     steps = sorted({step for step, _ in points})

@@ -33,7 +33,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from benchmarks._common import append_csv, git_commit, plot_bands
+from benchmarks._common import append_csv, git_commit, mean_sd, plot_bands
 from benchmarks.runner import RunSpec, locked, read_rows
 
 #: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md): the normalization's 1.0.
@@ -268,7 +268,7 @@ def protocol_line(random_returns: dict[str, float], envs: list[str], reps: int) 
 
 
 def swing_lines(rows: list[dict], scores: dict, envs: list[str], random_returns: dict[str, float], budget: int) -> list[str]:
-    """Markdown: per env and learner, each finished seed's score, their mean ± std, and whether the runs kept their
+    """Markdown: per env and learner, each finished seed's score, their mean ± sample std, and whether the runs kept their
     gains (the drop from the best evaluation to the last-5 mean, the std of the last 5; means over seeds)."""
     swings = run_swings(rows, budget)
     lines = [
@@ -276,7 +276,7 @@ def swing_lines(rows: list[dict], scores: dict, envs: list[str], random_returns:
         f"Whether a run keeps its gains: the drop from its best evaluation to its last-{LAST_N} mean, and the std of its "
         f"last {LAST_N} evaluations (means over seeds).",
         "",
-        "| env | learner | finished seeds | score per seed | mean ± std | normalized mean | drop from best | "
+        "| env | learner | finished seeds | score per seed | mean ± sample std | normalized mean | drop from best | "
         f"std of last {LAST_N} |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -290,7 +290,7 @@ def swing_lines(rows: list[dict], scores: dict, envs: list[str], random_returns:
             drop, spread = np.mean([list(v) for v in swings[learner][env_id].values()], axis=0)
             lines.append(
                 f"| {env_id} | {learner} | {len(per_seed)} | {each} | "
-                f"{values.mean():.0f} ± {values.std():.0f} | {normalized(values.mean(), env_id, random_returns):.3f} | "
+                f"{mean_sd(values)} | {normalized(values.mean(), env_id, random_returns):.3f} | "
                 f"{drop:.0f} | {spread:.0f} |"
             )
     return lines

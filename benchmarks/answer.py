@@ -18,6 +18,8 @@ import os
 
 import numpy as np
 
+from benchmarks._common import mean_sd
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 RESULTS = os.path.join(os.path.dirname(HERE), "docs", "results")
@@ -65,11 +67,6 @@ def _scores(folder: str, budget: int = 1_000_000) -> tuple[dict, dict]:
     return runs, {key: scores_of(seeds, budget) for key, seeds in runs.items()}
 
 
-def _mean_std(values: list[float]) -> str:
-    """mean ± the sample std over seeds (ddof=1, as the tables); one seed's score alone."""
-    return f"{values[0]:.0f}" if len(values) == 1 else f"{np.mean(values):.0f} ± {np.std(values, ddof=1):.0f}"
-
-
 def sac_1m_line(folder: str) -> str:
     """The per-state step against SAC at 1M, per env where both have runs (paper_table's rows)."""
     from benchmarks.paper_table_report import PER_STATE_LABEL, learner_label
@@ -82,11 +79,11 @@ def sac_1m_line(folder: str) -> str:
         if not ours or not theirs:
             parts.append(
                 f"{env}: pending (per-state {len(ours)} of 3 seeds, SAC {len(theirs)} of 1 at 1M)"
-                + (f", per-state so far {_mean_std(ours)}" if ours else "")
+                + (f", per-state so far {mean_sd(ours)}" if ours else "")
             )
             continue
         verdict = "ahead of" if np.mean(ours) > np.mean(theirs) else "behind"
-        parts.append(f"{env}: {_mean_std(ours)} ({len(ours)} seeds), {verdict} SAC's {_mean_std(theirs)}")
+        parts.append(f"{env}: {mean_sd(ours)} ({len(ours)} seeds), {verdict} SAC's {mean_sd(theirs)}")
     return f"**Against SAC at 1M steps** (the per-state step): {'; '.join(parts) or 'pending'}. [→]({LINKS['table2']})"
 
 
@@ -106,13 +103,13 @@ def table2_line(folder: str) -> str:
     parts = []
     if paper:
         parts.append(
-            f"the paper mode (Algorithm 1 as written, on SB3's off-policy defaults) {_mean_std(paper)} ({len(paper)} "
+            f"the paper mode (Algorithm 1 as written, on SB3's off-policy defaults) {mean_sd(paper)} ({len(paper)} "
             "seeds), **not reproduced**"
         )
     if per_state:
         reached = "above" if np.mean(per_state) >= PAPER_FLOOR else "below"
         parts.append(
-            f"the per-state step (FRPO's default) {_mean_std(per_state)} ({len(per_state)} of 3 seeds), {reached} the "
+            f"the per-state step (FRPO's default) {mean_sd(per_state)} ({len(per_state)} of 3 seeds), {reached} the "
             f"paper's mean minus one std ({PAPER_FLOOR:.0f})"
         )
     parts += awr_parts(runs, scores)
@@ -148,7 +145,7 @@ def awr_parts(runs: dict, scores: dict) -> list[str]:
             if ("Hopper-v5", label) in runs:
                 parts.append(f"{what}: running")
             continue
-        text = f"{what} {_mean_std(done)} ({f'{len(done)} of {planned} seeds' if planned > 1 else '1 seed'})"
+        text = f"{what} {mean_sd(done)} ({f'{len(done)} of {planned} seeds' if planned > 1 else '1 seed'})"
         if len(done) == planned and planned > 1:
             gap = np.mean(done) - PAPER_FLOOR
             verdict = "reaches" if gap >= 0 else "misses"

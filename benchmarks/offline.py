@@ -32,7 +32,7 @@ import os
 import numpy as np
 from stable_baselines3 import SAC
 
-from benchmarks._common import plot_bands
+from benchmarks._common import mean_sd, plot_bands
 from benchmarks.runner import COMPARISON_FIELDS, COMPARISON_RUN_FIELDS, ComparisonRunSpec
 from sb3_frpo.datasets import collect, load_dataset, load_policy, medium_expert, medium_replay, save_hdf5
 
@@ -201,7 +201,7 @@ def write_table(folder: str) -> str:
 
 def summarize(csv_path: str, curve_csv: str | None = None) -> str:
     """
-    A Markdown table from ``--csv`` rows: mean ± std over seeds per (env, dataset, learner, extra arguments), with
+    A Markdown table from ``--csv`` rows: mean ± sample std over seeds per (env, dataset, learner, extra arguments), with
     the commits; with ``curve_csv``, also the mean over seeds of each run's last three evaluations.
     """
     import csv
@@ -217,8 +217,8 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
         groups.setdefault((r["env"], r["dataset"], learner_label(r)), []).append(r)
     last3 = " last 3 evaluations |" if curves else ""
     lines = [
-        f"| env | dataset | learner | normalized score (mean ± std) |{last3} seeds | gradient steps | gradient steps/s | "
-        "wall s per run | commit |",
+        f"| env | dataset | learner | normalized score (mean ± sample std) |{last3} seeds | gradient steps | "
+        "gradient steps/s | wall s per run | commit |",
         "|---|---|---|---|" + ("---|" if curves else "") + "---|---|---|---|---|",
     ]
     for (env, kind, learner), rs in groups.items():
@@ -238,11 +238,12 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
                 )
                 if run:
                     tails.append(np.mean([score for _, score in run[-3:]]))
-            cell = f" {np.mean(tails):.1f} ± {np.std(tails):.1f} |" if tails else " – |"
+            cell = f" {mean_sd(tails, 1)} |" if tails else " – |"
+        wall = f"{np.nanmean(walls):.0f}" if not np.isnan(walls).all() else "–"  # rows before wall_s was kept
         lines.append(
-            f"| {env} | {kind} | {learner} | {scores.mean():.1f} ± {scores.std():.1f} |{cell} "
+            f"| {env} | {kind} | {learner} | {mean_sd(scores, 1)} |{cell} "
             f"{', '.join(r['seed'] for r in rs)} | "
-            f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {np.nanmean(walls):.0f} | "
+            f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {wall} | "
             f"{', '.join(sorted({r['commit'] for r in rs}))} |"
         )
     return "\n".join(lines) + "\n"

@@ -28,6 +28,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from benchmarks._common import mean_sd
 from benchmarks.runner import OfflineRunSpec, read_rows
 
 OUT = os.path.join("docs", "results", "offline_protocol")
@@ -236,9 +237,10 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
     lines = [
         f"Each run is scored by the mean of its last {LAST_N} evaluations (every 5k gradient steps, 10 deterministic "
         f"episodes; {budget - (LAST_N - 1) * 5_000}-{budget} of {budget}), beside its final evaluation; scores are "
-        "D4RL normalized (D4RL's hopper references). Table 3's form: mean ± std over seeds of the last-10 means.",
+        "D4RL normalized (D4RL's hopper references). Table 3's form: mean ± std over seeds of the last-10 means "
+        "(here the sample std).",
         "",
-        "| dataset | learner | seeds | last-10 mean (mean ± std) | per seed | final evaluation (mean ± std) "
+        "| dataset | learner | seeds | last-10 mean (mean ± sample std) | per seed | final evaluation (mean ± sample std) "
         "| paper (Table 3) |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -260,8 +262,8 @@ def write_summary(csv_path: str, out: str, budget: int = 100_000, reps: int = 20
                 ref = paper.get("Pearson", "")
             each = ", ".join(f"{s}: {v[0]:.1f}" for s, v in sorted(per_seed.items()))
             lines.append(
-                f"| {task} | {learner} | {len(per_seed)} | **{last.mean():.1f} ± {last.std():.1f}** | {each} | "
-                f"{final.mean():.1f} ± {final.std():.1f} | {ref or '–'} |"
+                f"| {task} | {learner} | {len(per_seed)} | **{mean_sd(last, 1)}** | {each} | "
+                f"{mean_sd(final, 1)} | {ref or '–'} |"
             )
     matrices = score_matrices(scores, tasks)
     if matrices and tasks:

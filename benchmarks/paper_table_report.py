@@ -18,7 +18,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from benchmarks._common import plot_seed_band
+from benchmarks._common import mean_sd, plot_seed_band
 from benchmarks.runner import read_rows
 
 #: Table 2 of the paper (v2 envs, seeds 1-3, mean ± std over seeds of each seed's last-5 mean; its AWR and SAC columns
@@ -111,7 +111,7 @@ def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
         f"IQM: rliable's, with its 95% stratified-bootstrap interval over the seeds ({reps} resamples; over three "
         "seeds the IQM is their mean).",
         "",
-        "| env | learner | seeds scored | mean ± std over seeds | IQM [95% CI] | per seed: score (drop, std of last 5) "
+        "| env | learner | seeds scored | mean ± sample std over seeds | IQM [95% CI] | per seed: score (drop, std of last 5) "
         "| runs in progress |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -120,11 +120,7 @@ def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
         done = scores_of(seeds, budget)
         going = {s: max(st for st, _ in p) for s, p in sorted(seeds.items()) if s not in done}
         scores = list(done.values())
-        score = ""
-        if len(scores) == 1:
-            score = f"**{scores[0]:.0f}**"
-        elif scores:
-            score = f"**{np.mean(scores):.0f} ± {np.std(scores, ddof=1):.0f}**"
+        score = f"**{mean_sd(scores)}**" if scores else ""
         iqm = iqm_interval(scores, reps)
         iqm_text = f"{iqm[0]:.0f} [{iqm[1]:.0f}, {iqm[2]:.0f}]" if iqm else ""
         per_seed = ", ".join(
@@ -408,15 +404,6 @@ def scored_runs(rows: list[dict], budget: int) -> dict[tuple[str, str, str], dic
     return {key: scores_of(seeds, budget) for key, seeds in runs.items()}
 
 
-def mean_sd_n(scores: list[float]) -> str:
-    """``mean ± sample std (n)``; ``mean (n = 1)`` for one seed; empty for none."""
-    if not scores:
-        return ""
-    if len(scores) == 1:
-        return f"{scores[0]:.0f} (n = 1)"
-    return f"{np.mean(scores):.0f} ± {np.std(scores, ddof=1):.0f} (n = {len(scores)})"
-
-
 def paired(ours: dict[int, float], theirs: dict[int, float]) -> tuple[list[int], float, tuple[float, float], float] | None:
     """The seeds both have, the mean difference ours − theirs, its 95% t-interval and the one-sided paired t-test's
     p-value for "ours is higher" (None under two common seeds)."""
@@ -451,7 +438,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     ]
     for env in CAMPAIGN_ENVS:
         family = env_family(env)
-        ours = [mean_sd_n(list(scored.get((env, div, variant), {}).values())) for _, div, variant in CAMPAIGN_COLUMNS]
+        ours = [mean_sd(scored.get((env, div, variant), {}).values(), show_n=True) for _, div, variant in CAMPAIGN_COLUMNS]
         paper = PAPER_TABLE2_FULL[family]
         logs = AWR_LOGS_1M.get(family)
         logs_text = f"{logs[0]:.0f} ± {logs[1]:.0f}" if logs else f"~{AWR_LOGS_1M_ABOUT[family]:.0f}"
@@ -463,7 +450,8 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     lines += [
         "",
         "The paper states no sample budget: 1M env steps is ours (AWR's published table is at about 41M, its logs "
-        "at 1M are the column above). The paper and AWR's logs ran the v2 envs (mujoco-py), the zoo the v3 ones, "
+        "at 1M are the column above, mean ± the std over their runs, ddof = 0, as the logs were read). Ours: mean ± the "
+        "sample std over seeds (ddof = 1), with n. The paper and AWR's logs ran the v2 envs (mujoco-py), the zoo the v3 ones, "
         "these rows v5: the same bodies and rewards up to v5's fixes, comparable in kind, not to the digit.",
         "",
         "Pearson against AWR, paired by seed (the paper's Table 2 marks a one-sided t-test of \"AWR's mean is lower\"; "
@@ -489,7 +477,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         "| control | per seed | mean ± sd (n) | minus the recipe on its seeds (mean, 95% interval) |",
         "|---|---|---|---|",
         f"| the recipe (Eq. 22 of Eq. 32's advantage) | {', '.join(f'{s}: {v:.0f}' for s, v in base.items())} | "
-        f"{mean_sd_n(list(base.values()))} | |",
+        f"{mean_sd(base.values(), show_n=True)} | |",
     ]
     for label, variant in CONTROLS:
         mine = scored.get(("Hopper-v5", "pearson", variant), {})
@@ -503,7 +491,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         else:
             delta = ""
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())
-        lines.append(f"| {label} | {per_seed} | {mean_sd_n(list(mine.values()))} | {delta} |")
+        lines.append(f"| {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {delta} |")
     return "\n".join(lines) + "\n"
 
 

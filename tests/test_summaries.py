@@ -45,3 +45,17 @@ def test_the_answer_names_issue_45_s_runs_and_reads_the_target_once_all_seeds_ar
         "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 1900 ± 529 (3 of 3 seeds), **misses** the paper's "
         "mean minus one std (2008) by 108",
     ]
+
+
+def test_every_table_gives_the_sample_std_and_one_seed_without_a_spread():
+    """``mean_sd``, the spread of every generated table: the sample std (ddof=1), which for three seeds is
+    sqrt(3/2) times the population std; one seed has no spread to show, and can say its n."""
+    import numpy as np
+
+    from benchmarks._common import mean_sd
+
+    assert mean_sd([333.0, 617.0, 465.0]) == "472 ± 142"  # the population std would be 116
+    assert mean_sd(np.array([14.9, 13.7, 15.7]), 1) == "14.8 ± 1.0"
+    assert mean_sd([1055.0]) == "1055" and mean_sd([1055.0], show_n=True) == "1055 (n = 1)"
+    assert mean_sd([3359.0, 3405.0, 3287.0], show_n=True) == "3350 ± 59 (n = 3)"
+    assert mean_sd([]) == ""
