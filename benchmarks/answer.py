@@ -5,7 +5,7 @@ that write the summaries it points to (the same scores, the same intervals):
 - which setting to use online and offline;
 - against SAC at 100k steps (the MuJoCo suite, rliable over 5 seeds × 3 envs);
 - against SAC at 1M steps (the paper-budget runs; pending until they are in);
-- Table 2: reproduced or not, by which mode;
+- Table 2 on AWR's recipe: Pearson against AWR per env, the weights' controls, the paper mode on SB3's defaults;
 - offline against d3rlpy's IQL (Table 3's protocol).
 
     python -m benchmarks.answer            # writes docs/results/answer/answer.md
@@ -29,6 +29,7 @@ LINKS = {
     "table2": "results_online.md#the-paper-s-budget-hopper-v5-at-1m-steps-table-2-s-protocol",
     "offline": "results_offline.md#offline-with-the-paper-s-protocol-table-3-s-form-three-seeds",
     "modes": "results_online.md#which-mode-when",
+    "campaign": "results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls",
 }
 
 
@@ -77,10 +78,7 @@ def sac_1m_line(folder: str) -> str:
     for env in sorted({env for env, label in runs if label == PER_STATE_LABEL}):
         ours, theirs = list(scores.get((env, PER_STATE_LABEL), {}).values()), list(scores.get((env, sac), {}).values())
         if not ours or not theirs:
-            parts.append(
-                f"{env}: pending (per-state {len(ours)} of 3 seeds, SAC {len(theirs)} of 1 at 1M)"
-                + (f", per-state so far {mean_sd(ours)}" if ours else "")
-            )
+            parts.append(f"{env}: pending" + (f", per-state {mean_sd(ours, show_n=True)}" if ours else ""))
             continue
         verdict = "ahead of" if np.mean(ours) > np.mean(theirs) else "behind"
         parts.append(f"{env}: {mean_sd(ours)} ({len(ours)} seeds), {verdict} SAC's {mean_sd(theirs)}")
@@ -88,70 +86,47 @@ def sac_1m_line(folder: str) -> str:
 
 
 def table2_line(folder: str) -> str:
-    """Table 2 on Hopper: the paper mode's score, the per-state step's, AWR's recipe's, against the paper's."""
-    from benchmarks.paper_table_report import PAPER_FLOOR, PAPER_TABLE2, PER_STATE_LABEL
+    """
+    Table 2 on AWR's recipe: per env the Pearson recipe against AWR itself (paired by seed where two or more seeds
+    are in both), the weights' controls against the recipe, and the paper mode on SB3's off-policy defaults.
+    """
+    from benchmarks.paper_table_report import CONTROLS, paired, scored_runs
+    from benchmarks.runner import read_rows
 
-    runs, scores = _scores(folder)
-    paper_mean, paper_std = PAPER_TABLE2["Hopper"]["fRPO Pearson"]
+    scored = scored_runs(read_rows(os.path.join(folder, "learning.csv")), 1_000_000)
+    envs, ahead, tested = [], 0, 0
+    for env in ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"):
+        ours, awr = scored.get((env, "pearson", "awr-recipe"), {}), scored.get((env, "kl", "awr-recipe+td-lambda"), {})
+        if not ours and not awr:
+            continue
+        pearson, kl = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
+        text = f"{env.split('-')[0]} {pearson} against {kl}"
+        test = paired(ours, awr)
+        if test is not None:
+            _, mean, (low, high), p = test
+            text += f" (paired {mean:+.0f} [{low:+.0f}, {high:+.0f}], p {p:.2f})"
+            tested, ahead = tested + 1, ahead + (mean > 0)
+        envs.append(text)
+    base = scored.get(("Hopper-v5", "pearson", "awr-recipe"), {})
+    controls = []
+    for label, variant in CONTROLS:
+        test = paired(scored.get(("Hopper-v5", "pearson", variant), {}), base)
+        if test is not None and variant != "awr-recipe+fast-path":
+            seeds, mean, (low, high), _ = test
+            controls.append(f"{label.split(' (')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] ({len(seeds)} seeds)")
     paper = [
         v
-        for (env, label), s in scores.items()
-        if env == "Hopper-v5" and label.endswith("[paper+compile+bf16]")
+        for (env, _, variant), s in scored.items()
+        if env == "Hopper-v5" and variant == "paper+compile+bf16"
         for v in s.values()
     ]
-    per_state = list(scores.get(("Hopper-v5", PER_STATE_LABEL), {}).values())
-    parts = []
-    if paper:
-        parts.append(
-            f"the paper mode (Algorithm 1 as written, on SB3's off-policy defaults) {mean_sd(paper)} ({len(paper)} "
-            "seeds), **not reproduced**"
-        )
-    if per_state:
-        reached = "above" if np.mean(per_state) >= PAPER_FLOOR else "below"
-        parts.append(
-            f"the per-state step (FRPO's default) {mean_sd(per_state)} ({len(per_state)} of 3 seeds), {reached} the "
-            f"paper's mean minus one std ({PAPER_FLOOR:.0f})"
-        )
-    parts += awr_parts(runs, scores)
-    return (
-        f"**Table 2** (Hopper, 1M steps; paper {paper_mean:.0f} ± {paper_std:.0f}): {'; '.join(parts) or 'pending'}. "
-        f"[→]({LINKS['table2']})"
-    )
-
-
-#: the runs on AWR's recipe (benchmarks/paper_table.py's lines), as the box names them
-AWR_RUNS = {
-    "awr": "AWR itself in FRPO (KL, AWR's advantage)",
-    "awr-recipe": "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe",
-    "awr-recipe+td-lambda": "Pearson with AWR's advantage on AWR's recipe",
-}
-
-
-def awr_parts(runs: dict, scores: dict) -> list[str]:
-    """
-    The runs on AWR's recipe on Hopper-v5, each by what it is, with its seeds at 1M of the seeds its line of the table
-    declares; once all are in, against the paper's mean minus one std (2008): reached or missed, by how much.
-    """
-    from benchmarks.paper_table import EXPERIMENTS
-    from benchmarks.paper_table_report import PAPER_FLOOR, learner_label
-
-    parts = []
-    for name, what in AWR_RUNS.items():
-        line = EXPERIMENTS[name]
-        (spec, *_) = line.run_specs()
-        label, planned = learner_label(spec.algo, spec.divergence, spec.variant), len(dict(line.runs)["Hopper-v5"])
-        done = list(scores.get(("Hopper-v5", label), {}).values())
-        if not done:
-            if ("Hopper-v5", label) in runs:
-                parts.append(f"{what}: running")
-            continue
-        text = f"{what} {mean_sd(done)} ({f'{len(done)} of {planned} seeds' if planned > 1 else '1 seed'})"
-        if len(done) == planned and planned > 1:
-            gap = np.mean(done) - PAPER_FLOOR
-            verdict = "reaches" if gap >= 0 else "misses"
-            text += f", **{verdict}** the paper's mean minus one std ({PAPER_FLOOR:.0f}) by {abs(gap):.0f}"
-        parts.append(text)
-    return parts
+    parts = [
+        "Pearson against AWR itself, AWR's recipe, 1M steps: " + ("; ".join(envs) or "pending"),
+        f"Pearson ahead in the mean on {ahead} of {tested} envs paired" if tested else "",
+        ("Hopper controls minus the recipe: " + "; ".join(controls)) if controls else "",
+        f"on SB3's off-policy defaults the paper mode scores {mean_sd(paper)} on Hopper" if paper else "",
+    ]
+    return f"**Table 2**: {'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"
 
 
 def offline_line(folder: str, reps: int = 2000) -> str:
@@ -184,11 +159,9 @@ def offline_line(folder: str, reps: int = 2000) -> str:
 def answer(results: str = RESULTS) -> str:
     """The box's Markdown (a MyST admonition)."""
     lines = [
-        '**Use** `FRPO("MlpPolicy", env)` online: its default, the per-state step (`policy_step="per_state"`); '
-        "`policy_step=\"replay\"` is the paper's Algorithm 1 as written, far behind here on FRPO's off-policy "
-        'defaults; `FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)` runs it on AWR\'s implementation, '
-        "the paper mode's recipe for Table 2 (below). Offline, "
-        '`OfflineFRPO(..., divergence="reverse_kl")`, its default, with LayerNorm in Q and V. '
+        "**Use** `FRPO(\"MlpPolicy\", env)` online (the per-state step); the paper's Algorithm 1 on AWR's "
+        'implementation is `FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)`; offline `OfflineFRPO` '
+        "(reverse KL, LayerNorm in Q and V). "
         f"[→]({LINKS['modes']})",
         suite_line(os.path.join(results, "suite")),
         sac_1m_line(os.path.join(results, "paper_table")),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from benchmarks.summaries import SUMMARIES, stale
@@ -29,29 +30,49 @@ def test_the_answer_box_has_five_lines_each_linking_to_its_section():
     assert "{include} results/answer/answer.md" in first_screen
 
 
-def test_the_answer_names_issue_45_s_runs_and_reads_the_target_once_all_seeds_are_in():
-    from benchmarks.answer import awr_parts
+def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_controls(tmp_path):
+    """The box's Table 2 line from rows alone: per env Pearson against AWR itself (a paired test only where two or
+    more seeds are in both, checked here against scipy's), a control against the recipe, nothing of unfinished runs."""
+    import csv
 
-    b, a = "FRPO pearson [awr-recipe]", "FRPO kl [awr-recipe+td-lambda]"
-    runs = {("Hopper-v5", b): {}, ("Hopper-v5", a): {}}
-    two = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0}, ("Hopper-v5", a): {1: 3359.0}})
-    assert two == [
-        "AWR itself in FRPO (KL, AWR's advantage) 3359 (1 of 3 seeds)",
-        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 2000 ± 707 (2 of 3 seeds)",
-    ]
-    three = awr_parts(runs, {("Hopper-v5", b): {1: 2500.0, 2: 1500.0, 3: 1700.0}})
-    assert three == [
-        "AWR itself in FRPO (KL, AWR's advantage): running",
-        "Algorithm 1 as written (Pearson, Eq. 32) on AWR's recipe 1900 ± 529 (3 of 3 seeds), **misses** the paper's "
-        "mean minus one std (2008) by 108",
-    ]
+    from scipy import stats
+
+    from benchmarks.answer import table2_line
+
+    scores = {
+        ("pearson", "awr-recipe", "Hopper-v5"): {1: 2500.0, 2: 1500.0, 3: 1700.0},
+        ("kl", "awr-recipe+td-lambda", "Hopper-v5"): {1: 3000.0, 2: 1000.0, 3: 2600.0},
+        ("pearson", "awr-recipe+uniform-weights", "Hopper-v5"): {1: 50.0, 2: 60.0},
+        ("pearson", "awr-recipe", "Walker2d-v5"): {1: 600.0},
+        ("kl", "awr-recipe+td-lambda", "Walker2d-v5"): {1: 900.0, 2: 800.0},
+    }
+    fields = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
+    with open(tmp_path / "learning.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fields)
+        writer.writeheader()
+        for (divergence, variant, env), seeds in scores.items():
+            for seed, score in seeds.items():
+                for step in range(960_000, 1_000_001, 10_000):  # the last 5 evaluations, each at the score
+                    writer.writerow(dict(commit="c", algo="frpo", divergence=divergence, variant=variant, env=env,
+                                         seed=seed, step=step, mean_return=score, std_return=0, wall_s=1))  # fmt: skip
+        # a run short of 1M is no score
+        writer.writerow(dict(commit="c", algo="frpo", divergence="kl", variant="awr-recipe+td-lambda",
+                             env="HalfCheetah-v5", seed=1, step=500_000, mean_return=1, std_return=0, wall_s=1))  # fmt: skip
+    line = table2_line(str(tmp_path))
+    p = stats.ttest_rel([2500, 1500, 1700], [3000, 1000, 2600], alternative="greater").pvalue
+    half = stats.t.ppf(0.975, 2) * np.std([-500, 500, -900], ddof=1) / np.sqrt(3)
+    interval = f"[{-300 - half:+.0f}, {-300 + half:+.0f}]"
+    assert f"Hopper 1900 ± 529 (n = 3) against 2200 ± 1058 (n = 3) (paired -300 {interval}, p {p:.2f})" in line
+    assert "Walker2d 600 (n = 1) against 850 ± 71 (n = 2);" in line  # one seed in common: no test
+    assert "Pearson ahead in the mean on 0 of 1 envs paired" in line
+    assert "w ≡ 1 -1945" in line and "(2 seeds)" in line  # on the seeds both have
+    assert "HalfCheetah" not in line and "paper mode" not in line
+    assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
 
 
 def test_every_table_gives_the_sample_std_and_one_seed_without_a_spread():
     """``mean_sd``, the spread of every generated table: the sample std (ddof=1), which for three seeds is
     sqrt(3/2) times the population std; one seed has no spread to show, and can say its n."""
-    import numpy as np
-
     from benchmarks._common import mean_sd
 
     assert mean_sd([333.0, 617.0, 465.0]) == "472 ± 142"  # the population std would be 116
