@@ -159,7 +159,7 @@ def table(rows: list[dict], budget: int, reps: int = IQM_REPS) -> str:
         else:
             mean = float(np.mean(scores))
             verdict = f"**met**, by {mean - value:.0f}" if mean >= value else f"**missed**, by {value - mean:.0f}"
-        lines.append(f"- Target on {env}: the mean over seeds at least {name}, {value:.0f}: {verdict}.")
+        lines.append(f"- The per-state step's target on {env}: its mean over seeds at least {name}, {value:.0f}: {verdict}.")
     for (env, label), seeds in sorted(runs.items()):
         sac = runs.get((env, learner_label("sac", "", "")))
         if label != PER_STATE_LABEL or sac is None:
