@@ -222,9 +222,9 @@ def test_offline_curves_and_table(tmp_path):
     assert (tmp_path / "offline_Hopper-v5-medium.png").stat().st_size > 1000 and "offline_Hopper-v5-medium.png" in out
     table = summarize(str(final), str(curves))
     # compile_update alone is the same learner; another argument is a row of its own;
-    # last three: (40 + s, 50, 60 + 10 s), means 50 and 53.7
-    assert "| Hopper-v5 | medium | OfflineFRPO hellinger | 65.0 ± 5.0 | 51.8 ± 1.8 | 0, 1 |" in table
-    assert '| OfflineFRPO hellinger {"clip_margin": "auto"} | 65.0 ± 5.0 |' in table and "| d3rlpy IQL |" in table
+    # finals 60 and 70 (sample std 7.1); last three: (40 + s, 50, 60 + 10 s), means 50 and 53.7 (sample std 2.6)
+    assert "| Hopper-v5 | medium | OfflineFRPO hellinger | 65.0 ± 7.1 | 51.8 ± 2.6 | 0, 1 |" in table
+    assert '| OfflineFRPO hellinger {"clip_margin": "auto"} | 65.0 ± 7.1 |' in table and "| d3rlpy IQL |" in table
 
 
 def test_learning_reads_zoo_schedules(monkeypatch):

@@ -60,12 +60,12 @@ def test_summary_scores_the_last_ten_and_reports_iqm_and_improvement(tmp_path):
     csv_path = str(tmp_path / "learning.csv")
     write_rows(csv_path, {("frpo", "reverse_kl"): 60.0, ("iql", "-"): 40.0})
     text = write_summary(csv_path, str(tmp_path), reps=200)
-    # seeds add 1, 2, 3: last-10 means 61, 62, 63 -> 62.0 ± 0.8; finals 71, 72, 73
+    # seeds add 1, 2, 3: last-10 means 61, 62, 63 -> 62.0 ± 1.0 (sample std); finals 71, 72, 73
     assert (
-        "| Hopper-v5 medium-expert | OfflineFRPO reverse_kl | 3 | **62.0 ± 0.8** | 1: 61.0, 2: 62.0, 3: 63.0 | "
-        "72.0 ± 0.8 | 102.1 ± 8.7 |" in text
+        "| Hopper-v5 medium-expert | OfflineFRPO reverse_kl | 3 | **62.0 ± 1.0** | 1: 61.0, 2: 62.0, 3: 63.0 | "
+        "72.0 ± 1.0 | 102.1 ± 8.7 |" in text
     )
-    assert "| Hopper-v5 medium | d3rlpy IQL | 3 | **42.0 ± 0.8** |" in text and "55.8 ± 4.5 |" in text
+    assert "| Hopper-v5 medium | d3rlpy IQL | 3 | **42.0 ± 1.0** |" in text and "55.8 ± 4.5 |" in text
     assert "| OfflineFRPO reverse_kl | 3 | **0.620** (" in text
     assert "P(OfflineFRPO reverse_kl > d3rlpy IQL) = **1.000**" in text
     # each dataset alone: every learner's interval there and P(X > IQL) on that dataset's seeds
@@ -88,7 +88,7 @@ def test_a_one_seed_learner_is_in_the_table_not_in_the_intervals(tmp_path):
     write_rows(csv_path, {("frpo", "reverse_kl"): 60.0, ("iql", "-"): 40.0, ("td3bc", "-"): 50.0})
     rows = [r for r in csv.DictReader(open(csv_path)) if r["learner"] != "td3bc" or r["seed"] == "1"]
     text = write_summary_of(tmp_path, rows)
-    assert "| Hopper-v5 medium-expert | d3rlpy TD3+BC | 1 | **51.0 ± 0.0** |" in text  # the context's one seed
+    assert "| Hopper-v5 medium-expert | d3rlpy TD3+BC | 1 | **51.0** |" in text  # the context's one seed: no spread
     assert "| OfflineFRPO reverse_kl | 3 | **0.620** (" in text
     assert "TD3+BC | 1 | **" not in text.split("Over ")[1] and "P(d3rlpy TD3+BC" not in text
 
