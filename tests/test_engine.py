@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -115,10 +116,42 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def ray_cli(*args: str) -> None:
+def ray_cli(*args: str) -> int:
+    """``ray ARGS`` in a session of its own, whose id it returns: the processes ``ray start`` leaves running (the
+    node's GCS, raylet, agents and workers) stay in that session, so :func:`stop_sessions` stops this node alone."""
     ray = os.path.join(os.path.dirname(sys.executable), "ray")
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    subprocess.run([ray, *args], check=True, capture_output=True, text=True, env=env, timeout=300)
+    cli = subprocess.Popen([ray, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                           start_new_session=True)  # fmt: skip
+    output, _ = cli.communicate(timeout=300)
+    assert cli.returncode == 0, output[-3000:]
+    return cli.pid  # a session leader's id is its session's
+
+
+def stop_sessions(sessions: set[int], grace: float = 10.0) -> None:
+    """Stop every process of ``sessions`` (not ``ray stop``, which stops every Ray on the machine, a user's
+    running experiments included): SIGTERM, then SIGKILL for those still there after ``grace`` seconds."""
+    import psutil
+
+    def members() -> list[psutil.Process]:
+        found = []
+        for pid in psutil.pids():
+            try:
+                if os.getsid(pid) in sessions:
+                    found.append(psutil.Process(pid))
+            except (OSError, psutil.Error):
+                pass  # gone meanwhile
+        return found
+
+    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, grace)):
+        procs = members()
+        for proc in procs:
+            try:
+                proc.send_signal(sig)
+            except psutil.Error:
+                pass
+        psutil.wait_procs(procs, timeout=wait)
+    assert not members(), [proc.pid for proc in members()]
 
 
 def test_the_backlog_names_experiments_and_their_runs(tmp_path):
@@ -142,10 +175,12 @@ def test_a_cluster_finishes_every_run_once_when_a_worker_is_killed(tmp_path):
     port = free_port()
     temp = f"/tmp/ray-{os.getpid()}"  # Ray's sockets live here: a short path
     rows, runs = tmp_path / "rows", tmp_path / "runs"
-    ray_cli("start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=0", f"--temp-dir={temp}",
-            "--include-dashboard=false", "--disable-usage-stats")  # fmt: skip
+    # both nodes keep their files (and the address file a later ``ray.init()`` would read) in ``temp``, not /tmp/ray
+    sessions = {ray_cli("start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=0",
+                        f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats")}  # fmt: skip
     try:
-        ray_cli("start", f"--address=127.0.0.1:{port}", "--num-cpus=2", "--disable-usage-stats")  # the worker node
+        sessions.add(ray_cli("start", f"--address=127.0.0.1:{port}", "--num-cpus=2", f"--temp-dir={temp}",
+                             "--disable-usage-stats"))  # the worker node  # fmt: skip
         driver = benchmarks("run", "smoke", "--address", f"127.0.0.1:{port}", "--out", str(rows), "--runs", str(runs))
         killed = None
         deadline = time.time() + 600
@@ -164,4 +199,5 @@ def test_a_cluster_finishes_every_run_once_when_a_worker_is_killed(tmp_path):
         assert seeds == {"0": STEPS, "1": STEPS, "2": STEPS}, seeds  # every row once, in order, each run complete
         assert output.count(": resumed") == 1 and output.count(": started") == 2, output[-3000:]  # the killed one continued
     finally:
-        ray_cli("stop", "--force")
+        stop_sessions(sessions)  # this cluster's processes alone: another Ray on the machine runs on
+        shutil.rmtree(temp, ignore_errors=True)
