@@ -111,7 +111,7 @@ def table2_line(folder: str) -> str:
     controls = []
     for label, variant in CONTROLS:
         test = paired(scored.get(("Hopper-v5", "pearson", variant), {}), base)
-        if test is not None and variant != "awr-recipe+fast-path":
+        if test is not None and len(test[0]) >= 3 and variant != "awr-recipe+fast-path":  # the box: three seeds
             seeds, mean, (low, high), _ = test
             controls.append(f"{label.split(' (')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] ({len(seeds)} seeds)")
     paper = [

@@ -42,7 +42,8 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     scores = {
         ("pearson", "awr-recipe", "Hopper-v5"): {1: 2500.0, 2: 1500.0, 3: 1700.0},
         ("kl", "awr-recipe+td-lambda", "Hopper-v5"): {1: 3000.0, 2: 1000.0, 3: 2600.0},
-        ("pearson", "awr-recipe+uniform-weights", "Hopper-v5"): {1: 50.0, 2: 60.0},
+        ("pearson", "awr-recipe+uniform-weights", "Hopper-v5"): {1: 50.0, 2: 60.0, 3: 40.0},
+        ("pearson", "awr-recipe+state-weights", "Hopper-v5"): {1: 30.0, 2: 20.0},  # two seeds: not in the box
         ("pearson", "awr-recipe", "Walker2d-v5"): {1: 600.0},
         ("kl", "awr-recipe+td-lambda", "Walker2d-v5"): {1: 900.0, 2: 800.0},
     }
@@ -65,7 +66,7 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     assert f"Hopper 1900 ± 529 (n = 3) against 2200 ± 1058 (n = 3) (paired -300 {interval}, p {p:.2f})" in line
     assert "Walker2d 600 (n = 1) against 850 ± 71 (n = 2);" in line  # one seed in common: no test
     assert "Pearson ahead in the mean on 0 of 1 envs paired" in line
-    assert "w ≡ 1 -1945" in line and "(2 seeds)" in line  # on the seeds both have
+    assert "w ≡ 1 -1850" in line and "(3 seeds)" in line and "b(s) alone" not in line
     assert "HalfCheetah" not in line and "paper mode" not in line
     assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
 
