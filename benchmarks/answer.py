@@ -90,13 +90,13 @@ def table2_line(folder: str) -> str:
     Table 2 on AWR's recipe: per env the Pearson recipe against AWR itself (paired by seed where two or more seeds
     are in both), the weights' controls against the recipe, and the paper mode on SB3's off-policy defaults.
     """
-    from benchmarks.paper_table_report import CONTROLS, paired, scored_runs
+    from benchmarks.paper_table_report import CAMPAIGN_ENVS, control_runs, paired, pearson_and_awr, scored_runs
     from benchmarks.runner import read_rows
 
     scored = scored_runs(read_rows(os.path.join(folder, "learning.csv")), 1_000_000)
     envs, ahead, tested = [], 0, 0
-    for env in ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"):
-        ours, awr = scored.get((env, "pearson", "awr-recipe"), {}), scored.get((env, "kl", "awr-recipe+td-lambda"), {})
+    for env in CAMPAIGN_ENVS:
+        ours, awr = pearson_and_awr(scored, env)
         if not ours and not awr:
             continue
         pearson, kl = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
@@ -107,12 +107,12 @@ def table2_line(folder: str) -> str:
             text += f" (paired {mean:+.0f} [{low:+.0f}, {high:+.0f}], p {p:.2f})"
             tested, ahead = tested + 1, ahead + (mean > 0)
         envs.append(text)
-    base = scored.get(("Hopper-v5", "pearson", "awr-recipe"), {})
     controls = []
-    for label, variant in CONTROLS:
-        test = paired(scored.get(("Hopper-v5", "pearson", variant), {}), base)
-        if test is not None and len(test[0]) >= 3 and variant != "awr-recipe+fast-path":  # the box: three seeds
-            seeds, mean, (low, high), _ = test
+    for label, variant, _, test in control_runs(scored)[1]:
+        if test is None or variant == "awr-recipe+fast-path":
+            continue
+        seeds, mean, (low, high), _ = test
+        if len(seeds) >= 3:  # the box: a control once it has three seeds
             controls.append(f"{label.split(' (')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] ({len(seeds)} seeds)")
     paper = [
         v

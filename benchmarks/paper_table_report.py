@@ -376,9 +376,11 @@ PAPER_TABLE2_FULL = {
 AWR_LOGS_1M_ABOUT = {"Ant": 1010.0, "Humanoid": 650.0}
 CAMPAIGN_ENVS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5")
 #: Table 2's columns on AWR's recipe: (label, divergence, variant of the rows)
+#: AWR itself and the Pearson recipe: (divergence, variant of the rows)
+AWR_RUN, PEARSON_RUN = ("kl", "awr-recipe+td-lambda"), ("pearson", "awr-recipe")
 CAMPAIGN_COLUMNS = (
-    ("AWR (KL)", "kl", "awr-recipe+td-lambda"),
-    ("pearson", "pearson", "awr-recipe"),
+    ("AWR (KL)", *AWR_RUN),
+    ("pearson", *PEARSON_RUN),
     ("reverse_kl", "reverse_kl", "awr-recipe"),
     ("neyman", "neyman", "awr-recipe"),
     ("hellinger", "hellinger", "awr-recipe"),
@@ -402,6 +404,22 @@ def scored_runs(rows: list[dict], budget: int) -> dict[tuple[str, str, str], dic
                 (int(r["step"]), float(r["mean_return"]))
             )
     return {key: scores_of(seeds, budget) for key, seeds in runs.items()}
+
+
+def pearson_and_awr(scored: dict, env: str) -> tuple[dict[int, float], dict[int, float]]:
+    """The Pearson recipe's and AWR's scores by seed on ``env`` (``scored``: :func:`scored_runs`)."""
+    return scored.get((env, *PEARSON_RUN), {}), scored.get((env, *AWR_RUN), {})
+
+
+def control_runs(scored: dict) -> tuple[dict[int, float], list[tuple[str, str, dict[int, float], tuple | None]]]:
+    """The recipe's scores on Hopper-v5, and per control its label, variant, scores and :func:`paired` test
+    against the recipe (None under two common seeds)."""
+    base = scored.get(("Hopper-v5", *PEARSON_RUN), {})
+    controls = []
+    for label, variant in CONTROLS:
+        mine = scored.get(("Hopper-v5", "pearson", variant), {})
+        controls.append((label, variant, mine, paired(mine, base)))
+    return base, controls
 
 
 def paired(ours: dict[int, float], theirs: dict[int, float]) -> tuple[list[int], float, tuple[float, float], float] | None:
@@ -462,13 +480,13 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         "|---|---|---|---|---|",
     ]
     for env in CAMPAIGN_ENVS:
-        test = paired(scored.get((env, "pearson", "awr-recipe"), {}), scored.get((env, "kl", "awr-recipe+td-lambda"), {}))
+        test = paired(*pearson_and_awr(scored, env))
         if test is None:
             lines.append(f"| {env} | fewer than 2 in common | | | |")
             continue
         seeds, mean, (low, high), p = test
         lines.append(f"| {env} | {', '.join(map(str, seeds))} | {mean:+.0f} | [{low:+.0f}, {high:+.0f}] | {p:.2f} |")
-    base = scored.get(("Hopper-v5", "pearson", "awr-recipe"), {})
+    base, controls = control_runs(scored)
     lines += [
         "",
         "The controls on Hopper-v5: the Pearson recipe with only its weights changed (`ReplayStep(weighting=...)`, "
@@ -479,9 +497,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         f"| the recipe (Eq. 22 of Eq. 32's advantage) | {', '.join(f'{s}: {v:.0f}' for s, v in base.items())} | "
         f"{mean_sd(base.values(), show_n=True)} | |",
     ]
-    for label, variant in CONTROLS:
-        mine = scored.get(("Hopper-v5", "pearson", variant), {})
-        test = paired(mine, base)
+    for label, _, mine, test in controls:
         common = sorted(set(mine) & set(base))
         if test is not None:
             seeds, mean, (low, high), _ = test
