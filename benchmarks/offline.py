@@ -242,7 +242,7 @@ def summarize(csv_path: str, curve_csv: str | None = None) -> str:
         wall = f"{np.nanmean(walls):.0f}" if not np.isnan(walls).all() else "–"  # rows before wall_s was kept
         lines.append(
             f"| {env} | {kind} | {learner} | {mean_sd(scores, 1)} |{cell} "
-            f"{', '.join(r['seed'] for r in rs)} | "
+            f"{', '.join(sorted((r['seed'] for r in rs), key=int))} | "
             f"{', '.join(sorted({r['gradient_steps'] for r in rs}))} | {rates.mean():.1f} | {wall} | "
             f"{', '.join(sorted({r['commit'] for r in rs}))} |"
         )

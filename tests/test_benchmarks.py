@@ -211,7 +211,7 @@ def test_offline_curves_and_table(tmp_path):
             ("OfflineFRPO hellinger", '{"clip_margin": "auto"}'),
             ("d3rlpy IQL", ""),
         ):
-            for seed in (0, 1):
+            for seed in (1, 0):  # in the order parallel runs may finish; the table lists seeds sorted
                 for step, score in ((10, 20.0), (20, 40.0 + seed), (30, 50.0), (40, 60.0 + 10 * seed)):
                     row = ["abc", "Hopper-v5", "medium", learner, seed, step, score, 1.0, kwargs]
                     w_curves.writerow(row)
