@@ -439,32 +439,33 @@ def paired(ours: dict[int, float], theirs: dict[int, float]) -> tuple[list[int],
 def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     """
     Table 2 on AWR's recipe (Markdown, from the rows alone): envs by AWR and fRPO's divergences, each seed scored by
-    the mean of its last 5 evaluations, mean ± sample std over the seeds at ``budget`` with n; beside it the paper's
-    Table 2, AWR's logs at 1M and the zoo's SAC; Pearson against AWR paired by seed; the controls of the weights.
+    the mean of its last 5 evaluations, mean ± sample std over the seeds at ``budget`` with n, each cell beside the
+    paper's Table 2 value; AWR's logs at 1M and the zoo's SAC; Pearson against AWR paired by seed; the controls of the weights.
     """
     scored = scored_runs(rows, budget)
     labels = [label for label, _, _ in CAMPAIGN_COLUMNS]
     lines = [
         f"Each seed scored by the mean of its last {LAST_N} evaluations at {budget // 1000}k steps (10 deterministic "
-        "episodes every 10k steps), seeds 1-3; mean ± sample std over the seeds that reached the budget, with n; "
-        "blank: not run yet. All on AWR's recipe (`sb3_frpo.awr_recipe(env_id)`: AWR's own settings per env), "
-        "fRPO's columns Algorithm 1 as written with only the divergence changed.",
+        "episodes every 10k steps), seeds 1-3; mean ± sample std over the seeds that reached the budget, with n. "
+        "Each cell: ours, then the paper's Table 2 (v2 envs) after the dot; –: not run yet. All on "
+        "AWR's recipe (`sb3_frpo.awr_recipe(env_id)`: AWR's own settings per env), fRPO's columns Algorithm 1 as "
+        "written with only the divergence changed.",
         "",
-        "| env | " + " | ".join(f"ours: {c}" for c in labels) + " | paper: AWR (KL) | paper: pearson | "
-        "AWR's logs at 1M | zoo SAC at 1M |",
-        "|---|" + "---|" * (len(labels) + 4),
+        "| env | " + " | ".join(f"{c}: ours · paper" for c in labels) + " | AWR's logs at 1M | zoo SAC at 1M |",
+        "|---|" + "---|" * (len(labels) + 2),
     ]
     for env in CAMPAIGN_ENVS:
         family = env_family(env)
-        ours = [mean_sd(scored.get((env, div, variant), {}).values(), show_n=True) for _, div, variant in CAMPAIGN_COLUMNS]
         paper = PAPER_TABLE2_FULL[family]
+        cells = []
+        for label, div, variant in CAMPAIGN_COLUMNS:
+            ours = mean_sd(scored.get((env, div, variant), {}).values(), show_n=True)
+            theirs = f"{paper[label][0]} ± {paper[label][1]}"
+            cells.append(f"{ours or '–'} · {theirs}")
         logs = AWR_LOGS_1M.get(family)
         logs_text = f"{logs[0]:.0f} ± {logs[1]:.0f}" if logs else f"~{AWR_LOGS_1M_ABOUT[family]:.0f}"
         sac = ZOO_SAC_1M.get(family)
-        lines.append(
-            f"| {env} | " + " | ".join(ours) + f" | {paper['AWR (KL)'][0]} ± {paper['AWR (KL)'][1]} | "
-            f"{paper['pearson'][0]} ± {paper['pearson'][1]} | {logs_text} | {'' if sac is None else f'{sac:.0f}'} |"
-        )
+        lines.append(f"| {env} | " + " | ".join(cells) + f" | {logs_text} | {'' if sac is None else f'{sac:.0f}'} |")
     lines += [
         "",
         "The paper states no sample budget: 1M env steps is ours (AWR's published table is at about 41M, its logs "
