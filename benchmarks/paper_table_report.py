@@ -440,7 +440,8 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     """
     Table 2 on AWR's recipe (Markdown, from the rows alone): envs by AWR and fRPO's divergences, each seed scored by
     the mean of its last 5 evaluations, mean ± sample std over the seeds at ``budget`` with n, each cell beside the
-    paper's Table 2 value; AWR's logs at 1M and the zoo's SAC; Pearson against AWR paired by seed; the controls of the weights.
+    paper's Table 2 value; AWR's logs at 1M and the zoo's SAC; Pearson against AWR paired by seed; the controls of the
+    weights.
     """
     scored = scored_runs(rows, budget)
     labels = [label for label, _, _ in CAMPAIGN_COLUMNS]

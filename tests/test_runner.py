@@ -431,7 +431,7 @@ def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
     rows += run("pearson", "awr-recipe+uniform-weights", 3, 5000, last=500_000)  # not at 1M: not scored
     text = campaign_table(rows)
     hopper = next(line for line in text.splitlines() if line.startswith("| Hopper-v5 | 3000"))
-    # sample std (ddof 1), each beside the paper's value; a column without rows shows the paper's alone
+    # sample std (ddof 1), each beside the paper's value; a column without rows shows – beside the paper's
     assert "| 3000 ± 100 (n = 3) · 1915 ± 744 | 3133 ± 153 (n = 3) · 2862 ± 854 | – · 2386 ± 607 |" in hopper
     # differences +100, +200, +100: mean +133, sd 57.7, t(2) 4.30 -> ±143; t = 4.0, one-sided p = 0.029
     assert "| Hopper-v5 | 1, 2, 3 | +133 | [-10, +277] | 0.03 |" in text
