@@ -113,7 +113,10 @@ def table2_line(folder: str) -> str:
             continue
         seeds, mean, (low, high), _ = test
         if len(seeds) >= 3:  # the box: a control once it has three seeds
-            controls.append(f"{label.split(' (')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] ({len(seeds)} seeds)")
+            controls.append((f"{label.split(' (')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", len(seeds)))
+    counts = {n for _, n in controls}  # the seeds once where every control has as many
+    said = "; ".join(text + ("" if len(counts) == 1 else f" ({n} seeds)") for text, n in controls)
+    seeds_once = f" ({next(iter(counts))} seeds)" if len(counts) == 1 else ""
     paper = [
         v
         for (env, _, variant), s in scored.items()
@@ -122,9 +125,9 @@ def table2_line(folder: str) -> str:
     ]
     parts = [
         "Pearson against AWR itself, AWR's recipe, 1M steps: " + ("; ".join(envs) or "pending"),
-        f"Pearson ahead in the mean on {ahead} of {tested} envs paired" if tested else "",
-        ("Hopper controls minus the recipe: " + "; ".join(controls)) if controls else "",
-        f"on SB3's off-policy defaults the paper mode scores {mean_sd(paper)} on Hopper" if paper else "",
+        f"Pearson ahead on {ahead} of {tested} envs paired" if tested else "",
+        f"Hopper controls minus the recipe{seeds_once}: {said}" if controls else "",
+        f"the paper mode on SB3's off-policy defaults: {mean_sd(paper)} on Hopper" if paper else "",
     ]
     return f"**Table 2**: {'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"
 

@@ -65,8 +65,8 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     interval = f"[{-300 - half:+.0f}, {-300 + half:+.0f}]"
     assert f"Hopper 1900 ± 529 (n = 3) against 2200 ± 1058 (n = 3) (paired -300 {interval}, p {p:.2f})" in line
     assert "Walker2d 600 (n = 1) against 850 ± 71 (n = 2);" in line  # one seed in common: no test
-    assert "Pearson ahead in the mean on 0 of 1 envs paired" in line
-    assert "w ≡ 1 -1850" in line and "(3 seeds)" in line and "b(s) alone" not in line
+    assert "Pearson ahead on 0 of 1 envs paired" in line
+    assert "Hopper controls minus the recipe (3 seeds): w ≡ 1 -1850 [" in line and "b(s) alone" not in line
     assert "HalfCheetah" not in line and "paper mode" not in line
     assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
 
