@@ -88,9 +88,19 @@ def sac_1m_line(folder: str) -> str:
 def table2_line(folder: str) -> str:
     """
     Table 2 on AWR's recipe: per env the Pearson recipe against AWR itself (paired by seed where two or more seeds
-    are in both), the weights' controls against the recipe, and the paper mode on SB3's off-policy defaults.
+    are in both), the other divergences on Hopper-v5 once they have a run at 1M, the weights' controls against the
+    recipe, and the paper mode on SB3's off-policy defaults.
     """
-    from benchmarks.paper_table_report import CAMPAIGN_ENVS, control_runs, paired, pearson_and_awr, scored_runs
+    from benchmarks.paper_table_report import (
+        AWR_RUN,
+        CAMPAIGN_COLUMNS,
+        CAMPAIGN_ENVS,
+        PEARSON_RUN,
+        control_runs,
+        paired,
+        pearson_and_awr,
+        scored_runs,
+    )
     from benchmarks.runner import read_rows
 
     scored = scored_runs(read_rows(os.path.join(folder, "learning.csv")), 1_000_000)
@@ -99,14 +109,25 @@ def table2_line(folder: str) -> str:
         ours, awr = pearson_and_awr(scored, env)
         if not ours and not awr:
             continue
-        pearson, kl = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
-        text = f"{env.split('-')[0]} {pearson} against {kl}"
+        pearson, kl = (mean_sd(runs.values()) or "–" for runs in (ours, awr))
+        if len(ours) == len(awr):  # n once where both have as many seeds
+            scores = f"{pearson} vs {kl}, n = {len(ours)}"
+        else:
+            scores = f"{pearson}, n = {len(ours)}, vs {kl}, n = {len(awr)}"
         test = paired(ours, awr)
-        if test is not None:
-            _, mean, (low, high), p = test
-            text += f" (paired {mean:+.0f} [{low:+.0f}, {high:+.0f}], p {p:.2f})"
-            tested, ahead = tested + 1, ahead + (mean > 0)
-        envs.append(text)
+        if test is None:
+            envs.append(f"{env.split('-')[0]} {scores.replace(', vs', ' vs')}")
+            continue
+        _, mean, (low, high), p = test
+        envs.append(f"{env.split('-')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}], p {p:.2f} ({scores})")
+        tested, ahead = tested + 1, ahead + (mean > 0)
+    divergences = [
+        f"{label} {mean_sd(runs.values(), show_n=True)}"
+        for label, divergence, variant in CAMPAIGN_COLUMNS
+        if (divergence, variant) not in (AWR_RUN, PEARSON_RUN)
+        for runs in [scored.get(("Hopper-v5", divergence, variant), {})]
+        if runs
+    ]
     controls = []
     for label, variant, _, test in control_runs(scored)[1]:
         if test is None or variant == "awr-recipe+fast-path":
@@ -124,12 +145,14 @@ def table2_line(folder: str) -> str:
         for v in s.values()
     ]
     parts = [
-        "Pearson against AWR itself, AWR's recipe, 1M steps: " + ("; ".join(envs) or "pending"),
-        f"Pearson ahead on {ahead} of {tested} envs paired" if tested else "",
+        "; ".join(envs) or "pending",
+        f"Pearson ahead on {ahead} of {tested}" if tested else "",
+        f"the other divergences on Hopper: {', '.join(divergences)}" if divergences else "",
         f"Hopper controls minus the recipe{seeds_once}: {said}" if controls else "",
-        f"the paper mode on SB3's off-policy defaults: {mean_sd(paper)} on Hopper" if paper else "",
+        f"the paper mode on SB3's defaults: {mean_sd(paper)} on Hopper" if paper else "",
     ]
-    return f"**Table 2**: {'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"
+    head = "**Table 2** (AWR's recipe, 1M steps; Pearson − AWR itself, paired by seed): "
+    return head + f"{'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"
 
 
 def offline_line(folder: str, reps: int = 2000) -> str:

@@ -375,9 +375,9 @@ PAPER_TABLE2_FULL = {
 #: AWR's logs at about 1M samples where only a rounded reading exists (REFERENCES.md: Ant ~1010, Humanoid ~650)
 AWR_LOGS_1M_ABOUT = {"Ant": 1010.0, "Humanoid": 650.0}
 CAMPAIGN_ENVS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5")
-#: Table 2's columns on AWR's recipe: (label, divergence, variant of the rows)
 #: AWR itself and the Pearson recipe: (divergence, variant of the rows)
 AWR_RUN, PEARSON_RUN = ("kl", "awr-recipe+td-lambda"), ("pearson", "awr-recipe")
+#: Table 2's columns on AWR's recipe: (label, divergence, variant of the rows)
 CAMPAIGN_COLUMNS = (
     ("AWR (KL)", *AWR_RUN),
     ("pearson", *PEARSON_RUN),

@@ -32,7 +32,8 @@ def test_the_answer_box_has_five_lines_each_linking_to_its_section():
 
 def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_controls(tmp_path):
     """The box's Table 2 line from rows alone: per env Pearson against AWR itself (a paired test only where two or
-    more seeds are in both, checked here against scipy's), a control against the recipe, nothing of unfinished runs."""
+    more seeds are in both, checked here against scipy's), another divergence's run, a control against the recipe,
+    nothing of unfinished runs."""
     import csv
 
     from scipy import stats
@@ -44,6 +45,7 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
         ("kl", "awr-recipe+td-lambda", "Hopper-v5"): {1: 3000.0, 2: 1000.0, 3: 2600.0},
         ("pearson", "awr-recipe+uniform-weights", "Hopper-v5"): {1: 50.0, 2: 60.0, 3: 40.0},
         ("pearson", "awr-recipe+state-weights", "Hopper-v5"): {1: 30.0, 2: 20.0},  # two seeds: not in the box
+        ("neyman", "awr-recipe", "Hopper-v5"): {1: 2000.0},
         ("pearson", "awr-recipe", "Walker2d-v5"): {1: 600.0},
         ("kl", "awr-recipe+td-lambda", "Walker2d-v5"): {1: 900.0, 2: 800.0},
     }
@@ -63,9 +65,10 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     p = stats.ttest_rel([2500, 1500, 1700], [3000, 1000, 2600], alternative="greater").pvalue
     half = stats.t.ppf(0.975, 2) * np.std([-500, 500, -900], ddof=1) / np.sqrt(3)
     interval = f"[{-300 - half:+.0f}, {-300 + half:+.0f}]"
-    assert f"Hopper 1900 ± 529 (n = 3) against 2200 ± 1058 (n = 3) (paired -300 {interval}, p {p:.2f})" in line
-    assert "Walker2d 600 (n = 1) against 850 ± 71 (n = 2);" in line  # one seed in common: no test
-    assert "Pearson ahead on 0 of 1 envs paired" in line
+    assert f"Hopper -300 {interval}, p {p:.2f} (1900 ± 529 vs 2200 ± 1058, n = 3);" in line
+    assert "Walker2d 600, n = 1 vs 850 ± 71, n = 2;" in line  # one seed in common: no test
+    assert "Pearson ahead on 0 of 1;" in line
+    assert "the other divergences on Hopper: neyman 2000 (n = 1);" in line and "hellinger" not in line
     assert "Hopper controls minus the recipe (3 seeds): w ≡ 1 -1850 [" in line and "b(s) alone" not in line
     assert "HalfCheetah" not in line and "paper mode" not in line
     assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
