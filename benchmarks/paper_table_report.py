@@ -385,6 +385,11 @@ CAMPAIGN_COLUMNS = (
     ("neyman", "neyman", "awr-recipe"),
     ("hellinger", "hellinger", "awr-recipe"),
 )
+#: the runs set against the Pearson recipe on their env: the other divergences, and the per-state step on the recipe
+AGAINST_RECIPE = (
+    *((label, divergence, variant) for label, divergence, variant in CAMPAIGN_COLUMNS[2:]),
+    ("the per-state step", "pearson", "awr-recipe+per-state"),
+)
 #: the controls of the Pearson recipe's weights (docs/objective.md), and its seed 1 again on the fast path
 CONTROLS = (
     ("w ≡ 1 (behaviour cloning of the buffer)", "awr-recipe+uniform-weights"),
@@ -510,6 +515,38 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
             delta = ""
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())
         lines.append(f"| {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {delta} |")
+    lines += [
+        "",
+        'The other divergences and the per-state step (`policy_step="per_state"`, FRPO\'s default) on the same recipe, '
+        "each against the Pearson recipe (Algorithm 1) on the same env and seeds: only the divergence or the step "
+        "changed.",
+        "",
+    ]
+    compared = [
+        (env, label, mine, paired(mine, scored.get((env, *PEARSON_RUN), {})))
+        for label, divergence, variant in AGAINST_RECIPE
+        for env in CAMPAIGN_ENVS
+        for mine in [scored.get((env, divergence, variant), {})]
+        if mine
+    ]
+    if not compared:
+        return "\n".join([*lines, "None has a run at the budget yet."]) + "\n"
+    lines += [
+        "| env | run | per seed | mean ± sd (n) | minus the Pearson recipe on its seeds (mean, 95% interval) |",
+        "|---|---|---|---|---|",
+    ]
+    for env, label, mine, test in compared:
+        recipe = scored.get((env, *PEARSON_RUN), {})
+        common = sorted(set(mine) & set(recipe))
+        if test is not None:
+            seeds, mean, (low, high), _ = test
+            delta = f"{mean:+.0f} [{low:+.0f}, {high:+.0f}] (seeds {seeds})"
+        elif common:
+            delta = f"{mine[common[0]] - recipe[common[0]]:+.0f} (seed {common[0]} alone)"
+        else:
+            delta = ""
+        per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in sorted(mine.items()))
+        lines.append(f"| {env} | {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {delta} |")
     return "\n".join(lines) + "\n"
 
 

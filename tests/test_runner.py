@@ -438,3 +438,28 @@ def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
     control = next(line for line in text.splitlines() if line.startswith("| w ≡ 1"))
     assert "1: 1000, 2: 1400 | 1200 ± 283 (n = 2) | -2000 [" in control and "(seeds [1, 2])" in control
     assert "| Walker2d-v5 | fewer than 2 in common |" in text
+    assert "None has a run at the budget yet." in text  # no other divergence, no per-state step on the recipe
+
+
+def test_campaign_table_sets_the_divergences_and_the_per_state_step_against_the_recipe():
+    """Another divergence and the per-state step on the recipe, each against the Pearson recipe on its own seeds."""
+    from benchmarks.paper_table_report import campaign_table
+
+    def run(divergence, variant, seed, value, env="Hopper-v5"):
+        return [
+            dict(algo="frpo", divergence=divergence, variant=variant, env=env, seed=seed, step=step, mean_return=value)
+            for step in range(960_000, 1_000_001, 10_000)
+        ]
+
+    rows = []
+    for seed, pearson, neyman in ((1, 3100, 3000), (2, 3300, 2900), (3, 3000, 3200)):
+        rows += run("pearson", "awr-recipe", seed, pearson) + run("neyman", "awr-recipe", seed, neyman)
+    rows += run("pearson", "awr-recipe", 1, 600, env="Walker2d-v5")
+    rows += run("pearson", "awr-recipe+per-state", 1, 900, env="Walker2d-v5")
+    text = campaign_table(rows)
+    # differences -100, -400, +200: mean -100, sd 300, t(2) 4.30 -> ±745
+    assert (
+        "| Hopper-v5 | neyman | 1: 3000, 2: 2900, 3: 3200 | 3033 ± 153 (n = 3) | -100 [-845, +645] (seeds [1, 2, 3]) |" in text
+    )
+    assert "| Walker2d-v5 | the per-state step | 1: 900 | 900 (n = 1) | +300 (seed 1 alone) |" in text
+    assert "hellinger |" not in text and "None has a run" not in text
