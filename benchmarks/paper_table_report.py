@@ -34,7 +34,9 @@ PAPER_TABLE2 = {
 AWR_LOGS_1M = {"Hopper": (2604.0, 1043.0), "Walker2d": (1628.0, 807.0), "HalfCheetah": (3808.0, 440.0)}
 AWR_CURVE = {100_000: (224.0, 119.0), 300_000: (458.0, 185.0), 1_000_000: (2604.0, 1043.0)}
 #: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md).
-ZOO_SAC_1M = {"Hopper": 2326.0, "Walker2d": 3863.0, "HalfCheetah": 9536.0}
+ZOO_SAC_1M = {"Hopper": 2326.0, "Walker2d": 3863.0, "HalfCheetah": 9536.0, "Ant": 4616.0}
+#: ... and where the zoo's benchmark has no 1M agent, its budget's (Humanoid: 2M steps)
+ZOO_SAC_OTHER = {"Humanoid": (6232.0, "2M")}
 ZOO_SAC_HOPPER = ZOO_SAC_1M["Hopper"]
 #: The paper's mean minus one standard deviation: below it the issue asks why.
 PAPER_FLOOR = PAPER_TABLE2["Hopper"]["fRPO Pearson"][0] - PAPER_TABLE2["Hopper"]["fRPO Pearson"][1]
@@ -471,7 +473,11 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         logs = AWR_LOGS_1M.get(family)
         logs_text = f"{logs[0]:.0f} ± {logs[1]:.0f}" if logs else f"~{AWR_LOGS_1M_ABOUT[family]:.0f}"
         sac = ZOO_SAC_1M.get(family)
-        lines.append(f"| {env} | " + " | ".join(cells) + f" | {logs_text} | {'' if sac is None else f'{sac:.0f}'} |")
+        if sac is not None:
+            sac_text = f"{sac:.0f}"
+        else:
+            sac_text = "{:.0f} (at {})".format(*ZOO_SAC_OTHER[family]) if family in ZOO_SAC_OTHER else ""
+        lines.append(f"| {env} | " + " | ".join(cells) + f" | {logs_text} | {sac_text} |")
     lines += [
         "",
         "The paper states no sample budget: 1M env steps is ours (AWR's published table is at about 41M, its logs "

@@ -439,6 +439,9 @@ def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
     assert "1: 1000, 2: 1400 | 1200 ± 283 (n = 2) | -2000 [" in control and "(seeds [1, 2])" in control
     assert "| Walker2d-v5 | fewer than 2 in common |" in text
     assert "None has a run at the budget yet." in text  # no other divergence, no per-state step on the recipe
+    # the zoo's SAC beside each env: at 1M where its benchmark has a 1M agent, at its own budget said where not
+    assert next(line for line in text.splitlines() if line.startswith("| Ant-v5")).endswith("| ~1010 | 4616 |")
+    assert next(line for line in text.splitlines() if line.startswith("| Humanoid-v5")).endswith("| 6232 (at 2M) |")
 
 
 def test_campaign_table_sets_the_divergences_and_the_per_state_step_against_the_recipe():
