@@ -1,5 +1,5 @@
 """
-Every Python and shell example of the README and the docs pages runs in the test suite (#47), as a reader pastes it:
+Every Python and shell example of the README and the docs pages runs in the test suite, as a reader pastes it:
 in a fresh folder outside the repository, one namespace per page (a page's examples build on each other), with the
 training budgets cut to ``DOCS_CAP`` steps (tests/docs_fast/sitecustomize.py: the only change to what runs). The
 benchmark commands of the results pages run too, with ``pytest -m slow``, on the page's copy of the committed rows

@@ -85,7 +85,7 @@ def suite_specs(
     for env_id in envs or cfg["envs"]:
         for algo in learners:
             run_seeds = seeds if seeds is not None else (cfg["context_seeds"] if algo == "td3" else cfg["seeds"])
-            # checkpoints every 10k steps (every 50k before 2026-12-17: a session's stop lost up to half a run)
+            # checkpoints every 10k steps (a killed run loses at most 10k steps)
             base = dict(
                 algo=algo, env=env_id, steps=cfg["steps"], eval_freq=cfg["eval_freq"], eval_episodes=10, checkpoint_freq=10_000
             )

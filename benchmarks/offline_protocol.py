@@ -34,9 +34,9 @@ from benchmarks.runner import OfflineRunSpec, read_rows
 OUT = os.path.join("docs", "results", "offline_protocol")
 ENV = "Hopper-v5"
 LAST_N = 10
-#: OfflineFRPO settings measured beside its defaults (the offline issue, item 3), by name.
+#: OfflineFRPO settings measured beside its defaults, by name.
 VARIANTS: dict[str, dict] = {
-    # LayerNorm in Q and V (IDQL's IQL, ReBRAC's critic; the argument the online suite's issue added)
+    # LayerNorm in Q and V (IDQL's IQL, ReBRAC's critic; an argument of the online suite's step)
     "layernorm": {"policy_kwargs": {"critic_layer_norm": True}},
     # a weight scheme that does not put the top C_target of each batch at the cap of 100: AWR's cap of 20 ...
     "cap20": {"max_weight": 20.0},

@@ -38,7 +38,7 @@ ZOO_SAC_1M = {"Hopper": 2326.0, "Walker2d": 3863.0, "HalfCheetah": 9536.0, "Ant"
 #: ... and where the zoo's benchmark has no 1M agent, its budget's (Humanoid: 2M steps)
 ZOO_SAC_OTHER = {"Humanoid": (6232.0, "2M")}
 ZOO_SAC_HOPPER = ZOO_SAC_1M["Hopper"]
-#: The paper's mean minus one standard deviation: below it the issue asks why.
+#: The paper's mean minus one standard deviation: below it the report asks why.
 PAPER_FLOOR = PAPER_TABLE2["Hopper"]["fRPO Pearson"][0] - PAPER_TABLE2["Hopper"]["fRPO Pearson"][1]
 #: The targets for the per-state step's mean over seeds at 1M: the paper's mean minus one std on Hopper, the
 #: zoo's SAC on Walker2d.

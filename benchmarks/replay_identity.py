@@ -5,7 +5,7 @@ tree, and every parameter, λ and the advantage scale must be identical (``torch
 
     python -m benchmarks.replay_identity --against 2892970
 
-(2892970 is the last commit before the redesign of issue 14: this script proves the redesign and the modes added
+(2892970 is the last commit before the step's redesign into objects: this script proves the redesign and the modes added
 after it left Algorithm 1's arithmetic alone.) ``--policy-actions policy`` runs the same check on the per-state step
 (Pendulum-v1 and CartPole-v1, its τ dual and σ trust region on), against a commit that has that step:
 

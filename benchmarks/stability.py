@@ -1,5 +1,5 @@
 """
-The per-state step's stability study (the online suite's issue, item 3): alternatives measured side by side on the
+The per-state step's stability study: alternatives measured side by side on the
 same seeds with the suite's protocol (benchmarks/_suite.py: 100k env steps, learning starts 10k, evaluation every 5k
 steps with 10 deterministic episodes, a run scored by the mean of its last 5 evaluations), resumable runs.
 

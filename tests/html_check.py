@@ -1,5 +1,5 @@
 """
-The built docs as a reader sees them in headless Chromium (Debian's chromium and chromium-driver), issue #47:
+The built docs as a reader sees them in headless Chromium (Debian's chromium and chromium-driver):
 
 - :func:`untitled_pages`: pages whose ``<title>`` is Sphinx's "<no title>";
 - :func:`broken_local_anchors`: links to a local page or ``#fragment`` that is not there;

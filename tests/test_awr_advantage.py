@@ -1,4 +1,4 @@
-"""AWR's advantage (issue #45): TD(λ) returns and z-scored advantages, against values computed by hand."""
+"""AWR's advantage: TD(λ) returns and z-scored advantages, against values computed by hand."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""AWR's recipe (issue #45): each of its choices as an FRPO argument, by hand where it is math, and the preset."""
+"""AWR's recipe: each of its choices as an FRPO argument, by hand where it is math, and the preset."""
 
 from __future__ import annotations
 

@@ -52,7 +52,7 @@ def test_divergence_missing_a_member():
 
 
 def test_unsupported_action_space():
-    # Discrete actions are supported since the categorical policy (issue 15); MultiDiscrete ones are not
+    # Discrete actions are supported through the categorical policy; MultiDiscrete ones are not
     from stable_baselines3.common.envs import IdentityEnvMultiDiscrete
 
     with pytest.raises(

@@ -398,7 +398,7 @@ def test_throughput_offline_only_measures_the_defaults_compiled_and_plain_critic
 
 @pytest.mark.slow
 def test_replay_mode_is_bit_for_bit_the_pre_redesign_one():
-    """policy_actions='replay' computes what commit 2892970 (before issue 14's redesign) computed, to the bit."""
+    """policy_actions='replay' computes what commit 2892970 (before the step's redesign) computed, to the bit."""
     known = subprocess.run(["git", "cat-file", "-e", "2892970^{commit}"], cwd=ROOT, capture_output=True, check=False)
     if known.returncode != 0:
         pytest.skip("this checkout has no git history with commit 2892970")

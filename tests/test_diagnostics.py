@@ -1,4 +1,4 @@
-"""The replay step's readings (sb3_frpo.common.diagnostics, #45): hand-computed values, and the runner's CSV."""
+"""The replay step's readings (sb3_frpo.common.diagnostics): hand-computed values, and the runner's CSV."""
 
 from __future__ import annotations
 

@@ -105,7 +105,7 @@ class _Links(HTMLParser):
 
 @pytest.mark.slow
 def test_docs_build_lists_only_real_pages_and_bundle_mathjax(tmp_path):
-    """The build, then the reader's checks of #47 on it (headless Chromium: Debian's chromium, .ci/run installs it)."""
+    """The build, then the reader's checks on it (headless Chromium: Debian's chromium, .ci/run installs it)."""
     out = tmp_path / "html"
     build = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", DOCS, str(out)],
@@ -160,7 +160,7 @@ def test_html_check_finds_a_token_broken_in_a_narrow_column(tmp_path, wrap, brok
 
 
 def check_built_html(html_dir: str) -> None:
-    """The built docs in headless Chromium at 1300 px (tests/html_check.py, #47): every page titled, every local
+    """The built docs in headless Chromium at 1300 px (tests/html_check.py): every page titled, every local
     link landing, no table cut at the content column, no word or number broken across lines in a table, the Results
     page's answer on its first screen, and the API
     page in api.md's order."""

@@ -28,7 +28,7 @@ def mean_return(model, env_id: str, n_episodes: int = 10, seed: int = 123) -> fl
 
 def test_frpo_learns_pendulum():
     """
-    FRPO (Pearson, its defaults: the per-state step since issue #46) learns Pendulum-v1 at the zoo's SAC budget: its
+    FRPO (Pearson, its defaults: the per-state step) learns Pendulum-v1 at the zoo's SAC budget: its
     mean return over 10 evaluation episodes must beat a random policy's (about -1200) by three standard errors of the
     random returns, a difference a policy that learned nothing does not show. How it compares with SAC (the per-state
     step about -120 at 10k steps, SAC alike; the paper's mode about -750 at 20k) is benchmarks/learning.py's to

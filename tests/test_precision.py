@@ -1,5 +1,5 @@
 """
-``precision="bf16"`` at the magnitudes a trained agent has (issue #43): the values the algorithm subtracts — the
+``precision="bf16"`` at the magnitudes a trained agent has: the values the algorithm subtracts — the
 advantage ``min_i Q̂_i(s, a) - V(s)`` (Eq. 32) and the per-state step's candidate values ``Q̂(s, a_i)`` within a
 state ((P1)) — keep float32 resolution under the model's own bfloat16 autocast at Q ≈ 300, where a bfloat16 output
 is spaced by 2. The hidden layers run in bfloat16 (emulated on a CPU without native bf16: the same rounding, slower),

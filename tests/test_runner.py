@@ -285,7 +285,8 @@ def test_paper_table_report_scores_finished_runs_by_their_last_five(tmp_path):
 
 
 def test_paper_table_report_groups_the_per_state_runs_and_reads_the_targets(tmp_path):
-    """#44's report: the per-state seeds whatever their precision label are one learner, beside SAC, with the targets."""
+    """The paper table's report: the per-state seeds whatever their precision label are one learner, beside SAC,
+    with the targets."""
     from benchmarks.paper_table_report import write_report
 
     csv_path, diag_path = str(tmp_path / "learning.csv"), str(tmp_path / "diagnostics.csv")
@@ -331,7 +332,7 @@ def test_the_per_state_run_takes_a_setting_of_the_stability_study():
 def test_the_paper_table_runs_keep_their_ids():
     """
     The 1M-step runs resume by their id: the study's table must not change under them — the paper mode's rows (run
-    with ``--precision bf16`` before issue #43) and the campaign's runs (``python -m benchmarks run``), whose
+    with ``--precision bf16`` before the float32-output fix) and the campaign's runs (``python -m benchmarks run``), whose
     checkpoints wait outside the repository — and a command outside the table builds the same runs as its line.
     """
     from benchmarks.paper_table import EXPERIMENTS, specs

@@ -1,5 +1,5 @@
 """
-The policy step as an object that owns its arguments, state, saving and hooks (issue #46), FRPO's default step, and
+The policy step as an object that owns its arguments, state, saving and hooks, FRPO's default step, and
 the callback side of the λ controller.
 """
 

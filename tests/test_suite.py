@@ -129,7 +129,7 @@ def test_the_suite_s_float32_setting_is_not_the_study_s_bf16_run_and_adopted_row
     (suite_spec,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [1], kwargs, label)
     (study_spec,) = study_specs("Hopper-v5", [1], ["target"])
     assert suite_spec == study_spec and suite_spec.run_id == study_spec.run_id  # one run, whichever script asks
-    # the suite's own setting since issue #43: the same label, float32, so another run than the study's bf16 one
+    # the suite's own setting: the same label, float32, so another run than the study's bf16 one
     float32_kwargs, float32_label = setting("target", base=PER_STATE_BASE)
     (float32_spec,) = suite_specs("mujoco-100k", ["frpo"], ["Hopper-v5"], [1], float32_kwargs, float32_label)
     assert float32_label == label and float32_spec.kwargs["precision"] == "float32" != study_spec.kwargs["precision"]

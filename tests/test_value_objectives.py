@@ -1,4 +1,4 @@
-"""V's objectives, the online/offline axis of the replay step (sb3_frpo.common.value_objectives, #46)."""
+"""V's objectives, the online/offline axis of the replay step (sb3_frpo.common.value_objectives)."""
 
 from __future__ import annotations
 

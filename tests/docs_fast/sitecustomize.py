@@ -1,5 +1,5 @@
 """
-The docs' examples at a fast setting (#47): with ``SB3_FRPO_DOCS_CAP=N`` in the environment, every SB3 algorithm's
+The docs' examples at a fast setting: with ``SB3_FRPO_DOCS_CAP=N`` in the environment, every SB3 algorithm's
 ``learn`` (FRPO's, OfflineFRPO's, SAC's, the zoo's) trains at most N steps and a dataset collection records at most
 N transitions; nothing else changes. The docs tests put this folder first on ``PYTHONPATH`` for the shell examples
 (Python imports ``sitecustomize`` at start-up) and call :func:`install` for the Python ones.
