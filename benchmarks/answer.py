@@ -31,6 +31,13 @@ LINKS = {
     "modes": "results_online.md#which-mode-when",
     "campaign": "results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls",
 }
+#: the weights' controls by a short name in the box (the campaign's table has their full labels)
+CONTROL_NAMES = {
+    "awr-recipe+uniform-weights": "w ≡ 1",
+    "awr-recipe+state-weights": "w of b(s)",
+    "awr-recipe+within-state-weights": "w of A − b(s)",
+    "awr-recipe+shuffled-weights": "shuffled w",
+}
 
 
 def _ci(point: float, interval: tuple[float, float]) -> str:
@@ -54,9 +61,9 @@ def suite_line(folder: str, reps: int = 2000) -> str:
     verdict = "behind" if points[ours][0] < points[sac][0] else "ahead of"
     runs = matrices[ours].shape[0]
     return (
-        f"**Against SAC at 100k steps**: {verdict} SAC — IQM {_ci(points[ours][0], intervals[ours][0])} against "
-        f"{_ci(points[sac][0], intervals[sac][0])}, P(FRPO > SAC) {_ci(p, p_ci)} ({runs} seeds × {len(envs)} envs, "
-        f"normalized by the zoo's SAC at 1M). [→]({LINKS['suite']})"
+        f"**Against SAC at 100k steps** ({runs} seeds × {len(envs)} envs, normalized by the zoo's SAC at 1M): "
+        f"{verdict} SAC, IQM {_ci(points[ours][0], intervals[ours][0])} against "
+        f"{_ci(points[sac][0], intervals[sac][0])}, P(FRPO > SAC) {_ci(p, p_ci)}. [→]({LINKS['suite']})"
     )
 
 
@@ -87,9 +94,10 @@ def sac_1m_line(folder: str) -> str:
 
 def table2_line(folder: str) -> str:
     """
-    Table 2 on AWR's recipe: per env the Pearson recipe against AWR itself (paired by seed where two or more seeds
-    are in both), the other divergences on Hopper-v5 once they have a run at 1M, the weights' controls against the
-    recipe, and the paper mode on SB3's off-policy defaults.
+    Table 2 on AWR's recipe: per env the Pearson recipe minus AWR itself paired by seed, its mean and 95% interval
+    (the scores where fewer than two seeds pair; the campaign's table has every score and p-value), the other
+    divergences on Hopper-v5 once they have a run at 1M, the weights' controls against the recipe, and the paper
+    mode on SB3's off-policy defaults.
     """
     from benchmarks.paper_table_report import (
         AWR_RUN,
@@ -109,17 +117,13 @@ def table2_line(folder: str) -> str:
         ours, awr = pearson_and_awr(scored, env)
         if not ours and not awr:
             continue
-        pearson, kl = (mean_sd(runs.values()) or "–" for runs in (ours, awr))
-        if len(ours) == len(awr):  # n once where both have as many seeds
-            scores = f"{pearson} vs {kl}, n = {len(ours)}"
-        else:
-            scores = f"{pearson}, n = {len(ours)}, vs {kl}, n = {len(awr)}"
         test = paired(ours, awr)
-        if test is None:
-            envs.append(f"{env.split('-')[0]} {scores.replace(', vs', ' vs')}")
+        if test is None:  # the scores, where no two seeds pair
+            scores = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
+            envs.append(f"{env.split('-')[0]} {' vs '.join(scores)}")
             continue
-        _, mean, (low, high), p = test
-        envs.append(f"{env.split('-')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}], p {p:.2f} ({scores})")
+        seeds, mean, (low, high), _ = test
+        envs.append(f"{env.split('-')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] (n = {len(seeds)})")
         tested, ahead = tested + 1, ahead + (mean > 0)
     divergences = [
         f"{label} {mean_sd(runs.values(), show_n=True)}"
@@ -134,7 +138,8 @@ def table2_line(folder: str) -> str:
             continue
         seeds, mean, (low, high), _ = test
         if len(seeds) >= 3:  # the box: a control once it has three seeds
-            controls.append((f"{label.split(' (')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", len(seeds)))
+            name = CONTROL_NAMES.get(variant, label.split(" (")[0])
+            controls.append((f"{name} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", len(seeds)))
     counts = {n for _, n in controls}  # the seeds once where every control has as many
     said = "; ".join(text + ("" if len(counts) == 1 else f" ({n} seeds)") for text, n in controls)
     seeds_once = f" ({next(iter(counts))} seeds)" if len(counts) == 1 else ""
@@ -151,7 +156,7 @@ def table2_line(folder: str) -> str:
         f"Hopper controls minus the recipe{seeds_once}: {said}" if controls else "",
         f"the paper mode on SB3's defaults: {mean_sd(paper)} on Hopper" if paper else "",
     ]
-    head = "**Table 2** (AWR's recipe, 1M steps; Pearson − AWR itself, paired by seed): "
+    head = "**Table 2** (AWR's recipe, 1M steps; Pearson − AWR, paired by seed): "
     return head + f"{'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"
 
 
@@ -177,7 +182,7 @@ def offline_line(folder: str, reps: int = 2000) -> str:
             f"{_ci(points[iql][0], intervals[iql][0])}, P(> IQL) {p:.2f}"
         )
     return (
-        f"**Offline** (Hopper-v5 data built here, 100k gradient steps, 3 seeds, D4RL-normalized / 100): "
+        f"**Offline** (Hopper-v5 data built here, 100k steps, 3 seeds, D4RL score / 100): "
         f"{'; '.join(parts) or 'pending'}. [→]({LINKS['offline']})"
     )
 
@@ -185,10 +190,9 @@ def offline_line(folder: str, reps: int = 2000) -> str:
 def answer(results: str = RESULTS) -> str:
     """The box's Markdown (a MyST admonition)."""
     lines = [
-        "**Use** `FRPO(\"MlpPolicy\", env)` online (the per-state step); the paper's Algorithm 1 on AWR's "
-        'implementation is `FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)`; offline `OfflineFRPO` '
-        "(reverse KL, LayerNorm in Q and V). "
-        f"[→]({LINKS['modes']})",
+        '**Use** `FRPO("MlpPolicy", env)` online; '
+        '`FRPO("MlpPolicy", env, divergence="pearson", **AWR_RECIPE)` for the paper\'s Algorithm 1 on AWR\'s recipe; '
+        f"`OfflineFRPO` offline. [→]({LINKS['modes']})",
         suite_line(os.path.join(results, "suite")),
         sac_1m_line(os.path.join(results, "paper_table")),
         table2_line(os.path.join(results, "paper_table")),

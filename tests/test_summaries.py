@@ -1,4 +1,4 @@
-"""Every committed summary is what its CSVs give today (issue #44): a summary left stale by new rows fails here."""
+"""Every committed summary is what its CSVs give today: a summary left stale by new rows fails here."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def test_the_committed_summary_is_its_csvs_regenerated(name):
 
 
 def test_the_answer_box_has_five_lines_each_linking_to_its_section():
-    """The Results page opens with the answer (issue #47): five lines or fewer, each with its section's link (the
+    """The Results page opens with the answer: five lines or fewer, each with its section's link (the
     committed box; the test above holds it to the CSVs)."""
     from benchmarks.answer import RESULTS
 
@@ -30,9 +30,26 @@ def test_the_answer_box_has_five_lines_each_linking_to_its_section():
     assert "{include} results/answer/answer.md" in first_screen
 
 
+def test_the_results_page_opens_in_under_250_words():
+    """The Results page's opening, its answer box included, as a reader sees it before the first section: under
+    250 words (link targets and the box's directive lines are not read)."""
+    import re
+
+    from benchmarks.answer import RESULTS
+
+    with open(os.path.join(os.path.dirname(RESULTS), "results.md")) as f:
+        opening = f.read().split("\n## ", 1)[0]
+    with open(os.path.join(RESULTS, "answer", "answer.md")) as f:
+        opening = opening.replace("```{include} results/answer/answer.md\n```", f.read())
+    opening = re.sub(r"\]\([^)]*\)", "]", opening)  # a link's target
+    opening = re.sub(r"^(:::|:class:|```).*$", "", opening, flags=re.M)
+    words = len(opening.split())
+    assert words < 250, f"the Results page opens with {words} words before its first section"
+
+
 def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_controls(tmp_path):
-    """The box's Table 2 line from rows alone: per env Pearson against AWR itself (a paired test only where two or
-    more seeds are in both, checked here against scipy's), another divergence's run, a control against the recipe,
+    """The box's Table 2 line from rows alone: per env Pearson minus AWR itself (paired where two or more seeds are
+    in both, the interval checked here against scipy's t), another divergence's run, a control against the recipe,
     nothing of unfinished runs."""
     import csv
 
@@ -62,14 +79,13 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
         writer.writerow(dict(commit="c", algo="frpo", divergence="kl", variant="awr-recipe+td-lambda",
                              env="HalfCheetah-v5", seed=1, step=500_000, mean_return=1, std_return=0, wall_s=1))  # fmt: skip
     line = table2_line(str(tmp_path))
-    p = stats.ttest_rel([2500, 1500, 1700], [3000, 1000, 2600], alternative="greater").pvalue
     half = stats.t.ppf(0.975, 2) * np.std([-500, 500, -900], ddof=1) / np.sqrt(3)
     interval = f"[{-300 - half:+.0f}, {-300 + half:+.0f}]"
-    assert f"Hopper -300 {interval}, p {p:.2f} (1900 ± 529 vs 2200 ± 1058, n = 3);" in line
-    assert "Walker2d 600, n = 1 vs 850 ± 71, n = 2;" in line  # one seed in common: no test
+    assert f"Hopper -300 {interval} (n = 3);" in line
+    assert "Walker2d 600 (n = 1) vs 850 ± 71 (n = 2);" in line  # one seed in common: the scores, no test
     assert "Pearson ahead on 0 of 1;" in line
     assert "the other divergences on Hopper: neyman 2000 (n = 1);" in line and "hellinger" not in line
-    assert "Hopper controls minus the recipe (3 seeds): w ≡ 1 -1850 [" in line and "b(s) alone" not in line
+    assert "Hopper controls minus the recipe (3 seeds): w ≡ 1 -1850 [" in line and "w of b(s)" not in line
     assert "HalfCheetah" not in line and "paper mode" not in line
     assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
 
