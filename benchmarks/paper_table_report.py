@@ -389,7 +389,7 @@ CAMPAIGN_COLUMNS = (
 )
 #: the runs set against the Pearson recipe on their env: the other divergences, and the per-state step on the recipe
 AGAINST_RECIPE = (
-    *((label, divergence, variant) for label, divergence, variant in CAMPAIGN_COLUMNS[2:]),
+    *CAMPAIGN_COLUMNS[2:],
     ("the per-state step", "pearson", "awr-recipe+per-state"),
 )
 #: the controls of the Pearson recipe's weights (docs/objective.md), and its seed 1 again on the fast path
