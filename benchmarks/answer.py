@@ -5,7 +5,7 @@ that write the summaries it points to (the same scores, the same intervals):
 - which setting to use online and offline;
 - against SAC at 100k steps (the MuJoCo suite, rliable over 5 seeds × 3 envs);
 - against SAC at 1M steps (the paper-budget runs; pending until they are in);
-- Table 2 on AWR's recipe: Pearson against AWR per env, the weights' controls, the paper mode on SB3's defaults;
+- Table 2 on AWR's recipe: Pearson against AWR per env, the other divergences, the weights' controls;
 - offline against d3rlpy's IQL (Table 3's protocol).
 
     python -m benchmarks.answer            # writes docs/results/answer/answer.md
@@ -96,8 +96,8 @@ def table2_line(folder: str) -> str:
     """
     Table 2 on AWR's recipe: per env the Pearson recipe minus AWR itself paired by seed, its mean and 95% interval
     (the scores where fewer than two seeds pair; the campaign's table has every score and p-value), the other
-    divergences on Hopper-v5 once they have a run at 1M, the weights' controls against the recipe, and the paper
-    mode on SB3's off-policy defaults.
+    divergences on Hopper-v5 and the weights' controls against the recipe on their seeds (the paper
+    mode on SB3's off-policy defaults is the Summary's).
     """
     from benchmarks.paper_table_report import (
         AWR_RUN,
@@ -125,13 +125,23 @@ def table2_line(folder: str) -> str:
         seeds, mean, (low, high), _ = test
         envs.append(f"{env.split('-')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] (n = {len(seeds)})")
         tested, ahead = tested + 1, ahead + (mean > 0)
-    divergences = [
-        f"{label} {mean_sd(runs.values(), show_n=True)}"
-        for label, divergence, variant in CAMPAIGN_COLUMNS
-        if (divergence, variant) not in (AWR_RUN, PEARSON_RUN)
-        for runs in [scored.get(("Hopper-v5", divergence, variant), {})]
-        if runs
-    ]
+    recipe = scored.get(("Hopper-v5", *PEARSON_RUN), {})
+    divergences = []  # each against the recipe on its seeds, as the controls are
+    for label, divergence, variant in CAMPAIGN_COLUMNS:
+        runs = scored.get(("Hopper-v5", divergence, variant), {})
+        common = sorted(set(runs) & set(recipe))
+        if (divergence, variant) in (AWR_RUN, PEARSON_RUN) or not common:
+            continue
+        test = paired(runs, recipe)
+        if test is None:
+            divergences.append((f"{label} {runs[common[0]] - recipe[common[0]]:+.0f}", f"seed {common[0]}"))
+        else:
+            seeds, mean, (low, high), _ = test
+            divergences.append((f"{label} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", f"{len(seeds)} seeds"))
+    said_seeds = {seeds for _, seeds in divergences}  # the seeds once where every divergence has the same
+    said_divergences = (f" ({next(iter(said_seeds))}): " if len(said_seeds) == 1 else ": ") + "; ".join(
+        text + ("" if len(said_seeds) == 1 else f" ({seeds})") for text, seeds in divergences
+    )
     controls = []
     for label, variant, _, test in control_runs(scored)[1]:
         if test is None or variant == "awr-recipe+fast-path":
@@ -143,18 +153,11 @@ def table2_line(folder: str) -> str:
     counts = {n for _, n in controls}  # the seeds once where every control has as many
     said = "; ".join(text + ("" if len(counts) == 1 else f" ({n} seeds)") for text, n in controls)
     seeds_once = f" ({next(iter(counts))} seeds)" if len(counts) == 1 else ""
-    paper = [
-        v
-        for (env, _, variant), s in scored.items()
-        if env == "Hopper-v5" and variant == "paper+compile+bf16"
-        for v in s.values()
-    ]
     parts = [
         "; ".join(envs) or "pending",
         f"Pearson ahead on {ahead} of {tested}" if tested else "",
-        f"the other divergences on Hopper: {', '.join(divergences)}" if divergences else "",
+        f"the other divergences on Hopper minus the recipe{said_divergences}" if divergences else "",
         f"Hopper controls minus the recipe{seeds_once}: {said}" if controls else "",
-        f"the paper mode on SB3's defaults: {mean_sd(paper)} on Hopper" if paper else "",
     ]
     head = "**Table 2** (AWR's recipe, 1M steps; Pearson − AWR, paired by seed): "
     return head + f"{'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"

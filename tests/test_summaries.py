@@ -63,6 +63,7 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
         ("pearson", "awr-recipe+uniform-weights", "Hopper-v5"): {1: 50.0, 2: 60.0, 3: 40.0},
         ("pearson", "awr-recipe+state-weights", "Hopper-v5"): {1: 30.0, 2: 20.0},  # two seeds: not in the box
         ("neyman", "awr-recipe", "Hopper-v5"): {1: 2000.0},
+        ("reverse_kl", "awr-recipe", "Hopper-v5"): {1: 2400.0, 2: 1600.0, 3: 1800.0},
         ("pearson", "awr-recipe", "Walker2d-v5"): {1: 600.0},
         ("kl", "awr-recipe+td-lambda", "Walker2d-v5"): {1: 900.0, 2: 800.0},
     }
@@ -84,7 +85,10 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     assert f"Hopper -300 {interval} (n = 3);" in line
     assert "Walker2d 600 (n = 1) vs 850 ± 71 (n = 2);" in line  # one seed in common: the scores, no test
     assert "Pearson ahead on 0 of 1;" in line
-    assert "the other divergences on Hopper: neyman 2000 (n = 1);" in line and "hellinger" not in line
+    half = stats.t.ppf(0.975, 2) * np.std([-100, 100, 100], ddof=1) / np.sqrt(3)  # reverse KL minus the recipe
+    reverse_kl = f"reverse_kl +33 [{100 / 3 - half:+.0f}, {100 / 3 + half:+.0f}] (3 seeds)"
+    assert f"the other divergences on Hopper minus the recipe: {reverse_kl}; neyman -500 (seed 1);" in line
+    assert "hellinger" not in line
     assert "Hopper controls minus the recipe (3 seeds): w ≡ 1 -1850 [" in line and "w of b(s)" not in line
     assert "HalfCheetah" not in line and "paper mode" not in line
     assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
