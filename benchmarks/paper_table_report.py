@@ -443,6 +443,18 @@ def paired(ours: dict[int, float], theirs: dict[int, float]) -> tuple[list[int],
     return seeds, float(diff.mean()), (float(diff.mean() - half), float(diff.mean() + half)), p
 
 
+def minus(ours: dict[int, float], theirs: dict[int, float]) -> str:
+    """``ours`` − ``theirs`` on the seeds both have: the :func:`paired` mean and 95% interval from two seeds on, one
+    seed's difference alone, empty for none."""
+    test, common = paired(ours, theirs), sorted(set(ours) & set(theirs))
+    if test is not None:
+        seeds, mean, (low, high), _ = test
+        return f"{mean:+.0f} [{low:+.0f}, {high:+.0f}] (seeds {seeds})"
+    if common:
+        return f"{ours[common[0]] - theirs[common[0]]:+.0f} (seed {common[0]} alone)"
+    return ""
+
+
 def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     """
     Table 2 on AWR's recipe (Markdown, from the rows alone): envs by AWR and fRPO's divergences, each seed scored by
@@ -510,17 +522,9 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         f"| the recipe (Eq. 22 of Eq. 32's advantage) | {', '.join(f'{s}: {v:.0f}' for s, v in base.items())} | "
         f"{mean_sd(base.values(), show_n=True)} | |",
     ]
-    for label, _, mine, test in controls:
-        common = sorted(set(mine) & set(base))
-        if test is not None:
-            seeds, mean, (low, high), _ = test
-            delta = f"{mean:+.0f} [{low:+.0f}, {high:+.0f}] (seeds {seeds})"
-        elif common:
-            delta = f"{mine[common[0]] - base[common[0]]:+.0f} (seed {common[0]} alone)"
-        else:
-            delta = ""
+    for label, _, mine, _ in controls:
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())
-        lines.append(f"| {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {delta} |")
+        lines.append(f"| {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {minus(mine, base)} |")
     lines += [
         "",
         'The other divergences and the per-state step (`policy_step="per_state"`, FRPO\'s default) on the same recipe, '
@@ -529,7 +533,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         "",
     ]
     compared = [
-        (env, label, mine, paired(mine, scored.get((env, *PEARSON_RUN), {})))
+        (env, label, mine)
         for label, divergence, variant in AGAINST_RECIPE
         for env in CAMPAIGN_ENVS
         for mine in [scored.get((env, divergence, variant), {})]
@@ -541,16 +545,8 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         "| env | run | per seed | mean ± sd (n) | minus the Pearson recipe on its seeds (mean, 95% interval) |",
         "|---|---|---|---|---|",
     ]
-    for env, label, mine, test in compared:
-        recipe = scored.get((env, *PEARSON_RUN), {})
-        common = sorted(set(mine) & set(recipe))
-        if test is not None:
-            seeds, mean, (low, high), _ = test
-            delta = f"{mean:+.0f} [{low:+.0f}, {high:+.0f}] (seeds {seeds})"
-        elif common:
-            delta = f"{mine[common[0]] - recipe[common[0]]:+.0f} (seed {common[0]} alone)"
-        else:
-            delta = ""
+    for env, label, mine in compared:
+        delta = minus(mine, scored.get((env, *PEARSON_RUN), {}))
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in sorted(mine.items()))
         lines.append(f"| {env} | {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {delta} |")
     return "\n".join(lines) + "\n"
