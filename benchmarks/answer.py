@@ -95,7 +95,8 @@ def sac_1m_line(folder: str) -> str:
 def table2_line(folder: str) -> str:
     """
     Table 2 on AWR's recipe: per env the Pearson recipe minus AWR itself paired by seed, its mean and 95% interval
-    (the scores where fewer than two seeds pair; the campaign's table has every score and p-value), the other
+    (one seed's difference where only one pairs, the scores where none does; the campaign's table has every score
+    and p-value), the other
     divergences on Hopper-v5 and the weights' controls against the recipe on their seeds (the paper
     mode on SB3's off-policy defaults is the Summary's).
     """
@@ -117,8 +118,11 @@ def table2_line(folder: str) -> str:
         ours, awr = pearson_and_awr(scored, env)
         if not ours and not awr:
             continue
-        test = paired(ours, awr)
-        if test is None:  # the scores, where no two seeds pair
+        test, common = paired(ours, awr), sorted(set(ours) & set(awr))
+        if test is None and common:  # one seed in both: its difference, as a divergence's of one seed
+            envs.append(f"{env.split('-')[0]} {ours[common[0]] - awr[common[0]]:+.0f} (seed {common[0]})")
+            continue
+        if test is None:  # the scores, where no seed is in both
             scores = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
             envs.append(f"{env.split('-')[0]} {' vs '.join(scores)}")
             continue

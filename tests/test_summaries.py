@@ -49,8 +49,8 @@ def test_the_results_page_opens_in_under_250_words():
 
 def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_controls(tmp_path):
     """The box's Table 2 line from rows alone: per env Pearson minus AWR itself (paired where two or more seeds are
-    in both, the interval checked here against scipy's t), another divergence's run, a control against the recipe,
-    nothing of unfinished runs."""
+    in both, the interval checked here against scipy's t; one seed's difference; the scores where no seed is in
+    both), another divergence's run, a control against the recipe, nothing of unfinished runs."""
     import csv
 
     from scipy import stats
@@ -66,6 +66,8 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
         ("reverse_kl", "awr-recipe", "Hopper-v5"): {1: 2400.0, 2: 1600.0, 3: 1800.0},
         ("pearson", "awr-recipe", "Walker2d-v5"): {1: 600.0},
         ("kl", "awr-recipe+td-lambda", "Walker2d-v5"): {1: 900.0, 2: 800.0},
+        ("pearson", "awr-recipe", "Ant-v5"): {2: 700.0},
+        ("kl", "awr-recipe+td-lambda", "Ant-v5"): {1: 900.0},
     }
     fields = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
     with open(tmp_path / "learning.csv", "w", newline="") as f:
@@ -83,7 +85,8 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     half = stats.t.ppf(0.975, 2) * np.std([-500, 500, -900], ddof=1) / np.sqrt(3)
     interval = f"[{-300 - half:+.0f}, {-300 + half:+.0f}]"
     assert f"Hopper -300 {interval} (n = 3);" in line
-    assert "Walker2d 600 (n = 1) vs 850 ± 71 (n = 2);" in line  # one seed in common: the scores, no test
+    assert "Walker2d -300 (seed 1);" in line  # one seed in common: its difference, no test
+    assert "Ant 700 (n = 1) vs 900 (n = 1);" in line  # no seed in common: the scores
     assert "Pearson ahead on 0 of 1;" in line
     half = stats.t.ppf(0.975, 2) * np.std([-100, 100, 100], ddof=1) / np.sqrt(3)  # reverse KL minus the recipe
     reverse_kl = f"reverse_kl +33 [{100 / 3 - half:+.0f}, {100 / 3 + half:+.0f}] (3 seeds)"
