@@ -505,9 +505,14 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         "|---|---|---|---|---|",
     ]
     for env in CAMPAIGN_ENVS:
-        test = paired(*pearson_and_awr(scored, env))
+        ours, awr = pearson_and_awr(scored, env)
+        test, common = paired(ours, awr), sorted(set(ours) & set(awr))
+        if test is None and common:  # one seed in both: its difference, no interval
+            seed = common[0]
+            lines.append(f"| {env} | {seed} | {ours[seed] - awr[seed]:+.0f} | one seed: none | |")
+            continue
         if test is None:
-            lines.append(f"| {env} | fewer than 2 in common | | | |")
+            lines.append(f"| {env} | none in common | | | |")
             continue
         seeds, mean, (low, high), p = test
         lines.append(f"| {env} | {', '.join(map(str, seeds))} | {mean:+.0f} | [{low:+.0f}, {high:+.0f}] | {p:.2f} |")

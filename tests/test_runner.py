@@ -430,6 +430,8 @@ def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
         rows += run("kl", "awr-recipe+td-lambda", seed, awr) + run("pearson", "awr-recipe", seed, pearson)
     rows += run("pearson", "awr-recipe+uniform-weights", 1, 1000) + run("pearson", "awr-recipe+uniform-weights", 2, 1400)
     rows += run("pearson", "awr-recipe+uniform-weights", 3, 5000, last=500_000)  # not at 1M: not scored
+    ant = run("kl", "awr-recipe+td-lambda", 1, 1200) + run("kl", "awr-recipe+td-lambda", 2, 1300)
+    rows += [dict(row, env="Ant-v5") for row in ant + run("pearson", "awr-recipe", 1, 900)]  # seed 1 in both
     text = campaign_table(rows)
     hopper = next(line for line in text.splitlines() if line.startswith("| Hopper-v5 | 3000"))
     # sample std (ddof 1), each beside the paper's value; a column without rows shows – beside the paper's
@@ -438,10 +440,13 @@ def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
     assert "| Hopper-v5 | 1, 2, 3 | +133 | [-10, +277] | 0.03 |" in text
     control = next(line for line in text.splitlines() if line.startswith("| w ≡ 1"))
     assert "1: 1000, 2: 1400 | 1200 ± 283 (n = 2) | -2000 [" in control and "(seeds [1, 2])" in control
-    assert "| Walker2d-v5 | fewer than 2 in common |" in text
+    assert "| Walker2d-v5 | none in common |" in text
+    assert "| Ant-v5 | 1 | -300 | one seed: none | |" in text  # one seed in both: its difference alone
     assert "None has a run at the budget yet." in text  # no other divergence, no per-state step on the recipe
     # the zoo's SAC beside each env: at 1M where its benchmark has a 1M agent, at its own budget said where not
-    assert next(line for line in text.splitlines() if line.startswith("| Ant-v5")).endswith("| ~1010 | 4616 |")
+    ant = next(line for line in text.splitlines() if line.startswith("| Ant-v5 | 1250"))
+    assert ant.startswith("| Ant-v5 | 1250 ± 71 (n = 2) · 5295 ± 153 | 900 (n = 1) · 5894 ± 583 |"), ant
+    assert ant.endswith("| ~1010 | 4616 |")
     assert next(line for line in text.splitlines() if line.startswith("| Humanoid-v5")).endswith("| 6232 (at 2M) |")
 
 
