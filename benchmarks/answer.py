@@ -96,9 +96,8 @@ def table2_line(folder: str) -> str:
     """
     Table 2 on AWR's recipe: per env the Pearson recipe minus AWR itself paired by seed, its mean and 95% interval
     (one seed's difference where only one pairs, the scores where none does; the campaign's table has every score
-    and p-value), the other
-    divergences on Hopper-v5 and the weights' controls against the recipe on their seeds (the paper
-    mode on SB3's off-policy defaults is the Summary's).
+    and p-value), the other divergences on Hopper-v5 and the weights' controls against the recipe on their seeds
+    (the paper mode on SB3's off-policy defaults is the Summary's).
     """
     from benchmarks.paper_table_report import (
         AWR_RUN,
