@@ -105,6 +105,7 @@ def table2_line(folder: str) -> str:
         CAMPAIGN_ENVS,
         PEARSON_RUN,
         control_runs,
+        one_seed,
         paired,
         pearson_and_awr,
         scored_runs,
@@ -117,9 +118,9 @@ def table2_line(folder: str) -> str:
         ours, awr = pearson_and_awr(scored, env)
         if not ours and not awr:
             continue
-        test, common = paired(ours, awr), sorted(set(ours) & set(awr))
-        if test is None and common:  # one seed in both: its difference, as a divergence's of one seed
-            envs.append(f"{env.split('-')[0]} {ours[common[0]] - awr[common[0]]:+.0f} (seed {common[0]})")
+        test, one = paired(ours, awr), one_seed(ours, awr)
+        if one is not None:  # one seed in both: its difference, as a divergence's of one seed
+            envs.append(f"{env.split('-')[0]} {one[1]:+.0f} (seed {one[0]})")
             continue
         if test is None:  # the scores, where no seed is in both
             scores = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
@@ -132,15 +133,14 @@ def table2_line(folder: str) -> str:
     divergences = []  # each against the recipe on its seeds, as the controls are
     for label, divergence, variant in CAMPAIGN_COLUMNS:
         runs = scored.get(("Hopper-v5", divergence, variant), {})
-        common = sorted(set(runs) & set(recipe))
-        if (divergence, variant) in (AWR_RUN, PEARSON_RUN) or not common:
+        if (divergence, variant) in (AWR_RUN, PEARSON_RUN):
             continue
-        test = paired(runs, recipe)
-        if test is None:
-            divergences.append((f"{label} {runs[common[0]] - recipe[common[0]]:+.0f}", f"seed {common[0]}"))
-        else:
+        test, one = paired(runs, recipe), one_seed(runs, recipe)
+        if test is not None:
             seeds, mean, (low, high), _ = test
             divergences.append((f"{label} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", f"{len(seeds)} seeds"))
+        elif one is not None:
+            divergences.append((f"{label} {one[1]:+.0f}", f"seed {one[0]}"))
     said_seeds = {seeds for _, seeds in divergences}  # the seeds once where every divergence has the same
     said_divergences = (f" ({next(iter(said_seeds))}): " if len(said_seeds) == 1 else ": ") + "; ".join(
         text + ("" if len(said_seeds) == 1 else f" ({seeds})") for text, seeds in divergences

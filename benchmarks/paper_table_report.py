@@ -443,16 +443,21 @@ def paired(ours: dict[int, float], theirs: dict[int, float]) -> tuple[list[int],
     return seeds, float(diff.mean()), (float(diff.mean() - half), float(diff.mean() + half)), p
 
 
+def one_seed(ours: dict[int, float], theirs: dict[int, float]) -> tuple[int, float] | None:
+    """Where exactly one seed is in both: that seed and ours − theirs on it (None otherwise; two or more seeds are
+    :func:`paired`'s)."""
+    seeds = sorted(set(ours) & set(theirs))
+    return (seeds[0], ours[seeds[0]] - theirs[seeds[0]]) if len(seeds) == 1 else None
+
+
 def minus(ours: dict[int, float], theirs: dict[int, float]) -> str:
     """``ours`` − ``theirs`` on the seeds both have: the :func:`paired` mean and 95% interval from two seeds on, one
-    seed's difference alone, empty for none."""
-    test, common = paired(ours, theirs), sorted(set(ours) & set(theirs))
+    seed's difference alone (:func:`one_seed`), empty for none."""
+    test, one = paired(ours, theirs), one_seed(ours, theirs)
     if test is not None:
         seeds, mean, (low, high), _ = test
         return f"{mean:+.0f} [{low:+.0f}, {high:+.0f}] (seeds {seeds})"
-    if common:
-        return f"{ours[common[0]] - theirs[common[0]]:+.0f} (seed {common[0]} alone)"
-    return ""
+    return "" if one is None else f"{one[1]:+.0f} (seed {one[0]} alone)"
 
 
 def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
@@ -506,10 +511,9 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     ]
     for env in CAMPAIGN_ENVS:
         ours, awr = pearson_and_awr(scored, env)
-        test, common = paired(ours, awr), sorted(set(ours) & set(awr))
-        if test is None and common:  # one seed in both: its difference, no interval
-            seed = common[0]
-            lines.append(f"| {env} | {seed} | {ours[seed] - awr[seed]:+.0f} | one seed: none | |")
+        test, one = paired(ours, awr), one_seed(ours, awr)
+        if one is not None:  # one seed in both: its difference, no interval
+            lines.append(f"| {env} | {one[0]} | {one[1]:+.0f} | one seed: none | |")
             continue
         if test is None:
             lines.append(f"| {env} | none in common | | | |")
