@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+import traceback
 from typing import Any
 
 from benchmarks.runner import (
@@ -32,7 +33,7 @@ from benchmarks.runner import (
     spec_from_json,
 )
 
-__all__ = ["RETRIES", "Job", "execute"]
+__all__ = ["RETRIES", "Job", "execute", "failure"]
 
 #: How many times Ray starts a run again whose worker died (each time from the run's last checkpoint)
 RETRIES = 3
@@ -64,9 +65,24 @@ def _run(
     os.write(held, f"{os.getpid()}\n".encode())  # which process runs it (the claim's file, while it is held)
     try:
         with open(os.path.join(run_dir, "log.txt"), "a") as log, contextlib.redirect_stdout(log):
-            return run_spec(spec, csv, diag_csv, root, diagnostics, data_dir)
+            try:
+                return run_spec(spec, csv, diag_csv, root, diagnostics, data_dir)
+            except BaseException:
+                traceback.print_exc(file=log)  # why the run stopped, in its own log beside its rows
+                raise
     finally:
         os.close(held)
+
+
+def failure(error: BaseException) -> str:
+    """
+    A failed task's status line: ``"failed: "``, then what the run itself raised (its type and the first line of its
+    message, not Ray's wrapper around it) where Ray carries it, else the Ray error's own first line.
+    """
+    cause = getattr(error, "cause", None)
+    shown = cause if isinstance(cause, BaseException) else error
+    message = str(shown).strip().splitlines()
+    return f"failed: {type(shown).__name__}" + (f": {message[0]}" if message else "")
 
 
 def _run_locally(jobs: list[Job], parallel: int, root: str, threads: int) -> dict[str, str]:
@@ -159,7 +175,7 @@ def execute(
                 try:
                     status[job.spec.run_id] = ray.get(ref)
                 except ray.exceptions.RayError as e:
-                    status[job.spec.run_id] = f"failed: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                    status[job.spec.run_id] = failure(e)
                 print(f"{job.spec.run_id}: {status[job.spec.run_id]}", flush=True)
     finally:
         ray.shutdown()

@@ -201,3 +201,29 @@ def test_a_cluster_finishes_every_run_once_when_a_worker_is_killed(tmp_path):
     finally:
         stop_sessions(sessions)  # this cluster's processes alone: another Ray on the machine runs on
         shutil.rmtree(temp, ignore_errors=True)
+
+
+@needs_ray
+def test_a_failed_run_says_what_it_raised_in_the_status_and_keeps_its_traceback_in_its_log(tmp_path):
+    """A run that raises: its status line names the run's own error and message (not Ray's wrapper's first line,
+    which names only the task), and the traceback is in the run's log.txt beside its rows."""
+    from ray.exceptions import RayTaskError
+
+    from benchmarks.engine import _run, failure
+    from benchmarks.specs import RunSpec
+    from sb3_frpo import NonFiniteTrainingError
+
+    raised = NonFiniteTrainingError("training stopped at gradient step 7: non-finite train/actor_loss\nmore")
+    wrapped = RayTaskError("frpo-run", "Traceback ...", raised, proctitle="ray::frpo-run", pid=1, ip="127.0.0.1")
+    first = str(wrapped).splitlines()[0]  # what a status showed before: the task, not what it raised
+    assert "ray::frpo-run" in first and "train/actor_loss" not in first
+    expected = "failed: NonFiniteTrainingError: training stopped at gradient step 7: non-finite train/actor_loss"
+    assert failure(wrapped) == expected  # the run's own error, its message's first line
+    assert failure(RuntimeError("")) == "failed: RuntimeError"
+
+    spec = RunSpec("frpo", "Pendulum-v1", 0, 600, 300, eval_episodes=1, checkpoint_freq=300, variant="bad",
+                   kwargs={"learning_starts": 100, "temperature": -1.0})  # fmt: skip
+    with pytest.raises(ValueError, match="temperature") as error:
+        _run(spec.to_json(), str(tmp_path / "learning.csv"), str(tmp_path / "diagnostics.csv"), str(tmp_path), 1, "runs")
+    log = (tmp_path / spec.run_id / "log.txt").read_text()
+    assert "Traceback (most recent call last)" in log and str(error.value) in log
