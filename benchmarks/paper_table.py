@@ -82,6 +82,8 @@ class Experiment:
     extra_kwargs: tuple[tuple[str, object], ...] = ()
     label: str = ""
     out: str = OUT
+    #: ``gym.make``'s keyword arguments for every env of the line (the RL Zoo's ``env_kwargs``)
+    env_kwargs: tuple[tuple[str, object], ...] = ()
 
     def run_specs(self, envs: list[str] | None = None, seeds: list[int] | None = None) -> list[RunSpec]:
         """The line's runs, or those on ``envs`` with ``seeds`` (each one of the line's: anything else is an error)."""
@@ -117,6 +119,8 @@ class Experiment:
             )
         if not todo:
             raise SystemExit(f"--seeds {seeds} pick none of this experiment's runs: {dict(self.runs)}")
+        if self.env_kwargs:
+            todo = [dataclasses.replace(spec, env_kwargs=dict(self.env_kwargs)) for spec in todo]
         return todo
 
 
@@ -220,6 +224,21 @@ EXPERIMENTS: dict[str, Experiment] = {
         for name, who, how in (
             (f"awr-recipe-{suffix}", "the Pearson recipe", ()),
             (f"awr-{suffix}", "AWR itself", ("kl", "td_lambda")),
+        )
+    },
+    **{  # Humanoid-v5 without its contact forces in the observation, as the paper's Humanoid-v2 had them (always 0
+        # on mujoco-py >= 2.0, Gymnasium's Humanoid docs; AWR's normalizer makes a constant 0 input an absent one)
+        name: Experiment(
+            "awr",
+            (("Humanoid-v5", (1, 2, 3)),),
+            f"{who} on Humanoid-v5 without the contact forces (cfrc_ext) in the observation",
+            *how,
+            label="no-contact-forces",
+            env_kwargs=(("include_cfrc_ext_in_observation", False),),
+        )
+        for name, who, how in (
+            ("awr-recipe-humanoid-no-contact-forces", "the Pearson recipe", ()),
+            ("awr-humanoid-no-contact-forces", "AWR itself", ("kl", "td_lambda")),
         )
     },
     "buffer50k": _investigation("buffer50k", "AWR's 50k buffer", buffer_size=50_000),

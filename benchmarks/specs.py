@@ -57,6 +57,9 @@ class RunSpec:
     :param divergence: FRPO's divergence (``"-"`` for the other learners)
     :param variant: the label of the FRPO setting in the CSVs
     :param kwargs: constructor arguments (JSON values; ``"lin_<x>"`` strings are the zoo's linear schedules)
+    :param env_kwargs: keyword arguments of ``gym.make(env, **env_kwargs)`` for the training and the evaluation env,
+        as the RL Zoo's ``env_kwargs`` (e.g. ``{"include_cfrc_ext_in_observation": False}``); left empty, the run's id
+        is what it was before runs had them
     """
 
     algo: str
@@ -69,6 +72,7 @@ class RunSpec:
     divergence: str = "-"
     variant: str = ""
     kwargs: dict = dataclasses.field(default_factory=dict)
+    env_kwargs: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.algo not in LEARNERS:
@@ -82,9 +86,16 @@ class RunSpec:
         """What identifies the run's rows in a CSV: (algo, divergence, variant, env, seed)."""
         return self.algo, self.divergence, self.variant, self.env, str(self.seed)
 
+    def fields(self) -> dict:
+        """The spec's fields, ``env_kwargs`` only where it has some (a run's id and JSON as before runs had them)."""
+        fields = dataclasses.asdict(self)
+        if not fields.get("env_kwargs", True):
+            del fields["env_kwargs"]
+        return fields
+
     @property
     def run_id(self) -> str:
-        digest = hashlib.sha256(json.dumps(dataclasses.asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+        digest = hashlib.sha256(json.dumps(self.fields(), sort_keys=True).encode()).hexdigest()[:10]
         name = "-".join(p for p in (self.algo, self.divergence if self.algo == "frpo" else "", self.variant) if p)
         return f"{name}-{self.env}-s{self.seed}-{self.steps}-{digest}".replace("/", "_").replace(" ", "_")
 
@@ -96,7 +107,7 @@ class RunSpec:
     rows = ONLINE  # a class attribute, not a field: the run id hashes the fields alone
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+        return json.dumps(self.fields(), sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> RunSpec:
@@ -110,16 +121,18 @@ class RunSpec:
 
     def training_env(self, seed: int) -> Any:
         """The env of a new model (an id, or an env)."""
-        return make_env(self.env, seed)
+        return make_env(self.env, seed, env_kwargs=self.env_kwargs)
 
     def resumed_env(self, seed: int) -> Any:
         """The env of a model continued from its checkpoint, seeded from the run's seed and the step."""
         from stable_baselines3.common.env_util import make_vec_env
 
-        return make_env(self.env, seed) if is_atari(self.env) else make_vec_env(self.env, n_envs=1, seed=seed)
+        if is_atari(self.env):
+            return make_env(self.env, seed, env_kwargs=self.env_kwargs)
+        return make_vec_env(self.env, n_envs=1, seed=seed, env_kwargs=self.env_kwargs or None)
 
     def evaluation_env(self) -> Any:
-        return make_env(self.env, 10_000 + self.seed, training=False)
+        return make_env(self.env, 10_000 + self.seed, training=False, env_kwargs=self.env_kwargs)
 
     def row_ids(self, commit: str, step: int) -> dict[str, Any]:
         algo, divergence, variant, env_id, seed = self.key
@@ -463,24 +476,26 @@ def is_atari(env_id: str) -> bool:
     return "NoFrameskip" in env_id or env_id.startswith("ALE/")
 
 
-def make_env(env_id: str, seed: int, training: bool = True) -> Any:
+def make_env(env_id: str, seed: int, training: bool = True, env_kwargs: dict | None = None) -> Any:
     """
-    The env of a run: the id itself for training, a Monitor-wrapped env for evaluation; an ALE game as the RL Zoo
-    makes one (AtariWrapper, 4 stacked frames, a VecEnv either way; the evaluation env's Monitor reports the unclipped
-    rewards).
+    The env of a run: the id itself for training (the env made with ``env_kwargs`` where there are some), a
+    Monitor-wrapped env for evaluation; an ALE game as the RL Zoo makes one (AtariWrapper, 4 stacked frames, a VecEnv
+    either way; the evaluation env's Monitor reports the unclipped rewards).
     """
     import gymnasium as gym
 
     if not is_atari(env_id):
         from stable_baselines3.common.monitor import Monitor
 
-        return env_id if training else Monitor(gym.make(env_id))
+        if training:
+            return gym.make(env_id, **env_kwargs) if env_kwargs else env_id
+        return Monitor(gym.make(env_id, **(env_kwargs or {})))
     import ale_py
     from stable_baselines3.common.env_util import make_atari_env
     from stable_baselines3.common.vec_env import VecFrameStack
 
     gym.register_envs(ale_py)
-    return VecFrameStack(make_atari_env(env_id, n_envs=1, seed=seed), n_stack=4)
+    return VecFrameStack(make_atari_env(env_id, n_envs=1, seed=seed, env_kwargs=env_kwargs or None), n_stack=4)
 
 
 def zoo_schedule(value: Any) -> Any:

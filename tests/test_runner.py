@@ -356,6 +356,28 @@ def test_the_paper_table_runs_keep_their_ids():
     assert walker.run_id.endswith("1033a7db3e") and walker.checkpoint_freq == 10_000
 
 
+def test_a_runs_env_kwargs_make_all_its_envs_and_leave_the_other_runs_ids_alone():
+    """A line with ``env_kwargs`` (the RL Zoo's): the training, resumed and evaluation envs are made with them, its
+    runs' ids and JSON carry them; a run without any keeps the id and JSON it had before runs had them."""
+    import dataclasses
+    import json
+
+    from benchmarks.paper_table import EXPERIMENTS
+    from benchmarks.runner import spec_from_json
+
+    (spec,) = EXPERIMENTS["awr-humanoid-no-contact-forces"].run_specs(["Humanoid-v5"], [1])
+    assert spec.env_kwargs == {"include_cfrc_ext_in_observation": False}
+    assert spec.variant == "awr-recipe+td-lambda+no-contact-forces" and spec_from_json(spec.to_json()) == spec
+    made = [spec.training_env(0), spec.resumed_env(0), spec.evaluation_env()]
+    assert [env.observation_space.shape for env in made] == [(270,)] * 3  # 348 less cfrc_ext's 78
+    for env in made:
+        env.close()
+    plain = dataclasses.replace(spec, env_kwargs={})
+    assert "env_kwargs" not in json.loads(plain.to_json()) and plain.run_id != spec.run_id
+    (awr,) = EXPERIMENTS["awr-ant-humanoid"].run_specs(["Humanoid-v5"], [1])  # its checkpoint's id, from before
+    assert awr.run_id == "frpo-kl-awr-recipe+td-lambda-Humanoid-v5-s1-1000000-45e9a6c356"
+
+
 def test_the_paper_table_declares_every_committed_run():
     """Every run with rows in the study's committed CSVs is a line of its table (a row nobody can rerun by name fails),
     in the folder the line writes to."""
