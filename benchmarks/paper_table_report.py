@@ -387,6 +387,21 @@ CAMPAIGN_COLUMNS = (
     ("neyman", "neyman", "awr-recipe"),
     ("hellinger", "hellinger", "awr-recipe"),
 )
+#: The envs whose Table 2 cells are runs of an env setting of their own, and the label it adds to the rows' variant:
+#: Humanoid-v5 without its contact forces in the observation, as the paper's Humanoid-v2 had them (always 0 on
+#: mujoco-py >= 2.0); with them the recipe's critics diverge (the runs with them: :data:`WITH_CONTACT_FORCES`).
+CELL_LABEL = {"Humanoid-v5": "no-contact-forces"}
+#: The runs on Humanoid-v5's default observation (with the contact forces): (label, divergence, variant)
+WITH_CONTACT_FORCES = (("AWR (KL)", *AWR_RUN), ("pearson", *PEARSON_RUN))
+
+
+def cell(env: str, divergence: str, variant: str) -> tuple[str, str, str]:
+    """The key of ``scored_runs`` whose runs fill Table 2's cell of (``divergence``, ``variant``) on ``env``: the
+    variant with the env's :data:`CELL_LABEL`, if it has one."""
+    label = CELL_LABEL.get(env)
+    return env, divergence, f"{variant}+{label}" if label else variant
+
+
 #: the runs set against the Pearson recipe on their env: the other divergences, and the per-state step on the recipe
 AGAINST_RECIPE = (
     *CAMPAIGN_COLUMNS[2:],
@@ -415,7 +430,7 @@ def scored_runs(rows: list[dict], budget: int) -> dict[tuple[str, str, str], dic
 
 def pearson_and_awr(scored: dict, env: str) -> tuple[dict[int, float], dict[int, float]]:
     """The Pearson recipe's and AWR's scores by seed on ``env`` (``scored``: :func:`scored_runs`)."""
-    return scored.get((env, *PEARSON_RUN), {}), scored.get((env, *AWR_RUN), {})
+    return scored.get(cell(env, *PEARSON_RUN), {}), scored.get(cell(env, *AWR_RUN), {})
 
 
 def control_runs(scored: dict) -> tuple[dict[int, float], list[tuple[str, str, dict[int, float], tuple | None]]]:
@@ -460,6 +475,37 @@ def minus(ours: dict[int, float], theirs: dict[int, float]) -> str:
     return "" if one is None else f"{one[1]:+.0f} (seed {one[0]} alone)"
 
 
+def contact_forces_table(rows: list[dict], budget: int = 1_000_000) -> list[str]:
+    """The Humanoid-v5 runs with the contact forces in the observation (its default, :data:`WITH_CONTACT_FORCES`),
+    beside the same runs without them (Table 2's cells there): each seed's score at ``budget``, or the step of its
+    last row where it has none at ``budget``."""
+    last: dict = defaultdict(int)
+    for r in rows:
+        if r["algo"] == "frpo":
+            key = (r["env"], r["divergence"], r.get("variant") or "", int(r["seed"]))
+            last[key] = max(last[key], int(r["step"]))
+    scored = scored_runs(rows, budget)
+    lines = [
+        "Humanoid-v5 with the contact forces in the observation (v5's default) and without them (Table 2's cells "
+        "above): each seed's score, or the step of its last row where it has none at the budget.",
+        "",
+        "| run | with the contact forces | without them |",
+        "|---|---|---|",
+    ]
+    for label, divergence, variant in WITH_CONTACT_FORCES:
+        texts = []
+        for key in (("Humanoid-v5", divergence, variant), cell("Humanoid-v5", divergence, variant)):
+            seeds = sorted({seed for (*run, seed) in last if tuple(run) == key})
+            parts = [
+                f"{seed}: {scored[key][seed]:.0f}" if seed in scored.get(key, {}) else f"{seed}: last row at "
+                f"{last[(*key, seed)] // 1000}k"
+                for seed in seeds
+            ]
+            texts.append(", ".join(parts) or "–")
+        lines.append(f"| {label} | {texts[0]} | {texts[1]} |")
+    return lines
+
+
 def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     """
     Table 2 on AWR's recipe (Markdown, from the rows alone): envs by AWR and fRPO's divergences, each seed scored by
@@ -484,7 +530,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
         paper = PAPER_TABLE2_FULL[family]
         cells = []
         for label, div, variant in CAMPAIGN_COLUMNS:
-            ours = mean_sd(scored.get((env, div, variant), {}).values(), show_n=True)
+            ours = mean_sd(scored.get(cell(env, div, variant), {}).values(), show_n=True)
             theirs = f"{paper[label][0]} ± {paper[label][1]}"
             cells.append(f"{ours or '–'} · {theirs}")
         logs = AWR_LOGS_1M.get(family)
@@ -494,13 +540,16 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
             sac_text = f"{sac:.0f}"
         else:
             sac_text = "{:.0f} (at {})".format(*ZOO_SAC_OTHER[family]) if family in ZOO_SAC_OTHER else ""
-        lines.append(f"| {env} | " + " | ".join(cells) + f" | {logs_text} | {sac_text} |")
+        mark = " †" if env in CELL_LABEL else ""
+        lines.append(f"| {env}{mark} | " + " | ".join(cells) + f" | {logs_text} | {sac_text} |")
     lines += [
         "",
         "The paper states no sample budget: 1M env steps is ours (AWR's published table is at about 41M, its logs "
         "at 1M are the column above, mean ± the std over their runs, ddof = 0, as the logs were read). Ours: mean ± the "
         "sample std over seeds (ddof = 1), with n. The paper and AWR's logs ran the v2 envs (mujoco-py), the zoo the v3 ones, "
-        "these rows v5: the same bodies and rewards up to v5's fixes, comparable in kind, not to the digit.",
+        "these rows v5: the same bodies and rewards up to v5's fixes, comparable in kind, not to the digit. "
+        "†: without the contact forces in the observation (`include_cfrc_ext_in_observation=False`), as the v2 "
+        "envs had them on mujoco-py 2 (always 0); the runs with them are in their own table below.",
         "",
         "Pearson against AWR, paired by seed (the paper's Table 2 marks a one-sided t-test of \"AWR's mean is lower\"; "
         "here paired, since both ran the same seeds). Three seeds give little power: a difference of one seed's "
@@ -534,6 +583,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     for label, _, mine, _ in controls:
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())
         lines.append(f"| {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {minus(mine, base)} |")
+    lines += ["", *contact_forces_table(rows, budget)]
     lines += [
         "",
         'The other divergences and the per-state step (`policy_step="per_state"`, FRPO\'s default) on the same recipe, '

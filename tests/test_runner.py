@@ -472,6 +472,32 @@ def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
     assert next(line for line in text.splitlines() if line.startswith("| Humanoid-v5")).endswith("| 6232 (at 2M) |")
 
 
+def test_humanoid_cells_are_the_runs_without_contact_forces_and_the_runs_with_them_stand_beside():
+    """Table 2's Humanoid-v5 cells and its pairing read the runs without the contact forces in the observation (their
+    variant's ``+no-contact-forces``); the runs with them get a table of their own, a run without a row at the budget
+    shown by its last row's step."""
+    from benchmarks.paper_table_report import campaign_table
+
+    def run(divergence, variant, seed, value, last=1_000_000):
+        return [
+            dict(algo="frpo", divergence=divergence, variant=variant, env="Humanoid-v5", seed=seed, step=step,
+                 mean_return=value)
+            for step in range(10_000, last + 1, 10_000)
+        ]  # fmt: skip
+
+    rows = run("kl", "awr-recipe+td-lambda", 1, 700, last=280_000) + run("pearson", "awr-recipe", 1, 500)
+    for seed, awr, pearson in ((1, 900, 800), (2, 1000, 700)):
+        rows += run("kl", "awr-recipe+td-lambda+no-contact-forces", seed, awr)
+        rows += run("pearson", "awr-recipe+no-contact-forces", seed, pearson)
+    lines = campaign_table(rows).splitlines()
+    cells = next(line for line in lines if line.startswith("| Humanoid-v5 †"))
+    assert cells.startswith("| Humanoid-v5 † | 950 ± 71 (n = 2) · 5507 ± 207 | 750 ± 71 (n = 2) · 6302 ± 113 |"), cells
+    # -100 and -300: mean -200, sd 141, t(1) 12.7 -> ±1271; t = -2, one-sided p = 0.85
+    assert "| Humanoid-v5 | 1, 2 | -200 | [-1471, +1071] | 0.85 |" in lines
+    assert "| AWR (KL) | 1: last row at 280k | 1: 900, 2: 1000 |" in lines
+    assert "| pearson | 1: 500 | 1: 800, 2: 700 |" in lines
+
+
 def test_campaign_table_sets_the_divergences_and_the_per_state_step_against_the_recipe():
     """Another divergence and the per-state step on the recipe, each against the Pearson recipe on its own seeds."""
     from benchmarks.paper_table_report import campaign_table
