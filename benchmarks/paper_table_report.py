@@ -497,8 +497,9 @@ def contact_forces_table(rows: list[dict], budget: int = 1_000_000) -> list[str]
         for key in (("Humanoid-v5", divergence, variant), cell("Humanoid-v5", divergence, variant)):
             seeds = sorted({seed for (*run, seed) in last if tuple(run) == key})
             parts = [
-                f"{seed}: {scored[key][seed]:.0f}" if seed in scored.get(key, {}) else f"{seed}: last row at "
-                f"{last[(*key, seed)] // 1000}k"
+                f"{seed}: {scored[key][seed]:.0f}"
+                if seed in scored.get(key, {})
+                else f"{seed}: last row at {last[(*key, seed)] // 1000}k"
                 for seed in seeds
             ]
             texts.append(", ".join(parts) or "–")
