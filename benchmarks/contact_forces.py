@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._common import ROOT
-from benchmarks.checkpoints import default_checkpoint_root, resume_seed
+from benchmarks.checkpoints import default_checkpoint_root
 
 OUT = os.path.join(ROOT, "docs", "results", "paper_table", "contact_forces.md")
 #: AWR itself on Humanoid-v5's default observation, seed 1 (``awr-ant-humanoid``)
@@ -76,10 +76,6 @@ def normalized_extremes(
     return out
 
 
-def _normalizer(model: Any) -> Any:
-    return next(m for m in model.policy.modules() if type(m).__name__ == "ObservationNormalizer")
-
-
 def resume(run_dir: str, step: int, mode: str, iterations: int, contact: slice) -> str:
     """The run resumed from its checkpoint of ``step`` as the runner resumes it, ``mode`` one of :data:`MODES`, for
     ``iterations`` data-collection iterations: ``"finite"``, or the training's error."""
@@ -87,14 +83,14 @@ def resume(run_dir: str, step: int, mode: str, iterations: int, contact: slice) 
     import torch as th
     from stable_baselines3.common.env_util import make_vec_env
 
+    from benchmarks.runner import resumed_model
     from benchmarks.specs import spec_from_json
-    from sb3_frpo import FRPO, NonFiniteTrainingError
+    from sb3_frpo import NonFiniteTrainingError
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     with open(os.path.join(run_dir, "spec.json")) as f:
         spec = spec_from_json(f.read())
-    checkpoint = os.path.join(run_dir, f"ckpt-{step}")
 
     class ZeroContact(gym.ObservationWrapper):
         def observation(self, observation: np.ndarray) -> np.ndarray:
@@ -102,15 +98,13 @@ def resume(run_dir: str, step: int, mode: str, iterations: int, contact: slice) 
             observation[contact] = 0.0
             return observation
 
-    seed = resume_seed(spec.seed, step, spec.eval_freq)
-    wrapper = ZeroContact if mode == "contact forces zeroed" else None
-    env = make_vec_env(spec.env, n_envs=1, seed=seed, wrapper_class=wrapper, env_kwargs=spec.env_kwargs or None)
-    model = FRPO.load(os.path.join(checkpoint, "model.zip"), env=env, device="cpu")
-    model.set_random_seed(seed)
-    model.load_replay_buffer(os.path.join(checkpoint, "replay_buffer.pkl"))
-    spec.resumed(model)
-    normalizer = _normalizer(model)
-    if mode == "contact forces zeroed":
+    def zeroed_env(seed: int) -> Any:  # spec.resumed_env's, each observation's contact forces set to 0
+        return make_vec_env(spec.env, n_envs=1, seed=seed, wrapper_class=ZeroContact, env_kwargs=spec.env_kwargs or None)
+
+    zeroed = mode == "contact forces zeroed"
+    model = resumed_model(spec, os.path.join(run_dir, f"ckpt-{step}"), step, zeroed_env if zeroed else None)
+    normalizer = model.policy.obs_normalizer
+    if zeroed:
         buffer = model.replay_buffer
         buffer.observations[..., contact] = 0.0
         if getattr(buffer, "next_observations", None) is not None:
@@ -144,7 +138,7 @@ def report(run_dir: str, step: int, iterations: int) -> str:
     checkpoint = os.path.join(run_dir, f"ckpt-{step}")
     groups = observation_groups(spec.env, spec.env_kwargs)
     model = FRPO.load(os.path.join(checkpoint, "model.zip"), device="cpu")
-    normalizer = _normalizer(model)
+    normalizer = model.policy.obs_normalizer
     with open(os.path.join(checkpoint, "replay_buffer.pkl"), "rb") as f:
         buffer = pickle.load(f)
     n = buffer.buffer_size if buffer.full else buffer.pos

@@ -417,15 +417,20 @@ CONTROLS = (
 )
 
 
-def scored_runs(rows: list[dict], budget: int) -> dict[tuple[str, str, str], dict[int, float]]:
-    """``(env, divergence, variant) -> seed -> score`` (the last-5 mean) of the FRPO runs that reached ``budget``."""
+def run_curves(rows: list[dict]) -> dict[tuple[str, str, str], dict[int, list[tuple[int, float]]]]:
+    """``(env, divergence, variant) -> seed -> [(step, mean return), ...]`` of the FRPO runs, in the rows' order."""
     runs: dict = defaultdict(lambda: defaultdict(list))
     for r in rows:
         if r["algo"] == "frpo":
             runs[(r["env"], r["divergence"], r.get("variant") or "")][int(r["seed"])].append(
                 (int(r["step"]), float(r["mean_return"]))
             )
-    return {key: scores_of(seeds, budget) for key, seeds in runs.items()}
+    return runs
+
+
+def scored_runs(rows: list[dict], budget: int) -> dict[tuple[str, str, str], dict[int, float]]:
+    """``(env, divergence, variant) -> seed -> score`` (the last-5 mean) of the FRPO runs that reached ``budget``."""
+    return {key: scores_of(seeds, budget) for key, seeds in run_curves(rows).items()}
 
 
 def pearson_and_awr(scored: dict, env: str) -> tuple[dict[int, float], dict[int, float]]:
@@ -475,16 +480,10 @@ def minus(ours: dict[int, float], theirs: dict[int, float]) -> str:
     return "" if one is None else f"{one[1]:+.0f} (seed {one[0]} alone)"
 
 
-def contact_forces_table(rows: list[dict], budget: int = 1_000_000) -> list[str]:
+def contact_forces_table(curves: dict, scored: dict) -> list[str]:
     """The Humanoid-v5 runs with the contact forces in the observation (its default, :data:`WITH_CONTACT_FORCES`),
-    beside the same runs without them (Table 2's cells there): each seed's score at ``budget``, or the step of its
-    last row where it has none at ``budget``."""
-    last: dict = defaultdict(int)
-    for r in rows:
-        if r["algo"] == "frpo":
-            key = (r["env"], r["divergence"], r.get("variant") or "", int(r["seed"]))
-            last[key] = max(last[key], int(r["step"]))
-    scored = scored_runs(rows, budget)
+    beside the same runs without them (Table 2's cells there): each seed's score (``scored``: :func:`scored_runs`),
+    or the step of its last row (``curves``: :func:`run_curves`) where it has none."""
     lines = [
         "Humanoid-v5 with the contact forces in the observation (v5's default) and without them (Table 2's cells "
         "above): each seed's score, or the step of its last row where it has none at the budget.",
@@ -495,12 +494,12 @@ def contact_forces_table(rows: list[dict], budget: int = 1_000_000) -> list[str]
     for label, divergence, variant in WITH_CONTACT_FORCES:
         texts = []
         for key in (("Humanoid-v5", divergence, variant), cell("Humanoid-v5", divergence, variant)):
-            seeds = sorted({seed for (*run, seed) in last if tuple(run) == key})
+            seeds = curves.get(key, {})
             parts = [
                 f"{seed}: {scored[key][seed]:.0f}"
                 if seed in scored.get(key, {})
-                else f"{seed}: last row at {last[(*key, seed)] // 1000}k"
-                for seed in seeds
+                else f"{seed}: last row at {max(step for step, _ in seeds[seed]) // 1000}k"
+                for seed in sorted(seeds)
             ]
             texts.append(", ".join(parts) or "–")
         lines.append(f"| {label} | {texts[0]} | {texts[1]} |")
@@ -584,7 +583,7 @@ def campaign_table(rows: list[dict], budget: int = 1_000_000) -> str:
     for label, _, mine, _ in controls:
         per_seed = ", ".join(f"{s}: {v:.0f}" for s, v in mine.items())
         lines.append(f"| {label} | {per_seed} | {mean_sd(mine.values(), show_n=True)} | {minus(mine, base)} |")
-    lines += ["", *contact_forces_table(rows, budget)]
+    lines += ["", *contact_forces_table(run_curves(rows), scored)]
     lines += [
         "",
         'The other divergences and the per-state step (`policy_step="per_state"`, FRPO\'s default) on the same recipe, '

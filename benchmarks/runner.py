@@ -205,6 +205,7 @@ __all__ = [
     "resident_memory_mb",
     "restore_rows",
     "resume_seed",
+    "resumed_model",
     "row_key",
     "run_all",
     "run_one",
@@ -269,6 +270,21 @@ def algo_class(algo: str) -> Any:
     return {"frpo": FRPO, "sac": SAC, "td3": TD3, "dqn": DQN}[algo]
 
 
+def resumed_model(spec: RunSpec, checkpoint_dir: str, start_step: int, env_for: Callable[[int], Any] | None = None) -> Any:
+    """
+    ``spec``'s model continued from its checkpoint of ``start_step`` in ``checkpoint_dir``: a fresh env and generators
+    seeded from the run's seed and the step (the continuation is reproducible), the replay buffer loaded, the spec's
+    own resumption done. ``env_for(seed)``: the env instead of ``spec.resumed_env(seed)``.
+    """
+    seed = resume_seed(spec.seed, start_step, spec.eval_freq)
+    env = (env_for or spec.resumed_env)(seed)
+    model = algo_class(spec.algo).load(os.path.join(checkpoint_dir, "model.zip"), env=env, device="cpu")
+    model.set_random_seed(seed)
+    model.load_replay_buffer(os.path.join(checkpoint_dir, "replay_buffer.pkl"))
+    spec.resumed(model)
+    return model
+
+
 def run_one(
     spec: RunSpec,
     csv_path: str,
@@ -296,13 +312,7 @@ def run_one(
         model = make_model(spec)
         status = "started"
     else:
-        # A fresh env and generators seeded from the run's seed and the step: the continuation is reproducible.
-        seed = resume_seed(spec.seed, start_step, spec.eval_freq)
-        env = spec.resumed_env(seed)
-        model = algo_class(spec.algo).load(os.path.join(checkpoint["dir"], "model.zip"), env=env, device="cpu")
-        model.set_random_seed(seed)
-        model.load_replay_buffer(os.path.join(checkpoint["dir"], "replay_buffer.pkl"))
-        spec.resumed(model)
+        model = resumed_model(spec, checkpoint["dir"], start_step)
         status = "resumed"
         print(f"{spec.run_id}: resumed at step {start_step} from {checkpoint['dir']}", flush=True)
 

@@ -436,24 +436,26 @@ def test_rows_not_committed_come_back_from_the_run_s_own_copy(tmp_path):
     assert [int(r["step"]) for r in read_rows(diag_path)] == list(range(100, spec.steps + 1, 100))
 
 
+def campaign_run(divergence, variant, seed, value, env="Hopper-v5", first=10_000, last=1_000_000):
+    """A campaign run's rows: its evaluations every 10k steps from ``first`` to ``last``, each at ``value``."""
+    return [
+        dict(algo="frpo", divergence=divergence, variant=variant, env=env, seed=seed, step=step, mean_return=value)
+        for step in range(first, last + 1, 10_000)
+    ]
+
+
 def test_campaign_table_pairs_pearson_with_awr_by_seed_and_reads_the_controls():
     """Table 2 on AWR's recipe from rows: sample std with n, the paired difference, its t-interval and p-value."""
     from benchmarks.paper_table_report import campaign_table
 
-    def run(divergence, variant, seed, value, last=1_000_000):
-        return [
-            dict(algo="frpo", divergence=divergence, variant=variant, env="Hopper-v5", seed=seed, step=step,
-                 mean_return=value)
-            for step in range(10_000, last + 1, 10_000)
-        ]  # fmt: skip
-
     rows = []
     for seed, awr, pearson in ((1, 3000, 3100), (2, 3100, 3300), (3, 2900, 3000)):
-        rows += run("kl", "awr-recipe+td-lambda", seed, awr) + run("pearson", "awr-recipe", seed, pearson)
-    rows += run("pearson", "awr-recipe+uniform-weights", 1, 1000) + run("pearson", "awr-recipe+uniform-weights", 2, 1400)
-    rows += run("pearson", "awr-recipe+uniform-weights", 3, 5000, last=500_000)  # not at 1M: not scored
-    ant = run("kl", "awr-recipe+td-lambda", 1, 1200) + run("kl", "awr-recipe+td-lambda", 2, 1300)
-    rows += [dict(row, env="Ant-v5") for row in ant + run("pearson", "awr-recipe", 1, 900)]  # seed 1 in both
+        rows += campaign_run("kl", "awr-recipe+td-lambda", seed, awr) + campaign_run("pearson", "awr-recipe", seed, pearson)
+    rows += campaign_run("pearson", "awr-recipe+uniform-weights", 1, 1000)
+    rows += campaign_run("pearson", "awr-recipe+uniform-weights", 2, 1400)
+    rows += campaign_run("pearson", "awr-recipe+uniform-weights", 3, 5000, last=500_000)  # not at 1M: not scored
+    ant = campaign_run("kl", "awr-recipe+td-lambda", 1, 1200) + campaign_run("kl", "awr-recipe+td-lambda", 2, 1300)
+    rows += [dict(row, env="Ant-v5") for row in ant + campaign_run("pearson", "awr-recipe", 1, 900)]  # seed 1 in both
     text = campaign_table(rows)
     hopper = next(line for line in text.splitlines() if line.startswith("| Hopper-v5 | 3000"))
     # sample std (ddof 1), each beside the paper's value; a column without rows shows – beside the paper's
@@ -478,17 +480,11 @@ def test_humanoid_cells_are_the_runs_without_contact_forces_and_the_runs_with_th
     shown by its last row's step."""
     from benchmarks.paper_table_report import campaign_table
 
-    def run(divergence, variant, seed, value, last=1_000_000):
-        return [
-            dict(algo="frpo", divergence=divergence, variant=variant, env="Humanoid-v5", seed=seed, step=step,
-                 mean_return=value)
-            for step in range(10_000, last + 1, 10_000)
-        ]  # fmt: skip
-
-    rows = run("kl", "awr-recipe+td-lambda", 1, 700, last=280_000) + run("pearson", "awr-recipe", 1, 500)
+    rows = campaign_run("kl", "awr-recipe+td-lambda", 1, 700, env="Humanoid-v5", last=280_000)  # with them
+    rows += campaign_run("pearson", "awr-recipe", 1, 500, env="Humanoid-v5")
     for seed, awr, pearson in ((1, 900, 800), (2, 1000, 700)):
-        rows += run("kl", "awr-recipe+td-lambda+no-contact-forces", seed, awr)
-        rows += run("pearson", "awr-recipe+no-contact-forces", seed, pearson)
+        rows += campaign_run("kl", "awr-recipe+td-lambda+no-contact-forces", seed, awr, env="Humanoid-v5")
+        rows += campaign_run("pearson", "awr-recipe+no-contact-forces", seed, pearson, env="Humanoid-v5")
     lines = campaign_table(rows).splitlines()
     cells = next(line for line in lines if line.startswith("| Humanoid-v5 †"))
     assert cells.startswith("| Humanoid-v5 † | 950 ± 71 (n = 2) · 5507 ± 207 | 750 ± 71 (n = 2) · 6302 ± 113 |"), cells
@@ -502,17 +498,12 @@ def test_campaign_table_sets_the_divergences_and_the_per_state_step_against_the_
     """Another divergence and the per-state step on the recipe, each against the Pearson recipe on its own seeds."""
     from benchmarks.paper_table_report import campaign_table
 
-    def run(divergence, variant, seed, value, env="Hopper-v5"):
-        return [
-            dict(algo="frpo", divergence=divergence, variant=variant, env=env, seed=seed, step=step, mean_return=value)
-            for step in range(960_000, 1_000_001, 10_000)
-        ]
-
     rows = []
     for seed, pearson, neyman in ((1, 3100, 3000), (2, 3300, 2900), (3, 3000, 3200)):
-        rows += run("pearson", "awr-recipe", seed, pearson) + run("neyman", "awr-recipe", seed, neyman)
-    rows += run("pearson", "awr-recipe", 1, 600, env="Walker2d-v5")
-    rows += run("pearson", "awr-recipe+per-state", 1, 900, env="Walker2d-v5")
+        rows += campaign_run("pearson", "awr-recipe", seed, pearson, first=960_000)
+        rows += campaign_run("neyman", "awr-recipe", seed, neyman, first=960_000)
+    rows += campaign_run("pearson", "awr-recipe", 1, 600, first=960_000, env="Walker2d-v5")
+    rows += campaign_run("pearson", "awr-recipe+per-state", 1, 900, first=960_000, env="Walker2d-v5")
     text = campaign_table(rows)
     # differences -100, -400, +200: mean -100, sd 300, t(2) 4.30 -> ±745
     assert (
