@@ -92,12 +92,24 @@ def sac_1m_line(folder: str) -> str:
     return f"**Against SAC at 1M steps** (the per-state step): {'; '.join(parts) or 'pending'}. [→]({LINKS['table2']})"
 
 
+#: The seeds of every Table 2 cell when done; the box names a count only where it differs.
+TABLE2_SEEDS = 3
+
+
+def _seeds_said(seeds: list[int]) -> str:
+    """What the box says of a difference's seeds: nothing at the campaign's count, the seed where it is one."""
+    if len(seeds) == TABLE2_SEEDS:
+        return ""
+    return f" (seed {seeds[0]})" if len(seeds) == 1 else f" (n = {len(seeds)})"
+
+
 def table2_line(folder: str) -> str:
     """
     Table 2 on AWR's recipe: per env the Pearson recipe minus AWR itself paired by seed, its mean and 95% interval
     (one seed's difference where only one pairs, the scores where none does; the campaign's table has every score
     and p-value), the other divergences on Hopper-v5 and the weights' controls against the recipe on their seeds
-    (the paper mode on SB3's off-policy defaults is the Summary's).
+    (the paper mode on SB3's off-policy defaults is the Summary's). A difference over the campaign's three seeds
+    names no count, any other names its n (or its one seed).
     """
     from benchmarks.paper_table_report import (
         AWR_RUN,
@@ -120,14 +132,14 @@ def table2_line(folder: str) -> str:
             continue
         test, one = paired(ours, awr), one_seed(ours, awr)
         if one is not None:  # one seed in both: its difference, as a divergence's of one seed
-            envs.append(f"{env.split('-')[0]} {one[1]:+.0f} (seed {one[0]})")
+            envs.append(f"{env.split('-')[0]} {one[1]:+.0f}{_seeds_said([one[0]])}")
             continue
         if test is None:  # the scores, where no seed is in both
             scores = (mean_sd(runs.values(), show_n=True) or "–" for runs in (ours, awr))
             envs.append(f"{env.split('-')[0]} {' vs '.join(scores)}")
             continue
         seeds, mean, (low, high), _ = test
-        envs.append(f"{env.split('-')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}] (n = {len(seeds)})")
+        envs.append(f"{env.split('-')[0]} {mean:+.0f} [{low:+.0f}, {high:+.0f}]{_seeds_said(seeds)}")
         tested, ahead = tested + 1, ahead + (mean > 0)
     recipe = scored.get(("Hopper-v5", *PEARSON_RUN), {})
     divergences = []  # each against the recipe on its seeds, as the controls are
@@ -138,31 +150,24 @@ def table2_line(folder: str) -> str:
         test, one = paired(runs, recipe), one_seed(runs, recipe)
         if test is not None:
             seeds, mean, (low, high), _ = test
-            divergences.append((f"{label} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", f"{len(seeds)} seeds"))
+            divergences.append(f"{label} {mean:+.0f} [{low:+.0f}, {high:+.0f}]{_seeds_said(seeds)}")
         elif one is not None:
-            divergences.append((f"{label} {one[1]:+.0f}", f"seed {one[0]}"))
-    said_seeds = {seeds for _, seeds in divergences}  # the seeds once where every divergence has the same
-    said_divergences = (f" ({next(iter(said_seeds))}): " if len(said_seeds) == 1 else ": ") + "; ".join(
-        text + ("" if len(said_seeds) == 1 else f" ({seeds})") for text, seeds in divergences
-    )
+            divergences.append(f"{label} {one[1]:+.0f}{_seeds_said([one[0]])}")
     controls = []
     for label, variant, _, test in control_runs(scored)[1]:
         if test is None or variant == "awr-recipe+fast-path":
             continue
         seeds, mean, (low, high), _ = test
-        if len(seeds) >= 3:  # the box: a control once it has three seeds
+        if len(seeds) >= TABLE2_SEEDS:  # the box: a control once it has its seeds
             name = CONTROL_NAMES.get(variant, label.split(" (")[0])
-            controls.append((f"{name} {mean:+.0f} [{low:+.0f}, {high:+.0f}]", len(seeds)))
-    counts = {n for _, n in controls}  # the seeds once where every control has as many
-    said = "; ".join(text + ("" if len(counts) == 1 else f" ({n} seeds)") for text, n in controls)
-    seeds_once = f" ({next(iter(counts))} seeds)" if len(counts) == 1 else ""
+            controls.append(f"{name} {mean:+.0f} [{low:+.0f}, {high:+.0f}]{_seeds_said(seeds)}")
     parts = [
         "; ".join(envs) or "pending",
         f"Pearson ahead on {ahead} of {tested}" if tested else "",
-        f"the other divergences on Hopper minus the recipe{said_divergences}" if divergences else "",
-        f"Hopper controls minus the recipe{seeds_once}: {said}" if controls else "",
+        f"the other divergences on Hopper minus the recipe: {'; '.join(divergences)}" if divergences else "",
+        f"Hopper controls minus the recipe: {'; '.join(controls)}" if controls else "",
     ]
-    head = "**Table 2** (AWR's recipe, 1M steps; Pearson − AWR, paired by seed): "
+    head = f"**Table 2** (AWR's recipe, 1M steps, n = {TABLE2_SEEDS} unless named; Pearson − AWR, paired by seed): "
     return head + f"{'; '.join(p for p in parts if p)}. [→]({LINKS['campaign']})"
 
 

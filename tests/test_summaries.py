@@ -68,6 +68,8 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
         ("kl", "awr-recipe+td-lambda", "Walker2d-v5"): {1: 900.0, 2: 800.0},
         ("pearson", "awr-recipe", "Ant-v5"): {2: 700.0},
         ("kl", "awr-recipe+td-lambda", "Ant-v5"): {1: 900.0},
+        ("pearson", "awr-recipe+no-contact-forces", "Humanoid-v5"): {1: 500.0, 2: 600.0},
+        ("kl", "awr-recipe+td-lambda+no-contact-forces", "Humanoid-v5"): {1: 600.0, 2: 650.0},
     }
     fields = ["commit", "algo", "divergence", "variant", "env", "seed", "step", "mean_return", "std_return", "wall_s"]
     with open(tmp_path / "learning.csv", "w", newline="") as f:
@@ -84,15 +86,18 @@ def test_the_answer_reads_table_2_per_env_pearson_against_awr_paired_and_the_con
     line = table2_line(str(tmp_path))
     half = stats.t.ppf(0.975, 2) * np.std([-500, 500, -900], ddof=1) / np.sqrt(3)
     interval = f"[{-300 - half:+.0f}, {-300 + half:+.0f}]"
-    assert f"Hopper -300 {interval} (n = 3);" in line
+    assert "1M steps, n = 3 unless named;" in line
+    assert f"Hopper -300 {interval};" in line  # the campaign's three seeds: no count named
     assert "Walker2d -300 (seed 1);" in line  # one seed in common: its difference, no test
     assert "Ant 700 (n = 1) vs 900 (n = 1);" in line  # no seed in common: the scores
-    assert "Pearson ahead on 0 of 1;" in line
+    half = stats.t.ppf(0.975, 1) * np.std([-100, -50], ddof=1) / np.sqrt(2)
+    assert f"Humanoid -75 [{-75 - half:+.0f}, {-75 + half:+.0f}] (n = 2);" in line  # not the campaign's count: named
+    assert "Pearson ahead on 0 of 2;" in line
     half = stats.t.ppf(0.975, 2) * np.std([-100, 100, 100], ddof=1) / np.sqrt(3)  # reverse KL minus the recipe
-    reverse_kl = f"reverse_kl +33 [{100 / 3 - half:+.0f}, {100 / 3 + half:+.0f}] (3 seeds)"
+    reverse_kl = f"reverse_kl +33 [{100 / 3 - half:+.0f}, {100 / 3 + half:+.0f}]"
     assert f"the other divergences on Hopper minus the recipe: {reverse_kl}; neyman -500 (seed 1);" in line
     assert "hellinger" not in line
-    assert "Hopper controls minus the recipe (3 seeds): w ≡ 1 -1850 [" in line and "w of b(s)" not in line
+    assert "Hopper controls minus the recipe: w ≡ 1 -1850 [" in line and "w of b(s)" not in line
     assert "HalfCheetah" not in line and "paper mode" not in line
     assert line.endswith("(results_online.md#table-2-on-awr-s-recipe-with-awr-beside-each-cell-and-the-controls)")
 
