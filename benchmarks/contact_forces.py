@@ -21,9 +21,9 @@ normalizer's ``clip`` argument). Each either stays finite or stops with the trai
 from __future__ import annotations
 
 import argparse
+import functools
 import glob
 import os
-from typing import Any
 
 import numpy as np
 
@@ -81,7 +81,6 @@ def resume(run_dir: str, step: int, mode: str, iterations: int, contact: slice) 
     ``iterations`` data-collection iterations: ``"finite"``, or the training's error."""
     import gymnasium as gym
     import torch as th
-    from stable_baselines3.common.env_util import make_vec_env
 
     from benchmarks.runner import resumed_model
     from benchmarks.specs import spec_from_json
@@ -98,10 +97,8 @@ def resume(run_dir: str, step: int, mode: str, iterations: int, contact: slice) 
             observation[contact] = 0.0
             return observation
 
-    def zeroed_env(seed: int) -> Any:  # spec.resumed_env's, each observation's contact forces set to 0
-        return make_vec_env(spec.env, n_envs=1, seed=seed, wrapper_class=ZeroContact, env_kwargs=spec.env_kwargs or None)
-
     zeroed = mode == "contact forces zeroed"
+    zeroed_env = functools.partial(spec.resumed_env, wrapper_class=ZeroContact)  # each observation's forces set to 0
     model = resumed_model(spec, os.path.join(run_dir, f"ckpt-{step}"), step, zeroed_env if zeroed else None)
     normalizer = model.policy.obs_normalizer
     if zeroed:

@@ -123,13 +123,16 @@ class RunSpec:
         """The env of a new model (an id, or an env)."""
         return make_env(self.env, seed, env_kwargs=self.env_kwargs)
 
-    def resumed_env(self, seed: int) -> Any:
-        """The env of a model continued from its checkpoint, seeded from the run's seed and the step."""
+    def resumed_env(self, seed: int, wrapper_class: Any = None) -> Any:
+        """The env of a model continued from its checkpoint, seeded from the run's seed and the step (``wrapper_class``:
+        make_vec_env's, around each env; not for Atari, whose wrappers are its own)."""
         from stable_baselines3.common.env_util import make_vec_env
 
         if is_atari(self.env):
+            if wrapper_class is not None:
+                raise ValueError(f"wrapper_class is not taken for the Atari env {self.env!r}; got {wrapper_class!r}")
             return make_env(self.env, seed, env_kwargs=self.env_kwargs)
-        return make_vec_env(self.env, n_envs=1, seed=seed, env_kwargs=self.env_kwargs or None)
+        return make_vec_env(self.env, n_envs=1, seed=seed, wrapper_class=wrapper_class, env_kwargs=self.env_kwargs or None)
 
     def evaluation_env(self) -> Any:
         return make_env(self.env, 10_000 + self.seed, training=False, env_kwargs=self.env_kwargs)

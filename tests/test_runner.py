@@ -378,6 +378,29 @@ def test_a_runs_env_kwargs_make_all_its_envs_and_leave_the_other_runs_ids_alone(
     assert awr.run_id == "frpo-kl-awr-recipe+td-lambda-Humanoid-v5-s1-1000000-45e9a6c356"
 
 
+def test_a_resumed_env_takes_a_wrapper_around_each_env_with_the_specs_env_kwargs():
+    """``resumed_env(seed, wrapper_class)`` (as ``benchmarks.contact_forces`` resumes with the contact forces zeroed):
+    make_vec_env's wrapper around the env made with the spec's ``env_kwargs``; Atari's env takes none."""
+    import dataclasses
+
+    import gymnasium as gym
+    import numpy as np
+    import pytest
+
+    from benchmarks.paper_table import EXPERIMENTS
+
+    class Zeroed(gym.ObservationWrapper):
+        def observation(self, observation):
+            return np.zeros_like(observation)
+
+    (spec,) = EXPERIMENTS["awr-humanoid-no-contact-forces"].run_specs(["Humanoid-v5"], [1])
+    env = spec.resumed_env(0, wrapper_class=Zeroed)
+    assert env.observation_space.shape == (270,) and not env.reset().any()
+    env.close()
+    with pytest.raises(ValueError, match="wrapper_class"):
+        dataclasses.replace(spec, env="ALE/Pong-v5").resumed_env(0, wrapper_class=Zeroed)
+
+
 def test_the_paper_table_declares_every_committed_run():
     """Every run with rows in the study's committed CSVs is a line of its table (a row nobody can rerun by name fails),
     in the folder the line writes to."""
