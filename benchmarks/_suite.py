@@ -34,6 +34,7 @@ from collections import defaultdict
 import numpy as np
 
 from benchmarks._common import append_csv, git_commit, mean_sd, plot_bands
+from benchmarks._metrics import iqm, probability_of_improvement
 from benchmarks.runner import RunSpec, locked, read_rows
 
 #: The RL Zoo's SAC at 1M steps (v3 envs, one agent each; REFERENCES.md): the normalization's 1.0.
@@ -210,7 +211,8 @@ def aggregates(
 ) -> tuple[dict, dict, dict]:
     """
     IQM and mean over runs × envs with stratified-bootstrap 95% intervals (rliable), and P(X > baseline) for every
-    other learner X with its interval.
+    other learner X with its interval (rliable's bootstrap; its IQM and P(X > Y) from :mod:`benchmarks._metrics`, the
+    same numbers without SciPy's per-call checks).
 
     :return: ``(points, intervals, improvement)``: ``learner -> (iqm, mean)``, ``learner -> ((lo, hi), (lo, hi))``,
         ``"X > baseline" -> (p, (lo, hi))``
@@ -221,7 +223,7 @@ def aggregates(
     np.random.seed(seed)  # rliable's bootstrap draws from numpy's global generator
 
     def iqm_and_mean(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+        return np.array([iqm(x), metrics.aggregate_mean(x)])
 
     points, intervals = rly.get_interval_estimates(matrices, iqm_and_mean, reps=reps)
     improvement = {}
@@ -229,7 +231,7 @@ def aggregates(
         pairs = {f"{name} > {baseline}": (m, matrices[baseline]) for name, m in matrices.items() if name != baseline}
         pairs = {k: v for k, v in pairs.items() if v[0].shape == v[1].shape}  # the same seeds per env
         if pairs:
-            p_points, p_intervals = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+            p_points, p_intervals = rly.get_interval_estimates(pairs, probability_of_improvement, reps=reps)
             improvement = {k: (float(p_points[k]), tuple(float(x) for x in p_intervals[k][:, 0])) for k in pairs}
     return (
         {k: tuple(float(x) for x in v) for k, v in points.items()},

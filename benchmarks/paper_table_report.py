@@ -91,10 +91,11 @@ def iqm_interval(scores: list[float], reps: int = IQM_REPS, seed: int = 0) -> tu
     if len(scores) < 2:
         return None
     from rliable import library as rly
-    from rliable import metrics
+
+    from benchmarks._metrics import iqm  # rliable's aggregate_iqm, without SciPy's per-call checks
 
     np.random.seed(seed)  # rliable's bootstrap draws from numpy's global generator
-    points, intervals = rly.get_interval_estimates({"x": np.array(scores)[:, None]}, metrics.aggregate_iqm, reps=reps)
+    points, intervals = rly.get_interval_estimates({"x": np.array(scores)[:, None]}, iqm, reps=reps)
     low, high = np.asarray(intervals["x"]).reshape(-1)[:2]
     return float(points["x"]), float(low), float(high)
 
