@@ -5,9 +5,11 @@ numbers computed without SciPy's per-call argument handling.
 rliable's stratified bootstrap calls its metric once per resample (2000 resamples per interval here). Its
 ``aggregate_iqm`` is SciPy's ``trim_mean`` and its ``probability_of_improvement`` SciPy's ``mannwhitneyu`` per task;
 on the few runs of a summary each call is about a millisecond of SciPy's input checks (``_axis_nan_policy``) around
-microseconds of arithmetic, so a summary's intervals took most of a minute. The functions below do the same
-arithmetic in the same order, so they return the same floats as rliable's (``tests/test_metrics.py`` holds them
-equal, ties included); they are passed to rliable's own ``get_interval_estimates``, which does the resampling.
+microseconds of arithmetic, so a summary's intervals took most of a minute. The functions below return the same
+floats as rliable's: the IQM by trim_mean's own steps in its order, P(X > Y) by counting the U statistic pair by pair
+instead of from ranks (a sum of half-integers, exact in float64 either way, then the same division and mean);
+``tests/test_metrics.py`` holds them equal, ties included. They are passed to rliable's own
+``get_interval_estimates``, which does the resampling.
 """
 
 from __future__ import annotations
