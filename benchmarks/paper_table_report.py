@@ -287,7 +287,13 @@ def cut_at(rows: list[dict], budget: int) -> list[dict]:
 
 
 #: The replay step's readings (benchmarks.runner.STEP_DIAG_FIELDS), in the order the table shows them.
-READINGS = ("weight_return_corr", "between_state_share", "mean_action_at_bounds", "replay_action_at_bounds")
+READINGS = (
+    "weight_return_corr",
+    "within_state_return_corr",
+    "between_state_share",
+    "mean_action_at_bounds",
+    "replay_action_at_bounds",
+)
 READING_STEPS = (100_000, 300_000)
 
 
@@ -309,7 +315,8 @@ def readings_table(step_rows: list[dict]) -> str:
     lines = [
         "",
         "The replay step's readings at each evaluation (`step_diagnostics.csv`, on a fresh replay batch of 1024): the "
-        "correlation of the weights with G − V (rows whose episode ended), the between-state share of the advantage's "
+        "correlation of the weights with G − V (rows whose episode ended), that of their within-state part A − b(s) with "
+        "G − V, the between-state share of the advantage's "
         "variance (Var b / (Var b + Var(A − b)), b(s) = E_π[min Q̂(s, a)] − V(s)), the shares of the policy's mean "
         f"actions and of the replay actions at the bounds; each cell {at} / the mean of the last {LAST_N} "
         "evaluations so far.",
@@ -329,7 +336,7 @@ def readings_table(step_rows: list[dict]) -> str:
 
 
 def plot_readings(step_rows: list[dict], out: str) -> list[str]:
-    """``readings_<env>.png``: the four readings over the run, one line per run (2 × 2)."""
+    """``readings_<env>.png``: the readings over the run, one panel each, one line per run."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -337,8 +344,11 @@ def plot_readings(step_rows: list[dict], out: str) -> list[str]:
 
     written = []
     for env in sorted({r["env"] for r in step_rows}):
-        fig, grid = plt.subplots(2, 2, figsize=(11, 7.2))
-        for name, ax in zip(READINGS, grid.flatten(), strict=False):
+        fig, grid = plt.subplots(2, 3, figsize=(16, 7.2))
+        axes = grid.flatten()
+        for ax in axes[len(READINGS) :]:
+            ax.set_axis_off()
+        for name, ax in zip(READINGS, axes, strict=False):
             runs = sorted({(r["divergence"], r.get("variant") or "", r["seed"]) for r in step_rows if r["env"] == env})
             for div, variant, seed in runs:
                 pts = [

@@ -112,3 +112,19 @@ def test_every_table_gives_the_sample_std_and_one_seed_without_a_spread():
     assert mean_sd([1055.0]) == "1055" and mean_sd([1055.0], show_n=True) == "1055 (n = 1)"
     assert mean_sd([3359.0, 3405.0, 3287.0], show_n=True) == "3350 ± 59 (n = 3)"
     assert mean_sd([]) == ""
+
+
+def test_the_readings_table_gives_the_within_state_correlation_at_its_points_and_over_the_last_five():
+    """The readings table's within-state column: the reading at 100k and 300k, then the mean of the last 5."""
+    from benchmarks.paper_table_report import READINGS, readings_table
+
+    base = {"algo": "frpo", "divergence": "pearson", "variant": "awr-recipe", "env": "Ant-v5", "seed": "1"}
+    steps = range(100_000, 1_000_001, 100_000)
+    rows = [
+        {**base, "step": str(step), **{name: "0.5" for name in READINGS}, "within_state_return_corr": str(step / 1e6)}
+        for step in steps
+    ]
+    header, _rule, line = readings_table(rows).strip().splitlines()[-3:]
+    cells = dict(zip(header.strip("|").split(" | "), line.strip("|").split(" | "), strict=True))
+    assert cells["within_state_return_corr"].strip() == "0.10 / 0.30 / 0.80"  # (0.6 + ... + 1.0) / 5
+    assert cells["between_state_share"].strip() == "0.50 / 0.50 / 0.50"
