@@ -344,7 +344,8 @@ def plot_readings(step_rows: list[dict], out: str) -> list[str]:
 
     written = []
     for env in sorted({r["env"] for r in step_rows}):
-        fig, grid = plt.subplots(2, 3, figsize=(16, 7.2))
+        cols = -(-len(READINGS) // 2)  # two rows of panels, as many columns as the readings need
+        fig, grid = plt.subplots(2, cols, figsize=(16 / 3 * cols, 7.2))
         axes = grid.flatten()
         for ax in axes[len(READINGS) :]:
             ax.set_axis_off()
