@@ -15,8 +15,9 @@ from sb3_frpo.datasets import collect
 
 pytestmark = pytest.mark.slow
 
-#: Pendulum-v1 budget for the online comparison (the zoo's SAC entry trains Pendulum for 20k steps).
-ONLINE_BUDGET = 20_000
+#: Pendulum-v1 budget of the online check: half the zoo's SAC entry (20k steps). The per-state step's committed rows
+#: (docs/results/learning.csv, seeds 0-2) are above -250 from 6k steps on, where a random policy scores about -1200.
+ONLINE_BUDGET = 10_000
 
 
 def mean_return(model, env_id: str, n_episodes: int = 10, seed: int = 123) -> float:
@@ -28,7 +29,7 @@ def mean_return(model, env_id: str, n_episodes: int = 10, seed: int = 123) -> fl
 
 def test_frpo_learns_pendulum():
     """
-    FRPO (Pearson, its defaults: the per-state step) learns Pendulum-v1 at the zoo's SAC budget: its
+    FRPO (Pearson, its defaults: the per-state step) learns Pendulum-v1 in 10k steps: its
     mean return over 10 evaluation episodes must beat a random policy's (about -1200) by three standard errors of the
     random returns, a difference a policy that learned nothing does not show. How it compares with SAC (the per-state
     step about -120 at 10k steps, SAC alike; the paper's mode about -750 at 20k) is benchmarks/learning.py's to
