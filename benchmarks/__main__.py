@@ -87,6 +87,9 @@ def _run(args: argparse.Namespace) -> int:
         print("\n".join(item.line() for item in registry().values()))
         return 0
     wanted = [(name, args.env, args.seeds) for name in args.names] + (backlog(args.backlog) if args.backlog else [])
+    if not wanted and args.backlog:
+        print(f"{args.backlog}: no experiment left to run")
+        return 0
     if not wanted:
         raise SystemExit("name the experiments to run, or --backlog FILE (python -m benchmarks run --list lists them)")
     found: dict[str, Experiment] = {name: experiment(name) for name, _, _ in wanted}

@@ -159,7 +159,10 @@ def test_the_backlog_names_experiments_and_their_runs(tmp_path):
     from benchmarks.registry import experiment
 
     lines = backlog(os.path.join(ROOT, "benchmarks", "backlog.txt"))
-    assert lines and all(experiment(name).runs(envs, seeds) for name, envs, seeds in lines)  # each picks runs
+    assert all(experiment(name).runs(envs, seeds) for name, envs, seeds in lines)  # each committed line picks runs
+    good = tmp_path / "good.txt"
+    good.write_text("# a comment\n\nawr --seeds 1 2  # AWR's seeds\nawr-recipe --env Walker2d-v5\n")
+    assert backlog(str(good)) == [("awr", None, [1, 2]), ("awr-recipe", ["Walker2d-v5"], None)]
     bad = tmp_path / "backlog.txt"
     bad.write_text("awr --seeds 1\nawr-recipe --seed 2\n")
     with pytest.raises(SystemExit, match=r"backlog.txt:2: 'awr-recipe --seed 2': unknown \['--seed', '2'\]"):
@@ -167,6 +170,17 @@ def test_the_backlog_names_experiments_and_their_runs(tmp_path):
     bad.write_text("no-such-experiment\n")
     with pytest.raises(SystemExit, match="unknown experiment 'no-such-experiment'"):
         [experiment(name) for name, _, _ in backlog(str(bad))]
+
+
+def test_an_empty_backlog_says_nothing_is_left_to_run(tmp_path):
+    empty = tmp_path / "backlog.txt"
+    empty.write_text("# every run of the campaign has finished\n")
+    done = benchmarks("run", "--backlog", str(empty))
+    out, _ = done.communicate(timeout=120)
+    assert done.returncode == 0 and out.strip().splitlines()[-1] == f"{empty}: no experiment left to run", out
+    named = benchmarks("run")  # neither names nor a backlog: an error that says what to give
+    out, _ = named.communicate(timeout=120)
+    assert named.returncode != 0 and "name the experiments to run, or --backlog FILE" in out, out
 
 
 @pytest.mark.slow
