@@ -172,6 +172,20 @@ def test_the_backlog_names_experiments_and_their_runs(tmp_path):
         [experiment(name) for name, _, _ in backlog(str(bad))]
 
 
+def test_table2_lists_every_run_of_the_table_each_finished_in_the_committed_rows():
+    """benchmarks/table2.txt, the campaign as one backlog: each line picks runs, and each run's budget row is
+    committed, so the generated Table 2 is built from finished runs only and the command reruns none of them."""
+    from benchmarks.__main__ import backlog
+    from benchmarks.registry import experiment
+    from benchmarks.runner import is_finished
+
+    lines = backlog(os.path.join(ROOT, "benchmarks", "table2.txt"))
+    runs = [(experiment(name), spec) for name, envs, seeds in lines for spec in experiment(name).runs(envs, seeds)]
+    assert {spec.env for _, spec in runs} >= {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"}
+    unfinished = [spec.run_id for item, spec in runs if not is_finished(spec, os.path.join(ROOT, item.csv))]
+    assert not unfinished, unfinished
+
+
 def test_an_empty_backlog_says_nothing_is_left_to_run(tmp_path):
     empty = tmp_path / "backlog.txt"
     empty.write_text("# every run of the campaign has finished\n")
