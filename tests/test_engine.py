@@ -173,17 +173,28 @@ def test_the_backlog_names_experiments_and_their_runs(tmp_path):
 
 
 def test_table2_lists_every_run_of_the_table_each_finished_in_the_committed_rows():
-    """benchmarks/table2.txt, the campaign as one backlog: each line picks runs, and each run's budget row is
-    committed, so the generated Table 2 is built from finished runs only and the command reruns none of them."""
+    """benchmarks/table2.txt, the campaign as one backlog: every run the generated Table 2 scores (its cells, the
+    controls, the runs set against the Pearson recipe, the contact-force table; read from the report's own lists) is
+    one of its runs, and each of its runs has its budget row committed, so the command reruns none of them."""
+    from benchmarks import paper_table
+    from benchmarks import paper_table_report as report
     from benchmarks.__main__ import backlog
     from benchmarks.registry import experiment
-    from benchmarks.runner import is_finished
+    from benchmarks.specs import is_finished, read_rows
 
     lines = backlog(os.path.join(ROOT, "benchmarks", "table2.txt"))
     runs = [(experiment(name), spec) for name, envs, seeds in lines for spec in experiment(name).runs(envs, seeds)]
-    assert {spec.env for _, spec in runs} >= {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"}
     unfinished = [spec.run_id for item, spec in runs if not is_finished(spec, os.path.join(ROOT, item.csv))]
     assert not unfinished, unfinished
+    listed = {(spec.env, spec.divergence, spec.variant, spec.seed) for _, spec in runs}
+    envs = report.CAMPAIGN_ENVS
+    keys = {report.cell(env, d, v) for env in envs for _, d, v in (*report.CAMPAIGN_COLUMNS, *report.AGAINST_RECIPE)}
+    keys |= {("Hopper-v5", "pearson", variant) for _, variant in report.CONTROLS}
+    keys |= {("Humanoid-v5", d, v) for _, d, v in report.WITH_CONTACT_FORCES}
+    scored = report.scored_runs(read_rows(os.path.join(ROOT, paper_table.OUT, "learning.csv")), 1_000_000)
+    in_the_table = {(*key, seed) for key in keys for seed in scored.get(key, {})}
+    assert len(in_the_table) > 50  # the committed table's runs (each cell at three seeds)
+    assert in_the_table <= listed, sorted(in_the_table - listed)
 
 
 def test_an_empty_backlog_says_nothing_is_left_to_run(tmp_path):
